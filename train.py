@@ -34,8 +34,11 @@ DEFAULT_CONFIG = {
     "mr_lag_s": [0.0, 0.0],         # e.g. [0.0, 0.02] for robustness training
     "sensor_noise_std": 0.0,        # scaled observation units
     "reward_weights": {},           # any of crashseat_env.task.RewardWeights
+    "action_repeat": 1,             # control steps each decision is held for (1 = decide every 1 ms)
     "normalize_obs": True,          # VecNormalize on observations (statistics saved with the model)
     "net": [64, 64],                # hidden layers of policy and value networks
+    "algo_kwargs": {},              # overrides of agents/hyperparams.py for this algorithm (e.g. gamma, use_sde)
+    "policy_kwargs": {},            # extra policy arguments (e.g. log_std_init); net_arch comes from "net"
     "eval_every": 100_000,          # timesteps between evaluations on the fixed grid (best model kept)
     "checkpoint_every": 100_000,
     "final_eval_grid": "default",   # default (presets x 4 pulses x equipment 0/20) | paper (presets, paper pulse)
@@ -84,7 +87,7 @@ def validate_config(c: dict) -> dict:
 
     if c["algo"] not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {c['algo']!r}; valid: {', '.join(ALGORITHMS)}")
-    for key in ("num_envs", "total_timesteps", "seed", "eval_every", "checkpoint_every"):
+    for key in ("num_envs", "total_timesteps", "seed", "eval_every", "checkpoint_every", "action_repeat"):
         if isinstance(c[key], bool) or not isinstance(c[key], int) or c[key] < (0 if key == "seed" else 1):
             raise ValueError(f"config {key} must be a {'non-negative' if key == 'seed' else 'positive'} integer, "
                              f"got {c[key]!r}")
@@ -97,6 +100,10 @@ def validate_config(c: dict) -> dict:
         raise ValueError(f"config net must be a list of positive layer sizes, got {c['net']!r}")
     if not isinstance(c["normalize_obs"], bool):
         raise ValueError(f"config normalize_obs must be true or false, got {c['normalize_obs']!r}")
+    for key in ("algo_kwargs", "policy_kwargs"):
+        if not isinstance(c[key], dict):
+            raise ValueError(f"config {key} must be a table of arguments, got {c[key]!r}")
+    check_algo_kwargs(c)
     if not isinstance(c["reward_weights"], dict):
         raise ValueError(f"config reward_weights must be a table of weights, got {c['reward_weights']!r}")
     if c["final_eval_grid"] not in ("default", "paper"):
@@ -105,6 +112,26 @@ def validate_config(c: dict) -> dict:
         raise ValueError(f"config device must be cpu, cuda or auto, got {c['device']!r}")
     env_kwargs(c)  # raises for bad ranges, noise or weights before anything runs
     return c
+
+
+def check_algo_kwargs(c: dict) -> None:
+    """Every key of algo_kwargs must be an argument of the algorithm's constructor (policy_kwargs: of its policy)."""
+    import inspect
+
+    import stable_baselines3 as sb3
+
+    algo = getattr(sb3, c["algo"].upper())
+    valid = set(inspect.signature(algo.__init__).parameters) - {"self", "policy", "env", "policy_kwargs", "seed",
+                                                                 "device", "verbose", "tensorboard_log", "_init_setup_model"}
+    unknown = sorted(set(c["algo_kwargs"]) - valid)
+    if unknown:
+        raise ValueError(f"unknown algo_kwargs {unknown} for {c['algo']}; valid: {', '.join(sorted(valid))}")
+    policy_cls = algo.policy_aliases["MlpPolicy"]
+    valid_policy = set(inspect.signature(policy_cls.__init__).parameters) - {"self", "observation_space",
+                                                                             "action_space", "lr_schedule", "net_arch"}
+    unknown = sorted(set(c["policy_kwargs"]) - valid_policy)
+    if unknown:
+        raise ValueError(f"unknown policy_kwargs {unknown} for {c['algo']}; valid: {', '.join(sorted(valid_policy))}")
 
 
 def env_kwargs(c: dict) -> dict:
@@ -137,8 +164,12 @@ def make_env(c: dict, stats_path: Path | None = None):
 
     from crashseat_env import make_sb3_vec_env
 
+    from agents.wrappers import ActionRepeat
+
     venv = make_sb3_vec_env(c["num_envs"], **env_kwargs(c))
     venv.seed(c["seed"])
+    if c["action_repeat"] > 1:
+        venv = ActionRepeat(venv, c["action_repeat"])
     if stats_path is not None and stats_path.is_file():
         venv = VecNormalize.load(str(stats_path), venv)
     elif c["normalize_obs"]:
@@ -153,11 +184,13 @@ def make_model(c: dict, venv, run: Path):
     from agents.hyperparams import hyperparams
 
     algo = getattr(sb3, c["algo"].upper())
-    kwargs = hyperparams(c["algo"])
+    kwargs = {**hyperparams(c["algo"]), **c["algo_kwargs"]}
+    policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **c["policy_kwargs"]}
     if c["algo"] == "ppo":
-        kwargs["policy_kwargs"] = {"net_arch": {"pi": list(c["net"]), "vf": list(c["net"])}}
+        policy_kwargs["net_arch"] = {"pi": list(c["net"]), "vf": list(c["net"])}
     else:
-        kwargs["policy_kwargs"] = {"net_arch": list(c["net"])}
+        policy_kwargs["net_arch"] = list(c["net"])
+    kwargs["policy_kwargs"] = policy_kwargs
     return algo("MlpPolicy", venv, seed=c["seed"], device=c["device"], verbose=0,
                 tensorboard_log=_tensorboard_dir(run), **kwargs)
 
@@ -177,6 +210,7 @@ def make_callbacks(c: dict, run: Path, total: int):
     from tqdm import tqdm
 
     from crashseat_env.evaluate import make_grid, run_policy
+    from crashseat_env.task import REWARD_TERMS
 
     class Progress(BaseCallback):
         def _on_training_start(self):
@@ -191,14 +225,17 @@ def make_callbacks(c: dict, run: Path, total: int):
             self.bar.close()
 
     class InjuryLog(BaseCallback):
-        """Episode injury metrics to TensorBoard: peak lumbar / IARV, end-stop rate, stroke used."""
+        """Episode metrics to TensorBoard: peak lumbar / IARV, end-stop rate, stroke used, and each reward term."""
 
         def _on_step(self):
-            ended = [i for i in self.locals["infos"] if "episode" in i]
-            if ended:
-                self.logger.record_mean("injury/peak_over_iarv", float(np.mean([i["lumbar_iarv_ratio"] for i in ended])))
-                self.logger.record_mean("injury/end_stop_rate", float(np.mean([i["end_stop_hit"] for i in ended])))
-                self.logger.record_mean("injury/stroke_used_m", float(np.mean([i["stroke_max_m"] for i in ended])))
+            rows = [i for i in self.locals["infos"] if "episode" in i]
+            if rows:
+                self.logger.record_mean("injury/peak_over_iarv", float(np.mean([i["lumbar_iarv_ratio"] for i in rows])))
+                self.logger.record_mean("injury/end_stop_rate", float(np.mean([i["end_stop_hit"] for i in rows])))
+                self.logger.record_mean("injury/stroke_used_m", float(np.mean([i["stroke_max_m"] for i in rows])))
+                for name in REWARD_TERMS:
+                    self.logger.record_mean(f"reward/{name}", float(np.mean([i["episode_reward_terms"][name]
+                                                                              for i in rows])))
             return True
 
     class GridEvalAndCheckpoint(BaseCallback):
@@ -214,10 +251,10 @@ def make_callbacks(c: dict, run: Path, total: int):
         def _on_step(self):
             t = self.model.num_timesteps
             if t >= self.next_ckpt:
-                save_checkpoint(self.model, run)
+                save_checkpoint(self.model, run, c)
                 self.next_ckpt += c["checkpoint_every"]
             if t >= self.next_eval:
-                recs = run_policy(as_policy(self.model), self.grid)["records"]
+                recs = run_policy(as_policy(self.model, c["action_repeat"]), self.grid)["records"]
                 ratio = float(np.mean([r["lumbar_iarv_ratio"] for r in recs]))
                 hits = int(sum(r["end_stop_hit"] for r in recs))
                 score = ratio + hits          # an end-stop hit costs as much as a whole IARV
@@ -225,14 +262,14 @@ def make_callbacks(c: dict, run: Path, total: int):
                 self.logger.record("eval/end_stop_hits", hits)
                 if score < self.best:
                     self.best = score
-                    save_model(self.model, run / "best_model.zip")
+                    save_model(self.model, run / "best_model.zip", c)
                 self.next_eval += c["eval_every"]
             return True
 
     return [Progress(), InjuryLog(), GridEvalAndCheckpoint()]
 
 
-def as_policy(model):
+def as_policy(model, action_repeat: int = 1):
     """The model as a crashseat policy, with its current normalisation statistics."""
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -241,13 +278,17 @@ def as_policy(model):
     env = model.get_env()
     rms = env.obs_rms if isinstance(env, VecNormalize) else None
     clip = env.clip_obs if isinstance(env, VecNormalize) else 10.0
-    return SB3Policy(model, rms, clip, name="learned")
+    return SB3Policy(model, rms, clip, name="learned", action_repeat=action_repeat)
 
 
 # ----------------------------------------------------------------------------- 7. saving
-def save_model(model, path: Path) -> None:
-    """Model and its normalisation statistics (``<stem>.vecnormalize.pkl``), each written atomically."""
+def save_model(model, path: Path, c: dict) -> None:
+    """Model, its normalisation statistics (``<stem>.vecnormalize.pkl``) and control settings
+    (``<stem>.crashseat.json``), each written atomically."""
     from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.policy import settings_path
+    from crashseat_env.cli import atomic_write_text
 
     tmp = path.with_name(f".{path.name}.tmp.zip")
     model.save(str(tmp))
@@ -258,10 +299,11 @@ def save_model(model, path: Path) -> None:
         tmp_stats = stats.with_name(f".{stats.name}.tmp")
         env.save(str(tmp_stats))
         os.replace(tmp_stats, stats)
+    atomic_write_text(settings_path(path), json.dumps({"action_repeat": c["action_repeat"]}) + "\n")
 
 
-def save_checkpoint(model, run: Path) -> None:
-    save_model(model, run / "checkpoint.zip")
+def save_checkpoint(model, run: Path, c: dict) -> None:
+    save_model(model, run / "checkpoint.zip", c)
     from crashseat_env.cli import atomic_write_text
 
     atomic_write_text(run / "checkpoint.json", json.dumps({"num_timesteps": int(model.num_timesteps)}) + "\n")
@@ -312,8 +354,9 @@ def parse_args(argv=None):
     ap.add_argument("--name")
     ap.add_argument("--device", choices=("cpu", "cuda", "auto"))
     ap.add_argument("--no-final-eval", action="store_true", help="skip the final evaluation table")
-    ap.add_argument("--export-pretrained", action="store_true",
-                    help="copy the best model into agents/pretrained/ (how the shipped policy is made)")
+    ap.add_argument("--export-pretrained", nargs="?", const="pretrained", choices=("pretrained", "pretrained-robust"),
+                    help="copy the best model into agents/pretrained/ (or pretrained/robust/ for "
+                         "pretrained-robust): how the shipped policies are made")
     return ap.parse_args(argv)
 
 
@@ -355,12 +398,12 @@ def main(argv=None) -> int:
         model.learn(remaining, callback=make_callbacks(config, run, total), reset_num_timesteps=False,
                     tb_log_name="run")
     except KeyboardInterrupt:
-        save_checkpoint(model, run)
+        save_checkpoint(model, run, config)
         print(f"\ninterrupted at {model.num_timesteps} steps; checkpoint saved. Continue with: "
               f"python train.py --resume {run}")
         return 130
-    save_checkpoint(model, run)
-    save_model(model, run / "final_model.zip")
+    save_checkpoint(model, run, config)
+    save_model(model, run / "final_model.zip", config)
     wall = time.time() - t0
     atomic_write_text(run / "training.json", json.dumps({"num_timesteps": int(model.num_timesteps),
                                                          "wall_s": wall}, indent=2) + "\n")
@@ -371,23 +414,30 @@ def main(argv=None) -> int:
     if not args.no_final_eval:
         summary = final_evaluation(chosen, run, config["final_eval_grid"])["summary"]
     if args.export_pretrained:
-        export_pretrained(chosen, run, config, model.num_timesteps, wall, summary, argv)
+        export_pretrained(chosen, run, config, model.num_timesteps, wall, summary, argv, args.export_pretrained)
     return 0
 
 
-def export_pretrained(model_path: Path, run: Path, config: dict, steps: int, wall: float, summary, argv) -> None:
-    """Copy ``model_path`` and its statistics to agents/pretrained/ with a summary of how it was made."""
+def export_pretrained(model_path: Path, run: Path, config: dict, steps: int, wall: float, summary, argv,
+                      name: str = "pretrained") -> None:
+    """Copy ``model_path`` and its statistics to the shipped policy ``name`` with a summary of how it was made."""
     import platform
     import shutil
 
     from crashseat_env.cli import atomic_write_text
 
     dest = Path(__file__).resolve().parent / "agents" / "pretrained"
-    dest.mkdir(exist_ok=True)
+    if name == "pretrained-robust":
+        dest = dest / "robust"
+    dest.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(model_path, dest / "model.zip")
     stats = model_path.with_suffix(".vecnormalize.pkl")
     if stats.is_file():
         shutil.copyfile(stats, dest / "model.vecnormalize.pkl")
+    from agents.policy import settings_path
+
+    if settings_path(model_path).is_file():
+        shutil.copyfile(settings_path(model_path), settings_path(dest / "model.zip"))
     meta = {"command": "python train.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "model": model_path.name, "num_timesteps": int(steps), "wall_s": wall, "config": config,
             "machine": f"{platform.platform()}, {os.cpu_count()} CPUs", "final_evaluation_summary": summary}

@@ -3,16 +3,23 @@ from pathlib import Path
 
 from .policy import SB3Policy, load_sb3_policy
 
-PRETRAINED = Path(__file__).with_name("pretrained") / "model.zip"
+PRETRAINED_DIR = Path(__file__).with_name("pretrained")
+PRETRAINED = PRETRAINED_DIR / "model.zip"
+#: Shipped controllers by name: ``pretrained`` (nominal training) and ``pretrained-robust`` (trained with
+#: sensor noise and MR lag, see agents/pretrained/README.md).
+PRETRAINED_MODELS = {"pretrained": PRETRAINED, "pretrained-robust": PRETRAINED_DIR / "robust" / "model.zip"}
 
 
-def load_pretrained() -> SB3Policy:
-    """The shipped controller (agents/pretrained/model.zip, produced by train.py; see its README)."""
-    if not PRETRAINED.is_file():
-        raise ValueError(f"the pretrained policy {str(PRETRAINED)!r} is not installed")
-    policy = load_sb3_policy(PRETRAINED)
-    policy.name = "pretrained"
+def load_pretrained(name: str = "pretrained") -> SB3Policy:
+    """A shipped controller (agents/pretrained/..., produced by train.py; see its README)."""
+    if name not in PRETRAINED_MODELS:
+        raise ValueError(f"unknown pretrained policy {name!r}; valid: {', '.join(PRETRAINED_MODELS)}")
+    path = PRETRAINED_MODELS[name]
+    if not path.is_file():
+        raise ValueError(f"the pretrained policy {str(path)!r} is not installed")
+    policy = load_sb3_policy(path)
+    policy.name = name
     return policy
 
 
-__all__ = ["SB3Policy", "load_sb3_policy", "load_pretrained", "PRETRAINED"]
+__all__ = ["SB3Policy", "load_sb3_policy", "load_pretrained", "PRETRAINED", "PRETRAINED_MODELS"]

@@ -3,10 +3,12 @@
 This module owns loading a ``.zip`` model (PPO, SAC, TD3, A2C or DDPG), its
 observation-normalisation statistics if they were saved beside it
 (``<model>.vecnormalize.pkl`` or ``vecnormalize.pkl`` in the same folder),
-and checking that it was trained for this environment's spaces.
+its control settings (``<model>.crashseat.json``: ``action_repeat``, written by
+``train.py``), and checking that it was trained for this environment's spaces.
 """
 from __future__ import annotations
 
+import json
 import pickle
 import zipfile
 from pathlib import Path
@@ -18,6 +20,12 @@ from crashseat_env.policy import Policy
 from crashseat_env.task import OBS_BOUND, observation_size
 
 ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
+
+
+def settings_path(model_path) -> Path:
+    """The sidecar file with a model's control settings (``action_repeat``)."""
+    model_path = Path(model_path)
+    return model_path.with_name(model_path.stem + ".crashseat.json")
 
 
 def _stats_path(path: Path):
@@ -33,8 +41,11 @@ class SB3Policy(Policy):
     uses_scenario = False
     absorber = "mrea"
 
-    def __init__(self, model, obs_rms=None, clip_obs: float = 10.0, epsilon: float = 1e-8, name: str = "sb3"):
+    def __init__(self, model, obs_rms=None, clip_obs: float = 10.0, epsilon: float = 1e-8, name: str = "sb3",
+                 action_repeat: int = 1):
         self.model = model
+        self.action_repeat = int(action_repeat)
+        self._held = None
         self.obs_rms = obs_rms
         self.clip_obs, self.epsilon = clip_obs, epsilon
         self.name = name
@@ -42,7 +53,23 @@ class SB3Policy(Policy):
         high = float(np.asarray(model.action_space.high).ravel()[0])
         self.normalized = (low, high) == (-1.0, 1.0)
 
+    def reset(self, scenario) -> None:
+        self._held = None
+
     def act(self, obs, scenario):
+        """The model's deterministic command; with ``action_repeat`` k it is re-decided only on steps
+        0, k, 2k, ... of each system's episode (its clock in ``scenario``) and held in between."""
+        force = self._decide(obs)
+        if self.action_repeat == 1:
+            return force
+        step = np.rint(np.asarray(scenario.t_s) / scenario.dt).astype(np.int64)
+        if self._held is None or self._held.shape != force.shape:
+            self._held = force.copy()
+        decide = step % self.action_repeat == 0
+        self._held[decide] = force[decide]
+        return self._held.copy()
+
+    def _decide(self, obs):
         x = np.asarray(obs, dtype=np.float32)
         if self.obs_rms is not None:
             x = np.clip((x - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon), -self.clip_obs,
@@ -96,4 +123,14 @@ def load_sb3_policy(path, observe: str = "basic", device: str = "cpu") -> SB3Pol
         if tuple(np.shape(obs_rms.mean)) != want:
             raise ValueError(f"normalisation statistics {str(stats)!r} have shape {np.shape(obs_rms.mean)}, "
                              f"expected {want}")
-    return SB3Policy(model, obs_rms, clip, name=path.stem)
+    action_repeat = 1
+    side = settings_path(path)
+    if side.is_file():
+        try:
+            action_repeat = json.loads(side.read_text()).get("action_repeat", 1)
+        except (ValueError, AttributeError) as exc:
+            raise ValueError(f"model settings {str(side)!r} could not be read: {exc}") from None
+        if isinstance(action_repeat, bool) or not isinstance(action_repeat, int) or action_repeat < 1:
+            raise ValueError(f"model settings {str(side)!r}: action_repeat must be a positive integer, "
+                             f"got {action_repeat!r}")
+    return SB3Policy(model, obs_rms, clip, name=path.stem, action_repeat=action_repeat)

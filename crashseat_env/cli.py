@@ -224,10 +224,10 @@ def resolve_policy(spec: str):
         from agents import load_sb3_policy
 
         return load_sb3_policy(spec)
-    if spec == "pretrained":
+    if spec in ("pretrained", "pretrained-robust"):
         from agents import load_pretrained
 
-        return load_pretrained()
+        return load_pretrained(spec)
     return baselines.get_policy(spec)
 
 

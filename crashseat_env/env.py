@@ -112,12 +112,13 @@ class CrashSeatVectorEnv(VectorEnv):
     (plus its off-state viscous force) and may lag (``mr_lag_s``).
 
     ## Observation space
-    ``Box(-10, 10, (9,), float32)`` (``observe="basic"``): what a seat
+    ``Box(-10, 10, (10,), float32)`` (``observe="basic"``): what a seat
     controller can measure, scaled (see :mod:`crashseat_env.task`):
     stroke, stroke rate, seat velocity and acceleration, floor velocity and
     acceleration, delivered damper force, time since impact, seat-pan weight
-    measured before impact.  ``observe="full"`` adds the internal state, the
-    lumbar load over IARV, the leg and end-stop forces (``Box(-10, 10, (26,))``).  Optional Gaussian ``sensor_noise_std`` (in
+    measured before impact, floor velocity latched at impact.
+    ``observe="full"`` adds the internal state, the lumbar load over IARV,
+    the leg and end-stop forces (``Box(-10, 10, (27,))``).  Optional Gaussian ``sensor_noise_std`` (in
     scaled units) and ``sensor_delay_steps``.
 
     ## Rewards
@@ -167,7 +168,9 @@ class CrashSeatVectorEnv(VectorEnv):
     seed, the first reset draws one from the operating system.
 
     ## Version history
-    * v0: initial release.
+    * v0: initial release (before the first tagged release the basic
+      observation gained index 9, the floor velocity latched at impact;
+      models trained on the 9-value observation must be retrained).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50,

@@ -135,8 +135,13 @@ def format_table(records: list[dict], summary: list[dict]) -> str:
                      f"{r['peak_lumbar_N']:>7.0f} {r['peak_lumbar_lbf']:>6.0f} {r['iarv_N']:>6.0f} "
                      f"{r['lumbar_iarv_ratio']:>6.3f} {('-' if math.isnan(orc) else f'{orc:.3f}'):>7} "
                      f"{1000 * r['stroke_max_m']:>9.1f} {('HIT' if r['end_stop_hit'] else 'no'):>8} {r['dri']:>5.1f}")
-    lines += ["", f"{'policy':>24} {'under IARV, no hit':>18} {'hits':>5} {'mean/IARV':>9} {'worst/IARV':>10} "
-                  f"{'mean/oracle':>11} {'worst/oracle':>12}"]
+    return "\n".join(lines + ["", format_summary(summary)])
+
+
+def format_summary(summary: list[dict]) -> str:
+    """One line per policy: scenarios under IARV without a hit, hits, mean and worst ratios to IARV and oracle."""
+    lines = [f"{'policy':>24} {'under IARV, no hit':>18} {'hits':>5} {'mean/IARV':>9} {'worst/IARV':>10} "
+             f"{'mean/oracle':>11} {'worst/oracle':>12}"]
     for s in summary:
         mo = "-" if math.isnan(s["mean_oracle_ratio"]) else f"{s['mean_oracle_ratio']:.3f}"
         wo = "-" if math.isnan(s["worst_oracle_ratio"]) else f"{s['worst_oracle_ratio']:.3f}"

@@ -35,10 +35,11 @@ class ScenarioView:
 
 def decode(obs: np.ndarray) -> dict:
     """The basic observation in SI units: stroke_m, stroke_rate_mps, seat_velocity_mps, seat_acceleration_mps2,
-    floor_velocity_mps, floor_acceleration_mps2, damper_force_N, time_s, seat_pan_weight_N."""
+    floor_velocity_mps, floor_acceleration_mps2, damper_force_N, time_s, seat_pan_weight_N, impact_floor_velocity_mps."""
     obs = np.asarray(obs, dtype=np.float64)
     names = ("stroke_m", "stroke_rate_mps", "seat_velocity_mps", "seat_acceleration_mps2", "floor_velocity_mps",
-             "floor_acceleration_mps2", "damper_force_N", "time_s", "seat_pan_weight_N")
+             "floor_acceleration_mps2", "damper_force_N", "time_s", "seat_pan_weight_N",
+             "impact_floor_velocity_mps")
     return {n: obs[:, j] * BASIC_OBS[j][1] for j, n in enumerate(names)}
 
 

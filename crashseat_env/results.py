@@ -21,6 +21,11 @@ from .pulses import FT, triangle
 HELD_OUT_OCCUPANTS = (50.0, 65.0, 85.0, 105.0)
 HELD_OUT_PULSES = (("tri40g35fps", 40.0, 35.0), ("tri45g45fps", 45.0, 45.0))
 BASELINES = ("passive", "skyhook-paper", "skyhook-tuned")
+#: The robustness condition: every observation with Gaussian noise of this standard deviation (scaled
+#: units, see crashseat_env.task) and the MR yield force lagging its command by this time constant.
+ROBUST_NOISE_STD = 0.01
+ROBUST_MR_LAG_S = 0.01
+ROBUST_POLICY = "pretrained-robust"
 
 
 def _grids():
@@ -33,21 +38,23 @@ def _grids():
     return {"default": default, "held-out": held}
 
 
-def measure(policy_spec: str = "pretrained") -> dict:
+def measure(policy_spec: str = "pretrained", policies=(), env_kwargs=None) -> dict:
+    """Every policy on both grids beside the baselines and the oracle (under ``env_kwargs``, e.g. noise and lag)."""
     from . import evaluate as ev
     from .cli import resolve_policy
 
     out = {}
+    names = tuple(dict.fromkeys((policy_spec,) + tuple(policies) + BASELINES))
     for gname, grid in _grids().items():
-        oracle = ev.run_policy(resolve_policy("oracle"), grid)["records"]
+        oracle = ev.run_policy(resolve_policy("oracle"), grid, env_kwargs=env_kwargs)["records"]
         recs = []
-        for name in (policy_spec,) + BASELINES:
+        for name in names:
             pol = resolve_policy(name)
-            rows = ev.run_policy(pol, grid)["records"]
+            rows = ev.run_policy(pol, grid, env_kwargs=env_kwargs)["records"]
             for r in rows:
                 r["policy"] = name
             recs += rows
-        for r, o in zip(recs, oracle * (1 + len(BASELINES))):
+        for r, o in zip(recs, oracle * len(names)):
             r["oracle_peak_lumbar_N"] = o["peak_lumbar_N"]
             r["oracle_ratio"] = r["peak_lumbar_N"] / o["peak_lumbar_N"]
             r["oracle_under_iarv"] = o["lumbar_iarv_ratio"] < 1 and not o["end_stop_hit"]
@@ -104,9 +111,41 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
     L += ["", "Held-out set: occupants " + ", ".join(f"{m:g} kg" for m in HELD_OUT_OCCUPANTS)
           + "; pulses " + ", ".join(f"{g:g} g / {v:g} ft/s triangle" for _, g, v in HELD_OUT_PULSES)
           + "; equipment 0 and 10 kg; all inside the training ranges.", "",
-          "Not measured yet: the robustness table (a policy trained with sensor noise and MR lag).", ""]
+          ]
     for gname in ("default", "held-out"):
         d = data[gname]
         L += [f"## {gname} grid", "", "```", format_table(d["records"], d["summary"]), "```", ""]
+    L += robustness_section(policy_spec)
     atomic_write_text(docs / "RESULTS.md", "\n".join(L))
     return data
+
+
+def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
+    """The targets and summaries again with sensor noise and MR lag on, for the policy trained with them."""
+    from agents import PRETRAINED_MODELS
+
+    from .evaluate import format_summary
+
+    L = ["## Robustness: sensor noise and MR lag", "",
+         f"Every observation carries Gaussian noise of standard deviation {ROBUST_NOISE_STD:g} (scaled units: "
+         f"{ROBUST_NOISE_STD * 0.381 * 1000:.1f} mm of stroke, {ROBUST_NOISE_STD * 50:.1f} g of acceleration, "
+         f"{ROBUST_NOISE_STD * 15:.2f} m/s of velocity) and the MR yield force follows its command with a "
+         f"first-order lag of {ROBUST_MR_LAG_S * 1000:g} ms, for every controller; the oracle is re-solved "
+         "with the lag (it plans open loop, so the noise does not reach it).", ""]
+    robust_path = PRETRAINED_MODELS[ROBUST_POLICY]
+    if not robust_path.is_file():
+        return L + [f"Not measured: no `{ROBUST_POLICY}` policy is installed ({robust_path}).", ""]
+    meta_path = robust_path.with_name("training_summary.json")
+    if meta_path.is_file():
+        meta = json.loads(meta_path.read_text())
+        L += [f"`{ROBUST_POLICY}` was trained by `{meta.get('command')}`: {meta.get('num_timesteps')} steps in "
+              f"{meta.get('wall_s', 0):.0f} s on {meta.get('machine')}.", ""]
+    data = measure(ROBUST_POLICY, policies=(nominal_spec,),
+                   env_kwargs={"sensor_noise_std": ROBUST_NOISE_STD, "mr_lag_s": ROBUST_MR_LAG_S})
+    L += ["| target | measured | met |", "|---|---|---|"]
+    for t, m, ok in _targets(data, ROBUST_POLICY):
+        L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")
+    L.append("")
+    for gname in ("default", "held-out"):
+        L += [f"### {gname} grid, with noise and lag", "", "```", format_summary(data[gname]["summary"]), "```", ""]
+    return L

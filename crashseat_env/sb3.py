@@ -16,7 +16,7 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .env import CrashSeatVectorEnv
-from .task import SUMMARY_FIELDS
+from .task import REWARD_TERMS, SUMMARY_FIELDS
 
 
 class CrashSeatSB3VecEnv(VecEnv):
@@ -32,6 +32,7 @@ class CrashSeatSB3VecEnv(VecEnv):
         self._seed = None
         self._options = {}
         self._ep_return = np.zeros(num_envs)
+        self._ep_terms = np.zeros((num_envs, len(REWARD_TERMS)))
         self._ep_length = np.zeros(num_envs, dtype=np.int64)
         self._t0 = time.time()
 
@@ -39,6 +40,7 @@ class CrashSeatSB3VecEnv(VecEnv):
         obs, _ = self.venv.reset(seed=self._seed, options=self._options)
         self._seed = None
         self._ep_return[:] = 0.0
+        self._ep_terms[:] = 0.0
         self._ep_length[:] = 0
         self.reset_infos = [{} for _ in range(self.num_envs)]
         return obs
@@ -54,19 +56,23 @@ class CrashSeatSB3VecEnv(VecEnv):
         done = term | trunc
         self._ep_return += rew
         self._ep_length += 1
+        final = info.get("final_info", {})
+        for k, name in enumerate(REWARD_TERMS):
+            self._ep_terms[:, k] += np.where(done, final.get(name, 0.0), info[name]) if done.any() else info[name]
         infos = [{} for _ in range(self.num_envs)]
         if done.any():
-            final = info.get("final_info", {})
             elapsed = round(time.time() - self._t0, 6)
             for i in np.nonzero(done)[0]:
                 d = infos[i]
                 d["terminal_observation"] = info["final_obs"][i]
                 d["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
                 d["episode"] = {"r": float(self._ep_return[i]), "l": int(self._ep_length[i]), "t": elapsed}
+                d["episode_reward_terms"] = dict(zip(REWARD_TERMS, self._ep_terms[i].tolist()))
                 for key in SUMMARY_FIELDS:
                     if key in final:
                         d[key] = final[key][i].item()
             self._ep_return[done] = 0.0
+            self._ep_terms[done] = 0.0
             self._ep_length[done] = 0
         return obs, rew.astype(np.float32), done, infos
 

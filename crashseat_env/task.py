@@ -18,7 +18,13 @@ idx   quantity                    scale     unit
 6     delivered damper force      15000     N
 7     time since impact           0.25      s
 8     seat-pan weight (at 1 g)    1500      N (measured before impact)
+9     floor velocity at impact    15        m/s (z up; latched at t = 0)
 ====  ==========================  ========  ==================================
+
+Index 9 is the descent rate the crash sensor latches at impact (the floor's
+velocity at t = 0, i.e. minus the pulse's velocity change).  A memoryless
+policy cannot otherwise recover it once the pulse has begun, and the force
+that uses the whole stroke depends on it.
 
 ``observe="full"`` appends the 14 internal states (6 positions / 0.1 m,
 6 velocities / 10 m/s, DRI deflection / 0.05 m and rate / 5 m/s), the lumbar
@@ -38,7 +44,7 @@ OBS_BOUND = 10.0
 BASIC_OBS = (
     ("stroke", 0.381), ("stroke_rate", 10.0), ("seat_velocity", 15.0), ("seat_acceleration", 50 * G),
     ("floor_velocity", 15.0), ("floor_acceleration", 50 * G), ("damper_force", 15000.0),
-    ("time_since_impact", 0.25), ("seat_pan_weight", 1500.0),
+    ("time_since_impact", 0.25), ("seat_pan_weight", 1500.0), ("impact_floor_velocity", 15.0),
 )
 FULL_EXTRA_OBS = tuple([(f"y_{i}", 0.1) for i in range(dyn.NDOF)] + [(f"v_{i}", 10.0) for i in range(dyn.NDOF)]
                        + [("dri_deflection", 0.05), ("dri_rate", 5.0), ("lumbar_over_iarv", 1.0),
@@ -63,7 +69,7 @@ def observe(model: dyn.SimModel, state: dyn.SimState, out: dyn.StepOutputs, mode
     """Noise-free observation (N, d), float64, scaled and clipped."""
     weight = model.static_load_N[:, 3]
     cols = [out.stroke_m, out.stroke_rate_mps, out.seat_vel_mps, out.seat_acc_mps2, out.floor_vel_mps,
-            out.floor_acc_mps2, out.ea_force_N, out.t_s, weight]
+            out.floor_acc_mps2, out.ea_force_N, out.t_s, weight, -model.params.pulse_dv_mps]
     obs = np.stack(cols, axis=1) / _BASIC_SCALE
     if mode == "full":
         extra = np.concatenate([state.x, (out.lumbar_N / model.params.iarv_N)[:, None], out.leg_N[:, None],

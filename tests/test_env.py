@@ -94,7 +94,7 @@ def test_make_single_env_with_kwargs():
     assert isinstance(env.unwrapped, CrashSeatEnv)
     assert env.spec.id == "CrashSeat-v0"
     obs, info = env.reset(seed=0)
-    assert obs.shape == (9,) and obs.dtype == np.float32
+    assert obs.shape == (10,) and obs.dtype == np.float32
     assert env.unwrapped.scenario["occupant"] == "95M"
     assert info["iarv_N"] == 7815.0
     assert info["occupant_mass_kg"] == pytest.approx(sum(OCCUPANT_PRESETS["95M"]))
@@ -111,11 +111,11 @@ def test_make_vec_is_native_and_steps_all_systems():
     assert venv.num_envs == 8
     assert venv.single_action_space == spaces.Box(-1.0, 1.0, (1,), np.float32)
     obs0, _ = venv.reset(seed=3)
-    assert obs0.shape == (8, 9)
+    assert obs0.shape == (8, 10)
     actions = np.linspace(-1, 1, 8, dtype=np.float32).reshape(8, 1)
     for _ in range(20):
         obs2, rew, te, tr, info = venv.step(actions)
-    assert obs2.shape == (8, 9) and rew.shape == (8,) and te.shape == (8,) and tr.shape == (8,)
+    assert obs2.shape == (8, 10) and rew.shape == (8,) and te.shape == (8,) and tr.shape == (8,)
     # every system advanced twenty control steps in the twenty calls
     np.testing.assert_allclose(info["t_s"], 20e-3, rtol=0, atol=1e-12)
     np.testing.assert_allclose(obs2[:, 7], 20e-3 / 0.25, rtol=1e-6)
@@ -164,12 +164,12 @@ def test_spaces():
     assert env.action_space == spaces.Box(-1.0, 1.0, (1,), np.float32)
     assert env.action_space.dtype == np.float32
     obs_space = env.observation_space
-    assert isinstance(obs_space, spaces.Box) and obs_space.shape == (9,) and obs_space.dtype == np.float32
+    assert isinstance(obs_space, spaces.Box) and obs_space.shape == (10,) and obs_space.dtype == np.float32
     assert np.all(np.isfinite(obs_space.low)) and np.all(np.isfinite(obs_space.high))
     venv = CrashSeatVectorEnv(4)
     assert venv.single_action_space == env.action_space
     assert venv.single_observation_space == obs_space
-    assert venv.action_space.shape == (4, 1) and venv.observation_space.shape == (4, 9)
+    assert venv.action_space.shape == (4, 1) and venv.observation_space.shape == (4, 10)
     newtons = CrashSeatEnv(action_space="newtons")
     assert newtons.action_space == spaces.Box(0.0, 15000.0, (1,), np.float32)
 
@@ -654,21 +654,22 @@ def test_step_before_reset_raises():
 
 # ------------------------------------------------- observation / rendering --
 def test_full_observation_is_26_dim():
-    """The CrashSeatVectorEnv docstring: observe="full" is Box(-10, 10, (26,)): 9 basic + 14 states + 3."""
+    """The CrashSeatVectorEnv docstring: observe="full" is Box(-10, 10, (27,)): 10 basic + 14 states + 3."""
     full = CrashSeatEnv(observe="full", max_episode_s=SHORT)
-    assert full.observation_space.shape == (26,)
+    assert full.observation_space.shape == (27,)
     obs, _ = full.reset(seed=0)
-    assert obs.shape == (26,)
+    assert obs.shape == (27,)
     venv = CrashSeatVectorEnv(2, observe="full")
-    assert venv.single_observation_space.shape == (26,)
-    assert venv.reset(seed=0)[0].shape == (2, 26)
+    assert venv.single_observation_space.shape == (27,)
+    assert venv.reset(seed=0)[0].shape == (2, 27)
 
 
 def test_full_observation_extends_basic():
     full = CrashSeatEnv(observe="full", max_episode_s=SHORT)
     basic = CrashSeatEnv(max_episode_s=SHORT)
     d = full.observation_space.shape[0]
-    assert d > 9
+    nb = basic.observation_space.shape[0]
+    assert nb == 10 and d == nb + 17
     acts = [np.array([a], np.float32) for a in np.random.default_rng(3).uniform(-1, 1, 60)]
     rf = run_single(full, acts, seed=2)
     rb = run_single(basic, acts, seed=2)
@@ -676,10 +677,10 @@ def test_full_observation_extends_basic():
     for of, ob in zip(rf["obs"], rb["obs"]):
         assert of.shape == (d,) and of.dtype == np.float32
         assert full.observation_space.contains(of)
-        np.testing.assert_array_equal(of[:9], ob)
+        np.testing.assert_array_equal(of[:nb], ob)
     assert rf["rew"] == rb["rew"]
     # the extra entries carry state: they move during the episode
-    assert np.any(rf["obs"][-1][9:] != rf["obs"][0][9:])
+    assert np.any(rf["obs"][-1][nb:] != rf["obs"][0][nb:])
 
 
 def test_rgb_array_render_changes_over_the_episode():
@@ -750,3 +751,19 @@ def test_terminate_on_end_stop_speed():
     assert len(rec2["rew"]) > len(rec["rew"])
     for x, y in zip(rec["obs"], rec2["obs"]):
         np.testing.assert_array_equal(x, y)
+
+
+def test_impact_velocity_observation_is_latched_at_impact():
+    """Basic observation 9 is the floor velocity at t = 0 (minus the pulse's velocity change), held all episode."""
+    from crashseat_env.pulses import FT
+
+    env = CrashSeatVectorEnv(2, pulse=["paper", "far27"], max_episode_s=SHORT)
+    obs, _ = env.reset(seed=0)
+    dv = env.model.params.pulse_dv_mps
+    np.testing.assert_allclose(obs[:, 9] * 15.0, -dv, rtol=1e-6)
+    np.testing.assert_allclose(obs[:, 4], obs[:, 9], rtol=1e-6)  # the floor's velocity at t = 0
+    assert abs(dv[1] - 30 * FT) < 1e-9
+    for _ in range(30):
+        obs, *_ = env.step(np.zeros((2, 1), np.float32))
+    np.testing.assert_allclose(obs[:, 9] * 15.0, -dv, rtol=1e-6)
+    assert np.all(obs[:, 4] > obs[:, 9])  # the floor has slowed since

@@ -44,9 +44,9 @@ def test_make_sb3_vec_env_reset_shapes():
     vec = crashseat_env.make_sb3_vec_env(8, max_episode_s=0.03)
     assert isinstance(vec, CrashSeatSB3VecEnv) and isinstance(vec, VecEnv)
     assert vec.num_envs == 8
-    assert vec.observation_space.shape == (9,) and vec.action_space.shape == (1,)
+    assert vec.observation_space.shape == (10,) and vec.action_space.shape == (1,)
     obs = vec.reset()
-    assert obs.shape == (8, 9) and obs.dtype == np.float32
+    assert obs.shape == (8, 10) and obs.dtype == np.float32
     with pytest.raises(TypeError):
         crashseat_env.make_sb3_vec_env(2, autoreset_mode=AutoresetMode.NEXT_STEP)
     with pytest.raises(TypeError):
@@ -81,7 +81,7 @@ def test_truncated_episode_ends_match_native_env():
         for i in range(8):
             if d[i]:
                 info = infos[i]
-                assert info["terminal_observation"].shape == (9,)
+                assert info["terminal_observation"].shape == (10,)
                 np.testing.assert_array_equal(info["terminal_observation"], ninfo["final_obs"][i])
                 assert info["TimeLimit.truncated"] is True
                 assert info["episode"]["l"] == length[i] == 30
@@ -202,7 +202,7 @@ def test_env_method_reset():
     lengths = None
     for t in range(30):
         o, r, d, infos = vec.step(np.zeros((3, 1), np.float32))
-        assert o.shape == (3, 9)
+        assert o.shape == (3, 10)
         if t == 0:
             np.testing.assert_allclose(o[:, 7], 1e-3 / 0.25, rtol=1e-6)
         if d.any():
@@ -235,3 +235,25 @@ def test_ppo_smoke():
     action, _ = model.predict(vec.reset(), deterministic=True)
     assert action.shape == (8, 1)
     assert np.all(np.abs(action) <= 1.0)
+
+
+def test_episode_reward_terms_sum_to_the_episode_return():
+    """The adapter reports each reward term's episode sum; together they are the episode return."""
+    vec = crashseat_env.make_sb3_vec_env(3, pulse=["paper", "far27", "severe"], equipment_kg=[0.0, 0.0, 20.0],
+                                         max_episode_s=0.12)
+    vec.seed(4)
+    vec.reset()
+    acts = np.random.default_rng(0).uniform(-1, 1, (400, 3, 1)).astype(np.float32)
+    ended = []
+    for a in acts:
+        _, _, _, infos = vec.step(a)
+        ended += [i for i in infos if "episode" in i]
+        if len(ended) >= 6:
+            break
+    assert len(ended) >= 6
+    for i in ended:
+        terms = i["episode_reward_terms"]
+        assert set(terms) == {"reward_peak", "reward_iarv", "reward_end_stop"}
+        assert terms["reward_peak"] < 0
+        assert abs(sum(terms.values()) - i["episode"]["r"]) < 1e-4 * max(1.0, abs(i["episode"]["r"]))
+    assert any(i["episode_reward_terms"]["reward_iarv"] < 0 for i in ended)

@@ -93,6 +93,15 @@ def test_config_file_unknown_key_and_wrong_type(tmp_path, capsys):
     bad.write_text('net = "big"\n')
     assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
     assert "net must be" in capsys.readouterr().err
+    bad.write_text('[algo_kwargs]\ngama = 0.9\n')
+    assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
+    assert "unknown algo_kwargs ['gama']" in capsys.readouterr().err
+    bad.write_text('[policy_kwargs]\nlog_std = -1.0\n')
+    assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
+    assert "unknown policy_kwargs ['log_std']" in capsys.readouterr().err
+    bad.write_text('action_repeat = 0\n')
+    assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
+    assert "action_repeat must be a positive integer" in capsys.readouterr().err
     bad.write_text('occupant_mass_kg = [20.0, 60.0]\n')
     assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
     assert "occupant_mass_kg" in capsys.readouterr().err
@@ -103,3 +112,55 @@ def test_existing_run_directory_is_not_overwritten(tmp_path, capsys):
     (tmp_path / "ppo-seed0" / "keep.txt").write_text("x")
     assert train.main(["--out", str(tmp_path)]) == 2
     assert "already exists" in capsys.readouterr().err
+
+
+def test_action_repeat_and_overrides_reach_the_model_and_its_policy(tmp_path):
+    """algo_kwargs / policy_kwargs reach the SB3 model; action_repeat is saved beside it and held on evaluation."""
+    import numpy as np
+    import stable_baselines3 as sb3
+
+    from agents import load_sb3_policy
+    from crashseat_env.evaluate import make_grid, run_policy
+
+    cfg = tmp_path / "c.json"
+    cfg.write_text(json.dumps({"action_repeat": 4, "algo_kwargs": {"gamma": 0.97},
+                               "policy_kwargs": {"log_std_init": -1.0}}))
+    assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "r", "--no-final-eval"]) == 0
+    run = tmp_path / "r"
+    model = sb3.PPO.load(str(run / "final_model.zip"))
+    assert model.gamma == 0.97
+    assert model.policy_kwargs["log_std_init"] == -1.0
+    assert json.loads((run / "final_model.crashseat.json").read_text()) == {"action_repeat": 4}
+    pol = load_sb3_policy(run / "final_model.zip")
+    assert pol.action_repeat == 4
+    recs = run_policy(pol, make_grid(["5F", "95M"], ["paper"], [0.0]))["records"]
+    assert all(np.isfinite(r["peak_lumbar_N"]) for r in recs)
+
+
+def test_sb3_policy_holds_its_command_for_action_repeat_steps():
+    """With action_repeat k the command is re-decided at steps 0, k, 2k, ... of each system's clock."""
+    import numpy as np
+    from gymnasium import spaces
+
+    from agents.policy import SB3Policy
+    from crashseat_env.policy import ScenarioView
+
+    class Echo:  # a stand-in model whose action is observation 0
+        action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
+
+        def predict(self, x, deterministic=True):
+            return x[:, :1], None
+
+    pol = SB3Policy(Echo(), action_repeat=3)
+    pol.reset(None)
+    dt = 1e-3
+    seen = []
+    for step in range(7):
+        obs = np.full((2, 10), 0.1 * step, np.float32)
+        t = np.array([step, step + 1]) * dt          # the second system is one step ahead
+        seen.append(pol.act(obs, ScenarioView(None, t, dt)))
+    seen = np.array(seen)
+    decided_at = [[0, 3, 6], [0, 2, 5]]             # system 1 decides on its first call, then at t = 3, 6 ms
+    for i in range(2):
+        expected = [(0.1 * max(d for d in decided_at[i] if d <= s) + 1.0) * 7500.0 for s in range(7)]
+        np.testing.assert_allclose(seen[:, i], expected, rtol=1e-6)
