@@ -80,6 +80,7 @@ class SimModel:
     pulse_row_offset: np.ndarray
     _gather_cache: dict = field(default_factory=dict, repr=False, compare=False)
     _alloc: dict = field(default_factory=dict, repr=False, compare=False)   # fill of the *_u buffers
+    _hot: dict = field(default_factory=dict, repr=False, compare=False)     # batch-last step arrays
 
     @property
     def n(self) -> int:
@@ -89,7 +90,10 @@ class SimModel:
 @dataclass(frozen=True)
 class SimState:
     """State of every system: x (N, 14), time (N,), MR yield force, leg force and the leg's
-    nonlinear remainder at the previous step (for its first-order hold), EA energy (N,)."""
+    nonlinear remainder at the previous step (for its first-order hold), EA energy (N,).
+
+    ``x`` made by this module is the transpose of a C-contiguous (14, N) array (batch last), so
+    that a column ``x[:, k]`` is contiguous; any (N, 14) array is accepted."""
 
     x: np.ndarray
     t: np.ndarray
@@ -268,7 +272,7 @@ def initial_state(model: SimModel) -> SimState:
     n = model.n
     z = np.zeros(n)
     p = model.params
-    return SimState(np.zeros((n, NX)), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(),
+    return SimState(np.zeros((NX, n)).T, z.copy(), z.copy(), z.copy(), z.copy(), z.copy(),
                     pulse_accel(z, p.pulse_table, p.pulse_table_dt_s), -p.pulse_dv_mps.copy(),
                     model.leg_geometry.horiz_m.copy(), 0)
 
@@ -280,7 +284,7 @@ def reset_systems(model: SimModel, state: SimState, mask: np.ndarray) -> SimStat
         raise ValueError(f"reset mask must be a bool array of shape ({model.n},), got dtype {mask.dtype} "
                          f"shape {mask.shape}")
     fresh = initial_state(model)
-    x = np.where(mask[:, None], fresh.x, state.x)
+    x = np.where(mask, fresh.x.T, state.x.T).T      # kept batch-last (see SimState)
     def pick(name):
         return np.where(mask, getattr(fresh, name), getattr(state, name))
     return SimState(x, pick("t"), pick("mr_force_N"), pick("leg_force_N"), pick("leg_residual_prev_N"),
@@ -352,6 +356,39 @@ def _check_command(force_cmd, n):
     return cmd
 
 
+def _hot_arrays(model: SimModel) -> dict:
+    """Batch-last copies of the step's per-system arrays, built on the first step.
+
+    ``A`` (19, 14, N) is each system's active propagator, transposed so that the batch is the
+    contiguous axis; a system resting on the end-stop at the start of a step carries its engaged
+    propagator there (``contact``), with the stop's preload in its constant seat force ``fconst``.
+    Rows change only when a system's contact state changes (or in :func:`update_systems`).
+    """
+    hot = model._hot
+    if not hot:
+        n = model.n
+        hot["A"] = np.ascontiguousarray(model.prop.transpose(2, 1, 0))
+        hot["vs"] = np.ascontiguousarray(hot["A"][:, VS, :])
+        hot["w_abs"] = -model.absorber_static_N
+        hot["fconst"] = hot["w_abs"].copy()
+        hot["contact"] = np.zeros(n, dtype=bool)
+    return hot
+
+
+def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndarray) -> None:
+    """Give systems ``rows`` their free (``contact`` False) or engaged propagator in ``hot``."""
+    p = model.params
+    P = model.prop[rows]
+    if contact.any():
+        P[contact] = model.prop_contact_u[model.unique_index[rows[contact]]]
+    hot["A"][:, :, rows] = P.transpose(2, 1, 0)
+    hot["vs"][:, rows] = P[:, VS, :].T
+    w = -model.absorber_static_N[rows]
+    hot["w_abs"][rows] = w
+    hot["fconst"][rows] = np.where(contact, w - p.end_stop_k[rows] * p.stroke_limit_m[rows], w)
+    hot["contact"][rows] = contact
+
+
 def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, StepOutputs]:
     """Advance every system by ``model.dt`` under MREA force commands ``force_cmd`` (N,) in newtons.
 
@@ -365,56 +402,80 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         raise ValueError(f"state has {state.x.shape[0]} systems but the model has {n}; "
                          "use the state from initial_state(model)")
     force_cmd = _check_command(force_cmd, n)
-    x, t = state.x, state.t
+    t = state.t
+    xt = state.x.T                          # (14, N), batch last
+    if not xt.flags.c_contiguous:
+        xt = np.ascontiguousarray(xt)
     if not np.isfinite(t.sum()):
-        _raise_non_finite(model, state, np.where(np.isfinite(t)[:, None], x, np.nan))
+        _raise_non_finite(model, state, np.where(np.isfinite(t)[:, None], state.x, np.nan))
     cap, mr_new, cmd_report = _capacity(model, state, force_cmd, h)
+    hot = _hot_arrays(model)
+    limit = p.stroke_limit_m
+    stroke0 = -xt[SEAT]
+    start_contact = stroke0 > limit
+    changed = start_contact != hot["contact"]
+    if changed.any():
+        rows = np.nonzero(changed)[0]
+        _hot_set_rows(model, hot, rows, start_contact[rows])
+    # z = [x, a0, F_seat, F_leg remainder, a1 - a0, its change], batch last
+    z = np.empty((NCOL, n))
+    z[:NX] = xt
     a0 = state.floor_acc_mps2
+    z[COL_A0] = a0
     t_new = t + h
     a1 = _floor_accel(model, t_new)
-    delta = x[:, FOOT] - x[:, PELVIS]
-    ddelta = x[:, NDOF + FOOT] - x[:, NDOF + PELVIS]
-    fleg_res = state.leg_force_N - (model.leg_k0 * delta + model.leg_c0 * ddelta)
+    np.subtract(a1, a0, out=z[COL_DA0])
+    delta = xt[FOOT] - xt[PELVIS]
+    ddelta = xt[NDOF + FOOT] - xt[NDOF + PELVIS]
+    delta *= model.leg_k0
+    ddelta *= model.leg_c0
+    delta += ddelta
+    fleg_res = z[COL_FLEG]
+    np.subtract(state.leg_force_N, delta, out=fleg_res)
     # the leg's remainder is extrapolated linearly from the previous step (0 at the 1 g start)
-    dleg = fleg_res - state.leg_residual_prev_N
-    w_abs = -model.absorber_static_N
-    xn, f_abs = _advance(model.prop, model.vs_row, x, a0, w_abs, fleg_res, a1 - a0, dleg, cap)
-    stroke0 = -x[:, SEAT]
-    limit = p.stroke_limit_m
-    start_contact = stroke0 > limit
-    involved = start_contact | (-xn[:, SEAT] > limit)
-    ea_work = f_abs * (-xn[:, SEAT] - stroke0)
+    np.subtract(fleg_res, state.leg_residual_prev_N, out=z[COL_DFLEG])
+    # one exact step with the absorber's Coulomb force chosen to stop the stroke, within cap:
+    # the seat's velocity row gives the force that would stop it; the clipped force then enters
+    # the full propagation once (systems resting on the stop take their engaged propagator)
+    fz = z[COL_FSEAT]
+    fz[...] = hot["fconst"]
+    f_req = np.einsum("jn,jn->n", hot["vs"], z)
+    f_req /= hot["vs"][COL_FSEAT]
+    np.negative(f_req, out=f_req)
+    f_abs = np.minimum(np.maximum(f_req, -cap), cap)
+    fz += f_abs
+    xnt = np.einsum("jin,jn->in", hot["A"], z)
+    # sticking: the stroke rate is exactly 0; a seat that was already stuck keeps its stroke
+    stuck = f_abs == f_req
+    xnt[VS][stuck] = 0.0
+    keep_stroke = stuck & (xt[VS] == 0.0)
+    if keep_stroke.any():
+        np.copyto(xnt[SEAT], xt[SEAT], where=keep_stroke)
+    stroke1 = -xnt[SEAT]
+    ea_work = f_abs * (stroke1 - stroke0)
+    # steps that enter or leave the stop (a resting system that would leave it, a free one that
+    # would enter it) are re-run in sub-steps
+    involved = start_contact ^ (stroke1 > limit)
     impact = np.zeros(n)
     lumbar_sub_max = np.full(n, -np.inf)
     if involved.any():
-        inputs = (a0, a1, fleg_res, dleg, cap, w_abs)
-        # resting on the stop for the whole step: one exact engaged step
-        resting = np.nonzero(start_contact)[0]
-        if resting.size:
-            pc, pc_vs = _gather_contact(model, resting)
-            xc, fc = _advance(pc, pc_vs, x[resting], a0[resting],
-                              w_abs[resting] - p.end_stop_k[resting] * limit[resting], fleg_res[resting],
-                              (a1 - a0)[resting], dleg[resting], cap[resting])
-            stays = -xc[:, SEAT] > limit[resting]
-            keep = resting[stays]
-            xn[keep] = xc[stays]
-            f_abs[keep] = fc[stays]
-            ea_work[keep] = fc[stays] * (-xc[stays, SEAT] - stroke0[keep])
-            involved[keep] = False
         idx = np.nonzero(involved)[0]
-        if idx.size:
-            xs, fa, ea_w, imp, lmax = _fine_steps(model, idx, x[idx], *(v[idx] for v in inputs))
-            xn[idx] = xs
-            f_abs[idx] = fa
-            ea_work[idx] = ea_w
-            impact[idx] = imp
-            lumbar_sub_max[idx] = lmax
-    leg = leg_mod.response(model.leg_geometry, xn[:, FOOT] - xn[:, PELVIS],
-                           xn[:, NDOF + FOOT] - xn[:, NDOF + PELVIS], state.foot_x_m, energy=False)
+        zi = z[:, idx]
+        xs, fa, ea_w, imp, lmax = _fine_steps(model, idx, np.ascontiguousarray(zi[:NX].T), zi[COL_A0],
+                                              a1[idx], zi[COL_FLEG], zi[COL_DFLEG], cap[idx],
+                                              hot["w_abs"][idx])
+        xnt[:, idx] = xs.T
+        f_abs[idx] = fa
+        ea_work[idx] = ea_w
+        impact[idx] = imp
+        lumbar_sub_max[idx] = lmax
+    xn = xnt.T
+    leg = leg_mod.response(model.leg_geometry, xnt[FOOT] - xnt[PELVIS],
+                           xnt[NDOF + FOOT] - xnt[NDOF + PELVIS], state.foot_x_m, energy=False)
     new_state = SimState(xn, t_new, mr_new, leg.force_N, fleg_res, state.ea_energy_J + ea_work, a1,
                          state.floor_vel_mps + 0.5 * h * (a0 + a1), state.foot_x_m + h * leg.foot_rate_mps,
                          state.step_count + 1)
-    if not np.isfinite(xn.sum() + leg.force_N.sum() + new_state.ea_energy_J.sum() + new_state.foot_x_m.sum()
+    if not np.isfinite(xnt.sum() + leg.force_N.sum() + new_state.ea_energy_J.sum() + new_state.foot_x_m.sum()
                        + new_state.floor_vel_mps.sum() + mr_new.sum() + state.mr_force_N.sum()):
         extra = np.stack([leg.force_N, new_state.ea_energy_J, new_state.foot_x_m, new_state.floor_vel_mps,
                           mr_new, state.mr_force_N], axis=1)
@@ -609,3 +670,5 @@ def update_systems(model: SimModel, idx, new_params: SimParams) -> None:
     model._alloc["fill"] = fill + k
     object.__setattr__(model, "any_lag", bool(np.any(model.is_mrea & (p.mr_lag_s > 0))))
     model._gather_cache.clear()
+    if model._hot:
+        _hot_set_rows(model, model._hot, idx, np.zeros(idx.size, dtype=bool))
