@@ -470,14 +470,21 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         impact[idx] = imp
         lumbar_sub_max[idx] = lmax
     xn = xnt.T
-    leg = leg_mod.response(model.leg_geometry, xnt[FOOT] - xnt[PELVIS],
-                           xnt[NDOF + FOOT] - xnt[NDOF + PELVIS], state.foot_x_m, energy=False)
-    new_state = SimState(xn, t_new, mr_new, leg.force_N, fleg_res, state.ea_energy_J + ea_work, a1,
-                         state.floor_vel_mps + 0.5 * h * (a0 + a1), state.foot_x_m + h * leg.foot_rate_mps,
-                         state.step_count + 1)
-    if not np.isfinite(xnt.sum() + leg.force_N.sum() + new_state.ea_energy_J.sum() + new_state.foot_x_m.sum()
+    g = model.leg_geometry
+    if g._all_exact_held:                   # the foot does not move: X stays as it is
+        leg_force = leg_mod.held_force(g, xnt[FOOT] - xnt[PELVIS], xnt[NDOF + FOOT] - xnt[NDOF + PELVIS],
+                                       state.foot_x_m)
+        foot_x = state.foot_x_m.copy()
+    else:
+        leg = leg_mod.response(g, xnt[FOOT] - xnt[PELVIS], xnt[NDOF + FOOT] - xnt[NDOF + PELVIS],
+                               state.foot_x_m, energy=False)
+        leg_force = leg.force_N
+        foot_x = state.foot_x_m + h * leg.foot_rate_mps
+    new_state = SimState(xn, t_new, mr_new, leg_force, fleg_res, state.ea_energy_J + ea_work, a1,
+                         state.floor_vel_mps + 0.5 * h * (a0 + a1), foot_x, state.step_count + 1)
+    if not np.isfinite(xnt.sum() + leg_force.sum() + new_state.ea_energy_J.sum() + foot_x.sum()
                        + new_state.floor_vel_mps.sum() + mr_new.sum() + state.mr_force_N.sum()):
-        extra = np.stack([leg.force_N, new_state.ea_energy_J, new_state.foot_x_m, new_state.floor_vel_mps,
+        extra = np.stack([leg_force, new_state.ea_energy_J, new_state.foot_x_m, new_state.floor_vel_mps,
                           mr_new, state.mr_force_N], axis=1)
         _raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
     return new_state, _outputs(model, new_state, f_abs, cmd_report, impact, lumbar_sub_max)

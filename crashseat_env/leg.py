@@ -60,6 +60,8 @@ class LegGeometry:
         object.__setattr__(self, "_inv_2ll", 1.0 / (2 * lt * ls))
         object.__setattr__(self, "_inv_2lt", 1.0 / (2 * lt))
         object.__setattr__(self, "_ll", lt * ls)
+        # every system exact with the foot held: the step's fast path (:func:`held_force`) applies
+        object.__setattr__(self, "_all_exact_held", bool(np.all(self.exact >= 0.5) and not np.any(self.sliding > 0.5)))
 
 
 @dataclass(frozen=True)
@@ -177,6 +179,86 @@ class LegResponse:
     foot_rate_mps: np.ndarray   # X_dot (0 when the foot is held)
     energy_J: np.ndarray        # elastic energy in the joints
     dissipation_W: np.ndarray   # power dissipated by the joint dampers
+
+
+def held_force(g: LegGeometry, delta, delta_dot, foot_x):
+    """Leg force for systems with exact kinematics and the foot held (``g._all_exact_held``).
+
+    The simulator's hot path: the same kinematics as :func:`_exact` and the same laws as
+    :func:`hip_torque` and :func:`knee_torque`, without the foot-sliding terms, with
+    ``sin(phi)`` taken as ``sqrt(1 - cos(phi)**2)`` and one ``expm1`` for the knee's two
+    branches (equal to :func:`response` to round-off).
+    """
+    h = g.height0_m - delta
+    d = foot_x
+    r2 = d * d
+    r2 += h * h
+    r = np.sqrt(r2)
+    cphi = g._sum_sq - r2
+    cphi *= g._inv_2ll
+    np.maximum(cphi, _COS_KNEE_MAX, out=cphi)
+    np.minimum(cphi, _COS_KNEE_MIN, out=cphi)
+    phi = np.arccos(cphi)
+    cpsi = g._diff_sq + r2
+    cpsi *= g._inv_2lt
+    cpsi /= r
+    np.maximum(cpsi, -1 + _EPS, out=cpsi)
+    np.minimum(cpsi, 1 - _EPS, out=cpsi)
+    theta_hip = np.arctan2(h, d)
+    theta_hip -= np.arccos(cpsi)                     # alpha
+    np.subtract(g.alpha0, theta_hip, out=theta_hip)
+    theta_knee = np.subtract(g.phi0, phi, out=phi)
+    # d alpha / d h = d / r2 - dpsi_dr h / r,  dpsi_dr = -(1 - diff_sq / r2) / (2 lt sqrt(1 - cpsi^2))
+    spsi = cpsi * cpsi
+    np.subtract(1.0, spsi, out=spsi)
+    np.sqrt(spsi, out=spsi)
+    q = g._diff_sq / r2
+    np.subtract(1.0, q, out=q)
+    q *= g._inv_2lt
+    q /= spsi
+    q *= h
+    q /= r
+    j_hip = d / r2
+    j_hip += q
+    # d phi-flexion / d h = h / (lt ls sin(phi))
+    sphi = cphi * cphi
+    np.subtract(1.0, sphi, out=sphi)
+    np.sqrt(sphi, out=sphi)
+    sphi *= g._ll
+    j_knee = np.divide(h, sphi, out=sphi)
+    # hip: a expm1(b theta) in flexion, linear in extension (one of the two terms is 0)
+    a, b = HIP_FLEX
+    tp = np.maximum(theta_hip, 0.0)
+    tp *= b
+    tau_h = np.expm1(tp, out=tp)
+    tau_h *= a
+    tn = np.minimum(theta_hip, 0.0)
+    tn *= HIP_EXT_LINEAR
+    tau_h += tn
+    # knee: flexion af expm1(bf theta), extension -ae expm1(be |theta|), one expm1
+    af, bf = KNEE_FLEX
+    ae, be = KNEE_EXT
+    flex = theta_knee >= 0
+    arg = np.maximum(theta_knee, 0.0)
+    arg *= bf
+    tn = np.negative(theta_knee, out=tn)
+    np.maximum(tn, 0.0, out=tn)
+    tn *= be
+    arg += tn
+    tau_k = np.expm1(arg, out=arg)
+    tau_k *= np.where(flex, af, -ae)
+    # force = scale (J_h (tau_h + c_h J_h ddelta) + J_k (tau_k + c_k J_k ddelta))
+    rate = j_hip * delta_dot
+    rate *= g.c_hip
+    tau_h += rate
+    tau_h *= j_hip
+    np.multiply(j_knee, delta_dot, out=rate)
+    rate *= g.c_knee
+    tau_k += rate
+    tau_k *= j_knee
+    tau_h += tau_k
+    tau_h *= g.scale
+    return tau_h
 
 
 def response(g: LegGeometry, delta, delta_dot, foot_x=None, energy: bool = True) -> LegResponse:
