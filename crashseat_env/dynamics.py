@@ -368,7 +368,7 @@ def _hot_arrays(model: SimModel) -> dict:
     if not hot:
         n = model.n
         hot["A"] = np.ascontiguousarray(model.prop.transpose(2, 1, 0))
-        hot["vs"] = np.ascontiguousarray(hot["A"][:, VS, :])
+        hot["bvs"] = hot["A"][COL_FSEAT, VS].copy()      # the stroke rate's response to the seat force
         hot["w_abs"] = -model.absorber_static_N
         hot["fconst"] = hot["w_abs"].copy()
         hot["contact"] = np.zeros(n, dtype=bool)
@@ -382,7 +382,7 @@ def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndar
     if contact.any():
         P[contact] = model.prop_contact_u[model.unique_index[rows[contact]]]
     hot["A"][:, :, rows] = P.transpose(2, 1, 0)
-    hot["vs"][:, rows] = P[:, VS, :].T
+    hot["bvs"][rows] = P[:, VS, COL_FSEAT]
     w = -model.absorber_static_N[rows]
     hot["w_abs"][rows] = w
     hot["fconst"][rows] = np.where(contact, w - p.end_stop_k[rows] * p.stroke_limit_m[rows], w)
@@ -437,14 +437,15 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
     # one exact step with the absorber's Coulomb force chosen to stop the stroke, within cap:
     # the seat's velocity row gives the force that would stop it; the clipped force then enters
     # the full propagation once (systems resting on the stop take their engaged propagator)
-    fz = z[COL_FSEAT]
-    fz[...] = hot["fconst"]
-    f_req = np.einsum("jn,jn->n", hot["vs"], z)
-    f_req /= hot["vs"][COL_FSEAT]
+    # (the product is taken with the constant seat force only, and the absorber's force column added
+    # after it: each system's arithmetic is then independent of the batch it is in)
+    z[COL_FSEAT] = hot["fconst"]
+    A = hot["A"]
+    xnt = np.einsum("jin,jn->in", A, z)
+    f_req = xnt[VS] / hot["bvs"]
     np.negative(f_req, out=f_req)
     f_abs = np.minimum(np.maximum(f_req, -cap), cap)
-    fz += f_abs
-    xnt = np.einsum("jin,jn->in", hot["A"], z)
+    xnt += A[COL_FSEAT] * f_abs
     # sticking: the stroke rate is exactly 0; a seat that was already stuck keeps its stroke
     stuck = f_abs == f_req
     xnt[VS][stuck] = 0.0
