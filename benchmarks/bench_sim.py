@@ -45,7 +45,7 @@ from crashseat_env.rollout import rollout
 PULSES = ("paper", "sled", "severe", "far27")
 QUICK_PULSES = ("paper",)
 QUICK_SIZES = (1, 64)
-DEFAULT_SIZES = (1, 64, 1024, 4096)
+DEFAULT_SIZES = (1, 64, 1024, 4096, 8192)   # 8192: the batch-last step can be cheapest per system there
 DT_S = 1e-3
 EPISODE_STEPS = 250                  # 0.25 s at dt = 1 ms
 MREA_COMMAND_N = 6.0e3

@@ -298,3 +298,28 @@ def test_mr_lag_delays_the_yield_force(stepper):
     assert coulomb[10, 0] == pytest.approx(cmd, rel=1e-12)
     assert coulomb[10, 1] < 0.6 * cmd
     assert np.argmax(coulomb[:, 1] > 0.95 * cmd) > 40
+
+
+def test_update_systems_with_systems_resting_on_the_stop_matches_a_fresh_model():
+    """The step keeps per-system batch-last propagators, swapped while a system rests on the end-stop;
+    after update_systems (some updated rows resting on the stop) stepping equals a freshly built model."""
+    occ, pul = ["95M", "50M", "5F", "95M", "95M", "50M"], ["severe", "severe", "paper", "sled", "paper", "far27"]
+    model = dyn.build_model(P.make_params(occupant=occ, pulse=pul, absorber="passive"))
+    state = dyn.initial_state(model)
+    for _ in range(150):
+        state, _ = dyn.step(model, state)
+    resting = -state.x[:, dyn.SEAT] > model.params.stroke_limit_m
+    assert resting.any() and not resting.all()
+    rows = np.array([int(np.argmax(resting)), 2])
+    new_occ = ["50M", "95M"]
+    dyn.update_systems(model, rows, P.make_params(occupant=new_occ, pulse=[pul[i] for i in rows], absorber="passive"))
+    occ2 = list(occ)
+    for i, o in zip(rows, new_occ):
+        occ2[i] = o
+    fresh = dyn.build_model(P.make_params(occupant=occ2, pulse=pul, absorber="passive"))
+    sa, sb = state, state
+    for _ in range(60):
+        sa, oa = dyn.step(model, sa)
+        sb, ob = dyn.step(fresh, sb)
+        np.testing.assert_array_equal(sa.x, sb.x)
+        np.testing.assert_array_equal(oa.lumbar_step_max_N, ob.lumbar_step_max_N)
