@@ -307,7 +307,7 @@ def _capacity(model: SimModel, state: SimState, force_cmd, h_total: float):
     else:
         mr_avg = mr_new = cmd
     cap = np.where(model.is_mrea, mr_avg, p.flea_load_N)
-    cmd_report = np.where(model.is_mrea, cmd, p.flea_load_N)
+    cmd_report = np.where(model.is_mrea, cmd, p.flea_load_N) if model.any_lag else cap   # equal without lag
     return cap, mr_new, cmd_report
 
 
@@ -372,7 +372,21 @@ def _hot_arrays(model: SimModel) -> dict:
         hot["w_abs"] = -model.absorber_static_N
         hot["fconst"] = hot["w_abs"].copy()
         hot["contact"] = np.zeros(n, dtype=bool)
+        _hot_set_coefficients(model, hot, slice(None))
     return hot
+
+
+def _hot_set_coefficients(model: SimModel, hot: dict, rows) -> None:
+    """Batch-last copies of the output coefficients (spinal elements stacked, static loads, masses)."""
+    p = model.params
+    if "k3" not in hot:
+        n = model.n
+        hot["k3"], hot["c3"], hot["static"], hot["m"] = (np.empty((3, n)), np.empty((3, n)),
+                                                         np.empty((4, n)), np.empty((NDOF, n)))
+    hot["k3"][:, rows] = np.stack([p.k_cervical[rows], p.k_thoracic[rows], p.k_lumbar[rows]])
+    hot["c3"][:, rows] = np.stack([p.c_cervical[rows], p.c_thoracic[rows], p.c_lumbar[rows]])
+    hot["static"][:, rows] = model.static_load_N[rows].T
+    hot["m"][:, rows] = model.masses[rows].T
 
 
 def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndarray) -> None:
@@ -573,38 +587,57 @@ def end_stop_force(model: SimModel, x: np.ndarray) -> np.ndarray:
 
 
 def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, lumbar_sub_max) -> StepOutputs:
+    # the same formulas as element_forces and end_stop_force, on batch-last rows
+    p = model.params
+    hot = _hot_arrays(model)
     x = s.x
-    m = model.masses
-    f = element_forces(model, x)
-    stroke_rate = -x[:, VS]
-    f_es = end_stop_force(model, x)
+    xt = x.T
+    if not xt.flags.c_contiguous:
+        xt = np.ascontiguousarray(xt)
+    m = hot["m"]
+    # cervical, thoracic, lumbar: k (y_lower - y_upper) + c (v_lower - v_upper), stacked
+    f3 = xt[THORAX:PELVIS + 1] - xt[HEAD:ABDOMEN + 1]
+    f3 *= hot["k3"]
+    dv3 = xt[NDOF + THORAX:NDOF + PELVIS + 1] - xt[NDOF + HEAD:NDOF + ABDOMEN + 1]
+    dv3 *= hot["c3"]
+    f3 += dv3
+    f_butt = p.k_buttocks * (xt[SEAT] - xt[PELVIS]) + p.c_buttocks * (xt[VS] - xt[NDOF + PELVIS])
+    f_boot = p.k_boot * (0.0 - xt[FOOT]) + p.c_boot * (0.0 - xt[NDOF + FOOT])
+    stroke = -xt[SEAT]
+    stroke_rate = -xt[VS]
+    pen = stroke - p.stroke_limit_m
+    on_stop = pen > 0
+    if on_stop.any():
+        f_es = np.where(on_stop, np.maximum(p.end_stop_k * pen - p.end_stop_c * xt[VS], 0.0), 0.0)
+    else:
+        f_es = np.zeros(model.n)
     ea = f_abs + model.mr_viscous * stroke_rate
-    seat_acc = (-f["buttocks"] + ea - model.absorber_static_N + f_es) / m[:, SEAT]
-    static = model.static_load_N
+    seat_acc = (-f_butt + ea - model.absorber_static_N + f_es) / m[SEAT]
+    static = hot["static"]
     floor_v = s.floor_vel_mps
-    lumbar = static[:, 2] + f["lumbar"]
+    lumbar = static[2] + f3[2]
     return StepOutputs(
         t_s=s.t,
         lumbar_N=lumbar,
         lumbar_step_max_N=np.maximum(lumbar, lumbar_sub_max),
-        cervical_N=static[:, 0] + f["cervical"],
-        thoracic_N=static[:, 1] + f["thoracic"],
-        buttocks_N=static[:, 3] + f["buttocks"],
-        boot_N=m[:, FOOT] * G + f["boot"],
+        cervical_N=static[0] + f3[0],
+        thoracic_N=static[1] + f3[1],
+        buttocks_N=static[3] + f_butt,
+        boot_N=m[FOOT] * G + f_boot,
         leg_N=s.leg_force_N,
         ea_force_N=ea,
         ea_command_N=cmd_report,
         end_stop_N=f_es,
         end_stop_impact_mps=impact,
-        stroke_m=-x[:, SEAT],
+        stroke_m=stroke,
         stroke_rate_mps=stroke_rate,
         seat_acc_mps2=seat_acc,
         floor_acc_mps2=s.floor_acc_mps2,
-        head_acc_mps2=f["cervical"] / m[:, HEAD],
-        seat_vel_mps=floor_v + x[:, VS],
+        head_acc_mps2=f3[0] / m[HEAD],
+        seat_vel_mps=floor_v + xt[VS],
         floor_vel_mps=floor_v,
         ea_energy_J=s.ea_energy_J,
-        dri_deflection_m=x[:, DRI_X],
+        dri_deflection_m=xt[DRI_X],
     )
 
 
@@ -680,3 +713,4 @@ def update_systems(model: SimModel, idx, new_params: SimParams) -> None:
     model._gather_cache.clear()
     if model._hot:
         _hot_set_rows(model, model._hot, idx, np.zeros(idx.size, dtype=bool))
+        _hot_set_coefficients(model, model._hot, idx)
