@@ -510,18 +510,6 @@ def _floor_accel(model: SimModel, t: np.ndarray) -> np.ndarray:
     return pulse_accel(t, p.pulse_table, p.pulse_table_dt_s, model.pulse_flat, model.pulse_row_offset)
 
 
-def _gather_contact(model: SimModel, rows: np.ndarray):
-    """Engaged-stop propagators of ``rows``, cached while the set of resting systems is unchanged."""
-    key = rows.tobytes()
-    hit = model._gather_cache.get("contact")
-    if hit is not None and hit[0] == key:
-        return hit[1], hit[2]
-    pc = model.prop_contact_u[model.unique_index[rows]]
-    pc_vs = np.ascontiguousarray(pc[:, VS, :])
-    model._gather_cache["contact"] = (key, pc, pc_vs)
-    return pc, pc_vs
-
-
 def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs):
     """Re-run one step for systems entering or leaving the end-stop in FINE_SUBSTEPS sub-steps."""
     p = model.params
