@@ -19,13 +19,18 @@ import sys
 import time
 from pathlib import Path
 
-import numpy as np
+# One thread per BLAS/OpenMP pool unless the user says otherwise: the networks are small and the simulator
+# is NumPy, and threads fighting over 2 cores cost several times the speed (docs/TRAINING_STUDY.md).
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
 
 # ----------------------------------------------------------------------------- 1. configuration
 DEFAULT_CONFIG = {
     "algo": "ppo",                  # ppo | sac | td3
     "num_envs": 64,                 # systems in the one batched simulator
-    "total_timesteps": 1_000_000,   # env steps over all systems
+    "total_timesteps": 3_000_000,   # decisions over all systems (x action_repeat = system-steps of 1 ms)
     "seed": 0,
     "occupant_mass_kg": [45.0, 110.0],   # training ranges (uniform per episode)
     "dv_ftps": [30.0, 50.0],
@@ -37,6 +42,7 @@ DEFAULT_CONFIG = {
     "action_repeat": 1,             # control steps each decision is held for (1 = decide every 1 ms)
     "normalize_obs": True,          # VecNormalize on observations (statistics saved with the model)
     "net": [64, 64],                # hidden layers of policy and value networks
+    "lr_schedule": "constant",      # constant | linear (learning rate decays linearly to 0 over the budget)
     "algo_kwargs": {},              # overrides of agents/hyperparams.py for this algorithm (e.g. gamma, use_sde)
     "policy_kwargs": {},            # extra policy arguments (e.g. log_std_init); net_arch comes from "net"
     "eval_every": 100_000,          # timesteps between evaluations on the fixed grid (best model kept)
@@ -45,6 +51,7 @@ DEFAULT_CONFIG = {
     "out": "runs",                  # parent folder of run directories
     "name": None,                   # run directory name (default: <algo>-seed<seed>)
     "device": "cpu",
+    "torch_threads": 1,             # small MLPs train fastest on one thread (docs/TRAINING_STUDY.md)
 }
 RANGE_KEYS = ("occupant_mass_kg", "dv_ftps", "peak_g", "equipment_kg", "mr_lag_s")
 
@@ -87,7 +94,8 @@ def validate_config(c: dict) -> dict:
 
     if c["algo"] not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {c['algo']!r}; valid: {', '.join(ALGORITHMS)}")
-    for key in ("num_envs", "total_timesteps", "seed", "eval_every", "checkpoint_every", "action_repeat"):
+    for key in ("num_envs", "total_timesteps", "seed", "eval_every", "checkpoint_every", "action_repeat",
+                "torch_threads"):
         if isinstance(c[key], bool) or not isinstance(c[key], int) or c[key] < (0 if key == "seed" else 1):
             raise ValueError(f"config {key} must be a {'non-negative' if key == 'seed' else 'positive'} integer, "
                              f"got {c[key]!r}")
@@ -106,6 +114,8 @@ def validate_config(c: dict) -> dict:
     check_algo_kwargs(c)
     if not isinstance(c["reward_weights"], dict):
         raise ValueError(f"config reward_weights must be a table of weights, got {c['reward_weights']!r}")
+    if c["lr_schedule"] not in ("constant", "linear"):
+        raise ValueError(f"config lr_schedule must be 'constant' or 'linear', got {c['lr_schedule']!r}")
     if c["final_eval_grid"] not in ("default", "paper"):
         raise ValueError(f"config final_eval_grid must be 'default' or 'paper', got {c['final_eval_grid']!r}")
     if c["device"] not in ("cpu", "cuda", "auto"):
@@ -191,8 +201,15 @@ def make_model(c: dict, venv, run: Path):
     else:
         policy_kwargs["net_arch"] = list(c["net"])
     kwargs["policy_kwargs"] = policy_kwargs
+    if c["lr_schedule"] == "linear":
+        kwargs["learning_rate"] = linear_schedule(float(kwargs["learning_rate"]))
     return algo("MlpPolicy", venv, seed=c["seed"], device=c["device"], verbose=0,
                 tensorboard_log=_tensorboard_dir(run), **kwargs)
+
+
+def linear_schedule(start: float):
+    """Learning rate falling linearly from ``start`` to 0 as SB3's progress_remaining goes from 1 to 0."""
+    return lambda progress_remaining: start * progress_remaining
 
 
 def _tensorboard_dir(run: Path):
@@ -374,10 +391,12 @@ def main(argv=None) -> int:
     except ValueError as exc:
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
+    import torch
     from stable_baselines3.common.utils import set_random_seed
 
     from crashseat_env.cli import atomic_write_text
 
+    torch.set_num_threads(config["torch_threads"])
     set_random_seed(config["seed"])
     atomic_write_text(run / "config.json", json.dumps(config, indent=2) + "\n")
     total = config["total_timesteps"]

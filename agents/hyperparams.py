@@ -1,19 +1,25 @@
 """Per-algorithm hyperparameter defaults for ``train.py``.
 
-Where they come from: the PPO values are the first configuration that
-trained stably on the native vector env in this project's own short runs
-(64 systems, n_steps 128, the default reward); they are starting points, not
-the result of a tuning study yet, and docs/RESULTS.md says so.  SAC and TD3
-use Stable-Baselines3's defaults with a larger batch and gradient steps
-matched to the number of systems.
+Where they come from: the project's own study, ``python -m
+benchmarks.train_study`` (docs/TRAINING_STUDY.md).  The PPO rollout sizes
+(64 systems, n_steps 128, batch 2048, 5 epochs) are the first configuration
+that trained stably; the study then compared, at equal experience, the
+exploration noise (initial std 1, 0.22, gSDE), the discount and GAE horizon
+(gamma 0.995 / lambda 0.95 against 0.999 / 0.98: at 1 ms per step the
+former's credit horizon of about 20 steps is shorter than the 30-60 ms
+between a command and the lumbar peak it shapes) and holding each decision
+for 2 or 5 ms.  The initial std of e^-1.5 and gamma 0.999 / lambda 0.98
+won; deciding every 1 ms stayed best.  SAC and TD3 use Stable-Baselines3's
+defaults with a larger batch and gradient steps matched to the number of
+systems; they were not part of the study.
 """
 from __future__ import annotations
 
 ALGORITHMS = ("ppo", "sac", "td3")
 
 DEFAULTS = {
-    "ppo": {"n_steps": 128, "batch_size": 2048, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.995,
-            "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0},
+    "ppo": {"n_steps": 128, "batch_size": 2048, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.999,
+            "gae_lambda": 0.98, "clip_range": 0.2, "ent_coef": 0.0, "policy_kwargs": {"log_std_init": -1.5}},
     "sac": {"buffer_size": 300_000, "batch_size": 1024, "learning_rate": 3e-4, "gamma": 0.995,
             "learning_starts": 5_000, "train_freq": 1, "gradient_steps": 4},
     "td3": {"buffer_size": 300_000, "batch_size": 1024, "learning_rate": 3e-4, "gamma": 0.995,

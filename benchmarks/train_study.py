@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import datetime
 import json
+import os
 import platform
 import subprocess
 import sys
@@ -28,26 +29,50 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: name -> (what it tests, config overrides).  Budgets are in simulated milliseconds of experience alike
-#: (total_timesteps x action_repeat = 1M system-steps), so entries compare at equal experience.
+#: name -> (what it tests, config overrides).  The first entries have the same experience
+#: (total_timesteps x action_repeat = 1M system-steps of 1 ms), so they compare at equal experience;
+#: the 3M entries compare refinements of the winner at the train.py default budget.
+OLD = {"total_timesteps": 1_000_000, "action_repeat": 1, "algo_kwargs": {"gamma": 0.995, "gae_lambda": 0.95},
+       "policy_kwargs": {"log_std_init": 0.0}}
+
+
+def _entry(base: dict, **changes) -> dict:
+    out = json.loads(json.dumps(base))
+    for key, value in changes.items():
+        if isinstance(value, dict):
+            out[key] = {**out.get(key, {}), **value}
+        else:
+            out[key] = value
+    return out
+
+
+LOWSTD = _entry(OLD, policy_kwargs={"log_std_init": -1.5})
+G999 = _entry(LOWSTD, algo_kwargs={"gamma": 0.999, "gae_lambda": 0.98})
 STUDY = {
-    "base": ("the defaults before this study: decide every 1 ms, initial policy std 1", {"action_repeat": 1}),
-    "sde": ("1 ms, generalised state-dependent exploration (gSDE), std e^-2",
-            {"action_repeat": 1, "algo_kwargs": {"use_sde": True, "sde_sample_freq": 4},
-             "policy_kwargs": {"log_std_init": -2.0}}),
-    "lowstd": ("1 ms, initial policy std e^-1.5 = 0.22", {"action_repeat": 1, "policy_kwargs": {"log_std_init": -1.5}}),
-    "lowstd-g999": ("as lowstd, gamma 0.999, GAE lambda 0.98",
-                    {"action_repeat": 1, "algo_kwargs": {"gamma": 0.999, "gae_lambda": 0.98},
-                     "policy_kwargs": {"log_std_init": -1.5}}),
-    "ar2": ("as lowstd, decide every 2 ms", {"action_repeat": 2, "total_timesteps": 500_000, "eval_every": 50_000,
-                                             "checkpoint_every": 50_000, "policy_kwargs": {"log_std_init": -1.5}}),
-    "ar5": ("as lowstd, decide every 5 ms, gamma 0.99",
-            {"action_repeat": 5, "total_timesteps": 200_000, "eval_every": 20_000, "checkpoint_every": 20_000,
-             "algo_kwargs": {"gamma": 0.99}, "policy_kwargs": {"log_std_init": -1.5}}),
-    "ar5-256env": ("as ar5 with 256 systems, n_steps 64, batch 4096",
-                   {"action_repeat": 5, "total_timesteps": 200_000, "eval_every": 20_000, "checkpoint_every": 20_000,
-                    "num_envs": 256, "algo_kwargs": {"gamma": 0.99, "n_steps": 64, "batch_size": 4096},
-                    "policy_kwargs": {"log_std_init": -1.5}}),
+    "base": ("the settings before this study: decide every 1 ms, initial policy std 1, gamma 0.995, lambda 0.95",
+             OLD),
+    "sde": ("base with generalised state-dependent exploration (gSDE), initial std e^-2",
+            _entry(OLD, algo_kwargs={"use_sde": True, "sde_sample_freq": 4}, policy_kwargs={"log_std_init": -2.0})),
+    "lowstd": ("base with initial policy std e^-1.5 = 0.22", LOWSTD),
+    "lowstd-g999": ("lowstd with gamma 0.999, GAE lambda 0.98", G999),
+    "ar2": ("lowstd-g999 deciding every 2 ms", _entry(G999, action_repeat=2, total_timesteps=500_000,
+                                                      eval_every=50_000, checkpoint_every=50_000)),
+    "ar5": ("lowstd-g999 deciding every 5 ms, gamma 0.995 per decision",
+            _entry(G999, action_repeat=5, total_timesteps=200_000, eval_every=20_000, checkpoint_every=20_000,
+                   algo_kwargs={"gamma": 0.995})),
+    "g999-3M": ("lowstd-g999 for 3M steps: the train.py default", _entry(G999, total_timesteps=3_000_000)),
+    "g999-3M-linlr": ("g999-3M with the learning rate decaying linearly to 0",
+                      _entry(G999, total_timesteps=3_000_000, lr_schedule="linear")),
+    "g999-3M-256env": ("g999-3M with 256 systems (rollouts of 32768 steps, batch 8192)",
+                       _entry(G999, total_timesteps=3_000_000, num_envs=256, algo_kwargs={"batch_size": 8192})),
+    "g999-3M-net128": ("g999-3M with 128x128 networks", _entry(G999, total_timesteps=3_000_000, net=[128, 128])),
+    "g999-3M-peak3": ("g999-3M with reward weight peak = 3 (safe episodes no longer always rank above unsafe)",
+                      _entry(G999, total_timesteps=3_000_000, reward_weights={"peak": 3.0})),
+    "g999-3M-wide": ("g999-3M with wider pulse ranges, 25-55 ft/s and 25-55 g (the grid's pulses off the edges)",
+                     _entry(G999, total_timesteps=3_000_000, dv_ftps=[25.0, 55.0], peak_g=[25.0, 55.0])),
+    "lowstd-g999-2threads": ("lowstd-g999 with 2 threads for torch, OpenMP and BLAS instead of 1 (wall time)",
+                             _entry(G999, torch_threads=2),
+                             {"OMP_NUM_THREADS": "2", "OPENBLAS_NUM_THREADS": "2", "MKL_NUM_THREADS": "2"}),
 }
 
 
@@ -73,19 +98,20 @@ def score(model_path: Path) -> dict:
             "paper_iarv": paper}
 
 
-def run_entry(name: str, overrides: dict, out: Path, seed: int) -> dict:
+def run_entry(name: str, overrides: dict, out: Path, seed: int, env: dict | None = None) -> dict:
     cfg = out / "configs" / f"{name}-seed{seed}.json"
     cfg.parent.mkdir(parents=True, exist_ok=True)
     cfg.write_text(json.dumps({**overrides, "seed": seed}, indent=2) + "\n")
     t0 = time.time()
     proc = subprocess.run([sys.executable, str(ROOT / "train.py"), "--config", str(cfg), "--out", str(out / "runs"),
                            "--name", f"{name}-seed{seed}", "--force", "--no-final-eval"],
-                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                          env={**os.environ, **(env or {})})
     wall = time.time() - t0
     if proc.returncode:
         raise RuntimeError(f"study entry {name!r} failed:\n{proc.stderr[-3000:]}")
     run = out / "runs" / f"{name}-seed{seed}"
-    rec = {"name": name, "seed": seed, "overrides": overrides, "wall_s": wall,
+    rec = {"name": name, "seed": seed, "overrides": overrides, "env": env or {}, "wall_s": wall,
            "train_wall_s": json.loads((run / "training.json").read_text())["wall_s"]}
     for model in ("best_model", "final_model"):
         if (run / f"{model}.zip").is_file():
@@ -106,8 +132,9 @@ def write_report(out: Path, docs: Path) -> Path:
          "Written by `python -m benchmarks.train_study` from its results file; do not edit by hand. "
          f"Last written {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')} on "
          f"{platform.platform()} (Python {platform.python_version()}).", "",
-         "Every entry is `train.py` with its defaults and the overrides shown, at equal experience "
-         "(1M simulated system-steps of 1 ms), scored on the 40 scenarios of docs/RESULTS.md (default grid and "
+         "Every entry is `train.py` with the overrides shown. The entries without '3M' in their name have equal "
+         "experience (1M simulated system-steps of 1 ms); the '3M' entries train three times as long, the "
+         "train.py default. Each is scored on the 40 scenarios of docs/RESULTS.md (default grid and "
          "held-out set) against the oracle bound. 'best' is the model kept by the grid evaluation during "
          "training (it selects on the default grid, which is part of the scored set); 'final' is the last one. "
          "One seed per entry unless stated: differences of a few per cent are within seed noise.", "",
@@ -123,8 +150,8 @@ def write_report(out: Path, docs: Path) -> Path:
                        str(s["end_stop_hits"])] if s else ["-"] * 4)
         L.append(f"| {r['name']} | {what} | {r['seed']} | {r['train_wall_s']:.0f} | " + " | ".join(cells) + " |")
     L += ["", "Overrides of each entry (layered over `train.DEFAULT_CONFIG`):", ""]
-    for name, (what, over) in STUDY.items():
-        L.append(f"* `{name}`: `{json.dumps(over)}`")
+    for name, (what, over, *env) in STUDY.items():
+        L.append(f"* `{name}`: `{json.dumps(over)}`" + (f", environment `{json.dumps(env[0])}`" if env else ""))
     L.append("")
     path = docs / "TRAINING_STUDY.md"
     atomic_write_text(path, "\n".join(L))
@@ -157,7 +184,7 @@ def main(argv=None) -> int:
                     print(f"{name} seed {seed}: already in {out / 'study.jsonl'}, skipped")
                     continue
                 print(f"{name} seed {seed}: training ...", flush=True)
-                rec = run_entry(name, STUDY[name][1], out, seed)
+                rec = run_entry(name, STUDY[name][1], out, seed, *STUDY[name][2:])
                 with open(out / "study.jsonl", "a") as fh:
                     fh.write(json.dumps(rec) + "\n")
                 best = rec.get("best_model", {})
