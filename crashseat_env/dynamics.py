@@ -119,7 +119,7 @@ class StepOutputs:
     buttocks_N: np.ndarray
     boot_N: np.ndarray
     leg_N: np.ndarray
-    ea_force_N: np.ndarray        # delivered absorber force (opposing the stroke)
+    ea_force_N: np.ndarray        # delivered absorber force at the end of the step (opposing the stroke)
     ea_command_N: np.ndarray      # command after clipping to [0, max] (MREA) or the FLEA load
     end_stop_N: np.ndarray
     end_stop_impact_mps: np.ndarray  # stroke rate on entering the stop this step, else 0
@@ -132,6 +132,10 @@ class StepOutputs:
     floor_vel_mps: np.ndarray
     ea_energy_J: np.ndarray
     dri_deflection_m: np.ndarray
+    # the absorber's Coulomb force averaged over the step (its impulse / dt); it differs from the Coulomb part
+    # of ea_force_N only in steps re-run in sub-steps (end-stop), where the force changes within the step
+    ea_coulomb_mean_N: np.ndarray
+    end_stop_engaged_s: np.ndarray   # time within the step with the end-stop's spring and damper engaged
 
 
 def _masses(p: SimParams) -> np.ndarray:
@@ -473,17 +477,24 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
     involved = start_contact ^ (stroke1 > limit)
     impact = np.zeros(n)
     lumbar_sub_max = np.full(n, -np.inf)
+    engaged = start_contact * h             # a system resting on the stop has it engaged all step
+    f_mean = f_abs                          # the Coulomb force is constant over a step that is not re-run
     if involved.any():
         idx = np.nonzero(involved)[0]
         zi = z[:, idx]
-        xs, fa, ea_w, imp, lmax = _fine_steps(model, idx, np.ascontiguousarray(zi[:NX].T), zi[COL_A0],
-                                              a1[idx], zi[COL_FLEG], zi[COL_DFLEG], cap[idx],
-                                              hot["w_abs"][idx])
+        xs, fa_mean, fa_end, ea_w, imp, lmax, eng = _fine_steps(
+            model, idx, np.ascontiguousarray(zi[:NX].T), zi[COL_A0], a1[idx], zi[COL_FLEG], zi[COL_DFLEG],
+            cap[idx], hot["w_abs"][idx])
         xnt[:, idx] = xs.T
-        f_abs[idx] = fa
+        # the force reported with the end-of-step state is the one acting then (the last sub-step's); its
+        # step average (impulse / dt) can have the other sign when the stroke rate reverses within the step
+        f_mean = f_abs.copy()
+        f_mean[idx] = fa_mean
+        f_abs[idx] = fa_end
         ea_work[idx] = ea_w
         impact[idx] = imp
         lumbar_sub_max[idx] = lmax
+        engaged[idx] = eng
     xn = xnt.T
     g = model.leg_geometry
     if g._all_exact_held:                   # the foot does not move: X stays as it is
@@ -502,7 +513,7 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         extra = np.stack([leg_force, new_state.ea_energy_J, new_state.foot_x_m, new_state.floor_vel_mps,
                           mr_new, state.mr_force_N], axis=1)
         _raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
-    return new_state, _outputs(model, new_state, f_abs, cmd_report, impact, lumbar_sub_max)
+    return new_state, _outputs(model, new_state, f_abs, cmd_report, impact, lumbar_sub_max, f_mean, engaged)
 
 
 def _floor_accel(model: SimModel, t: np.ndarray) -> np.ndarray:
@@ -511,7 +522,11 @@ def _floor_accel(model: SimModel, t: np.ndarray) -> np.ndarray:
 
 
 def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs):
-    """Re-run one step for systems entering or leaving the end-stop in FINE_SUBSTEPS sub-steps."""
+    """Re-run one step for systems entering or leaving the end-stop in FINE_SUBSTEPS sub-steps.
+
+    Returns the end state, the Coulomb force averaged over the step and the one of its last sub-step,
+    the absorber's work, the impact speed, the lumbar load's maximum over the sub-steps and the time
+    during which the stop was engaged (a sub-step engages it when it starts beyond the limit)."""
     p = model.params
     limit = p.stroke_limit_m[idx]
     k_es = p.end_stop_k[idx]
@@ -525,6 +540,7 @@ def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs):
     # the fine propagators take the full-step changes and advance them by 1 / FINE_SUBSTEPS
     da, dl = a1 - a0, dleg
     impulse = np.zeros(idx.size)
+    engaged = np.zeros(idx.size)
     for j in range(FINE_SUBSTEPS):
         a_start = a0 + da * (j / FINE_SUBSTEPS)
         f_start = fleg_res + dl * (j / FINE_SUBSTEPS)
@@ -537,6 +553,7 @@ def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs):
             f_abs = np.where(contact, fc, ff)
         else:
             xn, f_abs = xf, ff
+        engaged += contact
         stroke_new = -xn[:, SEAT]
         work += f_abs * (stroke_new - stroke)
         impulse += f_abs
@@ -545,7 +562,8 @@ def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs):
         lumbar = k3 * (xn[:, PELVIS] - xn[:, ABDOMEN]) + c3 * (xn[:, NDOF + PELVIS] - xn[:, NDOF + ABDOMEN])
         lumbar_max = np.maximum(lumbar_max, lumbar)
         x = xn
-    return x, impulse / FINE_SUBSTEPS, work, impact, lumbar_max + model.static_load_N[idx, 2]
+    return (x, impulse / FINE_SUBSTEPS, f_abs, work, impact, lumbar_max + model.static_load_N[idx, 2],
+            engaged * (model.dt / FINE_SUBSTEPS))
 
 
 def _raise_non_finite(model: SimModel, state: SimState, xn: np.ndarray):
@@ -574,7 +592,8 @@ def end_stop_force(model: SimModel, x: np.ndarray) -> np.ndarray:
     return np.where(pen > 0, np.maximum(p.end_stop_k * pen - p.end_stop_c * x[:, VS], 0.0), 0.0)
 
 
-def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, lumbar_sub_max) -> StepOutputs:
+def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, lumbar_sub_max, f_mean=None,
+             engaged=None) -> StepOutputs:
     # the same formulas as element_forces and end_stop_force, on batch-last rows
     p = model.params
     hot = _hot_arrays(model)
@@ -626,6 +645,8 @@ def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, lumbar_sub
         floor_vel_mps=floor_v,
         ea_energy_J=s.ea_energy_J,
         dri_deflection_m=xt[DRI_X],
+        ea_coulomb_mean_N=f_abs if f_mean is None else f_mean,
+        end_stop_engaged_s=np.zeros(model.n) if engaged is None else engaged,
     )
 
 
