@@ -49,7 +49,11 @@ def static_equilibrium(leg: str = "coupled") -> dict:
 def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: float = 0.2) -> dict:
     """Work of floor and gravity against kinetic + elastic energy + dissipation, per system.
 
-    Integrated with the trapezoid rule along a trajectory at step ``dt``.
+    Integrated with the trapezoid rule along a trajectory at step ``dt``.  The end-stop's damper
+    dissipation and its work on the floor are integrated over the part of each step in which the
+    integrator had the stop engaged (``StepOutputs.end_stop_engaged_s``): a step that enters or leaves
+    the stop engages it for whole sub-steps only, and a trapezoid across the switch would book half a
+    step of the stop's full power (``c_es v^2`` is ~0.1 MW at 5 m/s) that was never dissipated.
     Returns the worst closure error relative to the energy absorbed by the EA.
     """
     model = dyn.build_model(params, dt)
@@ -63,8 +67,15 @@ def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: 
     geo = model.leg_geometry
     cmd = dyn._check_command(force_N, model.n)
 
+    lim, k_es, c_es = p.stroke_limit_m, p.end_stop_k, p.end_stop_c
+
+    def stop_powers(pen, rate, vf, i=slice(None)):
+        """The engaged end-stop's damper dissipation and its power drawn from the floor (systems ``i``)."""
+        return c_es[i] * rate ** 2, (k_es[i] * pen + c_es[i] * rate) * vf
+
     def snapshot(s: dyn.SimState):
-        """Kinetic, elastic, dissipation power and floor/gravity power, without the EA's Coulomb force."""
+        """Kinetic, elastic, dissipation power and floor/gravity power, without the EA's Coulomb force
+        and the end-stop's damper and floor terms (returned apart, for the stop engaged)."""
         x = s.x
         vf = s.floor_vel_mps
         v_abs = vf[:, None] + x[:, dyn.NDOF:2 * dyn.NDOF]
@@ -87,12 +98,37 @@ def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: 
         elastic += leg.energy_J
         diss_power += leg.dissipation_W
         stroke, rate = -x[:, dyn.SEAT], -x[:, dyn.VS]
-        pen = stroke - p.stroke_limit_m
-        contact = pen > 0
-        elastic += np.where(contact, 0.5 * p.end_stop_k * pen ** 2, 0.0)
-        diss_power += np.where(contact, p.end_stop_c * rate ** 2, 0.0) + model.mr_viscous * rate ** 2
-        floor_force += np.where(contact, p.end_stop_k * pen + p.end_stop_c * rate, 0.0) + model.mr_viscous * rate
-        return ke, elastic, diss_power, floor_force * vf - G * (m * v_abs).sum(1), vf
+        pen = stroke - lim
+        elastic += np.where(pen > 0, 0.5 * k_es * pen ** 2, 0.0)
+        diss_power += model.mr_viscous * rate ** 2
+        floor_force += model.mr_viscous * rate
+        stop_diss, stop_floor = stop_powers(pen, rate, vf)
+        return (ke, elastic, diss_power, floor_force * vf - G * (m * v_abs).sum(1), vf, stroke, rate,
+                stop_diss, stop_floor)
+
+    def stop_terms(prev, cur, engaged):
+        """End-stop damper energy and floor work over the engaged part of a step (trapezoid rule)."""
+        full = engaged >= dt * (1 - 1e-9)
+        diss = np.where(full, 0.5 * dt * (prev[7] + cur[7]), 0.0)
+        floor = np.where(full, 0.5 * dt * (prev[8] + cur[8]), 0.0)
+        part = (engaged > 0) & ~full
+        if part.any():
+            # one switch within the step: engaged from its start (leaving) or up to its end (entering);
+            # the state at the switch from the cubic Hermite interpolant of the stroke
+            i = np.nonzero(part)[0]
+            leaving = prev[5][i] > lim[i]                  # the step started beyond the limit
+            te = engaged[i]
+            tb = np.where(leaving, te, dt - te) / dt
+            s0, s1, d0, d1 = prev[5][i], cur[5][i], dt * prev[6][i], dt * cur[6][i]
+            t2, t3 = tb * tb, tb * tb * tb
+            s_b = (2 * t3 - 3 * t2 + 1) * s0 + (t3 - 2 * t2 + tb) * d0 + (3 * t2 - 2 * t3) * s1 + (t3 - t2) * d1
+            r_b = ((6 * t2 - 6 * tb) * s0 + (3 * t2 - 4 * tb + 1) * d0 + (6 * tb - 6 * t2) * s1
+                   + (3 * t2 - 2 * tb) * d1) / dt
+            vf_b = prev[4][i] + tb * (cur[4][i] - prev[4][i])
+            d_b, f_b = stop_powers(s_b - lim[i], r_b, vf_b, i)
+            diss[i] = 0.5 * te * (d_b + np.where(leaving, prev[7][i], cur[7][i]))
+            floor[i] = 0.5 * te * (f_b + np.where(leaving, prev[8][i], cur[8][i]))
+        return diss, floor
 
     prev = snapshot(state)
     e0 = prev[0] + prev[1]
@@ -102,11 +138,12 @@ def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: 
         ea_before = state.ea_energy_J
         state, out = dyn.step(model, state, cmd)
         cur = snapshot(state)
-        # the EA's Coulomb force is constant over a step: its dissipation is exact (force x stroke),
-        # its work on the floor is force x mean floor velocity
-        coulomb = out.ea_force_N - model.mr_viscous * out.stroke_rate_mps
-        work += 0.5 * dt * (prev[3] + cur[3]) + coulomb * 0.5 * dt * (prev[4] + cur[4])
-        dissipated += 0.5 * dt * (prev[2] + cur[2]) + (state.ea_energy_J - ea_before)
+        # the EA's Coulomb force: its dissipation is exact (force x stroke, per sub-step), its work on
+        # the floor is its impulse (mean force over the step) x mean floor velocity
+        coulomb = out.ea_coulomb_mean_N
+        stop_diss, stop_floor = stop_terms(prev, cur, out.end_stop_engaged_s)
+        work += 0.5 * dt * (prev[3] + cur[3]) + coulomb * 0.5 * dt * (prev[4] + cur[4]) + stop_floor
+        dissipated += 0.5 * dt * (prev[2] + cur[2]) + (state.ea_energy_J - ea_before) + stop_diss
         prev = cur
     e1 = prev[0] + prev[1]
     closure = work - (e1 - e0) - dissipated
@@ -377,7 +414,8 @@ def _markdown(r: dict, quick: bool) -> str:
     add("")
     eb, ebd = r["energy_balance"], r["energy_balance_default_dt"]
     add("Work of the floor and gravity = kinetic + elastic energy + dissipation (dampers, leg joints, end-stop, "
-        "absorber), trapezoid quadrature along the trajectory; error relative to the energy absorbed by the EA. "
+        "absorber), trapezoid quadrature along the trajectory (the end-stop's damper and floor terms over the time "
+        "the integrator had it engaged); error relative to the energy absorbed by the EA. "
         "Cases: 5F/50M/95M passive on `paper`, 95M passive on `severe` (end-stop), 5F MREA 6 kN on `sled` (end-stop).")
     add("")
     add(f"- at dt = {eb['dt_s']:g} s: worst closure error **{100 * eb['max_rel_error']:.4f} %** of the energy absorbed "
