@@ -1,17 +1,23 @@
 """Per-algorithm hyperparameter defaults for ``train.py``.
 
 Where they come from: the project's own study, ``python -m
-benchmarks.train_study`` (docs/TRAINING_STUDY.md).  The PPO rollout sizes
-(64 systems, n_steps 128, batch 2048, 5 epochs) are the first configuration
-that trained stably; the study then compared, at equal experience, the
-exploration noise (initial std 1, 0.22, gSDE), the discount and GAE horizon
-(gamma 0.995 / lambda 0.95 against 0.999 / 0.98: at 1 ms per step the
-former's credit horizon of about 20 steps is shorter than the 30-60 ms
-between a command and the lumbar peak it shapes) and holding each decision
-for 2 or 5 ms.  The initial std of e^-1.5 and gamma 0.999 / lambda 0.98
-won; deciding every 1 ms stayed best.  SAC and TD3 use Stable-Baselines3's
-defaults with a larger batch and gradient steps matched to the number of
-systems; they were not part of the study.
+benchmarks.train_study``, whose figures are in docs/TRAINING_STUDY.md.  The
+PPO rollout sizes (64 systems, n_steps 128, batch 2048, 5 epochs) are the
+first configuration that trained stably.  At equal experience (1M steps of
+1 ms) the study then compared the exploration noise (initial std 1, e^-1.5,
+gSDE), the discount and GAE horizon (gamma 0.995 / lambda 0.95 against
+0.999 / 0.98: at 1 ms per step the former's credit horizon of about 20 steps
+is shorter than the 30-60 ms between a command and the lumbar peak it
+shapes) and holding each decision for 2 or 5 ms.  An initial std of e^-1.5
+was the one large gain (std 1 saturates the command at random every
+millisecond); gamma 0.999 / lambda 0.98 was a small further one; gSDE and
+5 ms decisions were worse, 2 ms decisions about as good in less wall time.
+At 3M steps (the train.py default), 256 systems, 128x128 networks, a
+linear learning-rate decay, a larger peak weight and wider pulse ranges all
+landed within the seed-to-seed spread of the default, so the simpler
+default stays.  SAC and TD3 use Stable-Baselines3's defaults with a larger
+batch and gradient steps matched to the number of systems; they were not
+part of the study.
 """
 from __future__ import annotations
 

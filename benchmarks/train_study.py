@@ -111,12 +111,24 @@ def run_entry(name: str, overrides: dict, out: Path, seed: int, env: dict | None
     if proc.returncode:
         raise RuntimeError(f"study entry {name!r} failed:\n{proc.stderr[-3000:]}")
     run = out / "runs" / f"{name}-seed{seed}"
-    rec = {"name": name, "seed": seed, "overrides": overrides, "env": env or {}, "wall_s": wall,
+    rec = {"name": name, "seed": seed, "overrides": overrides, "env": env or {}, "wall_s": wall, "commit": _commit(),
            "train_wall_s": json.loads((run / "training.json").read_text())["wall_s"]}
     for model in ("best_model", "final_model"):
         if (run / f"{model}.zip").is_file():
             rec[model] = score(run / f"{model}.zip")
     return rec
+
+
+def _commit() -> str:
+    """The checkout's commit, with '+changes' when the working tree differs from it."""
+    try:
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return head + ("+changes" if dirty else "")
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
 
 
 def load_results(out: Path) -> list[dict]:
@@ -137,10 +149,12 @@ def write_report(out: Path, docs: Path) -> Path:
          "train.py default. Each is scored on the 40 scenarios of docs/RESULTS.md (default grid and "
          "held-out set) against the oracle bound. 'best' is the model kept by the grid evaluation during "
          "training (it selects on the default grid, which is part of the scored set); 'final' is the last one. "
-         "One seed per entry unless stated: differences of a few per cent are within seed noise.", "",
-         "| entry | what it tests | seed | train s | best: mean/oracle | worst/oracle | mean/IARV | hits "
+         "Seeds: see the second table; the seed-to-seed spread of one entry is as large as most differences "
+         "between entries, so read single-seed rows with care. 'train s' is the wall time of the learning "
+         "itself; entries were often trained two at a time on the 2 cores, so it is a rough figure.", "",
+         "| entry | what it tests | seed | code | train s | best: mean/oracle | worst/oracle | mean/IARV | hits "
          "| final: mean/oracle | worst/oracle | mean/IARV | hits |",
-         "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+         "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         what = STUDY.get(r["name"], ("(entry no longer in STUDY)", {}))[0]
         cells = []
@@ -148,7 +162,20 @@ def write_report(out: Path, docs: Path) -> Path:
             s = r.get(m)
             cells += ([f"{s['mean_oracle']:.3f}", f"{s['worst_oracle']:.3f}", f"{s['mean_iarv']:.3f}",
                        str(s["end_stop_hits"])] if s else ["-"] * 4)
-        L.append(f"| {r['name']} | {what} | {r['seed']} | {r['train_wall_s']:.0f} | " + " | ".join(cells) + " |")
+        L.append(f"| {r['name']} | {what} | {r['seed']} | {r.get('commit', '?')} | {r['train_wall_s']:.0f} | "
+                 + " | ".join(cells) + " |")
+    L += ["", "## Across seeds", "",
+          "Best models, per entry over the seeds run: the mean and the range (lowest to highest).", "",
+          "| entry | seeds | mean/oracle | worst/oracle | mean/IARV | hits |", "|---|---:|---|---|---|---|"]
+    for name in dict.fromkeys(r["name"] for r in rows):
+        runs = [r["best_model"] for r in rows if r["name"] == name and r.get("best_model")]
+        if not runs:
+            continue
+        cells = []
+        for key, fmt in (("mean_oracle", ".3f"), ("worst_oracle", ".3f"), ("mean_iarv", ".3f"), ("end_stop_hits", ".1f")):
+            v = np.array([x[key] for x in runs], dtype=float)
+            cells.append(f"{v.mean():{fmt}} ({v.min():{fmt}}-{v.max():{fmt}})" if len(v) > 1 else f"{v[0]:{fmt}}")
+        L.append(f"| {name} | {len(runs)} | " + " | ".join(cells) + " |")
     L += ["", "Overrides of each entry (layered over `train.DEFAULT_CONFIG`):", ""]
     for name, (what, over, *env) in STUDY.items():
         L.append(f"* `{name}`: `{json.dumps(over)}`" + (f", environment `{json.dumps(env[0])}`" if env else ""))

@@ -111,11 +111,13 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
     L += ["", "Held-out set: occupants " + ", ".join(f"{m:g} kg" for m in HELD_OUT_OCCUPANTS)
           + "; pulses " + ", ".join(f"{g:g} g / {v:g} ft/s triangle" for _, g, v in HELD_OUT_PULSES)
           + "; equipment 0 and 10 kg; all inside the training ranges.", "",
-          ]
+          "The shipped model is the best one of its run by train.py's periodic evaluation on the default grid, "
+          "so the default grid is not unseen by the selection; the held-out set is. Where the training "
+          "defaults come from: docs/TRAINING_STUDY.md (`python -m benchmarks.train_study`).", ""]
+    L += robustness_section(policy_spec)
     for gname in ("default", "held-out"):
         d = data[gname]
         L += [f"## {gname} grid", "", "```", format_table(d["records"], d["summary"]), "```", ""]
-    L += robustness_section(policy_spec)
     atomic_write_text(docs / "RESULTS.md", "\n".join(L))
     return data
 
