@@ -136,6 +136,13 @@ def check_algo_kwargs(c: dict) -> None:
     unknown = sorted(set(c["algo_kwargs"]) - valid)
     if unknown:
         raise ValueError(f"unknown algo_kwargs {unknown} for {c['algo']}; valid: {', '.join(sorted(valid))}")
+    from agents.hyperparams import hyperparams
+
+    for key, value in c["algo_kwargs"].items():
+        default = hyperparams(c["algo"]).get(key)
+        numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
+        if numeric and (isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value)):
+            raise ValueError(f"algo_kwargs {key} must be a finite number, got {value!r}")
     policy_cls = algo.policy_aliases["MlpPolicy"]
     valid_policy = set(inspect.signature(policy_cls.__init__).parameters) - {"self", "observation_space",
                                                                              "action_space", "lr_schedule", "net_arch"}
@@ -409,7 +416,12 @@ def main(argv=None) -> int:
                                                           tensorboard_log=_tensorboard_dir(run))
     else:
         venv = make_env(config)
-        model = make_model(config, venv, run)
+        try:
+            model = make_model(config, venv, run)
+        except (TypeError, ValueError, AssertionError) as exc:
+            print(f"train.py: error: {config['algo']} rejected the configuration (algo_kwargs "
+                  f"{config['algo_kwargs']}, policy_kwargs {config['policy_kwargs']}): {exc}", file=sys.stderr)
+            return 2
     remaining = max(0, total - model.num_timesteps)
     t0 = time.time()
     # ------------------------------------------------------------------------- 6. learning
