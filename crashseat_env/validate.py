@@ -418,7 +418,7 @@ def _markdown(r: dict, quick: bool) -> str:
         "the integrator had it engaged); error relative to the energy absorbed by the EA. "
         "Cases: 5F/50M/95M passive on `paper`, 95M passive on `severe` (end-stop), 5F MREA 6 kN on `sled` (end-stop).")
     add("")
-    add(f"- at dt = {eb['dt_s']:g} s: worst closure error **{100 * eb['max_rel_error']:.4f} %** of the energy absorbed "
+    add(f"- at dt = {eb['dt_s']:g} s: worst closure error **{100 * eb['max_rel_error']:.2g} %** of the energy absorbed "
         f"(target 0.1 %: {'met' if eb['max_rel_error'] < 1e-3 else 'MISSED'})")
     add(f"- at the default dt = 1 ms (quadrature of the same bookkeeping at the coarse step): {100 * ebd['max_rel_error']:.3f} %")
     add("")
