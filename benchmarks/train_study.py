@@ -127,7 +127,8 @@ def _commit() -> str:
     try:
         head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True,
                               check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT,
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".",
+                                ":(exclude)docs/TRAINING_STUDY.md"], cwd=ROOT,
                                capture_output=True, text=True, check=True).stdout.strip()
         return head + ("+changes" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
@@ -154,7 +155,10 @@ def write_report(out: Path, docs: Path) -> Path:
          "training (it selects on the default grid, which is part of the scored set); 'final' is the last one. "
          "Seeds: see the second table; the seed-to-seed spread of one entry is as large as most differences "
          "between entries, so read single-seed rows with care. 'train s' is the wall time of the learning "
-         "itself; entries were often trained two at a time on the 2 cores, so it is a rough figure.", "",
+         "itself; entries were often trained two or three at a time on the 2 cores, so it is a rough figure. "
+         "'code' is the commit an entry ran on, '+changes' when the working tree differed from it (in rows "
+         "recorded before the marker learned to ignore this document, the study's own rewrite of it also set "
+         "the marker).", "",
          "| entry | what it tests | seed | code | train s | best: mean/oracle | worst/oracle | mean/IARV | hits "
          "| final: mean/oracle | worst/oracle | mean/IARV | hits |",
          "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
