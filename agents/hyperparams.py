@@ -13,9 +13,12 @@ was the one large gain (std 1 saturates the command at random every
 millisecond); gamma 0.999 / lambda 0.98 was a small further one; gSDE and
 5 ms decisions were worse, 2 ms decisions about as good in less wall time.
 At 3M steps (the train.py default), 256 systems, 128x128 networks, a
-linear learning-rate decay, a larger peak weight and wider pulse ranges all
-landed within the seed-to-seed spread of the default, so the simpler
-default stays.  SAC and TD3 use Stable-Baselines3's defaults with a larger
+linear learning-rate decay, a larger peak weight and wider pulse ranges
+did no better than the default's seed-to-seed spread, so the simpler
+default stays; 10M steps on 256 systems did a little better (one seed) and
+is the recipe of the shipped policy (agents/configs/pretrained.toml).
+Running torch, OpenMP and BLAS on one thread each is several times faster
+on 2 cores than on two (train.py sets it).  SAC and TD3 use Stable-Baselines3's defaults with a larger
 batch and gradient steps matched to the number of systems; they were not
 part of the study.
 """
