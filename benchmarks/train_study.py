@@ -29,9 +29,9 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: name -> (what it tests, config overrides).  The first entries have the same experience
-#: (total_timesteps x action_repeat = 1M system-steps of 1 ms), so they compare at equal experience;
-#: the 3M entries compare refinements of the winner at the train.py default budget.
+#: name -> (what it tests, config overrides[, environment]).  Entries without 3M/10M in their name have the
+#: same experience (total_timesteps x action_repeat = 1M system-steps of 1 ms), so they compare at equal
+#: experience; the 3M and 10M entries compare refinements of the winner at longer budgets.
 OLD = {"total_timesteps": 1_000_000, "action_repeat": 1, "algo_kwargs": {"gamma": 0.995, "gae_lambda": 0.95},
        "policy_kwargs": {"log_std_init": 0.0}}
 
@@ -151,9 +151,9 @@ def write_report(out: Path, docs: Path) -> Path:
          "Written by `python -m benchmarks.train_study` from its results file; do not edit by hand. "
          f"Last written {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')} on "
          f"{platform.platform()} (Python {platform.python_version()}).", "",
-         "Every entry is `train.py` with the overrides shown. The entries without '3M' in their name have equal "
-         "experience (1M simulated system-steps of 1 ms); the '3M' entries train three times as long, the "
-         "train.py default. Each is scored on the 40 scenarios of docs/RESULTS.md (default grid and "
+         "Every entry is `train.py` with the overrides shown. Entries with '3M' or '10M' in their name train "
+         "for that many steps (3M is the train.py default, 10M the shipped policy's recipe); all others have "
+         "equal experience (1M simulated system-steps of 1 ms). Each is scored on the 40 scenarios of docs/RESULTS.md (default grid and "
          "held-out set) against the oracle bound. 'best' is the model kept by the grid evaluation during "
          "training (it selects on the default grid, which is part of the scored set); 'final' is the last one. "
          "Seeds: see the second table; the seed-to-seed spread of one entry is as large as most differences "

@@ -1,0 +1,35 @@
+"""The training study's command: bad entries stop early; the report is written from the results file."""
+import json
+
+from benchmarks import train_study as ts
+
+
+def test_unknown_entry_and_missing_docs_folder_stop_before_training(tmp_path, capsys):
+    assert ts.main(["--only", "nosuch", "--out", str(tmp_path), "--docs", str(tmp_path)]) == 2
+    assert "unknown entries ['nosuch']" in capsys.readouterr().err
+    assert ts.main(["--report", "--out", str(tmp_path), "--docs", str(tmp_path / "missing")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+def test_report_lists_every_row_and_the_seed_spread(tmp_path):
+    score = {"mean_oracle": 1.1, "worst_oracle": 1.3, "mean_iarv": 1.05, "end_stop_hits": 4, "scenarios": 40,
+             "paper_iarv": {}}
+    rows = [{"name": "lowstd", "seed": s, "commit": "abc1234", "train_wall_s": 40.0,
+             "best_model": {**score, "mean_oracle": 1.1 + 0.02 * s}, "final_model": score} for s in (0, 1)]
+    (tmp_path / "study.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    text = ts.write_report(tmp_path, tmp_path).read_text()
+    assert text.count("| lowstd | base with initial policy std") == 2
+    assert "| lowstd | 2 | 1.110 (1.100-1.120) |" in text
+    assert all(f"`{name}`" in text for name in ts.STUDY)
+
+
+def test_every_entry_is_a_valid_train_config(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(ts.__file__).resolve().parents[1]))
+    import train
+
+    for name, (what, overrides, *env) in ts.STUDY.items():
+        config = {**json.loads(json.dumps(train.DEFAULT_CONFIG)), **overrides}
+        train.validate_config(config)
