@@ -19,8 +19,9 @@ default stays; 10M steps on 256 systems did a little better (one seed) and
 is the recipe of the shipped policy (agents/configs/pretrained.toml).
 Running torch, OpenMP and BLAS on one thread each is several times faster
 on 2 cores than on two (train.py sets it).  SAC and TD3 use Stable-Baselines3's defaults with a larger
-batch and gradient steps matched to the number of systems; they were not
-part of the study.
+batch and gradient steps matched to the number of systems; SAC with them
+(gamma 0.999, 1M steps) trained a worse policy than PPO in several times the
+wall time, and TD3 was not tried.
 """
 from __future__ import annotations
 

@@ -71,6 +71,8 @@ STUDY = {
     "g999-10M-256env-peak3": ("g999-10M-256env with reward weight peak = 3",
                               _entry(G999, total_timesteps=10_000_000, num_envs=256, algo_kwargs={"batch_size": 8192},
                                      eval_every=250_000, checkpoint_every=250_000, reward_weights={"peak": 3.0})),
+    "sac": ("SAC with agents/hyperparams.py's defaults and gamma 0.999, 1M steps",
+            {"algo": "sac", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}}),
     "g999-3M-net128": ("g999-3M with 128x128 networks", _entry(G999, total_timesteps=3_000_000, net=[128, 128])),
     "g999-3M-peak3": ("g999-3M with reward weight peak = 3 (safe episodes no longer always rank above unsafe)",
                       _entry(G999, total_timesteps=3_000_000, reward_weights={"peak": 3.0})),
