@@ -124,31 +124,34 @@ def validate_config(c: dict) -> dict:
     return c
 
 
-def check_algo_kwargs(c: dict) -> None:
-    """Every key of algo_kwargs must be an argument of the algorithm's constructor (policy_kwargs: of its policy)."""
+def _unknown_arguments(what: str, given: dict, fn, ignore: set, algo: str) -> None:
+    """ValueError naming every key of ``given`` that is not a parameter of ``fn`` (minus ``ignore``)."""
     import inspect
 
+    valid = set(inspect.signature(fn).parameters) - ignore - {"self"}
+    unknown = sorted(set(given) - valid)
+    if unknown:
+        raise ValueError(f"unknown {what} {unknown} for {algo}; valid: {', '.join(sorted(valid))}")
+
+
+def check_algo_kwargs(c: dict) -> None:
+    """Every key of algo_kwargs must be an argument of the algorithm's constructor (policy_kwargs: of its policy)."""
     import stable_baselines3 as sb3
 
-    algo = getattr(sb3, c["algo"].upper())
-    valid = set(inspect.signature(algo.__init__).parameters) - {"self", "policy", "env", "policy_kwargs", "seed",
-                                                                 "device", "verbose", "tensorboard_log", "_init_setup_model"}
-    unknown = sorted(set(c["algo_kwargs"]) - valid)
-    if unknown:
-        raise ValueError(f"unknown algo_kwargs {unknown} for {c['algo']}; valid: {', '.join(sorted(valid))}")
     from agents.hyperparams import hyperparams
 
+    algo = getattr(sb3, c["algo"].upper())
+    _unknown_arguments("algo_kwargs", c["algo_kwargs"], algo.__init__,
+                       {"policy", "env", "policy_kwargs", "seed", "device", "verbose", "tensorboard_log",
+                        "_init_setup_model"}, c["algo"])
+    defaults = hyperparams(c["algo"])
     for key, value in c["algo_kwargs"].items():
-        default = hyperparams(c["algo"]).get(key)
+        default = defaults.get(key)
         numeric = isinstance(default, (int, float)) and not isinstance(default, bool)
         if numeric and (isinstance(value, bool) or not isinstance(value, (int, float)) or not np.isfinite(value)):
             raise ValueError(f"algo_kwargs {key} must be a finite number, got {value!r}")
-    policy_cls = algo.policy_aliases["MlpPolicy"]
-    valid_policy = set(inspect.signature(policy_cls.__init__).parameters) - {"self", "observation_space",
-                                                                             "action_space", "lr_schedule", "net_arch"}
-    unknown = sorted(set(c["policy_kwargs"]) - valid_policy)
-    if unknown:
-        raise ValueError(f"unknown policy_kwargs {unknown} for {c['algo']}; valid: {', '.join(sorted(valid_policy))}")
+    _unknown_arguments("policy_kwargs", c["policy_kwargs"], algo.policy_aliases["MlpPolicy"].__init__,
+                       {"observation_space", "action_space", "lr_schedule", "net_arch"}, c["algo"])
 
 
 def env_kwargs(c: dict) -> dict:

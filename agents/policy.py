@@ -59,14 +59,15 @@ class SB3Policy(Policy):
     def act(self, obs, scenario):
         """The model's deterministic command; with ``action_repeat`` k it is re-decided only on steps
         0, k, 2k, ... of each system's episode (its clock in ``scenario``) and held in between."""
-        force = self._decide(obs)
         if self.action_repeat == 1:
-            return force
+            return self._decide(obs)
         step = np.rint(np.asarray(scenario.t_s) / scenario.dt).astype(np.int64)
-        if self._held is None or self._held.shape != force.shape:
-            self._held = force.copy()
+        if self._held is None or self._held.shape != step.shape:
+            self._held = self._decide(obs)
+            return self._held.copy()
         decide = step % self.action_repeat == 0
-        self._held[decide] = force[decide]
+        if decide.any():    # the model runs only on steps where some system re-decides
+            self._held[decide] = self._decide(obs)[decide]
         return self._held.copy()
 
     def _decide(self, obs):

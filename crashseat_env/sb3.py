@@ -58,7 +58,7 @@ class CrashSeatSB3VecEnv(VecEnv):
         self._ep_length += 1
         final = info.get("final_info", {})
         for k, name in enumerate(REWARD_TERMS):
-            self._ep_terms[:, k] += np.where(done, final.get(name, 0.0), info[name]) if done.any() else info[name]
+            self._ep_terms[:, k] += np.where(done, final[name], info[name]) if final else info[name]
         infos = [{} for _ in range(self.num_envs)]
         if done.any():
             elapsed = round(time.time() - self._t0, 6)

@@ -85,26 +85,19 @@ def test_bad_input_stops_before_training(argv, fragment, tmp_path, capsys):
     assert fragment in capsys.readouterr().err
 
 
-def test_config_file_unknown_key_and_wrong_type(tmp_path, capsys):
+@pytest.mark.parametrize("text, fragment", [
+    ('algo = "ppo"\nlerning_rate = 3\n', "unknown config key"),
+    ('net = "big"\n', "net must be"),
+    ('[algo_kwargs]\ngama = 0.9\n', "unknown algo_kwargs ['gama']"),
+    ('[policy_kwargs]\nlog_std = -1.0\n', "unknown policy_kwargs ['log_std']"),
+    ('action_repeat = 0\n', "action_repeat must be a positive integer"),
+    ('occupant_mass_kg = [20.0, 60.0]\n', "occupant_mass_kg"),
+])
+def test_config_file_unknown_key_and_wrong_type(text, fragment, tmp_path, capsys):
     bad = tmp_path / "c.toml"
-    bad.write_text('algo = "ppo"\nlerning_rate = 3\n')
+    bad.write_text(text)
     assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
-    assert "unknown config key" in capsys.readouterr().err
-    bad.write_text('net = "big"\n')
-    assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
-    assert "net must be" in capsys.readouterr().err
-    bad.write_text('[algo_kwargs]\ngama = 0.9\n')
-    assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
-    assert "unknown algo_kwargs ['gama']" in capsys.readouterr().err
-    bad.write_text('[policy_kwargs]\nlog_std = -1.0\n')
-    assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
-    assert "unknown policy_kwargs ['log_std']" in capsys.readouterr().err
-    bad.write_text('action_repeat = 0\n')
-    assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
-    assert "action_repeat must be a positive integer" in capsys.readouterr().err
-    bad.write_text('occupant_mass_kg = [20.0, 60.0]\n')
-    assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
-    assert "occupant_mass_kg" in capsys.readouterr().err
+    assert fragment in capsys.readouterr().err
 
 
 def test_existing_run_directory_is_not_overwritten(tmp_path, capsys):
