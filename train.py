@@ -41,6 +41,8 @@ DEFAULT_CONFIG = {
     "reward_weights": {},           # any of crashseat_env.task.RewardWeights
     "action_repeat": 1,             # control steps each decision is held for (1 = decide every 1 ms)
     "normalize_obs": True,          # VecNormalize on observations (statistics saved with the model)
+    "observe": "basic",             # basic (what a seat can sense) | full (adds the body's internal state)
+    "history_lags": [],             # also show the observations this many decisions ago, e.g. [2, 5, 10, 20]
     "net": [64, 64],                # hidden layers of policy and value networks
     "lr_schedule": "constant",      # constant | linear (learning rate decays linearly to 0 over the budget)
     "algo_kwargs": {},              # overrides of agents/hyperparams.py for this algorithm (e.g. gamma, use_sde)
@@ -114,6 +116,13 @@ def validate_config(c: dict) -> dict:
     check_algo_kwargs(c)
     if not isinstance(c["reward_weights"], dict):
         raise ValueError(f"config reward_weights must be a table of weights, got {c['reward_weights']!r}")
+    from crashseat_env.task import OBSERVE_MODES
+
+    if c["observe"] not in OBSERVE_MODES:
+        raise ValueError(f"config observe must be one of {', '.join(OBSERVE_MODES)}, got {c['observe']!r}")
+    from agents.wrappers import check_history_lags
+
+    c["history_lags"] = list(check_history_lags(c["history_lags"]))
     if c["lr_schedule"] not in ("constant", "linear"):
         raise ValueError(f"config lr_schedule must be 'constant' or 'linear', got {c['lr_schedule']!r}")
     if c["final_eval_grid"] not in ("default", "paper"):
@@ -159,7 +168,7 @@ def env_kwargs(c: dict) -> dict:
 
     randomize = {k: tuple(c[k]) for k in RANGE_KEYS}
     kwargs = {"randomize": randomize, "sensor_noise_std": float(c["sensor_noise_std"]),
-              "reward_weights": c["reward_weights"] or None}
+              "reward_weights": c["reward_weights"] or None, "observe": c["observe"]}
     CrashSeatVectorEnv._check_randomize(randomize)
     CrashSeatVectorEnv._nonneg("sensor_noise_std", kwargs["sensor_noise_std"])
     from crashseat_env.task import RewardWeights
@@ -184,12 +193,14 @@ def make_env(c: dict, stats_path: Path | None = None):
 
     from crashseat_env import make_sb3_vec_env
 
-    from agents.wrappers import ActionRepeat
+    from agents.wrappers import ActionRepeat, History
 
     venv = make_sb3_vec_env(c["num_envs"], **env_kwargs(c))
     venv.seed(c["seed"])
     if c["action_repeat"] > 1:
         venv = ActionRepeat(venv, c["action_repeat"])
+    if c["history_lags"]:
+        venv = History(venv, c["history_lags"])
     if stats_path is not None and stats_path.is_file():
         venv = VecNormalize.load(str(stats_path), venv)
     elif c["normalize_obs"]:
@@ -281,7 +292,8 @@ def make_callbacks(c: dict, run: Path, total: int):
                 save_checkpoint(self.model, run, c)
                 self.next_ckpt += c["checkpoint_every"]
             if t >= self.next_eval:
-                recs = run_policy(as_policy(self.model, c["action_repeat"]), self.grid)["records"]
+                policy = as_policy(self.model, c["action_repeat"], c["observe"], c["history_lags"])
+                recs = run_policy(policy, self.grid)["records"]
                 ratio = float(np.mean([r["lumbar_iarv_ratio"] for r in recs]))
                 hits = int(sum(r["end_stop_hit"] for r in recs))
                 score = ratio + hits          # an end-stop hit costs as much as a whole IARV
@@ -296,7 +308,7 @@ def make_callbacks(c: dict, run: Path, total: int):
     return [Progress(), InjuryLog(), GridEvalAndCheckpoint()]
 
 
-def as_policy(model, action_repeat: int = 1):
+def as_policy(model, action_repeat: int = 1, observe: str = "basic", history_lags=()):
     """The model as a crashseat policy, with its current normalisation statistics."""
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -305,7 +317,8 @@ def as_policy(model, action_repeat: int = 1):
     env = model.get_env()
     rms = env.obs_rms if isinstance(env, VecNormalize) else None
     clip = env.clip_obs if isinstance(env, VecNormalize) else 10.0
-    return SB3Policy(model, rms, clip, name="learned", action_repeat=action_repeat)
+    return SB3Policy(model, rms, clip, name="learned", action_repeat=action_repeat, observe=observe,
+                     history_lags=history_lags)
 
 
 # ----------------------------------------------------------------------------- 7. saving
@@ -326,7 +339,8 @@ def save_model(model, path: Path, c: dict) -> None:
         tmp_stats = stats.with_name(f".{stats.name}.tmp")
         env.save(str(tmp_stats))
         os.replace(tmp_stats, stats)
-    atomic_write_text(settings_path(path), json.dumps({"action_repeat": c["action_repeat"]}) + "\n")
+    settings = {k: c[k] for k in ("action_repeat", "observe", "history_lags")}
+    atomic_write_text(settings_path(path), json.dumps(settings) + "\n")
 
 
 def save_checkpoint(model, run: Path, c: dict) -> None:
@@ -394,7 +408,8 @@ def main(argv=None) -> int:
             run = Path(args.resume)
             if not (run / "config.json").is_file() or not (run / "checkpoint.zip").is_file():
                 raise ValueError(f"--resume {str(run)!r} holds no run (config.json and checkpoint.zip are needed)")
-            config = validate_config(_check_keys(json.loads((run / "config.json").read_text()), str(run)))
+            saved = _check_keys(json.loads((run / "config.json").read_text()), str(run))
+            config = validate_config({**json.loads(json.dumps(DEFAULT_CONFIG)), **saved})
         else:
             config = load_config(args)
             run = prepare_run_dir(config, args.force)

@@ -3,8 +3,8 @@
 This module owns loading a ``.zip`` model (PPO, SAC, TD3, A2C or DDPG), its
 observation-normalisation statistics if they were saved beside it
 (``<model>.vecnormalize.pkl`` or ``vecnormalize.pkl`` in the same folder),
-its control settings (``<model>.crashseat.json``: ``action_repeat``, written by
-``train.py``), and checking that it was trained for this environment's spaces.
+its control settings (``<model>.crashseat.json``: ``action_repeat`` and
+``observe`` and ``history_lags``, written by ``train.py``), and checking that it was trained for this environment's spaces.
 """
 from __future__ import annotations
 
@@ -17,13 +17,13 @@ import numpy as np
 
 from crashseat_env.params import MR_MAX_FORCE_N
 from crashseat_env.policy import Policy
-from crashseat_env.task import OBS_BOUND, observation_size
+from crashseat_env.task import OBS_BOUND, OBSERVE_MODES, observation_size
 
 ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 
 
 def settings_path(model_path) -> Path:
-    """The sidecar file with a model's control settings (``action_repeat``)."""
+    """The sidecar file with a model's control settings (``action_repeat``, ``observe``, ``history_lags``)."""
     model_path = Path(model_path)
     return model_path.with_name(model_path.stem + ".crashseat.json")
 
@@ -42,9 +42,14 @@ class SB3Policy(Policy):
     absorber = "mrea"
 
     def __init__(self, model, obs_rms=None, clip_obs: float = 10.0, epsilon: float = 1e-8, name: str = "sb3",
-                 action_repeat: int = 1):
+                 action_repeat: int = 1, observe: str = "basic", history_lags=()):
+        from .wrappers import ObsHistory, check_history_lags
+
         self.model = model
+        self.observe = observe
         self.action_repeat = int(action_repeat)
+        self.history_lags = check_history_lags(list(history_lags))
+        self._history = ObsHistory(self.history_lags) if self.history_lags else None
         self._held = None
         self.obs_rms = obs_rms
         self.clip_obs, self.epsilon = clip_obs, epsilon
@@ -55,19 +60,30 @@ class SB3Policy(Policy):
 
     def reset(self, scenario) -> None:
         self._held = None
+        if self._history is not None:
+            self._history = type(self._history)(self.history_lags)
 
     def act(self, obs, scenario):
         """The model's deterministic command; with ``action_repeat`` k it is re-decided only on steps
-        0, k, 2k, ... of each system's episode (its clock in ``scenario``) and held in between."""
+        0, k, 2k, ... of each system's episode (its clock in ``scenario``) and held in between.  With
+        ``history_lags`` the model sees each system's observations of those earlier decisions too."""
+        obs = np.asarray(obs)
+        n = len(obs)
         if self.action_repeat == 1:
-            return self._decide(obs)
-        step = np.rint(np.asarray(scenario.t_s) / scenario.dt).astype(np.int64)
-        if self._held is None or self._held.shape != step.shape:
-            self._held = self._decide(obs)
-            return self._held.copy()
-        decide = step % self.action_repeat == 0
+            decide = np.ones(n, dtype=bool)
+        else:
+            step = np.rint(np.asarray(scenario.t_s) / scenario.dt).astype(np.int64)
+            decide = np.broadcast_to(step % self.action_repeat == 0, (n,)).copy()
+        if self._held is None or self._held.shape != (n,):
+            decide[:] = True
+            self._held = np.zeros(n)
+            if self._history is not None:
+                self._history.start(obs)
+        elif self._history is not None:
+            self._history.push(obs, decide)
         if decide.any():    # the model runs only on steps where some system re-decides
-            self._held[decide] = self._decide(obs)[decide]
+            x = obs if self._history is None else self._history.stacked()
+            self._held[decide] = self._decide(x)[decide]
         return self._held.copy()
 
     def _decide(self, obs):
@@ -82,8 +98,11 @@ class SB3Policy(Policy):
         return np.clip(a, 0.0, MR_MAX_FORCE_N)
 
 
-def load_sb3_policy(path, observe: str = "basic", device: str = "cpu") -> SB3Policy:
-    """Load ``path`` (.zip) as a policy; clear ``ValueError`` if missing, corrupt or trained for other spaces."""
+def load_sb3_policy(path, observe: str | None = None, device: str = "cpu") -> SB3Policy:
+    """Load ``path`` (.zip) as a policy; clear ``ValueError`` if missing, corrupt or trained for other spaces.
+
+    ``observe`` (basic | full) defaults to the model's sidecar settings, else ``"basic"``.
+    """
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"model file {str(path)!r} does not exist")
@@ -101,11 +120,22 @@ def load_sb3_policy(path, observe: str = "basic", device: str = "cpu") -> SB3Pol
             errors.append(f"{algo}: {type(exc).__name__}: {str(exc)[:120]}")
     if model is None:
         raise ValueError(f"could not load {str(path)!r} with any of {', '.join(ALGORITHMS)}: {'; '.join(errors)}")
-    want = (observation_size(observe),)
+    settings = _read_settings(path)
+    if observe is None:
+        observe = settings.get("observe", "basic")
+    if observe not in OBSERVE_MODES:
+        raise ValueError(f"observe must be one of {OBSERVE_MODES}, got {observe!r}")
+    from .wrappers import check_history_lags
+
+    try:
+        history_lags = check_history_lags(settings.get("history_lags", []))
+    except ValueError as exc:
+        raise ValueError(f"model settings {str(settings_path(path))!r}: {exc}") from None
+    want = (observation_size(observe) * (1 + len(history_lags)),)
     got = tuple(model.observation_space.shape)
     if got != want:
         raise ValueError(f"model {str(path)!r} was trained for observations of shape {got}; this environment "
-                         f"(observe={observe!r}) gives {want}")
+                         f"(observe={observe!r}, history_lags={list(history_lags)}) gives {want}")
     if tuple(model.action_space.shape) != (1,):
         raise ValueError(f"model {str(path)!r} has action shape {tuple(model.action_space.shape)}; expected (1,)")
     low = float(np.asarray(model.action_space.low).ravel()[0])
@@ -124,14 +154,22 @@ def load_sb3_policy(path, observe: str = "basic", device: str = "cpu") -> SB3Pol
         if tuple(np.shape(obs_rms.mean)) != want:
             raise ValueError(f"normalisation statistics {str(stats)!r} have shape {np.shape(obs_rms.mean)}, "
                              f"expected {want}")
-    action_repeat = 1
+    action_repeat = settings.get("action_repeat", 1)
+    if isinstance(action_repeat, bool) or not isinstance(action_repeat, int) or action_repeat < 1:
+        raise ValueError(f"model settings {str(settings_path(path))!r}: action_repeat must be a positive integer, "
+                         f"got {action_repeat!r}")
+    return SB3Policy(model, obs_rms, clip, name=path.stem, action_repeat=action_repeat, observe=observe,
+                     history_lags=history_lags)
+
+
+def _read_settings(path: Path) -> dict:
     side = settings_path(path)
-    if side.is_file():
-        try:
-            action_repeat = json.loads(side.read_text()).get("action_repeat", 1)
-        except (ValueError, AttributeError) as exc:
-            raise ValueError(f"model settings {str(side)!r} could not be read: {exc}") from None
-        if isinstance(action_repeat, bool) or not isinstance(action_repeat, int) or action_repeat < 1:
-            raise ValueError(f"model settings {str(side)!r}: action_repeat must be a positive integer, "
-                             f"got {action_repeat!r}")
-    return SB3Policy(model, obs_rms, clip, name=path.stem, action_repeat=action_repeat)
+    if not side.is_file():
+        return {}
+    try:
+        settings = json.loads(side.read_text())
+    except ValueError as exc:
+        raise ValueError(f"model settings {str(side)!r} could not be read: {exc}") from None
+    if not isinstance(settings, dict):
+        raise ValueError(f"model settings {str(side)!r} could not be read: expected a JSON object, got {settings!r}")
+    return settings

@@ -54,3 +54,88 @@ class ActionRepeat(VecEnvWrapper):
             done |= done_j
             obs = obs_j
         return obs, reward, done, infos
+
+
+def check_history_lags(lags) -> tuple[int, ...]:
+    """``lags`` as a sorted tuple of distinct positive integers (decisions back); ValueError otherwise."""
+    if not isinstance(lags, (list, tuple)) or not all(
+            isinstance(k, (int, np.integer)) and not isinstance(k, bool) and 1 <= k <= 1000 for k in lags):
+        raise ValueError(f"history_lags must be a list of integers from 1 to 1000 (decisions back), got {lags!r}")
+    if len(set(int(k) for k in lags)) != len(lags):
+        raise ValueError(f"history_lags must not repeat a lag, got {lags!r}")
+    return tuple(sorted(int(k) for k in lags))
+
+
+class ObsHistory:
+    """Each system's observation now and ``lags`` decisions ago, side by side: (N, d * (1 + len(lags))).
+
+    A ring buffer per system.  :meth:`start` fills a system's whole past with
+    one observation (the first of an episode: before it the seat was at rest,
+    so the past looked the same); :meth:`push` records the next decision's.
+    Training (:class:`History`) and evaluation (:class:`agents.policy.SB3Policy`)
+    use this one class, so they stack alike.
+    """
+
+    def __init__(self, lags):
+        self.lags = check_history_lags(lags)
+        self.depth = (max(self.lags) if self.lags else 0) + 1
+        self._buf = None
+        self._pos = None
+
+    def start(self, obs, mask=None) -> None:
+        obs = np.asarray(obs)
+        if self._buf is None or self._buf.shape[1:] != obs.shape:
+            self._buf = np.repeat(obs[None], self.depth, axis=0)
+            self._pos = np.zeros(len(obs), dtype=np.int64)
+            return
+        rows = slice(None) if mask is None else np.asarray(mask, dtype=bool)
+        self._buf[:, rows] = obs[rows]
+
+    def push(self, obs, mask=None) -> None:
+        rows = np.arange(len(obs)) if mask is None else np.nonzero(mask)[0]
+        self._pos[rows] = (self._pos[rows] + 1) % self.depth
+        self._buf[self._pos[rows], rows] = np.asarray(obs)[rows]
+
+    def stacked(self, now=None) -> np.ndarray:
+        """Now (or ``now`` in place of the latest entry) and the lagged observations, concatenated."""
+        rows = np.arange(self._buf.shape[1])
+        parts = [self._buf[self._pos, rows] if now is None else now]
+        parts += [self._buf[(self._pos - k) % self.depth, rows] for k in self.lags]
+        return np.concatenate(parts, axis=-1)
+
+
+class History(VecEnvWrapper):
+    """Observations extended with the observations ``lags`` decisions ago (see :class:`ObsHistory`).
+
+    A memoryless policy on the basic observation cannot see the body's
+    internal motion; the recent past of the seat's measurements carries some of it.
+    """
+
+    def __init__(self, venv, lags):
+        self.history = ObsHistory(lags)
+        space = venv.observation_space
+        reps = 1 + len(self.history.lags)
+        from gymnasium import spaces
+
+        super().__init__(venv, observation_space=spaces.Box(np.tile(space.low, reps), np.tile(space.high, reps),
+                                                            dtype=space.dtype))
+
+    def reset(self):
+        obs = self.venv.reset()
+        self.history.start(obs)
+        return self.history.stacked()
+
+    def step_wait(self):
+        obs, reward, done, infos = self.venv.step_wait()
+        self.history.push(obs)
+        ended = [i for i in np.nonzero(done)[0] if infos[i].get("terminal_observation") is not None]
+        if ended:
+            last = obs.copy()
+            for i in ended:
+                last[i] = infos[i]["terminal_observation"]
+            final = self.history.stacked(last)
+            for i in ended:
+                infos[i]["terminal_observation"] = final[i]
+        if done.any():
+            self.history.start(obs, done)
+        return self.history.stacked(), reward, done, infos

@@ -61,7 +61,7 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
         n, occupant=[s["occupant"] for s in scenarios], pulse=[s["pulse"] for s in scenarios],
         equipment_kg=[s.get("equipment_kg", 0.0) for s in scenarios], absorber=getattr(policy, "absorber", "mrea"),
         action_space="newtons", dt=dt, max_episode_s=max_episode_s, autoreset_mode=AutoresetMode.NEXT_STEP,
-        **(env_kwargs or {}))
+        **{"observe": getattr(policy, "observe", "basic"), **(env_kwargs or {})})
     obs, _ = env.reset(seed=0)
     params = env.model.params
     policy.reset(ScenarioView(params, env.time_s, env.dt))

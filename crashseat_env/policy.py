@@ -11,6 +11,8 @@ constant-ideal force and the oracle) also read the batch's scenario, a
 :class:`ScenarioView` of the simulator's per-system parameters and clock;
 all others must only use ``obs``.  ``absorber`` says which absorber the policy
 drives: ``"mrea"`` (commands matter) or ``"passive"`` (the fixed-load EA).
+``observe`` names the observation mode it reads (``"basic"``, or ``"full"``
+for a learned policy trained on the body's internal state as well).
 """
 from __future__ import annotations
 
@@ -49,6 +51,7 @@ class Policy:
     name = "policy"
     absorber = "mrea"
     uses_scenario = False
+    observe = "basic"
 
     def reset(self, scenario: ScenarioView) -> None:
         """Called once per episode batch, before the first :meth:`act`."""

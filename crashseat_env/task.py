@@ -83,6 +83,7 @@ class RewardWeights:
     """Weights of the reward terms (see :func:`reward`).  All non-negative."""
 
     peak: float = 1.0              # per unit rise of the running peak lumbar load over IARV
+    peak_rel: float = 0.0          # per unit rise of the running peak lumbar load over the full-stroke load
     iarv: float = 10.0             # per unit rise of the running exceedance max(0, peak/IARV - 1)
     iarv_event: float = 1.0        # once, when the peak first exceeds IARV
     end_stop_event: float = 1.0    # once, at the first end-stop hit
@@ -113,11 +114,28 @@ class RewardWeights:
 REWARD_TERMS = ("reward_peak", "reward_iarv", "reward_end_stop")
 
 
+def full_stroke_lumbar_N(model: dyn.SimModel) -> np.ndarray:
+    """A per-system scale of the best achievable peak lumbar load (N,), for the ``peak_rel`` reward term.
+
+    The seat stops from the pulse's velocity change ``dv`` at the constant
+    deceleration that uses the whole stroke ``S`` while the floor moves
+    ``dv * T / 2`` (exact for a symmetric triangle of duration ``T``):
+    ``a = dv**2 / (2 (S + dv T / 2))``; the load is the static lumbar load
+    scaled to ``1 + a / g``.  It ignores the body's dynamics, so it is a
+    scale (within tens of per cent of the oracle bound), not a bound.
+    """
+    p = model.params
+    dv = np.abs(p.pulse_dv_mps)
+    decel = dv ** 2 / (2.0 * (p.stroke_limit_m + 0.5 * dv * p.pulse_duration_s))
+    return model.static_load_N[:, 2] * (1.0 + decel / G)
+
+
 @dataclass(frozen=True)
 class TaskState:
     """Per-system running quantities of the task (N,)."""
 
     peak_ratio: np.ndarray      # running peak lumbar / IARV
+    iarv_over_ref: np.ndarray   # IARV / full_stroke_lumbar_N (fixed per episode)
     exceeded: np.ndarray        # bool: peak went over IARV
     hit: np.ndarray             # bool: end-stop hit
     rest_steps: np.ndarray      # consecutive steps at rest after the pulse
@@ -126,7 +144,8 @@ class TaskState:
 def new_task_state(model: dyn.SimModel) -> TaskState:
     n = model.n
     start = model.static_load_N[:, 2] / model.params.iarv_N
-    return TaskState(start.copy(), np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, np.int64))
+    scale = model.params.iarv_N / full_stroke_lumbar_N(model)
+    return TaskState(start.copy(), scale, np.zeros(n, bool), np.zeros(n, bool), np.zeros(n, np.int64))
 
 
 def reset_task_state(ts: TaskState, model: dyn.SimModel, mask: np.ndarray) -> TaskState:
@@ -145,10 +164,15 @@ def reward(w: RewardWeights, model: dyn.SimModel, ts: TaskState, out: dyn.StepOu
     An episode under IARV with no hit therefore scores in (-peak, 0], and
     any other scores below -min(iarv_event, end_stop_event) - (peak reached):
     with the default weights a safe controller always ranks above an unsafe one.
+    ``peak_rel`` (default 0) pays every scenario in proportion to its own
+    achievable load, as the ratio-to-oracle measure does, instead of in units
+    of IARV, which weights mild crashes little; with it the ranking above
+    holds only while ``peak_rel * IARV / full_stroke_lumbar_N`` stays below
+    ``min(iarv_event, end_stop_event)``.
     """
     ratio = out.lumbar_step_max_N / model.params.iarv_N
     new_peak = np.maximum(ts.peak_ratio, ratio)
-    r_peak = -w.peak * (new_peak - ts.peak_ratio)
+    r_peak = -(w.peak + w.peak_rel * ts.iarv_over_ref) * (new_peak - ts.peak_ratio)
     over_old = np.maximum(ts.peak_ratio - 1.0, 0.0)
     over_new = np.maximum(new_peak - 1.0, 0.0)
     exceeded = ts.exceeded | (new_peak > 1.0)
@@ -161,7 +185,7 @@ def reward(w: RewardWeights, model: dyn.SimModel, ts: TaskState, out: dyn.StepOu
     r_es = -w.end_stop_event * (hit & ~ts.hit) - w.end_stop_energy * energy_kJ
     total = r_peak + r_iarv + r_es
     terms = {"reward_peak": r_peak, "reward_iarv": r_iarv, "reward_end_stop": r_es}
-    return total, terms, TaskState(new_peak, exceeded, hit, ts.rest_steps)
+    return total, terms, TaskState(new_peak, ts.iarv_over_ref, exceeded, hit, ts.rest_steps)
 
 
 #: Rest test: after the pulse has ended, the stroke rate is exactly 0 (the
@@ -177,7 +201,7 @@ def termination(model: dyn.SimModel, ts: TaskState, out: dyn.StepOutputs, end_st
     terminated = rest >= REST_STEPS
     if end_stop_limit_mps is not None:
         terminated |= out.end_stop_impact_mps > end_stop_limit_mps
-    return terminated, TaskState(ts.peak_ratio, ts.exceeded, ts.hit, rest)
+    return terminated, TaskState(ts.peak_ratio, ts.iarv_over_ref, ts.exceeded, ts.hit, rest)
 
 
 SUMMARY_FIELDS = ("peak_lumbar_N", "iarv_N", "lumbar_iarv_ratio", "stroke_max_m", "end_stop_hit",

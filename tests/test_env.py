@@ -460,6 +460,21 @@ def test_return_telescopes_with_equipment_and_truncation():
     assert sum(rec["rew"]) == pytest.approx(_expected_episode_return(last, "95M", equipment=10.0), abs=1e-9)
 
 
+@pytest.mark.parametrize("occupant,pulse", [("5F", "far27"), ("95M", "paper")])
+def test_peak_rel_reward_telescopes_over_the_full_stroke_load(occupant, pulse):
+    """With peak 0 and peak_rel 1 the peak term sums to -(peak - static) over the full-stroke load of task.py."""
+    env, rec = run_constant(0.3, occupant=occupant, pulse=pulse, reward_weights={"peak": 0.0, "peak_rel": 1.0})
+    last = rec["info"][-1]
+    head, thorax, abdomen = OCCUPANT_PRESETS[occupant][:3]
+    static_lumbar = (head + thorax + abdomen) * G
+    dv, duration = env.scenario["pulse_dv_mps"], env.scenario["pulse_duration_s"]
+    decel = dv ** 2 / (2 * (0.381 + dv * duration / 2))
+    reference = static_lumbar * (1 + decel / G)
+    peak_sum = sum(i["reward_peak"] for i in rec["info"][1:])
+    assert peak_sum == pytest.approx(-(last["peak_lumbar_N"] - static_lumbar) / reference, rel=1e-9)
+    assert peak_sum < -0.3       # a real penalty: the 0.3 command is far from the best peak
+
+
 def test_reward_ranks_safe_controller_above_unsafe_ones():
     returns, summaries = {}, {}
     for a in (-1.0, 0.3, 1.0):

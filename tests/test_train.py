@@ -91,6 +91,8 @@ def test_bad_input_stops_before_training(argv, fragment, tmp_path, capsys):
     ('[algo_kwargs]\ngama = 0.9\n', "unknown algo_kwargs ['gama']"),
     ('[policy_kwargs]\nlog_std = -1.0\n', "unknown policy_kwargs ['log_std']"),
     ('action_repeat = 0\n', "action_repeat must be a positive integer"),
+    ('history_lags = [0]\n', "history_lags must be a list of integers"),
+    ('observe = "internal"\n', "observe must be one of basic, full"),
     ('occupant_mass_kg = [20.0, 60.0]\n', "occupant_mass_kg"),
 ])
 def test_config_file_unknown_key_and_wrong_type(text, fragment, tmp_path, capsys):
@@ -108,7 +110,8 @@ def test_existing_run_directory_is_not_overwritten(tmp_path, capsys):
 
 
 def test_action_repeat_and_overrides_reach_the_model_and_its_policy(tmp_path):
-    """algo_kwargs / policy_kwargs reach the SB3 model; action_repeat is saved beside it and held on evaluation."""
+    """algo_kwargs / policy_kwargs reach the SB3 model; action_repeat, observe and history_lags are saved
+    beside it and used on evaluation."""
     import numpy as np
     import stable_baselines3 as sb3
 
@@ -117,15 +120,18 @@ def test_action_repeat_and_overrides_reach_the_model_and_its_policy(tmp_path):
 
     cfg = tmp_path / "c.json"
     cfg.write_text(json.dumps({"action_repeat": 4, "algo_kwargs": {"gamma": 0.97},
-                               "policy_kwargs": {"log_std_init": -1.0}}))
+                               "policy_kwargs": {"log_std_init": -1.0}, "history_lags": [3, 1],
+                               "observe": "full"}))
     assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "r", "--no-final-eval"]) == 0
     run = tmp_path / "r"
     model = sb3.PPO.load(str(run / "final_model.zip"))
     assert model.gamma == 0.97
     assert model.policy_kwargs["log_std_init"] == -1.0
-    assert json.loads((run / "final_model.crashseat.json").read_text()) == {"action_repeat": 4}
+    assert json.loads((run / "final_model.crashseat.json").read_text()) == {
+        "action_repeat": 4, "observe": "full", "history_lags": [1, 3]}
+    assert model.observation_space.shape == (81,)     # 27 full observations, now and 1 and 3 decisions ago
     pol = load_sb3_policy(run / "final_model.zip")
-    assert pol.action_repeat == 4
+    assert pol.action_repeat == 4 and pol.history_lags == (1, 3) and pol.observe == "full"
     recs = run_policy(pol, make_grid(["5F", "95M"], ["paper"], [0.0]))["records"]
     assert all(np.isfinite(r["peak_lumbar_N"]) for r in recs)
 
