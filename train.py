@@ -45,8 +45,11 @@ DEFAULT_CONFIG = {
     "history_lags": [],             # also show the observations this many decisions ago, e.g. [2, 5, 10, 20]
     "net": [64, 64],                # hidden layers of policy and value networks
     "lr_schedule": "constant",      # constant | linear (learning rate decays linearly to 0 over the budget)
+    "log_std_schedule": None,       # PPO: [start, end] log std of the action noise, linear over the budget
     "algo_kwargs": {},              # overrides of agents/hyperparams.py for this algorithm (e.g. gamma, use_sde)
     "policy_kwargs": {},            # extra policy arguments (e.g. log_std_init); net_arch comes from "net"
+    "imitation_scenarios": 0,       # > 0: clone the oracle on this many training scenarios before RL (PPO)
+    "imitation_epochs": 30,         # passes over those demonstrations
     "eval_every": 100_000,          # timesteps between evaluations on the fixed grid (best model kept)
     "checkpoint_every": 100_000,
     "final_eval_grid": "default",   # default (presets x 4 pulses x equipment 0/20) | paper (presets, paper pulse)
@@ -97,10 +100,14 @@ def validate_config(c: dict) -> dict:
     if c["algo"] not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {c['algo']!r}; valid: {', '.join(ALGORITHMS)}")
     for key in ("num_envs", "total_timesteps", "seed", "eval_every", "checkpoint_every", "action_repeat",
-                "torch_threads"):
-        if isinstance(c[key], bool) or not isinstance(c[key], int) or c[key] < (0 if key == "seed" else 1):
-            raise ValueError(f"config {key} must be a {'non-negative' if key == 'seed' else 'positive'} integer, "
+                "torch_threads", "imitation_scenarios", "imitation_epochs"):
+        low = 0 if key in ("seed", "imitation_scenarios") else 1
+        if isinstance(c[key], bool) or not isinstance(c[key], int) or c[key] < low:
+            raise ValueError(f"config {key} must be a {'non-negative' if low == 0 else 'positive'} integer, "
                              f"got {c[key]!r}")
+    if c["imitation_scenarios"] and (c["algo"] != "ppo" or c["action_repeat"] != 1):
+        raise ValueError("config imitation_scenarios needs algo ppo and action_repeat 1 (it clones the oracle's "
+                         f"1 ms commands into a PPO policy), got algo {c['algo']!r}, action_repeat {c['action_repeat']}")
     for key in RANGE_KEYS:
         v = c[key]
         if not (isinstance(v, (list, tuple)) and len(v) == 2 and all(isinstance(x, (int, float)) for x in v)):
@@ -123,6 +130,14 @@ def validate_config(c: dict) -> dict:
     from agents.wrappers import check_history_lags
 
     c["history_lags"] = list(check_history_lags(c["history_lags"]))
+    sched = c["log_std_schedule"]
+    if sched is not None:
+        if not (isinstance(sched, (list, tuple)) and len(sched) == 2
+                and all(isinstance(x, (int, float)) and not isinstance(x, bool) and -10 <= x <= 2 for x in sched)):
+            raise ValueError(f"config log_std_schedule must be a [start, end] pair of numbers in [-10, 2], got {sched!r}")
+        if c["algo"] != "ppo" or c["algo_kwargs"].get("use_sde"):
+            raise ValueError("config log_std_schedule applies to PPO without gSDE only")
+        c["log_std_schedule"] = [float(sched[0]), float(sched[1])]
     if c["lr_schedule"] not in ("constant", "linear"):
         raise ValueError(f"config lr_schedule must be 'constant' or 'linear', got {c['lr_schedule']!r}")
     if c["final_eval_grid"] not in ("default", "paper"):
@@ -228,6 +243,32 @@ def make_model(c: dict, venv, run: Path):
                 tensorboard_log=_tensorboard_dir(run), **kwargs)
 
 
+def warm_start(model, venv, c: dict, run: Path) -> dict:
+    """Clone the oracle into the fresh model (agents/imitation.py); sets the observation statistics from the
+    demonstrations first so the model sees them normalised as in training.  Summary in imitation.json."""
+    from stable_baselines3.common.vec_env import VecNormalize
+
+    from agents.imitation import oracle_demonstrations, pretrain
+    from crashseat_env.cli import atomic_write_text
+
+    t0 = time.time()
+    demos = oracle_demonstrations(env_kwargs(c), c["imitation_scenarios"], seed=c["seed"] + 1_000_003,
+                                  gamma=float(model.gamma), history_lags=c["history_lags"])
+    x = demos["obs"]
+    if isinstance(venv, VecNormalize):
+        venv.obs_rms.mean = x.mean(axis=0).astype(np.float64)
+        venv.obs_rms.var = x.var(axis=0).astype(np.float64)
+        venv.obs_rms.count = float(len(x))
+        x = venv.normalize_obs(x).astype(np.float32)
+    fit = pretrain(model, x, demos["actions"], demos["returns"], c["imitation_epochs"], seed=c["seed"])
+    summary = {**fit, "scenarios": demos["scenarios"], "oracle_mean_peak_over_iarv": demos["oracle_mean_peak_over_iarv"],
+               "wall_s": time.time() - t0}
+    atomic_write_text(run / "imitation.json", json.dumps(summary, indent=2) + "\n")
+    print(f"imitation: {fit['samples']} oracle steps from {demos['scenarios']} scenarios, action MSE "
+          f"{fit['action_mse']:.4f}, {summary['wall_s']:.0f} s")
+    return summary
+
+
 def linear_schedule(start: float):
     """Learning rate falling linearly from ``start`` to 0 as SB3's progress_remaining goes from 1 to 0."""
     return lambda progress_remaining: start * progress_remaining
@@ -305,7 +346,25 @@ def make_callbacks(c: dict, run: Path, total: int):
                 self.next_eval += c["eval_every"]
             return True
 
-    return [Progress(), InjuryLog(), GridEvalAndCheckpoint()]
+    class LogStdSchedule(BaseCallback):
+        """Set PPO's action-noise log std from the schedule before each rollout (it is then not learned)."""
+
+        def _on_training_start(self):
+            self.model.policy.log_std.requires_grad_(False)
+
+        def _on_rollout_start(self):
+            start, end = c["log_std_schedule"]
+            frac = min(1.0, self.model.num_timesteps / total)
+            self.model.policy.log_std.data.fill_(start + (end - start) * frac)
+            self.logger.record("train/scheduled_log_std", start + (end - start) * frac)
+
+        def _on_step(self):
+            return True
+
+    callbacks = [Progress(), InjuryLog(), GridEvalAndCheckpoint()]
+    if c["log_std_schedule"] is not None:
+        callbacks.append(LogStdSchedule())
+    return callbacks
 
 
 def as_policy(model, action_repeat: int = 1, observe: str = "basic", history_lags=()):
@@ -440,6 +499,8 @@ def main(argv=None) -> int:
             print(f"train.py: error: {config['algo']} rejected the configuration (algo_kwargs "
                   f"{config['algo_kwargs']}, policy_kwargs {config['policy_kwargs']}): {exc}", file=sys.stderr)
             return 2
+        if config["imitation_scenarios"]:
+            warm_start(model, venv, config, run)
     remaining = max(0, total - model.num_timesteps)
     t0 = time.time()
     # ------------------------------------------------------------------------- 6. learning

@@ -526,6 +526,10 @@ def cases() -> list[Case]:
            "action_repeat", "0"),
         _c("train.py", "train.py --config $TMP/bad_schedule.toml --out $TMP/runs", "unknown learning-rate schedule",
            "lr_schedule", "cosine"),
+        _c("train.py", "train.py --config $TMP/bad_history.toml --out $TMP/runs", "history lag of 0",
+           "history_lags", "[0, 5]"),
+        _c("train.py", "train.py --config $TMP/bad_imitation.toml --out $TMP/runs", "oracle warm start with SAC",
+           "imitation_scenarios needs algo ppo", "sac"),
         _c("train.py", "train.py --export-pretrained robust", "unknown pretrained name (argparse)", "invalid choice",
            "robust"),
         _c("train.py", "train.py --resume $TMP/adir", "--resume folder without a checkpoint", "holds no run"),
@@ -579,6 +583,8 @@ class Workspace:
             "bad_repeat.toml": "action_repeat = 0\n",
             "bad_gamma.toml": '[algo_kwargs]\ngamma = "high"\n',
             "bad_schedule.toml": 'lr_schedule = "cosine"\n',
+            "bad_history.toml": "history_lags = [0, 5]\n",
+            "bad_imitation.toml": 'algo = "sac"\nimitation_scenarios = 16\n',
         }
         for name, text in texts.items():
             (r / name).write_text(text)

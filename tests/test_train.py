@@ -93,6 +93,9 @@ def test_bad_input_stops_before_training(argv, fragment, tmp_path, capsys):
     ('action_repeat = 0\n', "action_repeat must be a positive integer"),
     ('history_lags = [0]\n', "history_lags must be a list of integers"),
     ('observe = "internal"\n', "observe must be one of basic, full"),
+    ('log_std_schedule = [-1.5]\n', "log_std_schedule must be a [start, end] pair"),
+    ('algo = "sac"\nlog_std_schedule = [-1.5, -3.0]\n', "log_std_schedule applies to PPO"),
+    ('imitation_scenarios = -1\n', "imitation_scenarios must be a non-negative integer"),
     ('occupant_mass_kg = [20.0, 60.0]\n', "occupant_mass_kg"),
 ])
 def test_config_file_unknown_key_and_wrong_type(text, fragment, tmp_path, capsys):
@@ -134,6 +137,17 @@ def test_action_repeat_and_overrides_reach_the_model_and_its_policy(tmp_path):
     assert pol.action_repeat == 4 and pol.history_lags == (1, 3) and pol.observe == "full"
     recs = run_policy(pol, make_grid(["5F", "95M"], ["paper"], [0.0]))["records"]
     assert all(np.isfinite(r["peak_lumbar_N"]) for r in recs)
+
+
+def test_log_std_schedule_sets_the_action_noise_before_each_rollout(tmp_path):
+    """8 systems x 128 steps per rollout, 2048 steps: rollouts start at 0, 1024 steps; the last gets -1.5 + (-1.5) / 2."""
+    import stable_baselines3 as sb3
+
+    cfg = tmp_path / "c.json"
+    cfg.write_text(json.dumps({"log_std_schedule": [-1.5, -3.0]}))
+    assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "s", "--no-final-eval"]) == 0
+    model = sb3.PPO.load(str(tmp_path / "s" / "final_model.zip"))
+    assert float(model.policy.log_std.detach()[0]) == pytest.approx(-2.25)
 
 
 def test_sb3_policy_holds_its_command_for_action_repeat_steps():
