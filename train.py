@@ -42,12 +42,14 @@ DEFAULT_CONFIG = {
     "action_repeat": 1,             # control steps each decision is held for (1 = decide every 1 ms)
     "normalize_obs": True,          # VecNormalize on observations (statistics saved with the model)
     "observe": "basic",             # basic (what a seat can sense) | full (adds the body's internal state)
+    "action_mapping": "absolute",   # absolute (action spans 0-15 kN) | relative (scales each crash's reference force)
     "history_lags": [],             # also show the observations this many decisions ago, e.g. [2, 5, 10, 20]
     "net": [64, 64],                # hidden layers of policy and value networks
     "lr_schedule": "constant",      # constant | linear (learning rate decays linearly to 0 over the budget)
     "log_std_schedule": None,       # PPO: [start, end] log std of the action noise, linear over the budget
     "algo_kwargs": {},              # overrides of agents/hyperparams.py for this algorithm (e.g. gamma, use_sde)
     "policy_kwargs": {},            # extra policy arguments (e.g. log_std_init); net_arch comes from "net"
+    "select_by": "iarv",            # best model: iarv (mean peak/IARV + hits) | oracle (mean of peak/bound + hit)
     "imitation_scenarios": 0,       # > 0: clone the oracle on this many training scenarios before RL (PPO)
     "imitation_epochs": 30,         # passes over those demonstrations
     "eval_every": 100_000,          # timesteps between evaluations on the fixed grid (best model kept)
@@ -127,8 +129,12 @@ def validate_config(c: dict) -> dict:
 
     if c["observe"] not in OBSERVE_MODES:
         raise ValueError(f"config observe must be one of {', '.join(OBSERVE_MODES)}, got {c['observe']!r}")
+    from agents.policy import ACTION_MAPPINGS
     from agents.wrappers import check_history_lags
 
+    if c["action_mapping"] not in ACTION_MAPPINGS:
+        raise ValueError(f"config action_mapping must be one of {', '.join(ACTION_MAPPINGS)}, "
+                         f"got {c['action_mapping']!r}")
     c["history_lags"] = list(check_history_lags(c["history_lags"]))
     sched = c["log_std_schedule"]
     if sched is not None:
@@ -138,6 +144,8 @@ def validate_config(c: dict) -> dict:
         if c["algo"] != "ppo" or c["algo_kwargs"].get("use_sde"):
             raise ValueError("config log_std_schedule applies to PPO without gSDE only")
         c["log_std_schedule"] = [float(sched[0]), float(sched[1])]
+    if c["select_by"] not in ("iarv", "oracle"):
+        raise ValueError(f"config select_by must be 'iarv' or 'oracle', got {c['select_by']!r}")
     if c["lr_schedule"] not in ("constant", "linear"):
         raise ValueError(f"config lr_schedule must be 'constant' or 'linear', got {c['lr_schedule']!r}")
     if c["final_eval_grid"] not in ("default", "paper"):
@@ -208,10 +216,12 @@ def make_env(c: dict, stats_path: Path | None = None):
 
     from crashseat_env import make_sb3_vec_env
 
-    from agents.wrappers import ActionRepeat, History
+    from agents.wrappers import ActionRepeat, History, RelativeAction
 
     venv = make_sb3_vec_env(c["num_envs"], **env_kwargs(c))
     venv.seed(c["seed"])
+    if c["action_mapping"] == "relative":
+        venv = RelativeAction(venv)
     if c["action_repeat"] > 1:
         venv = ActionRepeat(venv, c["action_repeat"])
     if c["history_lags"]:
@@ -253,7 +263,8 @@ def warm_start(model, venv, c: dict, run: Path) -> dict:
 
     t0 = time.time()
     demos = oracle_demonstrations(env_kwargs(c), c["imitation_scenarios"], seed=c["seed"] + 1_000_003,
-                                  gamma=float(model.gamma), history_lags=c["history_lags"])
+                                  gamma=float(model.gamma), history_lags=c["history_lags"],
+                                  action_mapping=c["action_mapping"])
     x = demos["obs"]
     if isinstance(venv, VecNormalize):
         venv.obs_rms.mean = x.mean(axis=0).astype(np.float64)
@@ -288,6 +299,7 @@ def make_callbacks(c: dict, run: Path, total: int):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
+    from crashseat_env.cli import atomic_write_text
     from crashseat_env.evaluate import make_grid, run_policy
     from crashseat_env.task import REWARD_TERMS
 
@@ -318,14 +330,33 @@ def make_callbacks(c: dict, run: Path, total: int):
             return True
 
     class GridEvalAndCheckpoint(BaseCallback):
-        """Every ``eval_every`` steps: evaluate on the fixed grid, keep the best model; checkpoint too."""
+        """Every ``eval_every`` steps: evaluate on the fixed grid, keep the best model; checkpoint too.
+
+        ``select_by`` "iarv" scores mean peak/IARV plus one per end-stop hit; "oracle" scores the mean over
+        the grid of peak/bound plus one for a hit (the bound is the oracle's peak, solved once, cached).
+        The best score so far is kept in best_model.json, so a resumed run keeps its best model.
+        """
 
         def __init__(self):
             super().__init__()
             self.next_eval = c["eval_every"]
             self.next_ckpt = c["checkpoint_every"]
-            self.best = float("inf")
             self.grid = make_grid()
+            self.best_file = run / "best_model.json"
+            self.best = float("inf")
+            if self.best_file.is_file() and (run / "best_model.zip").is_file():
+                self.best = float(json.loads(self.best_file.read_text())["score"])
+            self.bound = None
+
+        def _on_training_start(self):
+            t = self.model.num_timesteps
+            self.next_eval = (t // c["eval_every"] + 1) * c["eval_every"]
+            self.next_ckpt = (t // c["checkpoint_every"] + 1) * c["checkpoint_every"]
+            if c["select_by"] == "oracle":
+                from crashseat_env.cli import resolve_policy
+
+                oracle = run_policy(resolve_policy("oracle"), self.grid)["records"]
+                self.bound = np.array([r["peak_lumbar_N"] for r in oracle])
 
         def _on_step(self):
             t = self.model.num_timesteps
@@ -333,16 +364,23 @@ def make_callbacks(c: dict, run: Path, total: int):
                 save_checkpoint(self.model, run, c)
                 self.next_ckpt += c["checkpoint_every"]
             if t >= self.next_eval:
-                policy = as_policy(self.model, c["action_repeat"], c["observe"], c["history_lags"])
+                policy = as_policy(self.model, c["action_repeat"], c["observe"], c["history_lags"],
+                                   c["action_mapping"])
                 recs = run_policy(policy, self.grid)["records"]
                 ratio = float(np.mean([r["lumbar_iarv_ratio"] for r in recs]))
-                hits = int(sum(r["end_stop_hit"] for r in recs))
-                score = ratio + hits          # an end-stop hit costs as much as a whole IARV
+                hit = np.array([r["end_stop_hit"] for r in recs], dtype=float)
+                score = ratio + hit.sum()          # an end-stop hit costs as much as a whole IARV
                 self.logger.record("eval/mean_peak_over_iarv", ratio)
-                self.logger.record("eval/end_stop_hits", hits)
+                self.logger.record("eval/end_stop_hits", int(hit.sum()))
+                if self.bound is not None:
+                    over_bound = np.array([r["peak_lumbar_N"] for r in recs]) / self.bound
+                    self.logger.record("eval/mean_peak_over_bound", float(over_bound.mean()))
+                    score = float(np.mean(over_bound + hit))
                 if score < self.best:
                     self.best = score
                     save_model(self.model, run / "best_model.zip", c)
+                    atomic_write_text(self.best_file, json.dumps({"score": score, "num_timesteps": int(t),
+                                                                  "select_by": c["select_by"]}) + "\n")
                 self.next_eval += c["eval_every"]
             return True
 
@@ -367,7 +405,7 @@ def make_callbacks(c: dict, run: Path, total: int):
     return callbacks
 
 
-def as_policy(model, action_repeat: int = 1, observe: str = "basic", history_lags=()):
+def as_policy(model, action_repeat: int = 1, observe: str = "basic", history_lags=(), action_mapping="absolute"):
     """The model as a crashseat policy, with its current normalisation statistics."""
     from stable_baselines3.common.vec_env import VecNormalize
 
@@ -377,7 +415,7 @@ def as_policy(model, action_repeat: int = 1, observe: str = "basic", history_lag
     rms = env.obs_rms if isinstance(env, VecNormalize) else None
     clip = env.clip_obs if isinstance(env, VecNormalize) else 10.0
     return SB3Policy(model, rms, clip, name="learned", action_repeat=action_repeat, observe=observe,
-                     history_lags=history_lags)
+                     history_lags=history_lags, action_mapping=action_mapping)
 
 
 # ----------------------------------------------------------------------------- 7. saving
@@ -398,7 +436,7 @@ def save_model(model, path: Path, c: dict) -> None:
         tmp_stats = stats.with_name(f".{stats.name}.tmp")
         env.save(str(tmp_stats))
         os.replace(tmp_stats, stats)
-    settings = {k: c[k] for k in ("action_repeat", "observe", "history_lags")}
+    settings = {k: c[k] for k in ("action_repeat", "observe", "history_lags", "action_mapping")}
     atomic_write_text(settings_path(path), json.dumps(settings) + "\n")
 
 

@@ -23,17 +23,19 @@ from crashseat_env.params import MR_MAX_FORCE_N
 
 
 def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: float, history_lags=(),
-                          progress: bool = True, oracle_settings: dict | None = None) -> dict:
+                          progress: bool = True, oracle_settings: dict | None = None,
+                          action_mapping: str = "absolute") -> dict:
     """Observations (M, d), normalised actions (M,) and returns to go (M,) of the oracle on
     ``n_scenarios`` scenarios drawn with ``env_kwargs``'s randomisation (sensor noise off);
-    ``oracle_settings`` overrides :class:`baselines.oracle.OracleSettings` fields (tests use a cheap one)."""
+    ``oracle_settings`` overrides :class:`baselines.oracle.OracleSettings` fields (tests use a cheap one);
+    ``action_mapping`` says how the actions are expressed (see :class:`agents.wrappers.RelativeAction`)."""
     from gymnasium.vector import AutoresetMode
 
     from baselines.oracle import Oracle
     from crashseat_env.env import CrashSeatVectorEnv
     from crashseat_env.policy import ScenarioView
 
-    from .wrappers import ObsHistory
+    from .wrappers import RELATIVE_CENTER, RELATIVE_SPAN, ObsHistory, reference_force_N
 
     kwargs = {k: v for k, v in env_kwargs.items() if k != "sensor_noise_std"}
     env = CrashSeatVectorEnv(n_scenarios, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs)
@@ -44,12 +46,16 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
     history = ObsHistory(history_lags) if history_lags else None
     if history is not None:
         history.start(obs)
+    reference = reference_force_N(obs)
     alive = np.ones(n_scenarios, dtype=bool)
     xs, acts, rews, alives = [], [], [], []
     while alive.any():
         force = oracle.act(obs, ScenarioView(params, env.time_s, env.dt))
         xs.append(obs if history is None else history.stacked())
-        acts.append(np.clip(force / (0.5 * MR_MAX_FORCE_N) - 1.0, -1.0, 1.0))
+        if action_mapping == "relative":
+            acts.append(np.clip((force / reference - RELATIVE_CENTER) / RELATIVE_SPAN, -1.0, 1.0))
+        else:
+            acts.append(np.clip(force / (0.5 * MR_MAX_FORCE_N) - 1.0, -1.0, 1.0))
         alives.append(alive.copy())
         obs, reward, term, trunc, _ = env.step(force[:, None])
         rews.append(np.where(alive, reward, 0.0))

@@ -4,7 +4,7 @@ This module owns loading a ``.zip`` model (PPO, SAC, TD3, A2C or DDPG), its
 observation-normalisation statistics if they were saved beside it
 (``<model>.vecnormalize.pkl`` or ``vecnormalize.pkl`` in the same folder),
 its control settings (``<model>.crashseat.json``: ``action_repeat`` and
-``observe`` and ``history_lags``, written by ``train.py``), and checking that it was trained for this environment's spaces.
+``observe``, ``history_lags`` and ``action_mapping``, written by ``train.py``), and checking that it was trained for this environment's spaces.
 """
 from __future__ import annotations
 
@@ -20,10 +20,14 @@ from crashseat_env.policy import Policy
 from crashseat_env.task import OBS_BOUND, OBSERVE_MODES, observation_size
 
 ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
+#: How a model's action becomes a force: ``absolute`` (0-15 kN across the action range) or ``relative``
+#: (a multiple of each crash's reference force, :class:`agents.wrappers.RelativeAction`).
+ACTION_MAPPINGS = ("absolute", "relative")
 
 
 def settings_path(model_path) -> Path:
-    """The sidecar file with a model's control settings (``action_repeat``, ``observe``, ``history_lags``)."""
+    """The sidecar file with a model's control settings (``action_repeat``, ``observe``, ``history_lags``,
+    ``action_mapping``)."""
     model_path = Path(model_path)
     return model_path.with_name(model_path.stem + ".crashseat.json")
 
@@ -42,7 +46,7 @@ class SB3Policy(Policy):
     absorber = "mrea"
 
     def __init__(self, model, obs_rms=None, clip_obs: float = 10.0, epsilon: float = 1e-8, name: str = "sb3",
-                 action_repeat: int = 1, observe: str = "basic", history_lags=()):
+                 action_repeat: int = 1, observe: str = "basic", history_lags=(), action_mapping: str = "absolute"):
         from .wrappers import ObsHistory, check_history_lags
 
         self.model = model
@@ -50,6 +54,10 @@ class SB3Policy(Policy):
         self.action_repeat = int(action_repeat)
         self.history_lags = check_history_lags(list(history_lags))
         self._history = ObsHistory(self.history_lags) if self.history_lags else None
+        if action_mapping not in ACTION_MAPPINGS:
+            raise ValueError(f"action_mapping must be one of {ACTION_MAPPINGS}, got {action_mapping!r}")
+        self.action_mapping = action_mapping
+        self._reference = None
         self._held = None
         self.obs_rms = obs_rms
         self.clip_obs, self.epsilon = clip_obs, epsilon
@@ -60,6 +68,7 @@ class SB3Policy(Policy):
 
     def reset(self, scenario) -> None:
         self._held = None
+        self._reference = None
         if self._history is not None:
             self._history = type(self._history)(self.history_lags)
 
@@ -77,6 +86,10 @@ class SB3Policy(Policy):
         if self._held is None or self._held.shape != (n,):
             decide[:] = True
             self._held = np.zeros(n)
+            if self.action_mapping == "relative":
+                from .wrappers import reference_force_N
+
+                self._reference = reference_force_N(obs)
             if self._history is not None:
                 self._history.start(obs)
         elif self._history is not None:
@@ -93,6 +106,10 @@ class SB3Policy(Policy):
                         self.clip_obs).astype(np.float32)
         action, _ = self.model.predict(x, deterministic=True)
         a = np.asarray(action, dtype=np.float64).reshape(len(x), -1)[:, 0]
+        if self.action_mapping == "relative":
+            from .wrappers import relative_force_N
+
+            return relative_force_N(a, self._reference)
         if self.normalized:
             return (np.clip(a, -1.0, 1.0) + 1.0) * (0.5 * MR_MAX_FORCE_N)
         return np.clip(a, 0.0, MR_MAX_FORCE_N)
@@ -158,8 +175,12 @@ def load_sb3_policy(path, observe: str | None = None, device: str = "cpu") -> SB
     if isinstance(action_repeat, bool) or not isinstance(action_repeat, int) or action_repeat < 1:
         raise ValueError(f"model settings {str(settings_path(path))!r}: action_repeat must be a positive integer, "
                          f"got {action_repeat!r}")
+    mapping = settings.get("action_mapping", "absolute")
+    if mapping not in ACTION_MAPPINGS:
+        raise ValueError(f"model settings {str(settings_path(path))!r}: action_mapping must be one of "
+                         f"{ACTION_MAPPINGS}, got {mapping!r}")
     return SB3Policy(model, obs_rms, clip, name=path.stem, action_repeat=action_repeat, observe=observe,
-                     history_lags=history_lags)
+                     history_lags=history_lags, action_mapping=mapping)
 
 
 def _read_settings(path: Path) -> dict:

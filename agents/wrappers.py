@@ -139,3 +139,62 @@ class History(VecEnvWrapper):
         if done.any():
             self.history.start(obs, done)
         return self.history.stacked(), reward, done, infos
+
+
+#: Relative action mapping: force = reference * (RELATIVE_CENTER + RELATIVE_SPAN * a) for a in [-1, 1].
+RELATIVE_CENTER, RELATIVE_SPAN = 1.5, 1.3
+#: Deceleration length of the reference force (m): the stroke plus a typical floor travel during the pulse.
+REFERENCE_TRAVEL_M = 0.7
+
+
+def reference_force_N(obs) -> np.ndarray:
+    """A per-system force scale from two basic observations the seat latches at impact (N,):
+    ``W * (1 + dv**2 / (2 g L))`` with ``W`` the seat-pan weight, ``dv`` the descent rate and
+    ``L`` = :data:`REFERENCE_TRAVEL_M`.  The oracle's forces on the evaluation grids lie between
+    about 0.9 and 2.2 times it."""
+    from crashseat_env.policy import decode
+    from crashseat_env.pulses import G
+
+    d = decode(np.asarray(obs)[:, :10])
+    dv = d["impact_floor_velocity_mps"]
+    return np.maximum(d["seat_pan_weight_N"], 1.0) * (1.0 + dv ** 2 / (2.0 * G * REFERENCE_TRAVEL_M))
+
+
+def relative_force_N(action, reference_N) -> np.ndarray:
+    """The force of a relative action (N,), within [0, 15 kN]."""
+    from crashseat_env.params import MR_MAX_FORCE_N
+
+    a = np.clip(np.asarray(action, dtype=np.float64).reshape(len(reference_N), -1)[:, 0], -1.0, 1.0)
+    return np.clip(reference_N * (RELATIVE_CENTER + RELATIVE_SPAN * a), 0.0, MR_MAX_FORCE_N)
+
+
+class RelativeAction(VecEnvWrapper):
+    """The agent's action in [-1, 1] scales each crash's reference force (:func:`reference_force_N`,
+    latched at the episode's first observation) instead of spanning 0-15 kN.
+
+    The same exploration noise is then the same fraction of the force for a 5th-percentile female in
+    a mild crash as for a 95th-percentile male in a severe one.  Wraps the bare SB3 vec env (normalised
+    actions); :class:`agents.policy.SB3Policy` applies the same mapping on evaluation.
+    """
+
+    def __init__(self, venv):
+        super().__init__(venv)
+        self._reference = None
+        self._actions = None
+
+    def reset(self):
+        obs = self.venv.reset()
+        self._reference = reference_force_N(obs)
+        return obs
+
+    def step_async(self, actions) -> None:
+        from crashseat_env.params import MR_MAX_FORCE_N
+
+        force = relative_force_N(actions, self._reference)
+        self.venv.step_async((force / (0.5 * MR_MAX_FORCE_N) - 1.0).astype(np.float32)[:, None])
+
+    def step_wait(self):
+        obs, reward, done, infos = self.venv.step_wait()
+        if done.any():
+            self._reference = np.where(done, reference_force_N(obs), self._reference)
+        return obs, reward, done, infos

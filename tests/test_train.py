@@ -177,3 +177,46 @@ def test_sb3_policy_holds_its_command_for_action_repeat_steps():
     for i in range(2):
         expected = [(0.1 * max(d for d in decided_at[i] if d <= s) + 1.0) * 7500.0 for s in range(7)]
         np.testing.assert_allclose(seen[:, i], expected, rtol=1e-6)
+
+
+def test_select_by_oracle_scores_the_best_model_against_the_bound(tmp_path, monkeypatch):
+    import crashseat_env.cli as cli
+    from baselines.oracle import Oracle
+
+    real = cli.resolve_policy
+    monkeypatch.setattr(cli, "resolve_policy", lambda spec: Oracle(progress=False, knots=5, max_rounds=2, restarts=0,
+                                                                   ci_iterations=8) if spec == "oracle" else real(spec))
+    cfg = tmp_path / "c.json"
+    cfg.write_text(json.dumps({"select_by": "oracle"}))
+    assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "o", "--no-final-eval"]) == 0
+    best = json.loads((tmp_path / "o" / "best_model.json").read_text())
+    assert best["select_by"] == "oracle" and best["num_timesteps"] in (1024, 2048)
+    assert 0.9 < best["score"] < 30.0     # mean peak over a (cheap) bound, plus one per hit
+
+
+def test_resume_keeps_the_best_score_and_evaluates_on_schedule(tmp_path, monkeypatch):
+    """A resumed run neither forgets its best model's score nor catches up on missed evaluations in a burst."""
+    import crashseat_env.evaluate as ev
+    from stable_baselines3.common.callbacks import BaseCallback
+
+    class Stop(BaseCallback):
+        def _on_step(self):
+            if self.model.num_timesteps >= 2048:
+                raise KeyboardInterrupt
+            return True
+
+    original = train.make_callbacks
+    monkeypatch.setattr(train, "make_callbacks", lambda c, run, total: original(c, run, total) + [Stop()])
+    args = ["--total-timesteps", "4096", "--num-envs", "8", "--eval-every", "1024", "--checkpoint-every", "1024",
+            "--out", str(tmp_path), "--name", "r", "--no-final-eval"]
+    assert train.main(args) == 130
+    run = tmp_path / "r"
+    (run / "best_model.json").write_text(json.dumps({"score": -1.0, "num_timesteps": 0, "select_by": "iarv"}))
+    best_before = (run / "best_model.zip").read_bytes()
+    monkeypatch.setattr(train, "make_callbacks", original)
+    calls = []
+    real_run_policy = ev.run_policy
+    monkeypatch.setattr(ev, "run_policy", lambda *a, **k: calls.append(1) or real_run_policy(*a, **k))
+    assert train.main(["--resume", str(run), "--no-final-eval"]) == 0
+    assert (run / "best_model.zip").read_bytes() == best_before     # nothing beats the stored score of -1
+    assert len(calls) == 2                                            # at 3072 and 4096 steps

@@ -6,7 +6,8 @@ import pytest
 from gymnasium import spaces
 
 from agents.policy import SB3Policy
-from agents.wrappers import History, ObsHistory, check_history_lags
+from agents.wrappers import (RELATIVE_CENTER, RELATIVE_SPAN, History, ObsHistory, RelativeAction,
+                             check_history_lags, reference_force_N)
 from crashseat_env import make_sb3_vec_env
 from crashseat_env.evaluate import run_policy
 
@@ -87,3 +88,44 @@ def test_terminal_observation_carries_its_history():
     assert term.shape == (20,)
     np.testing.assert_array_equal(term[10:], before[-4][0, :10])   # 3 decisions before the last one
     np.testing.assert_array_equal(obs[0, 10:], obs[0, :10])         # the new episode starts with no past
+
+
+def test_reference_force_is_the_latched_weight_and_descent_rate_formula():
+    from crashseat_env.pulses import G
+
+    obs = np.zeros((2, 10))
+    obs[:, 8] = [600.0 / 1500.0, 900.0 / 1500.0]
+    obs[:, 9] = [-12.0 / 15.0, -9.0 / 15.0]
+    np.testing.assert_allclose(reference_force_N(obs), [600.0 * (1 + 144 / (2 * G * 0.7)),
+                                                       900.0 * (1 + 81 / (2 * G * 0.7))])
+
+
+def test_relative_action_training_and_evaluation_command_the_same_forces():
+    """The wrapper and SB3Policy turn one action sequence into one force sequence: the documented multiple of
+    the reference force latched at the first observation."""
+    scen = {"occupant": ["5F", "95M"], "pulse": ["paper", "far27"], "equipment_kg": [0.0, 20.0]}
+    actions = np.linspace(-0.8, 0.9, 30).astype(np.float32)
+    inner = make_sb3_vec_env(2, **scen)
+    sent = []
+    real_step_async = inner.step_async
+    inner.step_async = lambda a: (sent.append((np.asarray(a)[:, 0] + 1.0) * 7500.0), real_step_async(a))[1]
+    venv = RelativeAction(inner)
+    ref = reference_force_N(venv.reset())
+    for a in actions:
+        venv.step_async(np.full((2, 1), a, np.float32))
+        venv.step_wait()
+
+    class Scripted(Recorder):
+        def predict(self, x, deterministic=True):
+            self.seen.append(np.array(x))
+            return np.full((len(x), 1), actions[min(len(self.seen), len(actions)) - 1], np.float32), None
+
+    pol = SB3Policy(Scripted(), action_mapping="relative")
+    commanded = []
+    real_act = pol.act
+    pol.act = lambda obs, sc: commanded.append(real_act(obs, sc)) or commanded[-1]
+    run_policy(pol, [{"occupant": o, "pulse": p, "equipment_kg": e} for o, p, e in zip(*scen.values())])
+    want = np.clip(ref[None, :] * (RELATIVE_CENTER + RELATIVE_SPAN * actions[:, None].astype(np.float64)), 0, 15e3)
+    np.testing.assert_allclose(np.array(sent), want, rtol=1e-5)
+    np.testing.assert_allclose(np.array(commanded[:30]), want, rtol=1e-5)
+    assert want.min() < 0.5 * want.max()      # the sequence spans a real range of forces
