@@ -33,8 +33,8 @@ DEFAULT_CONFIG = {
     "total_timesteps": 3_000_000,   # decisions over all systems (x action_repeat = system-steps of 1 ms)
     "seed": 0,
     "occupant_mass_kg": [45.0, 110.0],   # training ranges (uniform per episode)
-    "dv_ftps": [30.0, 50.0],
-    "peak_g": [30.0, 51.0],
+    "dv_ftps": [27.0, 50.0],        # the evaluation pulses sit at least 3 ft/s and 3 g inside these
+    "peak_g": [27.0, 51.0],
     "equipment_kg": [0.0, 20.0],
     "mr_lag_s": [0.0, 0.0],         # e.g. [0.0, 0.02] for robustness training
     "sensor_noise_std": 0.0,        # scaled observation units
@@ -43,7 +43,7 @@ DEFAULT_CONFIG = {
     "normalize_obs": True,          # VecNormalize on observations (statistics saved with the model)
     "observe": "basic",             # basic (what a seat can sense) | full (adds the body's internal state)
     "action_mapping": "absolute",   # absolute (action spans 0-15 kN) | relative (scales each crash's reference force)
-    "history_lags": [],             # also show the observations this many decisions ago, e.g. [2, 5, 10, 20]
+    "history_lags": [2, 5, 10, 20], # also show the observations this many decisions ago ([] = memoryless)
     "net": [64, 64],                # hidden layers of policy and value networks
     "lr_schedule": "constant",      # constant | linear (learning rate decays linearly to 0 over the budget)
     "log_std_schedule": None,       # PPO: [start, end] log std of the action noise, linear over the budget

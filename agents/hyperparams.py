@@ -12,11 +12,25 @@ shapes) and holding each decision for 2 or 5 ms.  An initial std of e^-1.5
 was the one large gain (std 1 saturates the command at random every
 millisecond); gamma 0.999 / lambda 0.98 was a small further one; gSDE and
 5 ms decisions were worse, 2 ms decisions about as good in less wall time.
-At 3M steps (the train.py default), 256 systems, 128x128 networks, a
+At 3M steps, 256 systems, 128x128 networks, a
 linear learning-rate decay, a larger peak weight and wider pulse ranges
-did no better than the default's seed-to-seed spread, so the simpler
-default stays; 10M steps on 256 systems did a little better (one seed) and
-is the recipe of the shipped policy (agents/configs/pretrained.toml).
+did no better than the seed-to-seed spread (1.080-1.093 mean peak/bound
+over 3 seeds); 10M steps on 256 systems did a little better (1.074 and
+1.096 over 2 seeds).  The two changes that helped at 10M steps are not
+hyperparameters of the algorithm but of train.py (its defaults since):
+showing the policy its observations 2, 5, 10 and 20 ms ago
+(``history_lags``: 1.071 and 1.066 over 2 seeds, and far fewer end-stop
+touches; under sensor noise and MR lag the gain is large) and moving the
+training pulse ranges out to 27-50 ft/s and 27-51 g, so that the
+evaluation's mildest pulse (30 ft/s, 30 g) is no longer the corner of the
+training set (1.048 and 1.065 over 2 seeds, worst case 1.19 instead of
+1.23).  Tried and not kept: a reward paid per crash over its full-stroke
+load (``peak_rel``), cloning the oracle before PPO (``imitation_scenarios``),
+a scheduled or lower initial action noise, relative actions
+(``action_mapping``) and observing the body's internal state; outside the
+study, fine-tuning the old shipped model at a lower learning rate and an
+evolution-strategies polish of it (both no better).  Figures are the best
+model's mean peak/bound over both grids of docs/RESULTS.md.
 Running torch, OpenMP and BLAS on one thread each is several times faster
 on 2 cores than on two (train.py sets it).  SAC and TD3 use Stable-Baselines3's defaults with a larger
 batch and gradient steps matched to the number of systems; SAC with them

@@ -32,8 +32,10 @@ ROOT = Path(__file__).resolve().parents[1]
 #: name -> (what it tests, config overrides[, environment]).  Entries without 3M/10M in their name have the
 #: same experience (total_timesteps x action_repeat = 1M system-steps of 1 ms), so they compare at equal
 #: experience; the 3M and 10M entries compare refinements of the winner at longer budgets.
+#: OLD pins the settings that train.py's defaults have changed since (history, pulse ranges), so every entry
+#: keeps the meaning it had when it was run.
 OLD = {"total_timesteps": 1_000_000, "action_repeat": 1, "algo_kwargs": {"gamma": 0.995, "gae_lambda": 0.95},
-       "policy_kwargs": {"log_std_init": 0.0}}
+       "policy_kwargs": {"log_std_init": 0.0}, "history_lags": [], "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}
 
 
 def _entry(base: dict, **changes) -> dict:
@@ -60,7 +62,8 @@ STUDY = {
     "ar5": ("lowstd-g999 deciding every 5 ms, gamma 0.995 per decision",
             _entry(G999, action_repeat=5, total_timesteps=200_000, eval_every=20_000, checkpoint_every=20_000,
                    algo_kwargs={"gamma": 0.995})),
-    "g999-3M": ("lowstd-g999 for 3M steps: the train.py default", _entry(G999, total_timesteps=3_000_000)),
+    "g999-3M": ("lowstd-g999 for 3M steps: the train.py default until g999-3M-hist-edge",
+                _entry(G999, total_timesteps=3_000_000)),
     "g999-3M-linlr": ("g999-3M with the learning rate decaying linearly to 0",
                       _entry(G999, total_timesteps=3_000_000, lr_schedule="linear")),
     "g999-3M-256env": ("g999-3M with 256 systems (rollouts of 32768 steps, batch 8192)",
@@ -132,8 +135,28 @@ STUDY = {
                               _entry(G999, total_timesteps=10_000_000, num_envs=256,
                                      algo_kwargs={"batch_size": 8192}, eval_every=250_000,
                                      checkpoint_every=250_000, select_by="oracle")),
+    "g999-10M-256env-hist-edge": ("g999-10M-256env-hist with the pulse ranges widened to 27-50 ft/s and 27-51 g, so "
+                                  "the far27 pulse (30 ft/s, 30 g) is no longer the corner of the training set",
+                                  _entry(G999, total_timesteps=10_000_000, num_envs=256,
+                                         algo_kwargs={"batch_size": 8192}, eval_every=250_000,
+                                         checkpoint_every=250_000, history_lags=[2, 5, 10, 20],
+                                         dv_ftps=[27.0, 50.0], peak_g=[27.0, 51.0])),
+    "g999-10M-256env-hist-edge-mass": ("g999-10M-256env-hist-edge with the occupant range widened to 40-120 kg",
+                                       _entry(G999, total_timesteps=10_000_000, num_envs=256,
+                                              algo_kwargs={"batch_size": 8192}, eval_every=250_000,
+                                              checkpoint_every=250_000, history_lags=[2, 5, 10, 20],
+                                              dv_ftps=[27.0, 50.0], peak_g=[27.0, 51.0], occupant_mass_kg=[40.0, 120.0])),
+    "g999-3M-hist-edge": ("g999-3M with the history and pulse ranges of g999-10M-256env-hist-edge: the train.py "
+                          "default", _entry(G999, total_timesteps=3_000_000, history_lags=[2, 5, 10, 20],
+                                            dv_ftps=[27.0, 50.0], peak_g=[27.0, 51.0])),
+    "robust-10M-hist": ("agents/configs/robust.toml (g999-10M-256env with observation noise 0.01 and MR lag "
+                        "0-20 ms) with the history of g999-3M-hist; scored without noise or lag here",
+                        _entry(G999, total_timesteps=10_000_000, num_envs=256, algo_kwargs={"batch_size": 8192},
+                               eval_every=250_000, checkpoint_every=250_000, history_lags=[2, 5, 10, 20],
+                               sensor_noise_std=0.01, mr_lag_s=[0.0, 0.02])),
     "sac": ("SAC with agents/hyperparams.py's defaults and gamma 0.999, 1M steps",
-            {"algo": "sac", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}}),
+            {"algo": "sac", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}, "history_lags": [],
+             "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}),
     "g999-3M-net128": ("g999-3M with 128x128 networks", _entry(G999, total_timesteps=3_000_000, net=[128, 128])),
     "g999-3M-peak3": ("g999-3M with reward weight peak = 3 (safe episodes no longer always rank above unsafe)",
                       _entry(G999, total_timesteps=3_000_000, reward_weights={"peak": 3.0})),
