@@ -26,7 +26,7 @@ def test_demonstrations_follow_the_oracle_until_each_episode_ends():
 
 
 def test_pretraining_fits_the_mean_action_and_value(tmp_path):
-    c = train.validate_config({**json.loads(json.dumps(train.DEFAULT_CONFIG)), "num_envs": 4})
+    c = train.validate_config({**json.loads(json.dumps(train.DEFAULT_CONFIG)), "num_envs": 4, "history_lags": []})
     venv = train.make_env(c)
     model = train.make_model(c, venv, tmp_path)
     gen = np.random.default_rng(0)

@@ -131,7 +131,7 @@ def test_action_repeat_and_overrides_reach_the_model_and_its_policy(tmp_path):
     assert model.gamma == 0.97
     assert model.policy_kwargs["log_std_init"] == -1.0
     assert json.loads((run / "final_model.crashseat.json").read_text()) == {
-        "action_repeat": 4, "observe": "full", "history_lags": [1, 3]}
+        "action_repeat": 4, "observe": "full", "history_lags": [1, 3], "action_mapping": "absolute"}
     assert model.observation_space.shape == (81,)     # 27 full observations, now and 1 and 3 decisions ago
     pol = load_sb3_policy(run / "final_model.zip")
     assert pol.action_repeat == 4 and pol.history_lags == (1, 3) and pol.observe == "full"
