@@ -384,7 +384,7 @@ class CrashSeatVectorEnv(VectorEnv):
                 slot = self._steps % k
                 self._delay_buf[slot, np.arange(self.num_envs)] = obs
             obs = self._delay_buf[(self._steps - self.sensor_delay_steps) % k, np.arange(self.num_envs)]
-        return obs.astype(np.float32)
+        return np.asarray(obs, dtype=np.float32, order="C")
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         """Reset every system (or those in ``options["reset_mask"]``); returns (obs (N, d), info)."""

@@ -70,12 +70,15 @@ def observe(model: dyn.SimModel, state: dyn.SimState, out: dyn.StepOutputs, mode
     weight = model.static_load_N[:, 3]
     cols = [out.stroke_m, out.stroke_rate_mps, out.seat_vel_mps, out.seat_acc_mps2, out.floor_vel_mps,
             out.floor_acc_mps2, out.ea_force_N, out.t_s, weight, -model.params.pulse_dv_mps]
-    obs = np.stack(cols, axis=1) / _BASIC_SCALE
+    rows = np.empty((len(cols), model.n))       # built (d, N): contiguous rows, returned transposed
+    for j, col in enumerate(cols):
+        np.divide(col, _BASIC_SCALE[j], out=rows[j])
+    obs = rows.T
     if mode == "full":
         extra = np.concatenate([state.x, (out.lumbar_N / model.params.iarv_N)[:, None], out.leg_N[:, None],
                                 out.end_stop_N[:, None]], axis=1) / _FULL_SCALE
         obs = np.concatenate([obs, extra], axis=1)
-    return np.clip(obs, -OBS_BOUND, OBS_BOUND)
+    return np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
 
 
 @dataclass(frozen=True)
@@ -172,7 +175,8 @@ def reward(w: RewardWeights, model: dyn.SimModel, ts: TaskState, out: dyn.StepOu
     """
     ratio = out.lumbar_step_max_N / model.params.iarv_N
     new_peak = np.maximum(ts.peak_ratio, ratio)
-    r_peak = -(w.peak + w.peak_rel * ts.iarv_over_ref) * (new_peak - ts.peak_ratio)
+    coef = w.peak + w.peak_rel * ts.iarv_over_ref if w.peak_rel else w.peak
+    r_peak = -coef * (new_peak - ts.peak_ratio)
     over_old = np.maximum(ts.peak_ratio - 1.0, 0.0)
     over_new = np.maximum(new_peak - 1.0, 0.0)
     exceeded = ts.exceeded | (new_peak > 1.0)
