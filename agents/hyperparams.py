@@ -25,8 +25,9 @@ training pulse ranges out to 27-50 ft/s and 27-51 g, so that the
 evaluation's mildest pulse (30 ft/s, 30 g) is no longer the corner of the
 training set (1.048 and 1.065 over 2 seeds, worst case 1.19 instead of
 1.23).  Wider still (24 ft/s, 24 g), a 40-120 kg occupant range, a 40 ms
-lag, an end-stop event weight of 0.3, peak_rel on top of peak and selecting
-the best model by the bound were no better (one or two seeds each).
+lag, an end-stop event weight of 0.3, peak_rel on top of peak, selecting
+the best model by the bound, 128x128 networks and 10 PPO epochs were no
+better (one or two seeds each).
 Tried and not kept: a reward paid per crash over its full-stroke
 load (``peak_rel``), cloning the oracle before PPO (``imitation_scenarios``),
 a scheduled or lower initial action noise, relative actions
