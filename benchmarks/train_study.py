@@ -131,10 +131,6 @@ STUDY = {
                                           algo_kwargs={"batch_size": 8192}, eval_every=250_000,
                                           checkpoint_every=250_000, history_lags=[2, 5, 10, 20],
                                           select_by="oracle")),
-    "g999-10M-256env-selor": ("g999-10M-256env with select_by oracle",
-                              _entry(G999, total_timesteps=10_000_000, num_envs=256,
-                                     algo_kwargs={"batch_size": 8192}, eval_every=250_000,
-                                     checkpoint_every=250_000, select_by="oracle")),
     "g999-10M-256env-hist-edge": ("g999-10M-256env-hist with the pulse ranges widened to 27-50 ft/s and 27-51 g, so "
                                   "the far27 pulse (30 ft/s, 30 g) is no longer the corner of the training set",
                                   _entry(G999, total_timesteps=10_000_000, num_envs=256,
