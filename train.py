@@ -339,8 +339,6 @@ def make_callbacks(c: dict, run: Path, total: int):
 
         def __init__(self):
             super().__init__()
-            self.next_eval = c["eval_every"]
-            self.next_ckpt = c["checkpoint_every"]
             self.grid = make_grid()
             self.best_file = run / "best_model.json"
             self.best = float("inf")

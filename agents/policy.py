@@ -67,10 +67,7 @@ class SB3Policy(Policy):
         self.normalized = (low, high) == (-1.0, 1.0)
 
     def reset(self, scenario) -> None:
-        self._held = None
-        self._reference = None
-        if self._history is not None:
-            self._history = type(self._history)(self.history_lags)
+        self._held = None       # the next act() starts the episode: history and reference force too
 
     def act(self, obs, scenario):
         """The model's deterministic command; with ``action_repeat`` k it is re-decided only on steps

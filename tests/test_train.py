@@ -38,17 +38,24 @@ def test_same_seed_same_evaluation(tmp_path):
     assert learned == [(r["occupant"], r["peak_lumbar_N"]) for r in b if r["policy"] == "learned"]
 
 
-def test_interrupt_saves_checkpoint_and_resume_finishes_budget(tmp_path, monkeypatch):
+def _interrupt_at(steps: int, monkeypatch):
+    """Make train.py's next run raise KeyboardInterrupt (Ctrl-C) once it reaches ``steps``; returns the
+    original make_callbacks to restore."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Stop(BaseCallback):
         def _on_step(self):
-            if self.model.num_timesteps >= 1024:
+            if self.model.num_timesteps >= steps:
                 raise KeyboardInterrupt
             return True
 
     original = train.make_callbacks
     monkeypatch.setattr(train, "make_callbacks", lambda c, run, total: original(c, run, total) + [Stop()])
+    return original
+
+
+def test_interrupt_saves_checkpoint_and_resume_finishes_budget(tmp_path, monkeypatch):
+    original = _interrupt_at(1024, monkeypatch)
     rc = train.main(["--total-timesteps", "4096", "--num-envs", "8", "--out", str(tmp_path), "--name", "r",
                      "--no-final-eval"])
     assert rc == 130
@@ -197,16 +204,8 @@ def test_select_by_oracle_scores_the_best_model_against_the_bound(tmp_path, monk
 def test_resume_keeps_the_best_score_and_evaluates_on_schedule(tmp_path, monkeypatch):
     """A resumed run neither forgets its best model's score nor catches up on missed evaluations in a burst."""
     import crashseat_env.evaluate as ev
-    from stable_baselines3.common.callbacks import BaseCallback
 
-    class Stop(BaseCallback):
-        def _on_step(self):
-            if self.model.num_timesteps >= 2048:
-                raise KeyboardInterrupt
-            return True
-
-    original = train.make_callbacks
-    monkeypatch.setattr(train, "make_callbacks", lambda c, run, total: original(c, run, total) + [Stop()])
+    original = _interrupt_at(2048, monkeypatch)
     args = ["--total-timesteps", "4096", "--num-envs", "8", "--eval-every", "1024", "--checkpoint-every", "1024",
             "--out", str(tmp_path), "--name", "r", "--no-final-eval"]
     assert train.main(args) == 130
