@@ -41,7 +41,7 @@ DEFAULT_CONFIG = {
     "reward_weights": {},           # any of crashseat_env.task.RewardWeights
     "action_repeat": 1,             # control steps each decision is held for (1 = decide every 1 ms)
     "normalize_obs": True,          # VecNormalize on observations (statistics saved with the model)
-    "observe": "basic",             # basic (what a seat can sense) | full (adds the body's internal state)
+    "observe": "basic",             # basic (what a seat senses) | stopping (+ stop deceleration) | full (+ body state)
     "action_mapping": "absolute",   # absolute (action spans 0-15 kN) | relative (scales each crash's reference force)
     "history_lags": [2, 5, 10, 20], # also show the observations this many decisions ago ([] = memoryless)
     "net": [64, 64],                # hidden layers of policy and value networks
@@ -50,6 +50,7 @@ DEFAULT_CONFIG = {
     "algo_kwargs": {},              # overrides of agents/hyperparams.py for this algorithm (e.g. gamma, use_sde)
     "policy_kwargs": {},            # extra policy arguments (e.g. log_std_init); net_arch comes from "net"
     "select_by": "iarv",            # best model: iarv (mean peak/IARV + hits) | oracle (mean of peak/bound + hit)
+    "eval_condition": "training",   # grid evaluations: training (its sensor noise, mean MR lag) | nominal (neither)
     "imitation_scenarios": 0,       # > 0: clone the oracle on this many training scenarios before RL (PPO)
     "imitation_epochs": 30,         # passes over those demonstrations
     "eval_every": 100_000,          # timesteps between evaluations on the fixed grid (best model kept)
@@ -146,6 +147,8 @@ def validate_config(c: dict) -> dict:
         c["log_std_schedule"] = [float(sched[0]), float(sched[1])]
     if c["select_by"] not in ("iarv", "oracle"):
         raise ValueError(f"config select_by must be 'iarv' or 'oracle', got {c['select_by']!r}")
+    if c["eval_condition"] not in ("training", "nominal"):
+        raise ValueError(f"config eval_condition must be 'training' or 'nominal', got {c['eval_condition']!r}")
     if c["lr_schedule"] not in ("constant", "linear"):
         raise ValueError(f"config lr_schedule must be 'constant' or 'linear', got {c['lr_schedule']!r}")
     if c["final_eval_grid"] not in ("default", "paper"):
@@ -295,6 +298,14 @@ def _tensorboard_dir(run: Path):
 
 
 # ----------------------------------------------------------------------------- 5. callbacks
+def eval_env_kwargs(c: dict) -> dict | None:
+    """The condition of the periodic grid evaluations: None (nominal), or the run's noise and mean MR lag."""
+    noise, lag = float(c["sensor_noise_std"]), 0.5 * (float(c["mr_lag_s"][0]) + float(c["mr_lag_s"][1]))
+    if c["eval_condition"] == "nominal" or (noise == 0 and lag == 0):
+        return None
+    return {"sensor_noise_std": noise, "mr_lag_s": lag}
+
+
 def make_callbacks(c: dict, run: Path, total: int):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
@@ -334,6 +345,9 @@ def make_callbacks(c: dict, run: Path, total: int):
 
         ``select_by`` "iarv" scores mean peak/IARV plus one per end-stop hit; "oracle" scores the mean over
         the grid of peak/bound plus one for a hit (the bound is the oracle's peak, solved once, cached).
+        With ``eval_condition`` "training" a run trained with sensor noise or MR lag is evaluated with its
+        noise and the middle of its lag range (a robust run is kept for how it does under what it trained
+        for); "nominal" evaluates without either.
         The best score so far is kept in best_model.json, so a resumed run keeps its best model.
         """
 
@@ -345,6 +359,7 @@ def make_callbacks(c: dict, run: Path, total: int):
             if self.best_file.is_file() and (run / "best_model.zip").is_file():
                 self.best = float(json.loads(self.best_file.read_text())["score"])
             self.bound = None
+            self.env_kwargs = eval_env_kwargs(c)
 
         def _on_training_start(self):
             t = self.model.num_timesteps
@@ -353,7 +368,7 @@ def make_callbacks(c: dict, run: Path, total: int):
             if c["select_by"] == "oracle":
                 from crashseat_env.cli import resolve_policy
 
-                oracle = run_policy(resolve_policy("oracle"), self.grid)["records"]
+                oracle = run_policy(resolve_policy("oracle"), self.grid, env_kwargs=self.env_kwargs)["records"]
                 self.bound = np.array([r["peak_lumbar_N"] for r in oracle])
 
         def _on_step(self):
@@ -364,7 +379,7 @@ def make_callbacks(c: dict, run: Path, total: int):
             if t >= self.next_eval:
                 policy = as_policy(self.model, c["action_repeat"], c["observe"], c["history_lags"],
                                    c["action_mapping"])
-                recs = run_policy(policy, self.grid)["records"]
+                recs = run_policy(policy, self.grid, env_kwargs=self.env_kwargs)["records"]
                 ratio = float(np.mean([r["lumbar_iarv_ratio"] for r in recs]))
                 hit = np.array([r["end_stop_hit"] for r in recs], dtype=float)
                 score = ratio + hit.sum()          # an end-stop hit costs as much as a whole IARV

@@ -27,7 +27,13 @@ training set (1.048 and 1.065 over 2 seeds, worst case 1.19 instead of
 1.23).  Wider still (24 ft/s, 24 g), a 40-120 kg occupant range, a 40 ms
 lag, an end-stop event weight of 0.3, peak_rel on top of peak, selecting
 the best model by the bound, 128x128 networks and 10 PPO epochs were no
-better (one or two seeds each).
+better (one or two seeds each).  Over three seeds each, a peak weight of 3,
+the ``stopping`` observation and both together were no better either
+(mean plus worst peak/bound 2.220, 2.231 and 2.220 against 2.235; the
+seed-to-seed spread is about 0.02), nor were 20M steps, equipment up to
+25 kg or TD3.  For a robust run the one clear gain was keeping the best
+model by grid evaluations under the run's own noise and mean lag
+(``eval_condition``, train.py's default since).
 Tried and not kept: a reward paid per crash over its full-stroke
 load (``peak_rel``), cloning the oracle before PPO (``imitation_scenarios``),
 a scheduled or lower initial action noise, relative actions
@@ -39,7 +45,7 @@ Running torch, OpenMP and BLAS on one thread each is several times faster
 on 2 cores than on two (train.py sets it).  SAC and TD3 use Stable-Baselines3's defaults with a larger
 batch and gradient steps matched to the number of systems; SAC with them
 (gamma 0.999, 1M steps) trained a worse policy than PPO in several times the
-wall time, and TD3 was not tried.
+wall time, and so did TD3 (1.384 mean peak/bound against SAC's 1.244).
 """
 from __future__ import annotations
 

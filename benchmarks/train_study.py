@@ -27,6 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
+from crashseat_env.results import ROBUST_MR_LAG_S, ROBUST_NOISE_STD
+
 ROOT = Path(__file__).resolve().parents[1]
 
 #: name -> (what it tests, config overrides[, environment]).  Entries without 3M/10M in their name have the
@@ -36,6 +38,10 @@ ROOT = Path(__file__).resolve().parents[1]
 #: keeps the meaning it had when it was run.
 OLD = {"total_timesteps": 1_000_000, "action_repeat": 1, "algo_kwargs": {"gamma": 0.995, "gae_lambda": 0.95},
        "policy_kwargs": {"log_std_init": 0.0}, "history_lags": [], "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}
+
+
+#: docs/RESULTS.md's robustness condition; entries trained with noise or lag are also scored under it.
+ROBUST_CONDITION = {"sensor_noise_std": ROBUST_NOISE_STD, "mr_lag_s": ROBUST_MR_LAG_S}
 
 
 def _entry(base: dict, **changes) -> dict:
@@ -55,6 +61,7 @@ TEN_M = _entry(G999, total_timesteps=10_000_000, num_envs=256, algo_kwargs={"bat
 HIST = {"history_lags": [2, 5, 10, 20]}
 EDGE = {"dv_ftps": [27.0, 50.0], "peak_g": [27.0, 51.0]}
 HIST_EDGE = _entry(TEN_M, **HIST, **EDGE)
+ROBUST = _entry(HIST_EDGE, sensor_noise_std=0.01, mr_lag_s=[0.0, 0.02])
 REL_IARV1 = {"peak": 0.0, "peak_rel": 1.0, "iarv": 1.0}
 BC256 = {"imitation_scenarios": 256, "imitation_epochs": 100}
 STUDY = {
@@ -128,13 +135,47 @@ STUDY = {
                                          _entry(HIST_EDGE, net=[128, 128])),
     "g999-10M-256env-hist-edge-ep10": ("g999-10M-256env-hist-edge with 10 PPO epochs per rollout instead of 5",
                                        _entry(HIST_EDGE, algo_kwargs={"n_epochs": 10})),
+    "g999-20M-256env-hist-edge": ("g999-10M-256env-hist-edge trained for 20M steps",
+                                  _entry(HIST_EDGE, total_timesteps=20_000_000)),
+    "g999-10M-256env-hist-edge-peak3": ("g999-10M-256env-hist-edge with reward weight peak = 3 (mild crashes "
+                                        "weigh more against IARV exceedance)",
+                                        _entry(HIST_EDGE, reward_weights={"peak": 3.0})),
+    "g999-10M-256env-hist-edge-eq25": ("g999-10M-256env-hist-edge with equipment drawn from 0-25 kg instead of 0-20, "
+                                       "so the grid's 20 kg is no longer the edge of the training set",
+                                       _entry(HIST_EDGE, equipment_kg=[0.0, 25.0])),
+    "g999-10M-256env-hist-edge-peak3-eq25": ("g999-10M-256env-hist-edge-peak3 with the equipment range of "
+                                             "g999-10M-256env-hist-edge-eq25",
+                                             _entry(HIST_EDGE, reward_weights={"peak": 3.0},
+                                                    equipment_kg=[0.0, 25.0])),
+    "g999-10M-256env-hist-edge-stopping": ("g999-10M-256env-hist-edge also observing the deceleration that "
+                                           "would stop the stroke at the end-stop (observe stopping)",
+                                           _entry(HIST_EDGE, observe="stopping")),
+    "g999-10M-256env-hist-edge-stopping-peak3": ("g999-10M-256env-hist-edge-stopping with reward weight peak = 3",
+                                                 _entry(HIST_EDGE, observe="stopping",
+                                                        reward_weights={"peak": 3.0})),
     "g999-3M-hist-edge": ("g999-3M with the history and pulse ranges of g999-10M-256env-hist-edge: the train.py "
                           "default", _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE)),
+    "g999-3M-hist-edge-stopping": ("g999-3M-hist-edge with observe stopping",
+                                   _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE, observe="stopping")),
     "robust-10M-hist": ("agents/configs/robust.toml (g999-10M-256env with observation noise 0.01 and MR lag "
                         "0-20 ms) with the history of g999-3M-hist; scored without noise or lag here",
-                        _entry(TEN_M, **HIST, sensor_noise_std=0.01, mr_lag_s=[0.0, 0.02])),
+                        _entry(TEN_M, **HIST, sensor_noise_std=0.01, mr_lag_s=[0.0, 0.02],
+                               eval_condition="nominal")),
+    "robust-10M-hist-edge": ("g999-10M-256env-hist-edge with observation noise 0.01 and MR lag 0-20 ms, its best "
+                             "model kept by noise-free grid evaluations (the robust recipe until "
+                             "robust-10M-hist-edge-evaltrain)",
+                             _entry(ROBUST, eval_condition="nominal")),
+    "robust-10M-hist-edge-stopping": ("robust-10M-hist-edge with observe stopping",
+                                      _entry(ROBUST, eval_condition="nominal", observe="stopping")),
+    "robust-10M-hist-edge-evaltrain": ("robust-10M-hist-edge with its grid evaluations under its noise and 10 ms "
+                                       "lag (eval_condition training, train.py's default since)", ROBUST),
+    "robust-10M-hist-edge-stopping-evaltrain": ("robust-10M-hist-edge-evaltrain with observe stopping",
+                                                _entry(ROBUST, observe="stopping")),
     "sac": ("SAC with agents/hyperparams.py's defaults and gamma 0.999, 1M steps",
             {"algo": "sac", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}, "history_lags": [],
+             "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}),
+    "td3": ("TD3 with agents/hyperparams.py's defaults and gamma 0.999, 1M steps",
+            {"algo": "td3", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}, "history_lags": [],
              "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}),
     "g999-3M-net128": ("g999-3M with 128x128 networks", _entry(G999, total_timesteps=3_000_000, net=[128, 128])),
     "g999-3M-peak3": ("g999-3M with reward weight peak = 3 (safe episodes no longer always rank above unsafe)",
@@ -147,8 +188,9 @@ STUDY = {
 }
 
 
-def score(model_path: Path) -> dict:
-    """Mean and worst peak / oracle, mean peak / IARV and end-stop hits over both grids of docs/RESULTS.md."""
+def score(model_path: Path, env_kwargs: dict | None = None) -> dict:
+    """Mean and worst peak / oracle, mean peak / IARV and end-stop hits over both grids of docs/RESULTS.md
+    (under ``env_kwargs``, e.g. the sensor noise and MR lag of its robustness section)."""
     from agents import load_sb3_policy
     from crashseat_env import evaluate as ev
     from crashseat_env.cli import resolve_policy
@@ -157,8 +199,8 @@ def score(model_path: Path) -> dict:
     policy = load_sb3_policy(model_path)
     ratios, iarv, hits, paper = [], [], 0, {}
     for gname, grid in _grids().items():
-        oracle = ev.run_policy(resolve_policy("oracle"), grid)["records"]
-        for r, o in zip(ev.run_policy(policy, grid)["records"], oracle):
+        oracle = ev.run_policy(resolve_policy("oracle"), grid, env_kwargs=env_kwargs)["records"]
+        for r, o in zip(ev.run_policy(policy, grid, env_kwargs=env_kwargs)["records"], oracle):
             ratios.append(r["peak_lumbar_N"] / o["peak_lumbar_N"])
             iarv.append(r["lumbar_iarv_ratio"])
             hits += bool(r["end_stop_hit"])
@@ -184,9 +226,19 @@ def run_entry(name: str, overrides: dict, out: Path, seed: int, env: dict | None
     run = out / "runs" / f"{name}-seed{seed}"
     rec = {"name": name, "seed": seed, "overrides": overrides, "env": env or {}, "wall_s": wall, "commit": _commit(),
            "train_wall_s": json.loads((run / "training.json").read_text())["wall_s"]}
+    return rescore(rec, out)
+
+
+def rescore(rec: dict, out: Path) -> dict:
+    """Score a run's saved best and final models into ``rec`` (also under noise and lag if it trained with them)."""
+    run = out / "runs" / f"{rec['name']}-seed{rec['seed']}"
+    over = rec["overrides"]
+    robust = over.get("sensor_noise_std", 0) > 0 or max(over.get("mr_lag_s", [0.0])) > 0
     for model in ("best_model", "final_model"):
         if (run / f"{model}.zip").is_file():
             rec[model] = score(run / f"{model}.zip")
+            if robust:
+                rec[f"{model}_robust"] = score(run / f"{model}.zip", ROBUST_CONDITION)
     return rec
 
 
@@ -239,6 +291,21 @@ def write_report(out: Path, docs: Path) -> Path:
                        str(s["end_stop_hits"])] if s else ["-"] * 4)
         L.append(f"| {r['name']} | {what} | {r['seed']} | {r.get('commit', '?')} | {r['train_wall_s']:.0f} | "
                  + " | ".join(cells) + " |")
+    robust_rows = [r for r in rows if r.get("best_model_robust")]
+    if robust_rows:
+        L += ["", "## Under sensor noise and MR lag", "",
+              f"Entries trained with noise or lag, scored again under the robustness condition of docs/RESULTS.md "
+              f"(noise {ROBUST_NOISE_STD:g}, lag {ROBUST_MR_LAG_S * 1000:g} ms; the bound is the oracle re-solved "
+              "with the lag).", "",
+              "| entry | seed | best: mean/oracle | worst/oracle | mean/IARV | hits | final: mean/oracle | "
+              "worst/oracle | mean/IARV | hits |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in robust_rows:
+            cells = []
+            for m in ("best_model_robust", "final_model_robust"):
+                s = r.get(m)
+                cells += ([f"{s['mean_oracle']:.3f}", f"{s['worst_oracle']:.3f}", f"{s['mean_iarv']:.3f}",
+                           str(s["end_stop_hits"])] if s else ["-"] * 4)
+            L.append(f"| {r['name']} | {r['seed']} | " + " | ".join(cells) + " |")
     L += ["", "## Across seeds", "",
           "Best models, per entry over the seeds run: the mean and the range (lowest to highest).", "",
           "| entry | seeds | mean/oracle | worst/oracle | mean/IARV | hits |", "|---|---:|---|---|---|---|"]
@@ -267,6 +334,8 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=str(ROOT / "runs" / "study"), help="folder for runs and study.jsonl")
     ap.add_argument("--docs", default=str(ROOT / "docs"))
     ap.add_argument("--report", action="store_true", help="only rewrite the document from the results so far")
+    ap.add_argument("--rescore", action="store_true",
+                    help="score the saved models of the runs recorded so far again (no training), then report")
     args = ap.parse_args(argv)
     names = args.only or list(STUDY)
     unknown = [n for n in names if n not in STUDY]
@@ -278,7 +347,16 @@ def main(argv=None) -> int:
         print(f"train_study: error: docs folder {str(docs)!r} does not exist", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
-    if not args.report:
+    if args.rescore:
+        rows = load_results(out)
+        for rec in rows:
+            if rec["name"] in names:
+                rescore(rec, out)
+                print(f"{rec['name']} seed {rec['seed']}: rescored", flush=True)
+        tmp = out / "study.jsonl.tmp"
+        tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
+        os.replace(tmp, out / "study.jsonl")
+    elif not args.report:
         done = {(r["name"], r["seed"]) for r in load_results(out)}
         for seed in args.seeds:
             for name in names:

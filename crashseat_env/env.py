@@ -118,7 +118,9 @@ class CrashSeatVectorEnv(VectorEnv):
     acceleration, delivered damper force, time since impact, seat-pan weight
     measured before impact, floor velocity latched at impact.
     ``observe="full"`` adds the internal state, the lumbar load over IARV,
-    the leg and end-stop forces (``Box(-10, 10, (27,))``).  Optional Gaussian ``sensor_noise_std`` (in
+    the leg and end-stop forces (``Box(-10, 10, (27,))``); ``observe="stopping"``
+    adds the deceleration that would stop the stroke at the end-stop
+    (``Box(-10, 10, (11,))``).  Optional Gaussian ``sensor_noise_std`` (in
     scaled units) and ``sensor_delay_steps``.
 
     ## Rewards
@@ -170,7 +172,9 @@ class CrashSeatVectorEnv(VectorEnv):
     ## Version history
     * v0: initial release (before the first tagged release the basic
       observation gained index 9, the floor velocity latched at impact;
-      models trained on the 9-value observation must be retrained).
+      models trained on the 9-value observation must be retrained; later
+      the optional ``observe="stopping"`` mode was added, leaving the
+      default observation unchanged).
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 50,
@@ -374,6 +378,8 @@ class CrashSeatVectorEnv(VectorEnv):
             obs = obs + self.sensor_noise_std * rng.normal(self._seeds[:, None], self._episode[:, None],
                                                            rng.STREAM_NOISE, counter)
             obs = np.clip(obs, -task.OBS_BOUND, task.OBS_BOUND)
+            if self.observe_mode == "stopping":
+                task.recompute_stopping(self.model, obs)
         if self.sensor_delay_steps:
             k = self.sensor_delay_steps + 1
             if self._delay_buf is None:

@@ -530,6 +530,8 @@ def cases() -> list[Case]:
            "history_lags", "[0, 5]"),
         _c("train.py", "train.py --config $TMP/bad_imitation.toml --out $TMP/runs", "oracle warm start with SAC",
            "imitation_scenarios needs algo ppo", "sac"),
+        _c("train.py", "train.py --config $TMP/bad_eval_condition.toml --out $TMP/runs", "unknown evaluation condition",
+           "eval_condition", "noisy"),
         _c("train.py", "train.py --export-pretrained robust", "unknown pretrained name (argparse)", "invalid choice",
            "robust"),
         _c("train.py", "train.py --resume $TMP/adir", "--resume folder without a checkpoint", "holds no run"),
@@ -585,6 +587,7 @@ class Workspace:
             "bad_schedule.toml": 'lr_schedule = "cosine"\n',
             "bad_history.toml": "history_lags = [0, 5]\n",
             "bad_imitation.toml": 'algo = "sac"\nimitation_scenarios = 16\n',
+            "bad_eval_condition.toml": 'eval_condition = "noisy"\n',
         }
         for name, text in texts.items():
             (r / name).write_text(text)

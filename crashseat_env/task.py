@@ -29,6 +29,12 @@ that uses the whole stroke depends on it.
 ``observe="full"`` appends the 14 internal states (6 positions / 0.1 m,
 6 velocities / 10 m/s, DRI deflection / 0.05 m and rate / 5 m/s), the lumbar
 load over IARV, the leg force / 5 kN and the end-stop force / 50 kN.
+``observe="stopping"`` appends one value a seat can compute from its own
+stroke sensor: the relative deceleration that would stop the stroke exactly
+at the end-stop, ``max(stroke rate, 0)**2 / (2 * max(stroke left, 1 mm))``,
+over 10 g.  It is a function of indices 0 and 1, given so that the policy
+need not learn the quotient near the end of the stroke; with sensor noise it
+is computed from the noisy indices 0 and 1 (:func:`recompute_stopping`).
 Observations are clipped to [-OBS_BOUND, OBS_BOUND].
 """
 from __future__ import annotations
@@ -49,12 +55,15 @@ BASIC_OBS = (
 FULL_EXTRA_OBS = tuple([(f"y_{i}", 0.1) for i in range(dyn.NDOF)] + [(f"v_{i}", 10.0) for i in range(dyn.NDOF)]
                        + [("dri_deflection", 0.05), ("dri_rate", 5.0), ("lumbar_over_iarv", 1.0),
                           ("leg_force", 5000.0), ("end_stop_force", 50000.0)])
-OBSERVE_MODES = ("basic", "full")
+STOPPING_OBS = (("stopping_deceleration", 10 * G),)
+OBSERVE_MODES = ("basic", "full", "stopping")
+_MIN_STROKE_LEFT_M = 1e-3
 
 
 def observation_names(mode: str) -> tuple[str, ...]:
     names = tuple(n for n, _ in BASIC_OBS)
-    return names + tuple(n for n, _ in FULL_EXTRA_OBS) if mode == "full" else names
+    extra = {"full": FULL_EXTRA_OBS, "stopping": STOPPING_OBS}.get(mode, ())
+    return names + tuple(n for n, _ in extra)
 
 
 def observation_size(mode: str) -> int:
@@ -78,7 +87,32 @@ def observe(model: dyn.SimModel, state: dyn.SimState, out: dyn.StepOutputs, mode
         extra = np.concatenate([state.x, (out.lumbar_N / model.params.iarv_N)[:, None], out.leg_N[:, None],
                                 out.end_stop_N[:, None]], axis=1) / _FULL_SCALE
         obs = np.concatenate([obs, extra], axis=1)
+    elif mode == "stopping":
+        obs = np.concatenate([obs, stopping_deceleration_mps2(model, out)[:, None] / STOPPING_OBS[0][1]], axis=1)
     return np.clip(obs, -OBS_BOUND, OBS_BOUND, out=obs)
+
+
+def stopping_deceleration_mps2(model: dyn.SimModel, out: dyn.StepOutputs) -> np.ndarray:
+    """The constant relative deceleration (N,) that stops the stroke exactly at the end-stop (0 when not closing)."""
+    return _stopping(model.params.stroke_limit_m, out.stroke_m, out.stroke_rate_mps)
+
+
+def _stopping(stroke_limit_m, stroke_m, rate_mps):
+    left = np.maximum(stroke_limit_m - stroke_m, _MIN_STROKE_LEFT_M)
+    closing = np.maximum(rate_mps, 0.0)
+    return closing * closing / (2.0 * left)
+
+
+def recompute_stopping(model: dyn.SimModel, obs: np.ndarray) -> None:
+    """Rewrite the stopping column of (N, 11) observations from their (noisy) stroke and rate columns, in place.
+
+    With sensor noise the seat computes the value from its own noisy stroke sensor, so its error grows as
+    the stroke left shrinks, as it would on a real seat.
+    """
+    stroke_m = obs[:, 0] * BASIC_OBS[0][1]
+    rate_mps = obs[:, 1] * BASIC_OBS[1][1]
+    value = _stopping(model.params.stroke_limit_m, stroke_m, rate_mps) / STOPPING_OBS[0][1]
+    obs[:, len(BASIC_OBS)] = np.clip(value, -OBS_BOUND, OBS_BOUND)
 
 
 @dataclass(frozen=True)

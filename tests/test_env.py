@@ -175,7 +175,7 @@ def test_spaces():
 
 
 @pytest.mark.parametrize("kw", [{}, {"randomize": True, "sensor_noise_std": 0.05},
-                                {"observe": "full", "pulse": "sled"}])
+                                {"observe": "full", "pulse": "sled"}, {"observe": "stopping", "randomize": True}])
 def test_observations_stay_in_space_over_a_full_episode(kw):
     env = CrashSeatEnv(**kw)
     env.action_space.seed(7)
@@ -696,6 +696,30 @@ def test_full_observation_extends_basic():
     assert rf["rew"] == rb["rew"]
     # the extra entries carry state: they move during the episode
     assert np.any(rf["obs"][-1][nb:] != rf["obs"][0][nb:])
+
+
+@pytest.mark.parametrize("noise", [0.0, 0.02])
+def test_stopping_observation_is_the_deceleration_that_uses_the_stroke_left(noise):
+    """observe="stopping" appends max(rate, 0)^2 / (2 (stroke left)) / 10 g, computed from indices 0 and 1
+    (the noisy ones when there is sensor noise)."""
+    kw = dict(occupant=["5F", "50M", "95M"], pulse=["paper", "far27", "severe"], action_space="newtons",
+              sensor_noise_std=noise)
+    env = CrashSeatVectorEnv(3, observe="stopping", **kw)
+    basic = CrashSeatVectorEnv(3, **kw)
+    assert env.single_observation_space.shape == (11,)
+    obs, _ = env.reset(seed=0)
+    ob, _ = basic.reset(seed=0)
+    seen_closing = False
+    for _ in range(120):
+        if noise == 0:
+            np.testing.assert_array_equal(obs[:, :10], ob)
+        stroke_m, rate_mps = obs[:, 0].astype(float) * 0.381, obs[:, 1].astype(float) * 10.0
+        expected = np.maximum(rate_mps, 0) ** 2 / (2 * np.maximum(0.381 - stroke_m, 1e-3)) / (10 * G)
+        np.testing.assert_allclose(obs[:, 10], np.minimum(expected, 10.0), rtol=1e-4, atol=1e-6)
+        seen_closing |= bool((obs[:, 10] > 0.05).any())
+        obs, *_ = env.step(np.full((3, 1), 6000.0))
+        ob, *_ = basic.step(np.full((3, 1), 6000.0))
+    assert seen_closing
 
 
 def test_rgb_array_render_changes_over_the_episode():

@@ -99,7 +99,8 @@ def test_bad_input_stops_before_training(argv, fragment, tmp_path, capsys):
     ('[policy_kwargs]\nlog_std = -1.0\n', "unknown policy_kwargs ['log_std']"),
     ('action_repeat = 0\n', "action_repeat must be a positive integer"),
     ('history_lags = [0]\n', "history_lags must be a list of integers"),
-    ('observe = "internal"\n', "observe must be one of basic, full"),
+    ('observe = "internal"\n', "observe must be one of basic, full, stopping"),
+    ('eval_condition = "noisy"\n', "eval_condition must be 'training' or 'nominal'"),
     ('log_std_schedule = [-1.5]\n', "log_std_schedule must be a [start, end] pair"),
     ('algo = "sac"\nlog_std_schedule = [-1.5, -3.0]\n', "log_std_schedule applies to PPO"),
     ('imitation_scenarios = -1\n', "imitation_scenarios must be a non-negative integer"),
@@ -110,6 +111,28 @@ def test_config_file_unknown_key_and_wrong_type(text, fragment, tmp_path, capsys
     bad.write_text(text)
     assert train.main(["--config", str(bad), "--out", str(tmp_path)]) == 2
     assert fragment in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("condition, expected", [
+    ("training", {"sensor_noise_std": 0.02, "mr_lag_s": 0.01}), ("nominal", None)])
+def test_grid_evaluations_run_under_the_training_noise_and_mean_lag(condition, expected, tmp_path, monkeypatch):
+    """A robust run keeps its best model by how it does under its own noise and the middle of its lag range."""
+    import crashseat_env.evaluate as ev
+
+    seen = []
+    real = ev.run_policy
+
+    def spy(policy, scenarios, **kw):
+        seen.append(kw.get("env_kwargs"))
+        return real(policy, scenarios, **kw)
+
+    monkeypatch.setattr(ev, "run_policy", spy)
+    cfg = tmp_path / "c.json"
+    cfg.write_text(json.dumps({"sensor_noise_std": 0.02, "mr_lag_s": [0.0, 0.02], "eval_condition": condition}))
+    assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "e", "--no-final-eval"]) == 0
+    assert len(seen) == 2 and all(k == expected for k in seen)
+    nominal = {**train.DEFAULT_CONFIG, "eval_condition": "training"}
+    assert train.eval_env_kwargs(nominal) is None       # nothing to add for a run trained without either
 
 
 def test_existing_run_directory_is_not_overwritten(tmp_path, capsys):

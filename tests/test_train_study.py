@@ -33,3 +33,33 @@ def test_every_entry_is_a_valid_train_config(tmp_path):
     for name, (what, overrides, *env) in ts.STUDY.items():
         config = {**json.loads(json.dumps(train.DEFAULT_CONFIG)), **overrides}
         train.validate_config(config)
+
+
+def test_rescore_scores_robust_entries_under_noise_and_lag_and_reports_them(tmp_path, monkeypatch):
+    """--rescore re-scores saved models without training; entries trained with noise or lag are also scored
+    under the robustness condition of docs/RESULTS.md and get a table of their own."""
+    calls = []
+
+    def fake_score(path, env_kwargs=None):
+        calls.append((path.name, env_kwargs))
+        mean = 1.2 if env_kwargs else 1.1
+        return {"mean_oracle": mean, "worst_oracle": 1.3, "mean_iarv": 1.0, "end_stop_hits": 2, "scenarios": 40,
+                "paper_iarv": {}}
+
+    monkeypatch.setattr(ts, "score", fake_score)
+    rows = [{"name": name, "seed": 0, "commit": "abc1234", "train_wall_s": 40.0, "overrides": ts.STUDY[name][1]}
+            for name in ("robust-10M-hist-edge", "lowstd")]
+    for r in rows:
+        run = tmp_path / "runs" / f"{r['name']}-seed0"
+        run.mkdir(parents=True)
+        (run / "best_model.zip").write_bytes(b"")
+    (tmp_path / "study.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    assert ts.main(["--rescore", "--only", "robust-10M-hist-edge", "--out", str(tmp_path),
+                    "--docs", str(tmp_path)]) == 0
+    robust, nominal = [json.loads(line) for line in (tmp_path / "study.jsonl").read_text().splitlines()]
+    assert robust["best_model"]["mean_oracle"] == 1.1 and robust["best_model_robust"]["mean_oracle"] == 1.2
+    assert "best_model" not in nominal and "final_model" not in robust
+    assert calls == [("best_model.zip", None), ("best_model.zip", ts.ROBUST_CONDITION)]
+    text = (tmp_path / "TRAINING_STUDY.md").read_text()
+    assert "## Under sensor noise and MR lag" in text
+    assert "| robust-10M-hist-edge | 0 | 1.200 | 1.300 | 1.000 | 2 | - | - | - | - |" in text
