@@ -31,9 +31,12 @@ better (one or two seeds each).  Over three seeds each, a peak weight of 3,
 the ``stopping`` observation and both together were no better either
 (mean plus worst peak/bound 2.220, 2.231 and 2.220 against 2.235; the
 seed-to-seed spread is about 0.02), nor were 20M steps, equipment up to
-25 kg or TD3.  For a robust run the one clear gain was keeping the best
-model by grid evaluations under the run's own noise and mean lag
-(``eval_condition``, train.py's default since).
+25 kg or TD3.  For a robust run, keeping the best model by grid
+evaluations under the run's own noise and mean lag (``eval_condition``,
+train.py's default since) kept a better model for seed 0 (mean/worst
+peak/bound under noise and lag 1.059/1.145 against 1.071/1.161) and the
+same one for seed 1.  The ``stopping`` observation on top of that was no
+better under noise over three seeds (1.060/1.146 against 1.061/1.145).
 Tried and not kept: a reward paid per crash over its full-stroke
 load (``peak_rel``), cloning the oracle before PPO (``imitation_scenarios``),
 a scheduled or lower initial action noise, relative actions

@@ -153,6 +153,10 @@ STUDY = {
     "g999-10M-256env-hist-edge-stopping-peak3": ("g999-10M-256env-hist-edge-stopping with reward weight peak = 3",
                                                  _entry(HIST_EDGE, observe="stopping",
                                                         reward_weights={"peak": 3.0})),
+    "g999-10M-256env-hist-edge-lr1e-4": ("g999-10M-256env-hist-edge with learning rate 1e-4 instead of 3e-4",
+                                         _entry(HIST_EDGE, algo_kwargs={"learning_rate": 1e-4})),
+    "g999-10M-256env-hist-edge-clip01": ("g999-10M-256env-hist-edge with PPO clip range 0.1 instead of 0.2",
+                                         _entry(HIST_EDGE, algo_kwargs={"clip_range": 0.1})),
     "g999-3M-hist-edge": ("g999-3M with the history and pulse ranges of g999-10M-256env-hist-edge: the train.py "
                           "default", _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE)),
     "g999-3M-hist-edge-stopping": ("g999-3M-hist-edge with observe stopping",

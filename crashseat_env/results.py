@@ -122,6 +122,16 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
     return data
 
 
+def _selection_note(config: dict) -> str:
+    """How the robust run kept its best model (train.py's eval_condition; runs before it existed: nominal)."""
+    noise = float(config.get("sensor_noise_std", 0.0))
+    lag = 0.5 * sum(float(x) for x in config.get("mr_lag_s", [0.0, 0.0]))
+    if config.get("eval_condition", "nominal") == "training" and (noise or lag):
+        return (f" Its best model was kept by train.py's periodic evaluations on the default grid with noise "
+                f"{noise:g} and a {lag * 1000:g} ms lag (`eval_condition` training).")
+    return " Its best model was kept by train.py's periodic evaluations on the default grid without noise or lag."
+
+
 def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
     """The targets and summaries again with sensor noise and MR lag on, for the policy trained with them."""
     from agents import PRETRAINED_MODELS
@@ -141,7 +151,8 @@ def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
     if meta_path.is_file():
         meta = json.loads(meta_path.read_text())
         L += [f"`{ROBUST_POLICY}` was trained by `{meta.get('command')}`: {meta.get('num_timesteps')} steps in "
-              f"{meta.get('wall_s', 0):.0f} s on {meta.get('machine')}.", ""]
+              f"{meta.get('wall_s', 0):.0f} s on {meta.get('machine')}." + _selection_note(meta.get("config", {})),
+              ""]
     data = measure(ROBUST_POLICY, policies=(nominal_spec,),
                    env_kwargs={"sensor_noise_std": ROBUST_NOISE_STD, "mr_lag_s": ROBUST_MR_LAG_S})
     L += ["| target | measured | met |", "|---|---|---|"]

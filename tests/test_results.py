@@ -1,0 +1,10 @@
+"""docs/RESULTS.md's generator: how it describes the robust policy's model selection."""
+from crashseat_env.results import _selection_note
+
+
+def test_selection_note_names_the_evaluation_condition_of_the_robust_run():
+    robust = {"sensor_noise_std": 0.01, "mr_lag_s": [0.0, 0.02]}
+    assert "noise 0.01 and a 10 ms lag" in _selection_note({**robust, "eval_condition": "training"})
+    # runs from before eval_condition existed, and runs that asked for it, were evaluated noise-free
+    assert "without noise or lag" in _selection_note(robust)
+    assert "without noise or lag" in _selection_note({**robust, "eval_condition": "nominal"})
