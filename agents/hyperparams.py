@@ -23,20 +23,21 @@ showing the policy its observations 2, 5, 10 and 20 ms ago
 touches; under sensor noise and MR lag the gain is large) and moving the
 training pulse ranges out to 27-50 ft/s and 27-51 g, so that the
 evaluation's mildest pulse (30 ft/s, 30 g) is no longer the corner of the
-training set (1.048 and 1.065 over 2 seeds, worst case 1.19 instead of
-1.23).  Wider still (24 ft/s, 24 g), a 40-120 kg occupant range, a 40 ms
+training set (1.048, 1.065 and 1.062 over 3 seeds, worst case 1.16-1.19
+instead of 1.23).  Wider still (24 ft/s, 24 g), a 40-120 kg occupant range, a 40 ms
 lag, an end-stop event weight of 0.3, peak_rel on top of peak, selecting
 the best model by the bound, 128x128 networks and 10 PPO epochs were no
 better (one or two seeds each).  Over three seeds each, a peak weight of 3,
 the ``stopping`` observation and both together were no better either
-(mean plus worst peak/bound 2.220, 2.231 and 2.220 against 2.235; the
-seed-to-seed spread is about 0.02), nor were 20M steps, equipment up to
-25 kg or TD3.  For a robust run, keeping the best model by grid
+(three-seed averages of mean plus worst peak/bound 2.220, 2.231 and 2.220
+against 2.235; the seed-to-seed spread is about 0.02), nor, with one seed each, were 20M
+steps, equipment up to 25 kg, a learning rate of 1e-4, a clip range of
+0.1, gamma 1 or 512 systems.  For a robust run, keeping the best model by grid
 evaluations under the run's own noise and mean lag (``eval_condition``,
 train.py's default since) kept a better model for seed 0 (mean/worst
 peak/bound under noise and lag 1.059/1.145 against 1.071/1.161) and the
 same one for seed 1.  The ``stopping`` observation on top of that was no
-better under noise over three seeds (1.060/1.146 against 1.061/1.145).
+better under noise (three-seed averages 1.060/1.146 against 1.061/1.145).
 Tried and not kept: a reward paid per crash over its full-stroke
 load (``peak_rel``), cloning the oracle before PPO (``imitation_scenarios``),
 a scheduled or lower initial action noise, relative actions

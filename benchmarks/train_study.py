@@ -157,6 +157,12 @@ STUDY = {
                                          _entry(HIST_EDGE, algo_kwargs={"learning_rate": 1e-4})),
     "g999-10M-256env-hist-edge-clip01": ("g999-10M-256env-hist-edge with PPO clip range 0.1 instead of 0.2",
                                          _entry(HIST_EDGE, algo_kwargs={"clip_range": 0.1})),
+    "g999-10M-256env-hist-edge-gamma1": ("g999-10M-256env-hist-edge undiscounted (gamma 1; the crash is one finite "
+                                         "episode and the targets do not discount)",
+                                         _entry(HIST_EDGE, algo_kwargs={"gamma": 1.0})),
+    "g999-10M-512env-hist-edge": ("g999-10M-256env-hist-edge with 512 systems (rollouts of 65536 steps, batch "
+                                  "16384): more crashes per update",
+                                  _entry(HIST_EDGE, num_envs=512, algo_kwargs={"batch_size": 16384})),
     "g999-3M-hist-edge": ("g999-3M with the history and pulse ranges of g999-10M-256env-hist-edge: the train.py "
                           "default", _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE)),
     "g999-3M-hist-edge-stopping": ("g999-3M-hist-edge with observe stopping",

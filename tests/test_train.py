@@ -142,7 +142,8 @@ def test_existing_run_directory_is_not_overwritten(tmp_path, capsys):
     assert "already exists" in capsys.readouterr().err
 
 
-def test_action_repeat_and_overrides_reach_the_model_and_its_policy(tmp_path):
+@pytest.mark.parametrize("observe, width", [("full", 27), ("stopping", 11)])
+def test_action_repeat_and_overrides_reach_the_model_and_its_policy(observe, width, tmp_path):
     """algo_kwargs / policy_kwargs reach the SB3 model; action_repeat, observe and history_lags are saved
     beside it and used on evaluation."""
     import numpy as np
@@ -154,17 +155,17 @@ def test_action_repeat_and_overrides_reach_the_model_and_its_policy(tmp_path):
     cfg = tmp_path / "c.json"
     cfg.write_text(json.dumps({"action_repeat": 4, "algo_kwargs": {"gamma": 0.97},
                                "policy_kwargs": {"log_std_init": -1.0}, "history_lags": [3, 1],
-                               "observe": "full"}))
+                               "observe": observe}))
     assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "r", "--no-final-eval"]) == 0
     run = tmp_path / "r"
     model = sb3.PPO.load(str(run / "final_model.zip"))
     assert model.gamma == 0.97
     assert model.policy_kwargs["log_std_init"] == -1.0
     assert json.loads((run / "final_model.crashseat.json").read_text()) == {
-        "action_repeat": 4, "observe": "full", "history_lags": [1, 3], "action_mapping": "absolute"}
-    assert model.observation_space.shape == (81,)     # 27 full observations, now and 1 and 3 decisions ago
+        "action_repeat": 4, "observe": observe, "history_lags": [1, 3], "action_mapping": "absolute"}
+    assert model.observation_space.shape == (3 * width,)     # observations now and 1 and 3 decisions ago
     pol = load_sb3_policy(run / "final_model.zip")
-    assert pol.action_repeat == 4 and pol.history_lags == (1, 3) and pol.observe == "full"
+    assert pol.action_repeat == 4 and pol.history_lags == (1, 3) and pol.observe == observe
     recs = run_policy(pol, make_grid(["5F", "95M"], ["paper"], [0.0]))["records"]
     assert all(np.isfinite(r["peak_lumbar_N"]) for r in recs)
 
