@@ -36,6 +36,7 @@ DEFAULT_CONFIG = {
     "dv_ftps": [27.0, 50.0],        # the evaluation pulses sit at least 3 ft/s and 3 g inside these
     "peak_g": [27.0, 51.0],
     "equipment_kg": [0.0, 20.0],
+    "range_sampling": "uniform",    # uniform | arcsine (draws the ends of every range more often)
     "mr_lag_s": [0.0, 0.0],         # e.g. [0.0, 0.02] for robustness training
     "sensor_noise_std": 0.0,        # scaled observation units
     "reward_weights": {},           # any of crashseat_env.task.RewardWeights
@@ -147,6 +148,10 @@ def validate_config(c: dict) -> dict:
         c["log_std_schedule"] = [float(sched[0]), float(sched[1])]
     if c["select_by"] not in ("iarv", "oracle"):
         raise ValueError(f"config select_by must be 'iarv' or 'oracle', got {c['select_by']!r}")
+    from crashseat_env.env import RANDOMIZE_SAMPLINGS
+    if c["range_sampling"] not in RANDOMIZE_SAMPLINGS:
+        raise ValueError(f"config range_sampling must be one of {', '.join(RANDOMIZE_SAMPLINGS)}, "
+                         f"got {c['range_sampling']!r}")
     if c["eval_condition"] not in ("training", "nominal"):
         raise ValueError(f"config eval_condition must be 'training' or 'nominal', got {c['eval_condition']!r}")
     if c["lr_schedule"] not in ("constant", "linear"):
@@ -193,7 +198,8 @@ def env_kwargs(c: dict) -> dict:
     from crashseat_env.env import CrashSeatVectorEnv
 
     randomize = {k: tuple(c[k]) for k in RANGE_KEYS}
-    kwargs = {"randomize": randomize, "sensor_noise_std": float(c["sensor_noise_std"]),
+    kwargs = {"randomize": randomize, "randomize_sampling": c["range_sampling"],
+              "sensor_noise_std": float(c["sensor_noise_std"]),
               "reward_weights": c["reward_weights"] or None, "observe": c["observe"]}
     CrashSeatVectorEnv._check_randomize(randomize)
     CrashSeatVectorEnv._nonneg("sensor_noise_std", kwargs["sensor_noise_std"])

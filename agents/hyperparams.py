@@ -32,7 +32,9 @@ the ``stopping`` observation and both together were no better either
 (three-seed averages of mean plus worst peak/bound 2.220, 2.231 and 2.220
 against 2.235; the seed-to-seed spread is about 0.02), nor, with one seed each, were 20M
 steps, equipment up to 25 kg, a learning rate of 1e-4, a clip range of
-0.1, gamma 1 or 512 systems.  For a robust run, keeping the best model by grid
+0.1, gamma 1 or 512 systems, nor, over two seeds, drawing every training
+range with arcsine density so that the edges and corners of the box come
+up more often (``range_sampling``: 1.056/1.195 and 1.079/1.176).  For a robust run, keeping the best model by grid
 evaluations under the run's own noise and mean lag (``eval_condition``,
 train.py's default since) kept a better model for seed 0 (mean/worst
 peak/bound under noise and lag 1.059/1.145 against 1.071/1.161) and the

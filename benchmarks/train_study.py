@@ -163,6 +163,9 @@ STUDY = {
     "g999-10M-512env-hist-edge": ("g999-10M-256env-hist-edge with 512 systems (rollouts of 65536 steps, batch "
                                   "16384): more crashes per update",
                                   _entry(HIST_EDGE, num_envs=512, algo_kwargs={"batch_size": 16384})),
+    "g999-10M-256env-hist-edge-arcsine": ("g999-10M-256env-hist-edge drawing every range with arcsine density "
+                                          "(range_sampling arcsine: the edges and corners of the training box "
+                                          "more often)", _entry(HIST_EDGE, range_sampling="arcsine")),
     "g999-3M-hist-edge": ("g999-3M with the history and pulse ranges of g999-10M-256env-hist-edge: the train.py "
                           "default", _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE)),
     "g999-3M-hist-edge-stopping": ("g999-3M-hist-edge with observe stopping",

@@ -28,6 +28,8 @@ from .pulses import FT, Pulse, get_pulse, half_sine, trapezoid, triangle
 #: ``reset(options=...)``, or drawn when listed in ``randomize``.
 SCENARIO_KEYS = ("occupant", "equipment_kg", "seat_mass_kg", "pulse", "absorber", "leg", "mr_lag_s")
 
+#: How a randomised value is drawn within its range (``randomize_sampling``).
+RANDOMIZE_SAMPLINGS = ("uniform", "arcsine")
 #: Default randomisation ranges (uniform), used by ``randomize=True``.
 DEFAULT_RANDOMIZATION = {
     "occupant_mass_kg": (45.0, 110.0),
@@ -153,7 +155,10 @@ class CrashSeatVectorEnv(VectorEnv):
     (``"mrea"`` or ``"passive"``), ``leg``, ``mr_lag_s`` -- each a scalar or
     one value per system; ``randomize`` (``True`` for
     :data:`DEFAULT_RANDOMIZATION`, or a dict of ranges over
-    :data:`RANDOMIZABLE`; ``None`` = fixed scenarios); ``dt``,
+    :data:`RANDOMIZABLE`; ``None`` = fixed scenarios); ``randomize_sampling``
+    (``"uniform"`` in each range, or ``"arcsine"``: density
+    1 / (pi sqrt(x (1 - x))) over the range's fraction x, so the edges and
+    corners of the box are drawn more often); ``dt``,
     ``max_episode_s``, ``action_space``, ``observe``, ``sensor_noise_std``,
     ``sensor_delay_steps``, ``reward_weights``, ``terminate_on_end_stop_mps``,
     ``autoreset_mode`` (``NEXT_STEP`` default, ``SAME_STEP``, ``DISABLED``),
@@ -181,7 +186,8 @@ class CrashSeatVectorEnv(VectorEnv):
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 1, *, occupant="50M", equipment_kg=0.0, seat_mass_kg=DEFAULT_SEAT_MASS_KG,
-                 pulse="paper", absorber="mrea", leg="coupled", mr_lag_s=0.0, randomize=None, dt: float = 1e-3,
+                 pulse="paper", absorber="mrea", leg="coupled", mr_lag_s=0.0, randomize=None,
+                 randomize_sampling: str = "uniform", dt: float = 1e-3,
                  max_episode_s: float = DEFAULT_MAX_EPISODE_S, action_space: str = "normalized",
                  observe: str = "basic", sensor_noise_std: float = 0.0, sensor_delay_steps: int = 0,
                  reward_weights=None, terminate_on_end_stop_mps=None,
@@ -224,6 +230,9 @@ class CrashSeatVectorEnv(VectorEnv):
         self.terminate_on_end_stop_mps = (None if terminate_on_end_stop_mps is None
                                           else self._positive("terminate_on_end_stop_mps", terminate_on_end_stop_mps))
         self.randomize = self._check_randomize(randomize)
+        if randomize_sampling not in RANDOMIZE_SAMPLINGS:
+            raise ValueError(f"randomize_sampling must be one of {RANDOMIZE_SAMPLINGS}, got {randomize_sampling!r}")
+        self.randomize_sampling = randomize_sampling
         base = {"occupant": occupant, "equipment_kg": equipment_kg, "seat_mass_kg": seat_mass_kg, "pulse": pulse,
                 "absorber": absorber, "leg": leg, "mr_lag_s": mr_lag_s}
         self._base = [{k: _per_system(v, n, k)[i] for k, v in base.items()} for i in range(n)]
@@ -312,6 +321,8 @@ class CrashSeatVectorEnv(VectorEnv):
                 continue
             lo, hi = randomize[key]
             u = rng.uniform(self._seeds[idx], self._episode[idx], rng.STREAM_SCENARIO, k)
+            if self.randomize_sampling == "arcsine":     # density 1 / (pi sqrt(x (1 - x))): more near both ends
+                u = np.sin(0.5 * np.pi * u) ** 2
             vals = lo + (hi - lo) * u
             for j, s in enumerate(specs):
                 v = float(vals[j])
@@ -652,5 +663,6 @@ class CrashSeatEnv(gym.Env):
 
 
 VALID_ENV_KWARGS = ("occupant", "equipment_kg", "seat_mass_kg", "pulse", "absorber", "leg", "mr_lag_s", "randomize",
+                    "randomize_sampling",
                     "dt", "max_episode_s", "action_space", "observe", "sensor_noise_std", "sensor_delay_steps",
                     "reward_weights", "terminate_on_end_stop_mps", "render_mode")

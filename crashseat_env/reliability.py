@@ -280,6 +280,8 @@ def cases() -> list[Case]:
            "max_episode_s", followup='env = _; env.reset(seed=0); env.step(np.zeros(1))[3]  # truncated?'),
         _a("env", 'CrashSeatEnv(action_space="discrete")', "unknown action_space", "action_space", "discrete"),
         _a("env", 'CrashSeatEnv(observe="pixels")', "unknown observe mode", "observe", "pixels"),
+        _a("env", 'CrashSeatEnv(randomize=True, randomize_sampling="edges")', "unknown randomize sampling",
+           "randomize_sampling", "edges"),
         _a("env", 'CrashSeatEnv(render_mode="ascii")', "unknown render_mode", "render_mode", "ascii"),
         _a("env", 'CrashSeatEnv(sensor_noise_std=-0.1)', "negative sensor noise", "sensor_noise_std", "-0.1"),
         _a("env", 'CrashSeatEnv(sensor_noise_std=nan)', "NaN sensor noise", "sensor_noise_std", "nan"),

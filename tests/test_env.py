@@ -377,6 +377,25 @@ def test_randomized_scenarios_differ_by_seed_and_lie_in_documented_ranges():
         assert s["pulse"] == "paper" and s["equipment_kg"] == 0.0
 
 
+def test_arcsine_sampling_draws_the_ends_of_each_range_more_often():
+    """randomize_sampling="arcsine" maps each uniform draw u to sin(pi u / 2)^2: same seeds, same range, but
+    the outer tenths of the range get 2 * (1 - 2 asin(sqrt(0.9)) / pi) = 41 % of draws instead of 20 %."""
+    n = 2000
+    ranges = {"occupant_mass_kg": (45.0, 110.0)}
+    uni = CrashSeatVectorEnv(n, randomize=ranges, max_episode_s=SHORT)
+    arc = CrashSeatVectorEnv(n, randomize=ranges, randomize_sampling="arcsine", max_episode_s=SHORT)
+    uni.reset(seed=3)
+    arc.reset(seed=3)
+    x_uni = (np.array([s["occupant_mass_kg"] for s in uni.scenarios]) - 45.0) / 65.0
+    x_arc = (np.array([s["occupant_mass_kg"] for s in arc.scenarios]) - 45.0) / 65.0
+    np.testing.assert_allclose(x_arc, np.sin(0.5 * np.pi * x_uni) ** 2, atol=1e-9)
+    assert 0.0 <= x_arc.min() and x_arc.max() <= 1.0
+    outer = lambda x: np.mean((x < 0.1) | (x > 0.9))
+    assert abs(outer(x_uni) - 0.20) < 0.03 and abs(outer(x_arc) - 0.41) < 0.03
+    with pytest.raises(ValueError, match="randomize_sampling must be one of"):
+        CrashSeatVectorEnv(2, randomize=True, randomize_sampling="edges")
+
+
 def test_episode_count_changes_the_drawn_scenario():
     env = CrashSeatVectorEnv(2, randomize=True, max_episode_s=SHORT)
     env.reset(seed=8)

@@ -101,6 +101,7 @@ def test_bad_input_stops_before_training(argv, fragment, tmp_path, capsys):
     ('history_lags = [0]\n', "history_lags must be a list of integers"),
     ('observe = "internal"\n', "observe must be one of basic, full, stopping"),
     ('eval_condition = "noisy"\n', "eval_condition must be 'training' or 'nominal'"),
+    ('range_sampling = "edges"\n', "range_sampling must be one of uniform, arcsine"),
     ('log_std_schedule = [-1.5]\n', "log_std_schedule must be a [start, end] pair"),
     ('algo = "sac"\nlog_std_schedule = [-1.5, -3.0]\n', "log_std_schedule applies to PPO"),
     ('imitation_scenarios = -1\n', "imitation_scenarios must be a non-negative integer"),
