@@ -31,9 +31,9 @@ from crashseat_env.results import ROBUST_MR_LAG_S, ROBUST_NOISE_STD
 
 ROOT = Path(__file__).resolve().parents[1]
 
-#: name -> (what it tests, config overrides[, environment]).  Entries without 3M/10M in their name have the
+#: name -> (what it tests, config overrides[, environment]).  Entries without 3M/10M/20M in their name have the
 #: same experience (total_timesteps x action_repeat = 1M system-steps of 1 ms), so they compare at equal
-#: experience; the 3M and 10M entries compare refinements of the winner at longer budgets.
+#: experience; the 3M, 10M and 20M entries compare refinements of the winner at longer budgets.
 #: OLD pins the settings that train.py's defaults have changed since (history, pulse ranges), so every entry
 #: keeps the meaning it had when it was run.
 OLD = {"total_timesteps": 1_000_000, "action_repeat": 1, "algo_kwargs": {"gamma": 0.995, "gae_lambda": 0.95},
@@ -281,8 +281,8 @@ def write_report(out: Path, docs: Path) -> Path:
          "Written by `python -m benchmarks.train_study` from its results file; do not edit by hand. "
          f"Last written {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')} on "
          f"{platform.platform()} (Python {platform.python_version()}).", "",
-         "Every entry is `train.py` with the overrides shown. Entries with '3M' or '10M' in their name train "
-         "for that many steps (3M is the train.py default, 10M the shipped policy's recipe); all others have "
+         "Every entry is `train.py` with the overrides shown. Entries with '3M', '10M' or '20M' in their name "
+         "train for that many steps (3M is the train.py default, 10M the shipped policies' recipe); all others have "
          "equal experience (1M simulated system-steps of 1 ms). Each is scored on the 40 scenarios of docs/RESULTS.md (default grid and "
          "held-out set) against the oracle bound. 'best' is the model kept by the grid evaluation during "
          "training (it selects on the default grid, which is part of the scored set); 'final' is the last one. "
