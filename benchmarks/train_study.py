@@ -166,6 +166,11 @@ STUDY = {
     "g999-10M-256env-hist-edge-arcsine": ("g999-10M-256env-hist-edge drawing every range with arcsine density "
                                           "(range_sampling arcsine: the edges and corners of the training box "
                                           "more often)", _entry(HIST_EDGE, range_sampling="arcsine")),
+    "g999-10M-256env-hist-corner": ("diagnostic: g999-10M-256env-hist-edge trained only on the mild, heavy corner "
+                                    "(85-110 kg, 10-20 kg equipment, 27-35 ft/s, 27-35 g); scored on all 40 "
+                                    "scenarios, most of them outside its ranges",
+                                    _entry(HIST_EDGE, occupant_mass_kg=[85.0, 110.0], equipment_kg=[10.0, 20.0],
+                                           dv_ftps=[27.0, 35.0], peak_g=[27.0, 35.0])),
     "g999-3M-hist-edge": ("g999-3M with the history and pulse ranges of g999-10M-256env-hist-edge: the train.py "
                           "default", _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE)),
     "g999-3M-hist-edge-stopping": ("g999-3M-hist-edge with observe stopping",
