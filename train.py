@@ -304,18 +304,11 @@ def _tensorboard_dir(run: Path):
 
 
 # ----------------------------------------------------------------------------- 5. callbacks
-def eval_env_kwargs(c: dict) -> dict | None:
-    """The condition of the periodic grid evaluations: None (nominal), or the run's noise and mean MR lag."""
-    noise, lag = float(c["sensor_noise_std"]), 0.5 * (float(c["mr_lag_s"][0]) + float(c["mr_lag_s"][1]))
-    if c["eval_condition"] == "nominal" or (noise == 0 and lag == 0):
-        return None
-    return {"sensor_noise_std": noise, "mr_lag_s": lag}
-
-
 def make_callbacks(c: dict, run: Path, total: int):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
+    from agents import evaluation_condition
     from crashseat_env.cli import atomic_write_text
     from crashseat_env.evaluate import make_grid, run_policy
     from crashseat_env.task import REWARD_TERMS
@@ -365,7 +358,7 @@ def make_callbacks(c: dict, run: Path, total: int):
             if self.best_file.is_file() and (run / "best_model.zip").is_file():
                 self.best = float(json.loads(self.best_file.read_text())["score"])
             self.bound = None
-            self.env_kwargs = eval_env_kwargs(c)
+            self.env_kwargs = evaluation_condition(c)
 
         def _on_training_start(self):
             t = self.model.num_timesteps

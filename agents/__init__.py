@@ -10,6 +10,20 @@ PRETRAINED = PRETRAINED_DIR / "model.zip"
 PRETRAINED_MODELS = {"pretrained": PRETRAINED, "pretrained-robust": PRETRAINED_DIR / "robust" / "model.zip"}
 
 
+def evaluation_condition(config: dict) -> dict | None:
+    """The env condition train.py's periodic grid evaluations ran under for a run ``config``: None (no noise,
+    no lag) or ``{"sensor_noise_std", "mr_lag_s"}`` with the run's noise and the middle of its lag range.
+
+    A config without ``eval_condition`` (saved before the key existed) was evaluated without either.
+    """
+    noise = float(config.get("sensor_noise_std", 0.0))
+    low, high = (float(x) for x in config.get("mr_lag_s", (0.0, 0.0)))
+    lag = 0.5 * (low + high)
+    if config.get("eval_condition", "nominal") == "nominal" or (noise == 0 and lag == 0):
+        return None
+    return {"sensor_noise_std": noise, "mr_lag_s": lag}
+
+
 def load_pretrained(name: str = "pretrained") -> SB3Policy:
     """A shipped controller (agents/pretrained/..., produced by train.py; see its README)."""
     if name not in PRETRAINED_MODELS:
@@ -22,4 +36,5 @@ def load_pretrained(name: str = "pretrained") -> SB3Policy:
     return policy
 
 
-__all__ = ["SB3Policy", "load_sb3_policy", "load_pretrained", "PRETRAINED", "PRETRAINED_MODELS"]
+__all__ = ["SB3Policy", "load_sb3_policy", "load_pretrained", "evaluation_condition", "PRETRAINED",
+           "PRETRAINED_MODELS"]

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env.results import ROBUST_MR_LAG_S, ROBUST_NOISE_STD
+from crashseat_env.results import ROBUST_CONDITION, ROBUST_MR_LAG_S, ROBUST_NOISE_STD
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,10 +38,6 @@ ROOT = Path(__file__).resolve().parents[1]
 #: keeps the meaning it had when it was run.
 OLD = {"total_timesteps": 1_000_000, "action_repeat": 1, "algo_kwargs": {"gamma": 0.995, "gae_lambda": 0.95},
        "policy_kwargs": {"log_std_init": 0.0}, "history_lags": [], "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}
-
-
-#: docs/RESULTS.md's robustness condition; entries trained with noise or lag are also scored under it.
-ROBUST_CONDITION = {"sensor_noise_std": ROBUST_NOISE_STD, "mr_lag_s": ROBUST_MR_LAG_S}
 
 
 def _entry(base: dict, **changes) -> dict:
@@ -278,6 +274,16 @@ def load_results(out: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
+def _score_cells(rec: dict, models) -> list[str]:
+    """Mean and worst peak/oracle, mean peak/IARV and hits of each of ``models`` in ``rec`` ('-' if missing)."""
+    cells = []
+    for m in models:
+        s = rec.get(m)
+        cells += ([f"{s['mean_oracle']:.3f}", f"{s['worst_oracle']:.3f}", f"{s['mean_iarv']:.3f}",
+                   str(s["end_stop_hits"])] if s else ["-"] * 4)
+    return cells
+
+
 def write_report(out: Path, docs: Path) -> Path:
     from crashseat_env.cli import atomic_write_text
 
@@ -302,13 +308,8 @@ def write_report(out: Path, docs: Path) -> Path:
          "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         what = STUDY.get(r["name"], ("(entry no longer in STUDY)", {}))[0]
-        cells = []
-        for m in ("best_model", "final_model"):
-            s = r.get(m)
-            cells += ([f"{s['mean_oracle']:.3f}", f"{s['worst_oracle']:.3f}", f"{s['mean_iarv']:.3f}",
-                       str(s["end_stop_hits"])] if s else ["-"] * 4)
         L.append(f"| {r['name']} | {what} | {r['seed']} | {r.get('commit', '?')} | {r['train_wall_s']:.0f} | "
-                 + " | ".join(cells) + " |")
+                 + " | ".join(_score_cells(r, ("best_model", "final_model"))) + " |")
     robust_rows = [r for r in rows if r.get("best_model_robust")]
     if robust_rows:
         L += ["", "## Under sensor noise and MR lag", "",
@@ -318,12 +319,8 @@ def write_report(out: Path, docs: Path) -> Path:
               "| entry | seed | best: mean/oracle | worst/oracle | mean/IARV | hits | final: mean/oracle | "
               "worst/oracle | mean/IARV | hits |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in robust_rows:
-            cells = []
-            for m in ("best_model_robust", "final_model_robust"):
-                s = r.get(m)
-                cells += ([f"{s['mean_oracle']:.3f}", f"{s['worst_oracle']:.3f}", f"{s['mean_iarv']:.3f}",
-                           str(s["end_stop_hits"])] if s else ["-"] * 4)
-            L.append(f"| {r['name']} | {r['seed']} | " + " | ".join(cells) + " |")
+            L.append(f"| {r['name']} | {r['seed']} | "
+                     + " | ".join(_score_cells(r, ("best_model_robust", "final_model_robust"))) + " |")
     L += ["", "## Across seeds", "",
           "Best models, per entry over the seeds run: the mean and the range (lowest to highest).", "",
           "| entry | seeds | mean/oracle | worst/oracle | mean/IARV | hits |", "|---|---:|---|---|---|---|"]
@@ -371,9 +368,9 @@ def main(argv=None) -> int:
             if rec["name"] in names:
                 rescore(rec, out)
                 print(f"{rec['name']} seed {rec['seed']}: rescored", flush=True)
-        tmp = out / "study.jsonl.tmp"
-        tmp.write_text("".join(json.dumps(r) + "\n" for r in rows))
-        os.replace(tmp, out / "study.jsonl")
+        from crashseat_env.cli import atomic_write_text
+
+        atomic_write_text(out / "study.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
     elif not args.report:
         done = {(r["name"], r["seed"]) for r in load_results(out)}
         for seed in args.seeds:

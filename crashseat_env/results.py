@@ -25,6 +25,8 @@ BASELINES = ("passive", "skyhook-paper", "skyhook-tuned")
 #: units, see crashseat_env.task) and the MR yield force lagging its command by this time constant.
 ROBUST_NOISE_STD = 0.01
 ROBUST_MR_LAG_S = 0.01
+#: The same as environment arguments.
+ROBUST_CONDITION = {"sensor_noise_std": ROBUST_NOISE_STD, "mr_lag_s": ROBUST_MR_LAG_S}
 ROBUST_POLICY = "pretrained-robust"
 
 
@@ -124,11 +126,13 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
 
 def _selection_note(config: dict) -> str:
     """How the robust run kept its best model (train.py's eval_condition; runs before it existed: nominal)."""
-    noise = float(config.get("sensor_noise_std", 0.0))
-    lag = 0.5 * sum(float(x) for x in config.get("mr_lag_s", [0.0, 0.0]))
-    if config.get("eval_condition", "nominal") == "training" and (noise or lag):
+    from agents import evaluation_condition
+
+    cond = evaluation_condition(config)
+    if cond:
         return (f" Its best model was kept by train.py's periodic evaluations on the default grid with noise "
-                f"{noise:g} and a {lag * 1000:g} ms lag (`eval_condition` training).")
+                f"{cond['sensor_noise_std']:g} and a {cond['mr_lag_s'] * 1000:g} ms lag (`eval_condition` "
+                "training).")
     return " Its best model was kept by train.py's periodic evaluations on the default grid without noise or lag."
 
 
@@ -153,8 +157,7 @@ def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
         L += [f"`{ROBUST_POLICY}` was trained by `{meta.get('command')}`: {meta.get('num_timesteps')} steps in "
               f"{meta.get('wall_s', 0):.0f} s on {meta.get('machine')}." + _selection_note(meta.get("config", {})),
               ""]
-    data = measure(ROBUST_POLICY, policies=(nominal_spec,),
-                   env_kwargs={"sensor_noise_std": ROBUST_NOISE_STD, "mr_lag_s": ROBUST_MR_LAG_S})
+    data = measure(ROBUST_POLICY, policies=(nominal_spec,), env_kwargs=ROBUST_CONDITION)
     L += ["| target | measured | met |", "|---|---|---|"]
     for t, m, ok in _targets(data, ROBUST_POLICY):
         L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")

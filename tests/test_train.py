@@ -132,8 +132,10 @@ def test_grid_evaluations_run_under_the_training_noise_and_mean_lag(condition, e
     cfg.write_text(json.dumps({"sensor_noise_std": 0.02, "mr_lag_s": [0.0, 0.02], "eval_condition": condition}))
     assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "e", "--no-final-eval"]) == 0
     assert len(seen) == 2 and all(k == expected for k in seen)
+    from agents import evaluation_condition
+
     nominal = {**train.DEFAULT_CONFIG, "eval_condition": "training"}
-    assert train.eval_env_kwargs(nominal) is None       # nothing to add for a run trained without either
+    assert evaluation_condition(nominal) is None       # nothing to add for a run trained without either
 
 
 def test_existing_run_directory_is_not_overwritten(tmp_path, capsys):
