@@ -56,6 +56,7 @@ DEFAULT_CONFIG = {
     "imitation_epochs": 30,         # passes over those demonstrations
     "eval_every": 100_000,          # timesteps between evaluations on the fixed grid (best model kept)
     "checkpoint_every": 100_000,
+    "keep_checkpoints": False,      # also keep every checkpoint as checkpoints/step<N>.zip (checkpoint studies)
     "final_eval_grid": "default",   # default (presets x 4 pulses x equipment 0/20) | paper (presets, paper pulse)
     "out": "runs",                  # parent folder of run directories
     "name": None,                   # run directory name (default: <algo>-seed<seed>)
@@ -119,8 +120,9 @@ def validate_config(c: dict) -> dict:
         c[key] = [float(v[0]), float(v[1])]
     if not isinstance(c["net"], (list, tuple)) or not c["net"] or not all(isinstance(x, int) and x > 0 for x in c["net"]):
         raise ValueError(f"config net must be a list of positive layer sizes, got {c['net']!r}")
-    if not isinstance(c["normalize_obs"], bool):
-        raise ValueError(f"config normalize_obs must be true or false, got {c['normalize_obs']!r}")
+    for key in ("normalize_obs", "keep_checkpoints"):
+        if not isinstance(c[key], bool):
+            raise ValueError(f"config {key} must be true or false, got {c[key]!r}")
     for key in ("algo_kwargs", "policy_kwargs"):
         if not isinstance(c[key], dict):
             raise ValueError(f"config {key} must be a table of arguments, got {c[key]!r}")
@@ -454,6 +456,9 @@ def save_model(model, path: Path, c: dict) -> None:
 
 def save_checkpoint(model, run: Path, c: dict) -> None:
     save_model(model, run / "checkpoint.zip", c)
+    if c["keep_checkpoints"]:
+        (run / "checkpoints").mkdir(exist_ok=True)
+        save_model(model, run / "checkpoints" / f"step{int(model.num_timesteps)}.zip", c)
     from crashseat_env.cli import atomic_write_text
 
     atomic_write_text(run / "checkpoint.json", json.dumps({"num_timesteps": int(model.num_timesteps)}) + "\n")

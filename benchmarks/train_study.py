@@ -3,7 +3,8 @@
 Each entry of :data:`STUDY` is a train.py config (the keys of ``train.DEFAULT_CONFIG``) layered over the
 defaults; every entry is trained with the same seed and then scored, best and final model alike, on the
 default grid and the held-out set of docs/RESULTS.md against the oracle bound.  Results are appended to
-``<out>/study.jsonl`` as they finish (a study can be interrupted and continued: finished entries are
+``benchmarks/train_study_results.jsonl`` (tracked, so the report survives a fresh clone; the runs themselves
+go under ``--out``) as they finish (a study can be interrupted and continued: finished entries are
 skipped), and docs/TRAINING_STUDY.md is rewritten from that file after every entry.
 
     python -m benchmarks.train_study                    # every entry (tens of minutes on 2 cores)
@@ -30,6 +31,7 @@ import numpy as np
 from crashseat_env.results import ROBUST_CONDITION, ROBUST_MR_LAG_S, ROBUST_NOISE_STD
 
 ROOT = Path(__file__).resolve().parents[1]
+RESULTS_FILE = ROOT / "benchmarks" / "train_study_results.jsonl"
 
 #: name -> (what it tests, config overrides[, environment]).  Entries without 3M/10M/20M in their name have the
 #: same experience (total_timesteps x action_repeat = 1M system-steps of 1 ms), so they compare at equal
@@ -269,8 +271,7 @@ def _commit() -> str:
         return "unknown"
 
 
-def load_results(out: Path) -> list[dict]:
-    path = out / "study.jsonl"
+def load_results(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines() if line.strip()] if path.is_file() else []
 
 
@@ -284,10 +285,10 @@ def _score_cells(rec: dict, models) -> list[str]:
     return cells
 
 
-def write_report(out: Path, docs: Path) -> Path:
+def write_report(results: Path, docs: Path) -> Path:
     from crashseat_env.cli import atomic_write_text
 
-    rows = load_results(out)
+    rows = load_results(results)
     L = ["# Training study", "",
          "Written by `python -m benchmarks.train_study` from its results file; do not edit by hand. "
          f"Last written {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')} on "
@@ -346,7 +347,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--only", nargs="+", metavar="NAME", help=f"entries to run (default: all of {', '.join(STUDY)})")
     ap.add_argument("--seeds", nargs="+", type=int, default=[0], help="seeds to run each entry with (default: 0)")
-    ap.add_argument("--out", default=str(ROOT / "runs" / "study"), help="folder for runs and study.jsonl")
+    ap.add_argument("--out", default=str(ROOT / "runs" / "study"), help="folder for the runs and their configs")
+    ap.add_argument("--results", default=str(RESULTS_FILE), help="results file (JSON lines, appended to)")
     ap.add_argument("--docs", default=str(ROOT / "docs"))
     ap.add_argument("--report", action="store_true", help="only rewrite the document from the results so far")
     ap.add_argument("--rescore", action="store_true",
@@ -357,36 +359,41 @@ def main(argv=None) -> int:
     if unknown:
         print(f"train_study: error: unknown entries {unknown}; valid: {', '.join(STUDY)}", file=sys.stderr)
         return 2
-    out, docs = Path(args.out), Path(args.docs)
+    out, docs, results = Path(args.out), Path(args.docs), Path(args.results)
     if not docs.is_dir():
         print(f"train_study: error: docs folder {str(docs)!r} does not exist", file=sys.stderr)
         return 2
     out.mkdir(parents=True, exist_ok=True)
     if args.rescore:
-        rows = load_results(out)
+        rows = load_results(results)
         for rec in rows:
             if rec["name"] in names:
+                run = out / "runs" / f"{rec['name']}-seed{rec['seed']}"
+                if not run.is_dir():
+                    print(f"{rec['name']} seed {rec['seed']}: no run in {run}, kept as recorded", flush=True)
+                    continue
                 rescore(rec, out)
                 print(f"{rec['name']} seed {rec['seed']}: rescored", flush=True)
         from crashseat_env.cli import atomic_write_text
 
-        atomic_write_text(out / "study.jsonl", "".join(json.dumps(r) + "\n" for r in rows))
+        atomic_write_text(results, "".join(json.dumps(r) + "\n" for r in rows))
     elif not args.report:
-        done = {(r["name"], r["seed"]) for r in load_results(out)}
+        done = {(r["name"], r["seed"]) for r in load_results(results)}
         for seed in args.seeds:
             for name in names:
                 if (name, seed) in done:
-                    print(f"{name} seed {seed}: already in {out / 'study.jsonl'}, skipped")
+                    print(f"{name} seed {seed}: already in {results}, skipped")
                     continue
                 print(f"{name} seed {seed}: training ...", flush=True)
                 rec = run_entry(name, STUDY[name][1], out, seed, *STUDY[name][2:])
-                with open(out / "study.jsonl", "a") as fh:
+                results.parent.mkdir(parents=True, exist_ok=True)
+                with open(results, "a") as fh:
                     fh.write(json.dumps(rec) + "\n")
                 best = rec.get("best_model", {})
                 print(f"{name} seed {seed}: {rec['train_wall_s']:.0f} s, best mean/oracle "
                       f"{best.get('mean_oracle', float('nan')):.3f}", flush=True)
-                write_report(out, docs)
-    print(f"wrote {write_report(out, docs)}")
+                write_report(results, docs)
+    print(f"wrote {write_report(results, docs)}")
     return 0
 
 

@@ -29,6 +29,18 @@ def test_train_writes_every_promised_output(tmp_path):
     assert json.loads((run / "training.json").read_text())["num_timesteps"] >= 2048
 
 
+def test_keep_checkpoints_keeps_every_checkpoint_loadable(tmp_path):
+    from agents import load_sb3_policy
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("keep_checkpoints = true\n")
+    assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "k", "--no-final-eval"]) == 0
+    kept = sorted(p.name for p in (tmp_path / "k" / "checkpoints").glob("step*.zip"))
+    assert kept == ["step1024.zip", "step2048.zip"]
+    policy = load_sb3_policy(tmp_path / "k" / "checkpoints" / "step1024.zip")
+    assert policy.history_lags == (2, 5, 10, 20)
+
+
 def test_same_seed_same_evaluation(tmp_path):
     for name in ("x", "y"):
         assert train.main(TINY + ["--out", str(tmp_path), "--name", name, "--eval-every", "100000"]) == 0
@@ -101,6 +113,7 @@ def test_bad_input_stops_before_training(argv, fragment, tmp_path, capsys):
     ('history_lags = [0]\n', "history_lags must be a list of integers"),
     ('observe = "internal"\n', "observe must be one of basic, full, stopping"),
     ('eval_condition = "noisy"\n', "eval_condition must be 'training' or 'nominal'"),
+    ('keep_checkpoints = 1\n', "keep_checkpoints must be true or false"),
     ('range_sampling = "edges"\n', "range_sampling must be one of uniform, arcsine"),
     ('log_std_schedule = [-1.5]\n', "log_std_schedule must be a [start, end] pair"),
     ('algo = "sac"\nlog_std_schedule = [-1.5, -3.0]\n', "log_std_schedule applies to PPO"),

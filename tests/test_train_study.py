@@ -17,7 +17,7 @@ def test_report_lists_every_row_and_the_seed_spread(tmp_path):
     rows = [{"name": "lowstd", "seed": s, "commit": "abc1234", "train_wall_s": 40.0,
              "best_model": {**score, "mean_oracle": 1.1 + 0.02 * s}, "final_model": score} for s in (0, 1)]
     (tmp_path / "study.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    text = ts.write_report(tmp_path, tmp_path).read_text()
+    text = ts.write_report(tmp_path / "study.jsonl", tmp_path).read_text()
     assert text.count("| lowstd | base with initial policy std") == 2
     assert "| lowstd | 2 | 1.110 (1.100-1.120) |" in text
     assert all(f"`{name}`" in text for name in ts.STUDY)
@@ -49,14 +49,18 @@ def test_rescore_scores_robust_entries_under_noise_and_lag_and_reports_them(tmp_
     monkeypatch.setattr(ts, "score", fake_score)
     rows = [{"name": name, "seed": 0, "commit": "abc1234", "train_wall_s": 40.0, "overrides": ts.STUDY[name][1]}
             for name in ("robust-10M-hist-edge", "lowstd")]
+    kept = {**rows[0], "seed": 1, "best_model": {"mean_oracle": 1.5, "worst_oracle": 1.6, "mean_iarv": 1.0,
+                                                 "end_stop_hits": 0}}
     for r in rows:
         run = tmp_path / "runs" / f"{r['name']}-seed0"
         run.mkdir(parents=True)
         (run / "best_model.zip").write_bytes(b"")
-    (tmp_path / "study.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
-    assert ts.main(["--rescore", "--only", "robust-10M-hist-edge", "--out", str(tmp_path),
+    results = tmp_path / "study.jsonl"
+    results.write_text("".join(json.dumps(r) + "\n" for r in rows + [kept]))
+    assert ts.main(["--rescore", "--only", "robust-10M-hist-edge", "--out", str(tmp_path), "--results", str(results),
                     "--docs", str(tmp_path)]) == 0
-    robust, nominal = [json.loads(line) for line in (tmp_path / "study.jsonl").read_text().splitlines()]
+    robust, nominal, unrun = [json.loads(line) for line in results.read_text().splitlines()]
+    assert unrun == kept          # seed 1 has no saved run: kept as recorded
     assert robust["best_model"]["mean_oracle"] == 1.1 and robust["best_model_robust"]["mean_oracle"] == 1.2
     assert "best_model" not in nominal and "final_model" not in robust
     assert calls == [("best_model.zip", None), ("best_model.zip", ts.ROBUST_CONDITION)]
