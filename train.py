@@ -51,6 +51,8 @@ DEFAULT_CONFIG = {
     "algo_kwargs": {},              # overrides of agents/hyperparams.py for this algorithm (e.g. gamma, use_sde)
     "policy_kwargs": {},            # extra policy arguments (e.g. log_std_init); net_arch comes from "net"
     "select_by": "iarv",            # best model: iarv (mean peak/IARV + hits) | oracle (mean of peak/bound + hit)
+                                    # | validation (mean + worst peak/bound on scenarios drawn from the ranges)
+    "validation_scenarios": 48,     # size of the validation set of select_by validation (agents/selection.py)
     "eval_condition": "training",   # grid evaluations: training (its sensor noise, mean MR lag) | nominal (neither)
     "imitation_scenarios": 0,       # > 0: clone the oracle on this many training scenarios before RL (PPO)
     "imitation_epochs": 30,         # passes over those demonstrations
@@ -105,7 +107,7 @@ def validate_config(c: dict) -> dict:
     if c["algo"] not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {c['algo']!r}; valid: {', '.join(ALGORITHMS)}")
     for key in ("num_envs", "total_timesteps", "seed", "eval_every", "checkpoint_every", "action_repeat",
-                "torch_threads", "imitation_scenarios", "imitation_epochs"):
+                "torch_threads", "imitation_scenarios", "imitation_epochs", "validation_scenarios"):
         low = 0 if key in ("seed", "imitation_scenarios") else 1
         if isinstance(c[key], bool) or not isinstance(c[key], int) or c[key] < low:
             raise ValueError(f"config {key} must be a {'non-negative' if low == 0 else 'positive'} integer, "
@@ -148,8 +150,9 @@ def validate_config(c: dict) -> dict:
         if c["algo"] != "ppo" or c["algo_kwargs"].get("use_sde"):
             raise ValueError("config log_std_schedule applies to PPO without gSDE only")
         c["log_std_schedule"] = [float(sched[0]), float(sched[1])]
-    if c["select_by"] not in ("iarv", "oracle"):
-        raise ValueError(f"config select_by must be 'iarv' or 'oracle', got {c['select_by']!r}")
+    from agents.selection import SELECT_BY
+    if c["select_by"] not in SELECT_BY:
+        raise ValueError(f"config select_by must be one of {', '.join(SELECT_BY)}, got {c['select_by']!r}")
     from crashseat_env.env import RANDOMIZE_SAMPLINGS
     if c["range_sampling"] not in RANDOMIZE_SAMPLINGS:
         raise ValueError(f"config range_sampling must be one of {', '.join(RANDOMIZE_SAMPLINGS)}, "
@@ -311,6 +314,7 @@ def make_callbacks(c: dict, run: Path, total: int):
     from tqdm import tqdm
 
     from agents import evaluation_condition
+    from agents.selection import selection_score, validation_grid
     from crashseat_env.cli import atomic_write_text
     from crashseat_env.evaluate import make_grid, run_policy
     from crashseat_env.task import REWARD_TERMS
@@ -342,10 +346,11 @@ def make_callbacks(c: dict, run: Path, total: int):
             return True
 
     class GridEvalAndCheckpoint(BaseCallback):
-        """Every ``eval_every`` steps: evaluate on the fixed grid, keep the best model; checkpoint too.
+        """Every ``eval_every`` steps: evaluate, keep the best model by ``select_by``; checkpoint too.
 
-        ``select_by`` "iarv" scores mean peak/IARV plus one per end-stop hit; "oracle" scores the mean over
-        the grid of peak/bound plus one for a hit (the bound is the oracle's peak, solved once, cached).
+        ``iarv`` and ``oracle`` evaluate on the default grid, ``validation`` on scenarios drawn from the
+        run's training ranges (agents/selection.py has the scores).  The bound of ``oracle`` and
+        ``validation`` is the oracle's peak, solved once per run (cached on disk).
         With ``eval_condition`` "training" a run trained with sensor noise or MR lag is evaluated with its
         noise and the middle of its lag range (a robust run is kept for how it does under what it trained
         for); "nominal" evaluates without either.
@@ -354,7 +359,7 @@ def make_callbacks(c: dict, run: Path, total: int):
 
         def __init__(self):
             super().__init__()
-            self.grid = make_grid()
+            self.grid = validation_grid(c) if c["select_by"] == "validation" else make_grid()
             self.best_file = run / "best_model.json"
             self.best = float("inf")
             if self.best_file.is_file() and (run / "best_model.zip").is_file():
@@ -366,7 +371,7 @@ def make_callbacks(c: dict, run: Path, total: int):
             t = self.model.num_timesteps
             self.next_eval = (t // c["eval_every"] + 1) * c["eval_every"]
             self.next_ckpt = (t // c["checkpoint_every"] + 1) * c["checkpoint_every"]
-            if c["select_by"] == "oracle":
+            if c["select_by"] != "iarv":
                 from crashseat_env.cli import resolve_policy
 
                 oracle = run_policy(resolve_policy("oracle"), self.grid, env_kwargs=self.env_kwargs)["records"]
@@ -381,15 +386,11 @@ def make_callbacks(c: dict, run: Path, total: int):
                 policy = as_policy(self.model, c["action_repeat"], c["observe"], c["history_lags"],
                                    c["action_mapping"])
                 recs = run_policy(policy, self.grid, env_kwargs=self.env_kwargs)["records"]
-                ratio = float(np.mean([r["lumbar_iarv_ratio"] for r in recs]))
-                hit = np.array([r["end_stop_hit"] for r in recs], dtype=float)
-                score = ratio + hit.sum()          # an end-stop hit costs as much as a whole IARV
-                self.logger.record("eval/mean_peak_over_iarv", ratio)
-                self.logger.record("eval/end_stop_hits", int(hit.sum()))
-                if self.bound is not None:
-                    over_bound = np.array([r["peak_lumbar_N"] for r in recs]) / self.bound
-                    self.logger.record("eval/mean_peak_over_bound", float(over_bound.mean()))
-                    score = float(np.mean(over_bound + hit))
+                result = selection_score(c["select_by"], recs, self.bound)
+                for key, value in result.items():
+                    if key != "score":
+                        self.logger.record(f"eval/{key}", value)
+                score = result["score"]
                 if score < self.best:
                     self.best = score
                     save_model(self.model, run / "best_model.zip", c)

@@ -169,6 +169,17 @@ STUDY = {
                                     "scenarios, most of them outside its ranges",
                                     _entry(HIST_EDGE, occupant_mass_kg=[85.0, 110.0], equipment_kg=[10.0, 20.0],
                                            dv_ftps=[27.0, 35.0], peak_g=[27.0, 35.0])),
+    "g999-10M-256env-hist-edge-iarv3": ("g999-10M-256env-hist-edge with the IARV exceedance weight 3 instead of 10 "
+                                        "(scenarios the oracle itself cannot get under IARV weigh less against mild "
+                                        "ones); every checkpoint kept",
+                                        _entry(HIST_EDGE, reward_weights={"iarv": 3.0}, keep_checkpoints=True)),
+    "g999-10M-256env-hist-edge-iarv1": ("g999-10M-256env-hist-edge with the IARV exceedance weight 1; every "
+                                        "checkpoint kept",
+                                        _entry(HIST_EDGE, reward_weights={"iarv": 1.0}, keep_checkpoints=True)),
+    "g999-10M-256env-hist-edge-selval": ("g999-10M-256env-hist-edge keeping the model best by mean plus worst "
+                                         "peak/bound on 48 validation crashes drawn from the training ranges "
+                                         "(select_by validation), none on the scored grids",
+                                         _entry(HIST_EDGE, select_by="validation")),
     "g999-3M-hist-edge": ("g999-3M with the history and pulse ranges of g999-10M-256env-hist-edge: the train.py "
                           "default", _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE)),
     "g999-3M-hist-edge-stopping": ("g999-3M-hist-edge with observe stopping",
@@ -187,6 +198,8 @@ STUDY = {
                                        "lag (eval_condition training, train.py's default since)", ROBUST),
     "robust-10M-hist-edge-stopping-evaltrain": ("robust-10M-hist-edge-evaltrain with observe stopping",
                                                 _entry(ROBUST, observe="stopping")),
+    "robust-10M-hist-edge-selval": ("robust-10M-hist-edge-evaltrain with select_by validation (its validation "
+                                    "crashes under its noise and 10 ms lag)", _entry(ROBUST, select_by="validation")),
     "sac": ("SAC with agents/hyperparams.py's defaults and gamma 0.999, 1M steps",
             {"algo": "sac", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}, "history_lags": [],
              "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}),
@@ -250,6 +263,8 @@ def rescore(rec: dict, out: Path) -> dict:
     run = out / "runs" / f"{rec['name']}-seed{rec['seed']}"
     over = rec["overrides"]
     robust = over.get("sensor_noise_std", 0) > 0 or max(over.get("mr_lag_s", [0.0])) > 0
+    if (run / "best_model.json").is_file():      # the selection score and step of the best model
+        rec["selection"] = json.loads((run / "best_model.json").read_text())
     for model in ("best_model", "final_model"):
         if (run / f"{model}.zip").is_file():
             rec[model] = score(run / f"{model}.zip")

@@ -534,6 +534,10 @@ def cases() -> list[Case]:
            "imitation_scenarios needs algo ppo", "sac"),
         _c("train.py", "train.py --config $TMP/bad_eval_condition.toml --out $TMP/runs", "unknown evaluation condition",
            "eval_condition", "noisy"),
+        _c("train.py", "train.py --config $TMP/bad_select_by.toml --out $TMP/runs", "unknown model selection",
+           "select_by", "best"),
+        _c("train.py", "train.py --config $TMP/bad_validation.toml --out $TMP/runs", "empty validation set",
+           "validation_scenarios", "0"),
         _c("train.py", "train.py --export-pretrained robust", "unknown pretrained name (argparse)", "invalid choice",
            "robust"),
         _c("train.py", "train.py --resume $TMP/adir", "--resume folder without a checkpoint", "holds no run"),
@@ -590,6 +594,8 @@ class Workspace:
             "bad_history.toml": "history_lags = [0, 5]\n",
             "bad_imitation.toml": 'algo = "sac"\nimitation_scenarios = 16\n',
             "bad_eval_condition.toml": 'eval_condition = "noisy"\n',
+            "bad_select_by.toml": 'select_by = "best"\n',
+            "bad_validation.toml": 'select_by = "validation"\nvalidation_scenarios = 0\n',
         }
         for name, text in texts.items():
             (r / name).write_text(text)

@@ -113,9 +113,9 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
     L += ["", "Held-out set: occupants " + ", ".join(f"{m:g} kg" for m in HELD_OUT_OCCUPANTS)
           + "; pulses " + ", ".join(f"{g:g} g / {v:g} ft/s triangle" for _, g, v in HELD_OUT_PULSES)
           + "; equipment 0 and 10 kg; all inside the training ranges.", "",
-          "The shipped model is the best one of its run by train.py's periodic evaluation on the default grid, "
-          "so the default grid is not unseen by the selection; the held-out set is. Where the training "
-          "defaults come from: docs/TRAINING_STUDY.md (`python -m benchmarks.train_study`).", ""]
+          (_selection_note(meta.get("config", {})).strip() + " " if meta else "")
+          + "Where the training defaults come from: docs/TRAINING_STUDY.md (`python -m benchmarks.train_study`).",
+          ""]
     L += robustness_section(policy_spec)
     for gname in ("default", "held-out"):
         d = data[gname]
@@ -125,15 +125,21 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
 
 
 def _selection_note(config: dict) -> str:
-    """How the robust run kept its best model (train.py's eval_condition; runs before it existed: nominal)."""
+    """How a run kept its best model (train.py's select_by and eval_condition; older runs lack the keys)."""
     from agents import evaluation_condition
 
     cond = evaluation_condition(config)
-    if cond:
-        return (f" Its best model was kept by train.py's periodic evaluations on the default grid with noise "
-                f"{cond['sensor_noise_std']:g} and a {cond['mr_lag_s'] * 1000:g} ms lag (`eval_condition` "
-                "training).")
-    return " Its best model was kept by train.py's periodic evaluations on the default grid without noise or lag."
+    how = (f"with noise {cond['sensor_noise_std']:g} and a {cond['mr_lag_s'] * 1000:g} ms lag (`eval_condition` "
+           "training)" if cond else "without noise or lag")
+    select_by = config.get("select_by", "iarv")
+    if select_by == "validation":
+        where = (f"on {config.get('validation_scenarios', 48)} validation scenarios drawn from its training ranges "
+                 "(`select_by` validation: mean plus worst peak over the bound), none of them on the default grid "
+                 "or the held-out set, so both are unseen by the selection")
+    else:
+        where = (f"on the default grid (`select_by` {select_by}), so the default grid is not unseen by the "
+                 "selection; the held-out set is")
+    return f" Its best model was kept by train.py's periodic evaluations {how}, {where}."
 
 
 def robustness_section(nominal_spec: str = "pretrained") -> list[str]:

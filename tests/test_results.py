@@ -8,3 +8,11 @@ def test_selection_note_names_the_evaluation_condition_of_the_robust_run():
     # runs from before eval_condition existed, and runs that asked for it, were evaluated noise-free
     assert "without noise or lag" in _selection_note(robust)
     assert "without noise or lag" in _selection_note({**robust, "eval_condition": "nominal"})
+
+
+def test_selection_note_says_which_scenarios_the_best_model_was_kept_on():
+    grid = _selection_note({"select_by": "iarv"})
+    assert "on the default grid (`select_by` iarv)" in grid and "the held-out set is" in grid
+    assert "on the default grid (`select_by` iarv)" in _selection_note({})     # older runs: the default then
+    val = _selection_note({"select_by": "validation", "validation_scenarios": 48})
+    assert "on 48 validation scenarios drawn from its training ranges" in val and "both are unseen" in val

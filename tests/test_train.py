@@ -114,6 +114,8 @@ def test_bad_input_stops_before_training(argv, fragment, tmp_path, capsys):
     ('observe = "internal"\n', "observe must be one of basic, full, stopping"),
     ('eval_condition = "noisy"\n', "eval_condition must be 'training' or 'nominal'"),
     ('keep_checkpoints = 1\n', "keep_checkpoints must be true or false"),
+    ('select_by = "val"\n', "select_by must be one of iarv, oracle, validation"),
+    ('validation_scenarios = 0\n', "validation_scenarios must be a positive integer"),
     ('range_sampling = "edges"\n', "range_sampling must be one of uniform, arcsine"),
     ('log_std_schedule = [-1.5]\n', "log_std_schedule must be a [start, end] pair"),
     ('algo = "sac"\nlog_std_schedule = [-1.5, -3.0]\n', "log_std_schedule applies to PPO"),
@@ -226,19 +228,28 @@ def test_sb3_policy_holds_its_command_for_action_repeat_steps():
         np.testing.assert_allclose(seen[:, i], expected, rtol=1e-6)
 
 
-def test_select_by_oracle_scores_the_best_model_against_the_bound(tmp_path, monkeypatch):
+@pytest.mark.parametrize("select_by, scenarios", [("oracle", 24), ("validation", 4)])
+def test_select_by_the_bound_keeps_the_best_model_on_its_grid(select_by, scenarios, tmp_path, monkeypatch):
+    """``oracle`` scores the default grid against the bound; ``validation`` a small validation set drawn from
+    the training ranges (mean + hit rate + worst of peak/bound)."""
     import crashseat_env.cli as cli
+    import crashseat_env.evaluate as ev
     from baselines.oracle import Oracle
 
     real = cli.resolve_policy
     monkeypatch.setattr(cli, "resolve_policy", lambda spec: Oracle(progress=False, knots=5, max_rounds=2, restarts=0,
                                                                    ci_iterations=8) if spec == "oracle" else real(spec))
+    played = []
+    real_run_policy = ev.run_policy
+    monkeypatch.setattr(ev, "run_policy", lambda pol, grid, **k: played.append(len(grid)) or real_run_policy(pol, grid, **k))
     cfg = tmp_path / "c.json"
-    cfg.write_text(json.dumps({"select_by": "oracle"}))
+    cfg.write_text(json.dumps({"select_by": select_by, "validation_scenarios": 4}))
     assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "o", "--no-final-eval"]) == 0
     best = json.loads((tmp_path / "o" / "best_model.json").read_text())
-    assert best["select_by"] == "oracle" and best["num_timesteps"] in (1024, 2048)
-    assert 0.9 < best["score"] < 30.0     # mean peak over a (cheap) bound, plus one per hit
+    assert best["select_by"] == select_by and best["num_timesteps"] in (1024, 2048)
+    assert played == [scenarios] * 3           # the bound once, then two evaluations, all on the same grid
+    low = 1.0 if select_by == "validation" else 0.0
+    assert 0.9 + low < best["score"] < 30.0    # mean peak over a (cheap) bound, plus hits (plus the worst)
 
 
 def test_resume_keeps_the_best_score_and_evaluates_on_schedule(tmp_path, monkeypatch):

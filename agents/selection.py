@@ -1,0 +1,71 @@
+"""Model selection for train.py: which of a run's periodic evaluations keeps ``best_model.zip``.
+
+This module owns the validation set (scenarios drawn from the run's own
+training ranges, none of them on the default grid or the held-out set that
+docs/RESULTS.md scores) and the selection scores of every ``select_by``
+mode.  It knows nothing of SB3: train.py plays the model on the scenarios
+and hands the records here.
+
+``select_by``:
+
+* ``iarv``: on the default grid, mean peak lumbar / IARV plus one per end-stop hit.
+* ``oracle``: on the default grid, the mean of peak / bound plus one for a hit.
+* ``validation``: on the validation set, the mean of peak / bound plus one
+  for a hit, plus the worst peak / bound, so the mean and the worst case of
+  the training targets both count and the scored grids stay unseen.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+SELECT_BY = ("iarv", "oracle", "validation")
+#: The validation draw is the same for every run with the same ranges (it does not follow the run's seed),
+#: so runs of different seeds are selected on the same scenarios.
+VALIDATION_SEED = 20261215
+#: (config key, index in the sample) of the four ranges the validation set spans.
+VALIDATION_RANGES = ("occupant_mass_kg", "equipment_kg", "dv_ftps", "peak_g")
+
+
+def validation_grid(config: dict, n: int | None = None, seed: int = VALIDATION_SEED) -> list[dict]:
+    """``n`` scenarios (default ``config["validation_scenarios"]``) on a Latin hypercube over the run's
+    occupant mass, equipment, velocity-change and peak-g ranges: every range is cut into ``n`` equal strata
+    and each stratum is used once, so the edges of the training box are always represented."""
+    from crashseat_env.pulses import FT, triangle
+
+    n = int(config["validation_scenarios"] if n is None else n)
+    if n < 1:
+        raise ValueError(f"validation_scenarios must be a positive integer, got {n!r}")
+    rng = np.random.default_rng(seed)
+    lo = np.array([config[k][0] for k in VALIDATION_RANGES], dtype=float)
+    hi = np.array([config[k][1] for k in VALIDATION_RANGES], dtype=float)
+    u = np.stack([(rng.permutation(n) + rng.random(n)) / n for _ in VALIDATION_RANGES], axis=1)
+    grid = []
+    for mass_kg, equipment_kg, dv_ftps, peak_g in lo + u * (hi - lo):
+        mass_kg, equipment_kg = round(float(mass_kg), 1), round(float(equipment_kg), 1)
+        dv_ftps, peak_g = round(float(dv_ftps), 2), round(float(peak_g), 2)
+        grid.append({"occupant": mass_kg, "equipment_kg": equipment_kg,
+                     "pulse": triangle(peak_g=peak_g, dv_mps=dv_ftps * FT, name=f"tri{peak_g:g}g{dv_ftps:g}fps")})
+    return grid
+
+
+def selection_score(select_by: str, records: list[dict], bound_N: np.ndarray | None = None) -> dict:
+    """The score (lower is better) of one evaluation and the figures it is made of.
+
+    ``records`` are :func:`crashseat_env.evaluate.run_policy` records; ``bound_N`` the oracle's peak lumbar
+    load of each scenario (needed by ``oracle`` and ``validation``).
+    """
+    if select_by not in SELECT_BY:
+        raise ValueError(f"select_by must be one of {', '.join(SELECT_BY)}, got {select_by!r}")
+    iarv = float(np.mean([r["lumbar_iarv_ratio"] for r in records]))
+    hit = np.array([r["end_stop_hit"] for r in records], dtype=float)
+    out = {"mean_peak_over_iarv": iarv, "end_stop_hits": int(hit.sum())}
+    if select_by == "iarv":
+        out["score"] = iarv + float(hit.sum())          # an end-stop hit costs as much as a whole IARV
+        return out
+    if bound_N is None or len(bound_N) != len(records):
+        raise ValueError(f"select_by {select_by!r} needs the bound of each of the {len(records)} scenarios")
+    over = np.array([r["peak_lumbar_N"] for r in records]) / np.asarray(bound_N, dtype=float)
+    out["mean_peak_over_bound"] = float(over.mean())
+    out["worst_peak_over_bound"] = float(over.max())
+    out["score"] = float(np.mean(over + hit)) + (float(over.max()) if select_by == "validation" else 0.0)
+    return out
