@@ -50,8 +50,9 @@ DEFAULT_CONFIG = {
     "log_std_schedule": None,       # PPO: [start, end] log std of the action noise, linear over the budget
     "algo_kwargs": {},              # overrides of agents/hyperparams.py for this algorithm (e.g. gamma, use_sde)
     "policy_kwargs": {},            # extra policy arguments (e.g. log_std_init); net_arch comes from "net"
-    "select_by": "iarv",            # best model: iarv (mean peak/IARV + hits) | oracle (mean of peak/bound + hit)
-                                    # | validation (mean + worst peak/bound on scenarios drawn from the ranges)
+    "select_by": "validation",      # best model: validation (mean + worst peak/bound on crashes drawn from the
+                                    # training ranges) | iarv (mean peak/IARV + hits on the default grid)
+                                    # | oracle (mean of peak/bound + hit on the default grid)
     "validation_scenarios": 48,     # size of the validation set of select_by validation (agents/selection.py)
     "eval_condition": "training",   # grid evaluations: training (its sensor noise, mean MR lag) | nominal (neither)
     "imitation_scenarios": 0,       # > 0: clone the oracle on this many training scenarios before RL (PPO)
@@ -503,6 +504,8 @@ def parse_args(argv=None):
     ap.add_argument("--seed", type=int)
     ap.add_argument("--sensor-noise-std", dest="sensor_noise_std", type=float)
     ap.add_argument("--eval-every", dest="eval_every", type=int)
+    ap.add_argument("--select-by", dest="select_by", choices=("validation", "iarv", "oracle"),
+                    help="which evaluation keeps best_model.zip (default: validation)")
     ap.add_argument("--checkpoint-every", dest="checkpoint_every", type=int)
     ap.add_argument("--no-normalize-obs", dest="normalize_obs", action="store_const", const=False)
     ap.add_argument("--final-eval-grid", dest="final_eval_grid", choices=("default", "paper"))

@@ -40,6 +40,16 @@ train.py's default since) kept a better model for seed 0 (mean/worst
 peak/bound under noise and lag 1.059/1.145 against 1.071/1.161) and the
 same one for seed 1.  The ``stopping`` observation on top of that was no
 better under noise (three-seed averages 1.060/1.146 against 1.061/1.145).
+Keeping the best model on 48 validation crashes drawn from the training
+ranges instead of on the default grid (``select_by`` validation, train.py's
+default since, agents/selection.py) was adopted because the grids that
+docs/RESULTS.md scores then stay unseen by the selection, at no measurable
+cost: over three seeds the average of mean plus worst peak/bound was 2.220
+against 2.235 nominal (seed 0: 1.039/1.158 against 1.048/1.186) and 2.212
+against 2.206 robust, under noise and lag (seed 0: 1.064/1.154 against
+1.059/1.145); the rule, set before the third seeds ran, was to adopt it
+unless it was worse by more than 0.01.  Lowering the IARV exceedance weight
+from 10 to 3 or 1 was worse (1.077/1.234 and 1.085/1.261, one seed each).
 Tried and not kept: a reward paid per crash over its full-stroke
 load (``peak_rel``), cloning the oracle before PPO (``imitation_scenarios``),
 a scheduled or lower initial action noise, relative actions

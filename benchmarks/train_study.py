@@ -36,10 +36,11 @@ RESULTS_FILE = ROOT / "benchmarks" / "train_study_results.jsonl"
 #: name -> (what it tests, config overrides[, environment]).  Entries without 3M/10M/20M in their name have the
 #: same experience (total_timesteps x action_repeat = 1M system-steps of 1 ms), so they compare at equal
 #: experience; the 3M, 10M and 20M entries compare refinements of the winner at longer budgets.
-#: OLD pins the settings that train.py's defaults have changed since (history, pulse ranges), so every entry
+#: OLD pins the settings that train.py's defaults have changed since (history, pulse ranges, selection), so every entry
 #: keeps the meaning it had when it was run.
 OLD = {"total_timesteps": 1_000_000, "action_repeat": 1, "algo_kwargs": {"gamma": 0.995, "gae_lambda": 0.95},
-       "policy_kwargs": {"log_std_init": 0.0}, "history_lags": [], "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}
+       "policy_kwargs": {"log_std_init": 0.0}, "history_lags": [], "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0],
+       "select_by": "iarv"}
 
 
 def _entry(base: dict, **changes) -> dict:
@@ -180,8 +181,14 @@ STUDY = {
                                          "peak/bound on 48 validation crashes drawn from the training ranges "
                                          "(select_by validation), none on the scored grids",
                                          _entry(HIST_EDGE, select_by="validation")),
+    "g999-10M-256env-hist-edge-peak3-selval": ("g999-10M-256env-hist-edge-selval with reward weight peak = 3; "
+                                               "every checkpoint kept",
+                                               _entry(HIST_EDGE, select_by="validation", reward_weights={"peak": 3.0},
+                                                      keep_checkpoints=True)),
     "g999-3M-hist-edge": ("g999-3M with the history and pulse ranges of g999-10M-256env-hist-edge: the train.py "
-                          "default", _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE)),
+                          "default until g999-3M-hist-edge-selval", _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE)),
+    "g999-3M-hist-edge-selval": ("g999-3M-hist-edge with select_by validation: the train.py default",
+                                 _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE, select_by="validation")),
     "g999-3M-hist-edge-stopping": ("g999-3M-hist-edge with observe stopping",
                                    _entry(G999, total_timesteps=3_000_000, **HIST, **EDGE, observe="stopping")),
     "robust-10M-hist": ("agents/configs/robust.toml (g999-10M-256env with observation noise 0.01 and MR lag "
@@ -202,10 +209,10 @@ STUDY = {
                                     "crashes under its noise and 10 ms lag)", _entry(ROBUST, select_by="validation")),
     "sac": ("SAC with agents/hyperparams.py's defaults and gamma 0.999, 1M steps",
             {"algo": "sac", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}, "history_lags": [],
-             "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}),
+             "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0], "select_by": "iarv"}),
     "td3": ("TD3 with agents/hyperparams.py's defaults and gamma 0.999, 1M steps",
             {"algo": "td3", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}, "history_lags": [],
-             "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0]}),
+             "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0], "select_by": "iarv"}),
     "g999-3M-net128": ("g999-3M with 128x128 networks", _entry(G999, total_timesteps=3_000_000, net=[128, 128])),
     "g999-3M-peak3": ("g999-3M with reward weight peak = 3 (safe episodes no longer always rank above unsafe)",
                       _entry(G999, total_timesteps=3_000_000, reward_weights={"peak": 3.0})),

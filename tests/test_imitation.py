@@ -47,7 +47,7 @@ def test_train_py_warm_start_writes_its_summary(tmp_path, monkeypatch):
     monkeypatch.setattr(im, "oracle_demonstrations",
                         lambda *a, **k: real(*a, **{**k, "progress": False, "oracle_settings": CHEAP_ORACLE}))
     args = ["--total-timesteps", "512", "--num-envs", "4", "--eval-every", "100000", "--checkpoint-every", "100000",
-            "--out", str(tmp_path), "--name", "bc", "--no-final-eval"]
+            "--out", str(tmp_path), "--name", "bc", "--no-final-eval", "--select-by", "iarv"]
     cfg = tmp_path / "c.json"
     cfg.write_text(json.dumps({"imitation_scenarios": 2, "imitation_epochs": 2}))
     assert train.main(args + ["--config", str(cfg)]) == 0

@@ -9,8 +9,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import train  # noqa: E402
 
+# select_by iarv: the default, validation, solves the oracle on 48 crashes first (tested with a cheap oracle below)
 TINY = ["--total-timesteps", "2048", "--num-envs", "8", "--eval-every", "1024", "--checkpoint-every", "1024",
-        "--final-eval-grid", "paper"]
+        "--final-eval-grid", "paper", "--select-by", "iarv"]
 
 
 def test_train_writes_every_promised_output(tmp_path):
@@ -69,7 +70,7 @@ def _interrupt_at(steps: int, monkeypatch):
 def test_interrupt_saves_checkpoint_and_resume_finishes_budget(tmp_path, monkeypatch):
     original = _interrupt_at(1024, monkeypatch)
     rc = train.main(["--total-timesteps", "4096", "--num-envs", "8", "--out", str(tmp_path), "--name", "r",
-                     "--no-final-eval"])
+                     "--no-final-eval", "--select-by", "iarv"])
     assert rc == 130
     done = json.loads((tmp_path / "r" / "checkpoint.json").read_text())["num_timesteps"]
     assert 1024 <= done < 4096
@@ -243,8 +244,9 @@ def test_select_by_the_bound_keeps_the_best_model_on_its_grid(select_by, scenari
     real_run_policy = ev.run_policy
     monkeypatch.setattr(ev, "run_policy", lambda pol, grid, **k: played.append(len(grid)) or real_run_policy(pol, grid, **k))
     cfg = tmp_path / "c.json"
-    cfg.write_text(json.dumps({"select_by": select_by, "validation_scenarios": 4}))
-    assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "o", "--no-final-eval"]) == 0
+    cfg.write_text(json.dumps({"validation_scenarios": 4}))
+    args = TINY[:-2] + ["--select-by", select_by, "--config", str(cfg), "--out", str(tmp_path), "--name", "o"]
+    assert train.main(args + ["--no-final-eval"]) == 0
     best = json.loads((tmp_path / "o" / "best_model.json").read_text())
     assert best["select_by"] == select_by and best["num_timesteps"] in (1024, 2048)
     assert played == [scenarios] * 3           # the bound once, then two evaluations, all on the same grid
@@ -258,7 +260,7 @@ def test_resume_keeps_the_best_score_and_evaluates_on_schedule(tmp_path, monkeyp
 
     original = _interrupt_at(2048, monkeypatch)
     args = ["--total-timesteps", "4096", "--num-envs", "8", "--eval-every", "1024", "--checkpoint-every", "1024",
-            "--out", str(tmp_path), "--name", "r", "--no-final-eval"]
+            "--out", str(tmp_path), "--name", "r", "--no-final-eval", "--select-by", "iarv"]
     assert train.main(args) == 130
     run = tmp_path / "r"
     (run / "best_model.json").write_text(json.dumps({"score": -1.0, "num_timesteps": 0, "select_by": "iarv"}))
