@@ -50,6 +50,12 @@ against 2.206 robust, under noise and lag (seed 0: 1.064/1.154 against
 1.059/1.145); the rule, set before the third seeds ran, was to adopt it
 unless it was worse by more than 0.01.  Lowering the IARV exceedance weight
 from 10 to 3 or 1 was worse (1.077/1.234 and 1.085/1.261, one seed each).
+With validation selection, a peak weight of 3 (no better than 1 over three
+seeds when the default grid selected) gave 1.046/1.180, 1.043/1.102 and
+1.059/1.133 over seeds 0-2 (average of mean plus worst 2.187 against 2.220),
+and lower validation scores too (2.322, 2.176, 2.240 against 2.270, 2.284,
+2.298); agents/configs/pretrained.toml ships the run with the lowest
+validation score of those six, peak 3 seed 1.
 Tried and not kept: a reward paid per crash over its full-stroke
 load (``peak_rel``), cloning the oracle before PPO (``imitation_scenarios``),
 a scheduled or lower initial action noise, relative actions

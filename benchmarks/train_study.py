@@ -207,6 +207,8 @@ STUDY = {
                                                 _entry(ROBUST, observe="stopping")),
     "robust-10M-hist-edge-selval": ("robust-10M-hist-edge-evaltrain with select_by validation (its validation "
                                     "crashes under its noise and 10 ms lag)", _entry(ROBUST, select_by="validation")),
+    "robust-10M-hist-edge-peak3-selval": ("robust-10M-hist-edge-selval with reward weight peak = 3",
+                                          _entry(ROBUST, select_by="validation", reward_weights={"peak": 3.0})),
     "sac": ("SAC with agents/hyperparams.py's defaults and gamma 0.999, 1M steps",
             {"algo": "sac", "total_timesteps": 1_000_000, "algo_kwargs": {"gamma": 0.999}, "history_lags": [],
              "dv_ftps": [30.0, 50.0], "peak_g": [30.0, 51.0], "select_by": "iarv"}),
@@ -318,8 +320,10 @@ def write_report(results: Path, docs: Path) -> Path:
          "Every entry is `train.py` with the overrides shown. Entries with '3M', '10M' or '20M' in their name "
          "train for that many steps (3M is the train.py default, 10M the shipped policies' recipe); all others have "
          "equal experience (1M simulated system-steps of 1 ms). Each is scored on the 40 scenarios of docs/RESULTS.md (default grid and "
-         "held-out set) against the oracle bound. 'best' is the model kept by the grid evaluation during "
-         "training (it selects on the default grid, which is part of the scored set); 'final' is the last one. "
+         "held-out set) against the oracle bound. 'best' is the model kept by the periodic evaluation during "
+         "training: on the default grid, which is part of the scored set, except in entries with select_by "
+         "validation, which select on 48 crashes drawn from the training ranges and none of the scored ones; "
+         "'final' is the last one. "
          "Seeds: see the second table; the seed-to-seed spread of one entry is as large as most differences "
          "between entries, so read single-seed rows with care. 'train s' is the wall time of the learning "
          "itself; entries were often trained two or three at a time on the 2 cores, so it is a rough figure. "

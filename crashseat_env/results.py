@@ -28,6 +28,8 @@ ROBUST_MR_LAG_S = 0.01
 #: The same as environment arguments.
 ROBUST_CONDITION = {"sensor_noise_std": ROBUST_NOISE_STD, "mr_lag_s": ROBUST_MR_LAG_S}
 ROBUST_POLICY = "pretrained-robust"
+PICK_NOTE = ("Which study run each shipped policy is, and why: agents/pretrained/README.md; how the other seeds of "
+             "its recipe measure: docs/TRAINING_STUDY.md (the table across seeds).")
 
 
 def _grids():
@@ -113,8 +115,8 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
     L += ["", "Held-out set: occupants " + ", ".join(f"{m:g} kg" for m in HELD_OUT_OCCUPANTS)
           + "; pulses " + ", ".join(f"{g:g} g / {v:g} ft/s triangle" for _, g, v in HELD_OUT_PULSES)
           + "; equipment 0 and 10 kg; all inside the training ranges.", "",
-          (_selection_note(meta.get("config", {})).strip() + " " if meta else "")
-          + "Where the training defaults come from: docs/TRAINING_STUDY.md (`python -m benchmarks.train_study`).",
+          (_selection_note(meta.get("config", {})).strip() + " " if meta else "") + PICK_NOTE
+          + " Where the training defaults come from: docs/TRAINING_STUDY.md (`python -m benchmarks.train_study`).",
           ""]
     L += robustness_section(policy_spec)
     for gname in ("default", "held-out"):
@@ -161,8 +163,8 @@ def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
     if meta_path.is_file():
         meta = json.loads(meta_path.read_text())
         L += [f"`{ROBUST_POLICY}` was trained by `{meta.get('command')}`: {meta.get('num_timesteps')} steps in "
-              f"{meta.get('wall_s', 0):.0f} s on {meta.get('machine')}." + _selection_note(meta.get("config", {})),
-              ""]
+              f"{meta.get('wall_s', 0):.0f} s on {meta.get('machine')}." + _selection_note(meta.get("config", {}))
+              + " " + PICK_NOTE, ""]
     data = measure(ROBUST_POLICY, policies=(nominal_spec,), env_kwargs=ROBUST_CONDITION)
     L += ["| target | measured | met |", "|---|---|---|"]
     for t, m, ok in _targets(data, ROBUST_POLICY):
