@@ -57,7 +57,7 @@ DEFAULT_CONFIG = {
     "eval_condition": "training",   # grid evaluations: training (its sensor noise, mean MR lag) | nominal (neither)
     "imitation_scenarios": 0,       # > 0: clone the oracle on this many training scenarios before RL (PPO)
     "imitation_epochs": 30,         # passes over those demonstrations
-    "eval_every": 100_000,          # timesteps between evaluations on the fixed grid (best model kept)
+    "eval_every": 100_000,          # timesteps between the evaluations that keep the best model (select_by)
     "checkpoint_every": 100_000,
     "keep_checkpoints": False,      # also keep every checkpoint as checkpoints/step<N>.zip (checkpoint studies)
     "final_eval_grid": "default",   # default (presets x 4 pulses x equipment 0/20) | paper (presets, paper pulse)
@@ -494,6 +494,8 @@ def final_evaluation(model_path: Path, run: Path, grid_name: str = "default",
 
 # ----------------------------------------------------------------------------- main
 def parse_args(argv=None):
+    from agents.selection import SELECT_BY
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", help="TOML or JSON file with any keys of DEFAULT_CONFIG")
     ap.add_argument("--resume", help="run directory to continue (uses its saved config)")
@@ -504,8 +506,8 @@ def parse_args(argv=None):
     ap.add_argument("--seed", type=int)
     ap.add_argument("--sensor-noise-std", dest="sensor_noise_std", type=float)
     ap.add_argument("--eval-every", dest="eval_every", type=int)
-    ap.add_argument("--select-by", dest="select_by", choices=("validation", "iarv", "oracle"),
-                    help="which evaluation keeps best_model.zip (default: validation)")
+    ap.add_argument("--select-by", dest="select_by", choices=SELECT_BY,
+                    help=f"which evaluation keeps best_model.zip (default: {DEFAULT_CONFIG['select_by']})")
     ap.add_argument("--checkpoint-every", dest="checkpoint_every", type=int)
     ap.add_argument("--no-normalize-obs", dest="normalize_obs", action="store_const", const=False)
     ap.add_argument("--final-eval-grid", dest="final_eval_grid", choices=("default", "paper"))

@@ -22,7 +22,7 @@ SELECT_BY = ("iarv", "oracle", "validation")
 #: The validation draw is the same for every run with the same ranges (it does not follow the run's seed),
 #: so runs of different seeds are selected on the same scenarios.
 VALIDATION_SEED = 20261215
-#: (config key, index in the sample) of the four ranges the validation set spans.
+#: The train.py config keys of the four ranges the validation set spans, in the order they are drawn.
 VALIDATION_RANGES = ("occupant_mass_kg", "equipment_kg", "dv_ftps", "peak_g")
 
 
