@@ -309,6 +309,12 @@ def _score_cells(rec: dict, models) -> list[str]:
     return cells
 
 
+def _validation_cell(rec: dict) -> str:
+    """The best model's validation score (agents.selection; lower is better) for a run selected by it, else '-'."""
+    sel = rec.get("selection") or {}
+    return f"{sel['score']:.3f}" if sel.get("select_by") == "validation" else "-"
+
+
 def write_report(results: Path, docs: Path) -> Path:
     from crashseat_env.cli import atomic_write_text
 
@@ -323,30 +329,33 @@ def write_report(results: Path, docs: Path) -> Path:
          "held-out set) against the oracle bound. 'best' is the model kept by the periodic evaluation during "
          "training: on the default grid, which is part of the scored set, except in entries with select_by "
          "validation, which select on 48 crashes drawn from the training ranges and none of the scored ones; "
-         "'final' is the last one. "
+         "'final' is the last one. 'validation score' is the selection score of the best model of a run selected "
+         "on the validation crashes (mean plus hit rate plus worst of peak/bound there, lower is better; runs with "
+         "the same training ranges share the crashes, so their scores compare). "
          "Seeds: see the second table; the seed-to-seed spread of one entry is as large as most differences "
          "between entries, so read single-seed rows with care. 'train s' is the wall time of the learning "
          "itself; entries were often trained two or three at a time on the 2 cores, so it is a rough figure. "
          "'code' is the commit an entry ran on, '+changes' when the working tree differed from it (in rows "
          "recorded before the marker learned to ignore this document, the study's own rewrite of it also set "
          "the marker).", "",
-         "| entry | what it tests | seed | code | train s | best: mean/oracle | worst/oracle | mean/IARV | hits "
-         "| final: mean/oracle | worst/oracle | mean/IARV | hits |",
-         "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+         "| entry | what it tests | seed | code | train s | validation score | best: mean/oracle | worst/oracle "
+         "| mean/IARV | hits | final: mean/oracle | worst/oracle | mean/IARV | hits |",
+         "|---|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         what = STUDY.get(r["name"], ("(entry no longer in STUDY)", {}))[0]
         L.append(f"| {r['name']} | {what} | {r['seed']} | {r.get('commit', '?')} | {r['train_wall_s']:.0f} | "
-                 + " | ".join(_score_cells(r, ("best_model", "final_model"))) + " |")
+                 f"{_validation_cell(r)} | " + " | ".join(_score_cells(r, ("best_model", "final_model"))) + " |")
     robust_rows = [r for r in rows if r.get("best_model_robust")]
     if robust_rows:
         L += ["", "## Under sensor noise and MR lag", "",
               f"Entries trained with noise or lag, scored again under the robustness condition of docs/RESULTS.md "
               f"(noise {ROBUST_NOISE_STD:g}, lag {ROBUST_MR_LAG_S * 1000:g} ms; the bound is the oracle re-solved "
               "with the lag).", "",
-              "| entry | seed | best: mean/oracle | worst/oracle | mean/IARV | hits | final: mean/oracle | "
-              "worst/oracle | mean/IARV | hits |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              "| entry | seed | validation score | best: mean/oracle | worst/oracle | mean/IARV | hits | "
+              "final: mean/oracle | worst/oracle | mean/IARV | hits |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in robust_rows:
-            L.append(f"| {r['name']} | {r['seed']} | "
+            L.append(f"| {r['name']} | {r['seed']} | {_validation_cell(r)} | "
                      + " | ".join(_score_cells(r, ("best_model_robust", "final_model_robust"))) + " |")
     L += ["", "## Across seeds", "",
           "Best models, per entry over the seeds run: the mean and the range (lowest to highest).", "",

@@ -16,10 +16,12 @@ def test_report_lists_every_row_and_the_seed_spread(tmp_path):
              "paper_iarv": {}}
     rows = [{"name": "lowstd", "seed": s, "commit": "abc1234", "train_wall_s": 40.0,
              "best_model": {**score, "mean_oracle": 1.1 + 0.02 * s}, "final_model": score} for s in (0, 1)]
+    rows[1]["selection"] = {"score": 2.2345, "num_timesteps": 100, "select_by": "validation"}
     (tmp_path / "study.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     text = ts.write_report(tmp_path / "study.jsonl", tmp_path).read_text()
     assert text.count("| lowstd | base with initial policy std") == 2
     assert "| lowstd | 2 | 1.110 (1.100-1.120) |" in text
+    assert "| 0 | abc1234 | 40 | - | 1.100 |" in text and "| 1 | abc1234 | 40 | 2.235 | 1.120 |" in text
     assert all(f"`{name}`" in text for name in ts.STUDY)
 
 
@@ -66,4 +68,4 @@ def test_rescore_scores_robust_entries_under_noise_and_lag_and_reports_them(tmp_
     assert calls == [("best_model.zip", None), ("best_model.zip", ts.ROBUST_CONDITION)]
     text = (tmp_path / "TRAINING_STUDY.md").read_text()
     assert "## Under sensor noise and MR lag" in text
-    assert "| robust-10M-hist-edge | 0 | 1.200 | 1.300 | 1.000 | 2 | - | - | - | - |" in text
+    assert "| robust-10M-hist-edge | 0 | - | 1.200 | 1.300 | 1.000 | 2 | - | - | - | - |" in text
