@@ -249,6 +249,11 @@ def score(model_path: Path, env_kwargs: dict | None = None) -> dict:
             "paper_iarv": paper}
 
 
+def run_dir(out: Path, name: str, seed: int) -> Path:
+    """Where the study keeps the train.py run of one entry and seed."""
+    return out / "runs" / f"{name}-seed{seed}"
+
+
 def run_entry(name: str, overrides: dict, out: Path, seed: int, env: dict | None = None) -> dict:
     cfg = out / "configs" / f"{name}-seed{seed}.json"
     cfg.parent.mkdir(parents=True, exist_ok=True)
@@ -261,7 +266,7 @@ def run_entry(name: str, overrides: dict, out: Path, seed: int, env: dict | None
     wall = time.time() - t0
     if proc.returncode:
         raise RuntimeError(f"study entry {name!r} failed:\n{proc.stderr[-3000:]}")
-    run = out / "runs" / f"{name}-seed{seed}"
+    run = run_dir(out, name, seed)
     rec = {"name": name, "seed": seed, "overrides": overrides, "env": env or {}, "wall_s": wall, "commit": _commit(),
            "train_wall_s": json.loads((run / "training.json").read_text())["wall_s"]}
     return rescore(rec, out)
@@ -269,7 +274,7 @@ def run_entry(name: str, overrides: dict, out: Path, seed: int, env: dict | None
 
 def rescore(rec: dict, out: Path) -> dict:
     """Score a run's saved best and final models into ``rec`` (also under noise and lag if it trained with them)."""
-    run = out / "runs" / f"{rec['name']}-seed{rec['seed']}"
+    run = run_dir(out, rec["name"], rec["seed"])
     over = rec["overrides"]
     robust = over.get("sensor_noise_std", 0) > 0 or max(over.get("mr_lag_s", [0.0])) > 0
     if (run / "best_model.json").is_file():      # the selection score and step of the best model
@@ -403,7 +408,7 @@ def main(argv=None) -> int:
         rows = load_results(results)
         for rec in rows:
             if rec["name"] in names:
-                run = out / "runs" / f"{rec['name']}-seed{rec['seed']}"
+                run = run_dir(out, rec["name"], rec["seed"])
                 if not run.is_dir():
                     print(f"{rec['name']} seed {rec['seed']}: no run in {run}, kept as recorded", flush=True)
                     continue

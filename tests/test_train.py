@@ -245,7 +245,7 @@ def test_select_by_the_bound_keeps_the_best_model_on_its_grid(select_by, scenari
     monkeypatch.setattr(ev, "run_policy", lambda pol, grid, **k: played.append(len(grid)) or real_run_policy(pol, grid, **k))
     cfg = tmp_path / "c.json"
     cfg.write_text(json.dumps({"validation_scenarios": 4}))
-    args = TINY[:-2] + ["--select-by", select_by, "--config", str(cfg), "--out", str(tmp_path), "--name", "o"]
+    args = TINY + ["--select-by", select_by, "--config", str(cfg), "--out", str(tmp_path), "--name", "o"]  # last wins
     assert train.main(args + ["--no-final-eval"]) == 0
     best = json.loads((tmp_path / "o" / "best_model.json").read_text())
     assert best["select_by"] == select_by and best["num_timesteps"] in (1024, 2048)
