@@ -1,10 +1,10 @@
 """crashseat-env: a vectorised crash-seat simulator of ARL-TR-6892 and Gymnasium environment for RL.
 
-``import crashseat_env`` registers ``CrashSeat-v0`` with a single-env
+``import crashseat_env`` registers ``CrashSeat-v1`` with a single-env
 ``entry_point`` and a native ``vector_entry_point``::
 
-    env = gymnasium.make("CrashSeat-v0", occupant="95M", pulse="sled")
-    envs = gymnasium.make_vec("CrashSeat-v0", num_envs=1024, randomize=True)
+    env = gymnasium.make("CrashSeat-v1", occupant="95M", pulse="sled")
+    envs = gymnasium.make_vec("CrashSeat-v1", num_envs=1024, randomize=True)
     vec = crashseat_env.make_sb3_vec_env(1024, randomize=True)   # for Stable-Baselines3
 """
 __version__ = "0.1.0"
@@ -12,7 +12,7 @@ __version__ = "0.1.0"
 import gymnasium as _gym
 
 _gym.register(
-    id="CrashSeat-v0",
+    id="CrashSeat-v1",
     entry_point="crashseat_env.env:CrashSeatEnv",
     vector_entry_point="crashseat_env.env:CrashSeatVectorEnv",
 )

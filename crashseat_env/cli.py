@@ -146,27 +146,39 @@ def _simulate(args) -> int:
     if not np.isfinite(force):
         raise ValueError(f"--force must be finite, got {args.force!r}")
     params = make_params(occupant=[g[0] for g in grid], pulse=[g[1] for g in grid],
-                         equipment_kg=[g[2] for g in grid], absorber=args.absorber, leg=args.leg)
+                         equipment_kg=[g[2] for g in grid], absorber=args.absorber, leg=args.leg,
+                         equipment_thorax_fraction=EQUIPMENT_PLACES[args.equipment_on])
     result = rollout(params, force_N=force, dt=args.dt, horizon_s=args.horizon, record=args.plot is not None)
-    records = summary_records(result.summary, params)
+    records = summary_records(result.summary, params, dt=result.model.dt)
     header = (f"{'occupant':>9} {'pulse':>7} {'equip kg':>8} {'peak lumbar N':>13} {'lbf':>7} {'IARV N':>7} "
-              f"{'ratio':>6} {'stroke mm':>9} {'end-stop':>8} {'DRI':>6}")
+              f"{'ratio':>6} {'stroke mm':>9} {'end-stop':>8} {'DRIseat':>7} {'DRIpelv':>7} {'max EA kN':>9}")
     print(f"absorber: {args.absorber}" + (f" at {force:.0f} N" if args.absorber == "mrea" else
-                                          f" (fixed load {params.flea_load_N[0]:.0f} N)") + f", leg: {args.leg}")
+                                          f" (fixed load {params.flea_load_N[0]:.0f} N)") + f", leg: {args.leg}"
+          + f", equipment on the {args.equipment_on}")
     print(header)
     for r in records:
         print(f"{r['occupant']:>9} {r['pulse']:>7} {r['equipment_kg']:>8.1f} {r['peak_lumbar_N']:>13.0f} "
               f"{r['peak_lumbar_N'] / LBF:>7.0f} {r['iarv_N']:>7.0f} {r['lumbar_iarv_ratio']:>6.3f} "
-              f"{1000 * r['stroke_max_m']:>9.1f} {('HIT' if r['end_stop_hit'] else 'no'):>8} {r['dri']:>6.1f}")
+              f"{1000 * r['stroke_max_m']:>9.1f} {('HIT' if r['end_stop_hit'] else 'no'):>8} {r['dri_seat']:>7.1f} "
+              f"{r['dri_pelvis']:>7.1f} {r['ea_force_max_N'] / 1000:>9.2f}")
     if args.json:
         payload = {"command": "simulate", "absorber": args.absorber, "force_N": force, "dt_s": result.model.dt,
-                   "results": records}
+                   "equipment_on": args.equipment_on, "results": records}
         atomic_write_text(args.json, json.dumps(payload, indent=2) + "\n")
         print(f"wrote {args.json}")
     if args.plot:
         _plot_histories(result, records, args.plot)
         print(f"wrote {args.plot}")
     return 0
+
+
+#: ``--equipment-on`` choices and the share of the equipment mass each puts on the thorax.
+EQUIPMENT_PLACES = {"thorax": 1.0, "seat": 0.0}
+
+
+def _any_mrea(result) -> bool:
+    """Whether any system of a rollout drives the MREA (its force limit is then drawn)."""
+    return bool(np.any(result.model.is_mrea))
 
 
 def _plot_histories(result, records, path) -> None:
@@ -188,6 +200,8 @@ def _plot_histories(result, records, path) -> None:
                 ax.axhline(r["iarv_N"] * scale, ls=":", lw=0.8, color=ax.lines[i].get_color())
         if key == "stroke_m":
             ax.axhline(381.0, color="k", ls="--", lw=0.8)
+        if key == "ea_force_N" and _any_mrea(result):
+            ax.axhline(result.model.params.mr_max_force_N[0] * scale, color="k", ls="--", lw=0.8)
         if key == "seat_acc_mps2":
             ax.plot(t_ms, h["floor_acc_mps2"][:, 0] * scale, "k--", lw=0.8, label="floor (first system)")
         ax.set_ylabel(label)
@@ -195,7 +209,8 @@ def _plot_histories(result, records, path) -> None:
     for ax in axes[1]:
         ax.set_xlabel("time (ms)")
     axes[0, 0].legend(fontsize=7)
-    fig.suptitle("crashseat simulate (dotted: IARV; dashed: 381 mm stroke limit)")
+    fig.suptitle("crashseat simulate (dotted: IARV; dashed: 381 mm stroke limit"
+                 + (", MR force limit)" if _any_mrea(result) else ")"))
     fig.tight_layout()
     atomic_savefig(fig, path)
     plt.close(fig)
@@ -342,6 +357,9 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("--absorber", default="passive", choices=ABSORBER_NAMES)
     sp.add_argument("--force", type=float, default=None, help="constant MREA force command, N (with --absorber mrea)")
     sp.add_argument("--equipment", default="0", help="comma list of body-worn equipment masses, kg")
+    sp.add_argument("--equipment-on", default="thorax", choices=EQUIPMENT_PLACES,
+                    help="where the equipment mass rides: 'thorax' (a vest, the worse case for the lumbar load) or "
+                         "'seat' (the report's section 10 sled case, 'added to the seat')")
     sp.add_argument("--leg", default="coupled", choices=LEG_NAMES)
     sp.add_argument("--dt", type=float, default=1e-3, help="control step, s")
     sp.add_argument("--horizon", type=float, default=0.25, help="simulated time, s")

@@ -31,11 +31,12 @@ from .pulses import G, pulse_accel
 
 HEAD, THORAX, ABDOMEN, PELVIS, FOOT, SEAT = range(6)
 NDOF = 6
-NX = 14                # 6 positions, 6 velocities, DRI deflection and rate
-DRI_X, DRI_V = 12, 13
+NX = 16                # 6 positions, 6 velocities, two DRI oscillators (deflection and rate each)
+DRI_X, DRI_V = 12, 13  # DRI driven by the seat pan's acceleration (MIL-S-9479 form)
+DRI_PELVIS_X, DRI_PELVIS_V = 14, 15   # DRI driven by the pelvis acceleration (STANAG 4569 / AEP-55 form)
 VS = NDOF + SEAT       # index of the seat's relative velocity
-COL_A0, COL_FSEAT, COL_FLEG, COL_DA0, COL_DFLEG = 14, 15, 16, 17, 18
-NCOL = 19
+COL_A0, COL_FSEAT, COL_FLEG, COL_DA0, COL_DFLEG = NX, NX + 1, NX + 2, NX + 3, NX + 4
+NCOL = NX + 5
 DRI_OMEGA = 52.9       # rad/s
 DRI_ZETA = 0.224
 FINE_SUBSTEPS = 8
@@ -69,16 +70,15 @@ class SimModel:
     leg_c0: np.ndarray
     mr_viscous: np.ndarray       # 0 for the passive absorber
     is_mrea: np.ndarray
-    prop: np.ndarray             # (N, 14, 19) free propagator for dt
-    vs_row: np.ndarray           # (N, 19) its seat-velocity row (contiguous copy)
+    prop: np.ndarray             # (N, NX, NCOL) free propagator for dt
+    vs_row: np.ndarray           # (N, NCOL) its seat-velocity row (contiguous copy)
     unique_index: np.ndarray     # (N,) row of each system in the unique propagators below
-    prop_contact_u: np.ndarray   # (U, 14, 19) end-stop engaged, dt
-    prop_fine_u: np.ndarray      # (U, 14, 19) free, dt / FINE_SUBSTEPS
+    prop_contact_u: np.ndarray   # (U, NX, NCOL) end-stop engaged, dt
+    prop_fine_u: np.ndarray      # (U, NX, NCOL) free, dt / FINE_SUBSTEPS
     prop_fine_contact_u: np.ndarray
     any_lag: bool
     pulse_flat: np.ndarray       # pulse tables flattened, for O(N) lookups
     pulse_row_offset: np.ndarray
-    _gather_cache: dict = field(default_factory=dict, repr=False, compare=False)
     _alloc: dict = field(default_factory=dict, repr=False, compare=False)   # fill of the *_u buffers
     _hot: dict = field(default_factory=dict, repr=False, compare=False)     # batch-last step arrays
 
@@ -89,18 +89,20 @@ class SimModel:
 
 @dataclass(frozen=True)
 class SimState:
-    """State of every system: x (N, 14), time (N,), MR yield force, leg force and the leg's
-    nonlinear remainder at the previous step (for its first-order hold), EA energy (N,).
+    """State of every system: x (N, NX), time (N,), MR yield force, leg force and the leg's
+    nonlinear remainder at the previous step (for its first-order hold), and the energy the absorber
+    has dissipated so far in its two parts (N,): the yield (Coulomb) force's and the viscous term's.
 
-    ``x`` made by this module is the transpose of a C-contiguous (14, N) array (batch last), so
-    that a column ``x[:, k]`` is contiguous; any (N, 14) array is accepted."""
+    ``x`` made by this module is the transpose of a C-contiguous (NX, N) array (batch last), so
+    that a column ``x[:, k]`` is contiguous; any (N, NX) array is accepted."""
 
     x: np.ndarray
     t: np.ndarray
     mr_force_N: np.ndarray
     leg_force_N: np.ndarray
     leg_residual_prev_N: np.ndarray
-    ea_energy_J: np.ndarray
+    ea_yield_energy_J: np.ndarray
+    ea_viscous_energy_J: np.ndarray
     floor_acc_mps2: np.ndarray
     floor_vel_mps: np.ndarray
     foot_x_m: np.ndarray          # ankle ahead of hip (moves only with a sliding foot)
@@ -119,7 +121,8 @@ class StepOutputs:
     buttocks_N: np.ndarray
     boot_N: np.ndarray
     leg_N: np.ndarray
-    ea_force_N: np.ndarray        # delivered absorber force at the end of the step (opposing the stroke)
+    ea_force_N: np.ndarray        # delivered absorber force at the end of the step (opposing the stroke);
+    #                               an MREA's, yield plus viscous, is within +-mr_max_force_N
     ea_command_N: np.ndarray      # command after clipping to [0, max] (MREA) or the FLEA load
     end_stop_N: np.ndarray
     end_stop_impact_mps: np.ndarray  # stroke rate on entering the stop this step, else 0
@@ -130,19 +133,30 @@ class StepOutputs:
     head_acc_mps2: np.ndarray
     seat_vel_mps: np.ndarray
     floor_vel_mps: np.ndarray
-    ea_energy_J: np.ndarray
-    dri_deflection_m: np.ndarray
+    ea_energy_J: np.ndarray          # all the absorber has dissipated so far: yield + viscous parts
+    ea_yield_energy_J: np.ndarray    # its yield (Coulomb) force's work, exact
+    ea_viscous_energy_J: np.ndarray  # its viscous term's, c0 * stroke rate**2 by the trapezoid rule (per sub-step)
+    dri_deflection_m: np.ndarray     # DRI oscillator driven by the seat pan's acceleration
+    dri_pelvis_deflection_m: np.ndarray  # the same oscillator driven by the pelvis acceleration
     # the absorber's Coulomb force averaged over the step (its impulse / dt); it differs from the Coulomb part
     # of ea_force_N only in steps re-run in sub-steps (end-stop), where the force changes within the step
     ea_coulomb_mean_N: np.ndarray
     end_stop_engaged_s: np.ndarray   # time within the step with the end-stop's spring and damper engaged
+    # maxima over the step's end and, in steps re-run in sub-steps (end-stop), over every sub-step's end
+    seat_acc_abs_step_max_mps2: np.ndarray
+    head_acc_abs_step_max_mps2: np.ndarray
+    dri_step_max_m: np.ndarray
+    dri_pelvis_step_max_m: np.ndarray
+    leg_over_centre: np.ndarray      # bool: the hip is below the ankle (delta > h0), outside the leg's valid range
 
 
-def _masses(p: SimParams) -> np.ndarray:
+def masses(p: SimParams) -> np.ndarray:
+    """(N, 6) body masses (kg): equipment split between thorax and seat, the thigh between pelvis and calf."""
     eq_thorax = p.equipment_kg * p.equipment_thorax_fraction
     eq_seat = p.equipment_kg - eq_thorax
-    return np.stack([p.m_head, p.m_thorax + eq_thorax, p.m_abdomen, p.m_pelvis + p.m_thigh,
-                     p.m_calf_foot, p.seat_mass_kg + eq_seat], axis=1)
+    thigh_pelvis = p.m_thigh * p.thigh_pelvis_fraction
+    return np.stack([p.m_head, p.m_thorax + eq_thorax, p.m_abdomen, p.m_pelvis + thigh_pelvis,
+                     p.m_calf_foot + (p.m_thigh - thigh_pelvis), p.seat_mass_kg + eq_seat], axis=1)
 
 
 def _element_kc(p: SimParams):
@@ -156,9 +170,9 @@ def _element_kc(p: SimParams):
 
 
 def linear_system(p: SimParams, leg_k0, leg_c0, mr_viscous, contact: bool):
-    """Continuous-time (A (N,14,14), B (N,14,3)) for inputs [a0, F_seat, F_leg]."""
+    """Continuous-time (A (N,NX,NX), B (N,NX,3)) for inputs [a0, F_seat, F_leg]."""
     n = p.n
-    m = _masses(p)
+    m = masses(p)
     A = np.zeros((n, NX, NX))
     B = np.zeros((n, NX, 3))
     for i in range(NDOF):
@@ -183,37 +197,39 @@ def linear_system(p: SimParams, leg_k0, leg_c0, mr_viscous, contact: bool):
     B[:, VS, 1] = 1.0 / m[:, SEAT]
     B[:, NDOF + PELVIS, 2] = 1.0 / m[:, PELVIS]
     B[:, NDOF + FOOT, 2] = -1.0 / m[:, FOOT]
-    # DRI oscillator driven by the seat's absolute acceleration (a0 + relative)
-    A[:, DRI_X, DRI_V] = 1.0
-    A[:, DRI_V, DRI_X] = -DRI_OMEGA ** 2
-    A[:, DRI_V, DRI_V] = -2 * DRI_ZETA * DRI_OMEGA
-    A[:, DRI_V, :2 * NDOF] += A[:, VS, :2 * NDOF]
-    B[:, DRI_V, :] = B[:, VS, :]
-    B[:, DRI_V, 0] += 1.0
+    # DRI oscillators driven by the seat's and the pelvis' absolute accelerations (a0 + relative)
+    for dx, dv, body_v in ((DRI_X, DRI_V, VS), (DRI_PELVIS_X, DRI_PELVIS_V, NDOF + PELVIS)):
+        A[:, dx, dv] = 1.0
+        A[:, dv, dx] = -DRI_OMEGA ** 2
+        A[:, dv, dv] = -2 * DRI_ZETA * DRI_OMEGA
+        A[:, dv, :2 * NDOF] += A[:, body_v, :2 * NDOF]
+        B[:, dv, :] = B[:, body_v, :]
+        B[:, dv, 0] += 1.0
     return A, B
 
 
 def discretise(A: np.ndarray, B: np.ndarray, h: float, substeps: int = 1) -> tuple[np.ndarray, np.ndarray]:
-    """Exact propagators (N, 14, 19) over ``h`` and over ``h / substeps`` for
+    """Exact propagators (N, NX, NCOL) over ``h`` and over ``h / substeps`` for
     x' = A x + B [a0(t), F_seat, F_leg(t)], a0 and F_leg linear in time, F_seat constant.
 
-    Columns: x (14), a0 at the start, F_seat, F_leg at the start, and the
+    Columns: x (NX), a0 at the start, F_seat, F_leg at the start, and the
     changes of a0 and F_leg over the *full* step h (so a sub-step receives
     the full-step change and advances it by 1/substeps).  One matrix
     exponential over the sub-step, squared up to the full step (Van Loan).
     """
     n = A.shape[0]
     # augmented state: x, a0, F_seat, F_leg, ramp_a, slope_a, ramp_leg, slope_leg
-    M = np.zeros((n, 21, 21))
+    a0_, fseat_, fleg_, ramp_a, slope_a, ramp_leg, slope_leg = range(NX, NX + 7)
+    M = np.zeros((n, NX + 7, NX + 7))
     M[:, :NX, :NX] = A
-    M[:, :NX, 14] = B[:, :, 0]
-    M[:, :NX, 15] = B[:, :, 1]
-    M[:, :NX, 16] = B[:, :, 2]
-    M[:, :NX, 17] = B[:, :, 0]
-    M[:, 17, 18] = 1.0 / h
-    M[:, :NX, 19] = B[:, :, 2]
-    M[:, 19, 20] = 1.0 / h
-    cols = [*range(NX), 14, 15, 16, 18, 20]
+    M[:, :NX, a0_] = B[:, :, 0]
+    M[:, :NX, fseat_] = B[:, :, 1]
+    M[:, :NX, fleg_] = B[:, :, 2]
+    M[:, :NX, ramp_a] = B[:, :, 0]
+    M[:, ramp_a, slope_a] = 1.0 / h
+    M[:, :NX, ramp_leg] = B[:, :, 2]
+    M[:, ramp_leg, slope_leg] = 1.0 / h
+    cols = [*range(NX), a0_, fseat_, fleg_, slope_a, slope_leg]
     E_sub = expm(M * (h / substeps))
     E = E_sub
     k = substeps
@@ -228,7 +244,7 @@ def discretise(A: np.ndarray, B: np.ndarray, h: float, substeps: int = 1) -> tup
 def _dedupe_rows(p: SimParams):
     """Indices of unique parameter rows that shape A and B, and the inverse map."""
     cols = [p.m_head, p.m_thorax, p.m_abdomen, p.m_pelvis, p.m_thigh, p.m_calf_foot, p.equipment_kg,
-            p.equipment_thorax_fraction, p.seat_mass_kg, p.k_cervical, p.c_cervical, p.k_thoracic,
+            p.equipment_thorax_fraction, p.thigh_pelvis_fraction, p.seat_mass_kg, p.k_cervical, p.c_cervical, p.k_thoracic,
             p.c_thoracic, p.k_lumbar, p.c_lumbar, p.k_buttocks, p.c_buttocks, p.k_boot, p.c_boot,
             p.leg_coupled, p.leg_sliding, p.leg_exact, p.leg_count, p.thigh_length_m, p.shank_length_m, p.thigh_angle_rad,
             p.knee_angle_rad, p.hip_damping, p.knee_damping, p.end_stop_k, p.end_stop_c, p.absorber_kind,
@@ -247,7 +263,7 @@ def build_model(params: SimParams, dt: float = DEFAULT_DT) -> SimModel:
     if not np.isfinite(dt) or not 1e-6 <= dt <= 0.01:
         raise ValueError(f"dt must be between 1e-6 and 0.01 s, got {dt!r}")
     p = params
-    m = _masses(p)
+    m = masses(p)
     static = np.stack([m[:, HEAD], m[:, :THORAX + 1].sum(1), m[:, :ABDOMEN + 1].sum(1),
                        m[:, :PELVIS + 1].sum(1)], axis=1) * G
     absorber_static = (m[:, :PELVIS + 1].sum(1) + m[:, SEAT]) * G
@@ -276,7 +292,7 @@ def initial_state(model: SimModel) -> SimState:
     n = model.n
     z = np.zeros(n)
     p = model.params
-    return SimState(np.zeros((NX, n)).T, z.copy(), z.copy(), z.copy(), z.copy(), z.copy(),
+    return SimState(np.zeros((NX, n)).T, z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(),
                     pulse_accel(z, p.pulse_table, p.pulse_table_dt_s), -p.pulse_dv_mps.copy(),
                     model.leg_geometry.horiz_m.copy(), 0)
 
@@ -292,7 +308,7 @@ def reset_systems(model: SimModel, state: SimState, mask: np.ndarray) -> SimStat
     def pick(name):
         return np.where(mask, getattr(fresh, name), getattr(state, name))
     return SimState(x, pick("t"), pick("mr_force_N"), pick("leg_force_N"), pick("leg_residual_prev_N"),
-                    pick("ea_energy_J"), pick("floor_acc_mps2"), pick("floor_vel_mps"), pick("foot_x_m"),
+                    pick("ea_yield_energy_J"), pick("ea_viscous_energy_J"), pick("floor_acc_mps2"), pick("floor_vel_mps"), pick("foot_x_m"),
                     state.step_count)
 
 
@@ -315,8 +331,25 @@ def _capacity(model: SimModel, state: SimState, force_cmd, h_total: float):
     return cap, mr_new, cmd_report
 
 
-def _advance(prop, vs_row, x, a0, fseat_const, fleg, da0, dfleg, cap):
-    """One exact step with the absorber's Coulomb force chosen to stop the stroke, within ``cap``.
+def device_limit(f_coulomb, f_req, bvs, c0, fmax, rate0):
+    """The Coulomb part, clipped so that the delivered device force (Coulomb + ``c0`` x stroke rate) stays
+    within +-``fmax`` at the start of the step (stroke rate ``rate0``) and at its end.
+
+    ``f_req`` is the force that would stop the stroke at the end of the step and ``bvs`` the stroke rate's
+    response to the seat force over the step, so the end-of-step force is ``f + c0 bvs (f_req - f)``.
+    Where the viscous part alone would exceed ``fmax`` the Coulomb part turns negative and the device
+    delivers the cap.  Passive rows carry ``c0 = 0`` and ``fmax = inf`` and are left as they are.
+    """
+    k = c0 * bvs
+    denom = 1.0 - k
+    hi = np.minimum((fmax - k * f_req) / denom, fmax - c0 * rate0)
+    lo = np.maximum((-fmax - k * f_req) / denom, -fmax - c0 * rate0)
+    return np.minimum(np.maximum(f_coulomb, lo), hi)
+
+
+def _advance(prop, vs_row, x, a0, fseat_const, fleg, da0, dfleg, cap, c0, fmax):
+    """One exact step with the absorber's Coulomb force chosen to stop the stroke, within ``cap``
+    and within the device limit (:func:`device_limit`).
 
     The seat's velocity row is applied first to find the force that would stop
     the stroke; the clipped force then enters the full propagation once.
@@ -328,8 +361,9 @@ def _advance(prop, vs_row, x, a0, fseat_const, fleg, da0, dfleg, cap):
     z[:, COL_FLEG] = fleg
     z[:, COL_DA0] = da0
     z[:, COL_DFLEG] = dfleg
-    f_req = -np.einsum("nj,nj->n", vs_row, z) / vs_row[:, COL_FSEAT]
-    f_abs = np.minimum(np.maximum(f_req, -cap), cap)
+    bvs = vs_row[:, COL_FSEAT]
+    f_req = -np.einsum("nj,nj->n", vs_row, z) / bvs
+    f_abs = device_limit(np.minimum(np.maximum(f_req, -cap), cap), f_req, bvs, c0, fmax, -x[:, VS])
     z[:, COL_FSEAT] += f_abs
     xn = np.einsum("nij,nj->ni", prop, z)
     # sticking: the stroke rate is exactly 0; a seat that was already stuck keeps its stroke
@@ -363,7 +397,7 @@ def _check_command(force_cmd, n):
 def _hot_arrays(model: SimModel) -> dict:
     """Batch-last copies of the step's per-system arrays, built on the first step.
 
-    ``A`` (19, 14, N) is each system's active propagator, transposed so that the batch is the
+    ``A`` (NCOL, NX, N) is each system's active propagator, transposed so that the batch is the
     contiguous axis; a system resting on the end-stop at the start of a step carries its engaged
     propagator there (``contact``), with the stop's preload in its constant seat force ``fconst``.
     Rows change only when a system's contact state changes (or in :func:`update_systems`).
@@ -387,6 +421,12 @@ def _hot_set_coefficients(model: SimModel, hot: dict, rows) -> None:
         n = model.n
         hot["k3"], hot["c3"], hot["static"], hot["m"] = (np.empty((3, n)), np.empty((3, n)),
                                                          np.empty((4, n)), np.empty((NDOF, n)))
+    if "c0" not in hot:
+        hot["c0"], hot["fmax"] = np.empty(model.n), np.empty(model.n)
+    # the device limit's coefficients: MR viscous term and force cap; passive rows have neither
+    hot["c0"][rows] = model.mr_viscous[rows]
+    hot["fmax"][rows] = np.where(model.is_mrea[rows], p.mr_max_force_N[rows], np.inf)
+    hot["any_viscous"] = bool(np.any(hot["c0"] > 0))
     hot["k3"][:, rows] = np.stack([p.k_cervical[rows], p.k_thoracic[rows], p.k_lumbar[rows]])
     hot["c3"][:, rows] = np.stack([p.c_cervical[rows], p.c_thoracic[rows], p.c_lumbar[rows]])
     hot["static"][:, rows] = model.static_load_N[rows].T
@@ -410,8 +450,9 @@ def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndar
 def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, StepOutputs]:
     """Advance every system by ``model.dt`` under MREA force commands ``force_cmd`` (N,) in newtons.
 
-    Commands are clipped to [0, mr_max_force_N] and realised semi-actively;
-    passive systems ignore them.  Raises :class:`NonFiniteStateError` if a
+    Commands are clipped to [0, mr_max_force_N] and realised semi-actively: the yield force follows the
+    clipped command, and the delivered force (yield plus the viscous term) is held within
+    +-mr_max_force_N (:func:`device_limit`); passive systems ignore commands.  Raises :class:`NonFiniteStateError` if a
     state stops being finite.
     """
     p = model.params
@@ -421,7 +462,7 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
                          "use the state from initial_state(model)")
     force_cmd = _check_command(force_cmd, n)
     t = state.t
-    xt = state.x.T                          # (14, N), batch last
+    xt = state.x.T                          # (NX, N), batch last
     if not xt.flags.c_contiguous:
         xt = np.ascontiguousarray(xt)
     if not np.isfinite(t.sum()):
@@ -463,6 +504,9 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
     f_req = xnt[VS] / hot["bvs"]
     np.negative(f_req, out=f_req)
     f_abs = np.minimum(np.maximum(f_req, -cap), cap)
+    rate0 = -xt[VS]
+    if hot["any_viscous"]:
+        f_abs = device_limit(f_abs, f_req, hot["bvs"], hot["c0"], hot["fmax"], rate0)
     xnt += A[COL_FSEAT] * f_abs
     # sticking: the stroke rate is exactly 0; a seat that was already stuck keeps its stroke
     stuck = f_abs == f_req
@@ -472,19 +516,20 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         np.copyto(xnt[SEAT], xt[SEAT], where=keep_stroke)
     stroke1 = -xnt[SEAT]
     ea_work = f_abs * (stroke1 - stroke0)
+    visc_work = (0.5 * h) * hot["c0"] * (rate0 * rate0 + xnt[VS] * xnt[VS]) if hot["any_viscous"] else 0.0
     # steps that enter or leave the stop (a resting system that would leave it, a free one that
     # would enter it) are re-run in sub-steps
     involved = start_contact ^ (stroke1 > limit)
     impact = np.zeros(n)
-    lumbar_sub_max = np.full(n, -np.inf)
+    sub_max = None
     engaged = start_contact * h             # a system resting on the stop has it engaged all step
     f_mean = f_abs                          # the Coulomb force is constant over a step that is not re-run
     if involved.any():
         idx = np.nonzero(involved)[0]
         zi = z[:, idx]
-        xs, fa_mean, fa_end, ea_w, imp, lmax, eng = _fine_steps(
+        xs, fa_mean, fa_end, ea_w, v_w, imp, maxima, eng = _fine_steps(
             model, idx, np.ascontiguousarray(zi[:NX].T), zi[COL_A0], a1[idx], zi[COL_FLEG], zi[COL_DFLEG],
-            cap[idx], hot["w_abs"][idx])
+            cap[idx], hot["w_abs"][idx], hot["c0"][idx], hot["fmax"][idx])
         xnt[:, idx] = xs.T
         # the force reported with the end-of-step state is the one acting then (the last sub-step's); its
         # step average (impulse / dt) can have the other sign when the stroke rate reverses within the step
@@ -492,9 +537,11 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         f_mean[idx] = fa_mean
         f_abs[idx] = fa_end
         ea_work[idx] = ea_w
+        if hot["any_viscous"]:
+            visc_work[idx] = v_w
         impact[idx] = imp
-        lumbar_sub_max[idx] = lmax
         engaged[idx] = eng
+        sub_max = (idx, maxima)
     xn = xnt.T
     g = model.leg_geometry
     if g._all_exact_held:                   # the foot does not move: X stays as it is
@@ -506,14 +553,16 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
                                state.foot_x_m, energy=False)
         leg_force = leg.force_N
         foot_x = state.foot_x_m + h * leg.foot_rate_mps
-    new_state = SimState(xn, t_new, mr_new, leg_force, fleg_res, state.ea_energy_J + ea_work, a1,
+    new_state = SimState(xn, t_new, mr_new, leg_force, fleg_res, state.ea_yield_energy_J + ea_work,
+                         state.ea_viscous_energy_J + visc_work, a1,
                          state.floor_vel_mps + 0.5 * h * (a0 + a1), foot_x, state.step_count + 1)
-    if not np.isfinite(xnt.sum() + leg_force.sum() + new_state.ea_energy_J.sum() + foot_x.sum()
+    if not np.isfinite(xnt.sum() + leg_force.sum() + new_state.ea_yield_energy_J.sum()
+                       + new_state.ea_viscous_energy_J.sum() + foot_x.sum()
                        + new_state.floor_vel_mps.sum() + mr_new.sum() + state.mr_force_N.sum()):
-        extra = np.stack([leg_force, new_state.ea_energy_J, new_state.foot_x_m, new_state.floor_vel_mps,
-                          mr_new, state.mr_force_N], axis=1)
+        extra = np.stack([leg_force, new_state.ea_yield_energy_J, new_state.ea_viscous_energy_J, new_state.foot_x_m,
+                          new_state.floor_vel_mps, mr_new, state.mr_force_N], axis=1)
         _raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
-    return new_state, _outputs(model, new_state, f_abs, cmd_report, impact, lumbar_sub_max, f_mean, engaged)
+    return new_state, _outputs(model, new_state, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
 
 
 def _floor_accel(model: SimModel, t: np.ndarray) -> np.ndarray:
@@ -521,22 +570,28 @@ def _floor_accel(model: SimModel, t: np.ndarray) -> np.ndarray:
     return pulse_accel(t, p.pulse_table, p.pulse_table_dt_s, model.pulse_flat, model.pulse_row_offset)
 
 
-def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs):
+def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs, c0, fmax):
     """Re-run one step for systems entering or leaving the end-stop in FINE_SUBSTEPS sub-steps.
 
     Returns the end state, the Coulomb force averaged over the step and the one of its last sub-step,
-    the absorber's work, the impact speed, the lumbar load's maximum over the sub-steps and the time
-    during which the stop was engaged (a sub-step engages it when it starts beyond the limit)."""
+    the absorber's yield and viscous work, the impact speed, the maxima over the sub-steps' ends of
+    (lumbar load, |seat acceleration|, |head acceleration|, seat DRI deflection, pelvis DRI deflection),
+    and the time during which the stop was engaged (a sub-step engages it when it starts beyond the limit)."""
     p = model.params
     limit = p.stroke_limit_m[idx]
-    k_es = p.end_stop_k[idx]
+    k_es, c_es = p.end_stop_k[idx], p.end_stop_c[idx]
     u = model.unique_index[idx]
     pf, pc = model.prop_fine_u[u], model.prop_fine_contact_u[u]
     cols = [(q, np.ascontiguousarray(q[:, VS, :])) for q in (pf, pc)]
+    h_sub = model.dt / FINE_SUBSTEPS
     work = np.zeros(idx.size)
+    visc_work = np.zeros(idx.size)
     impact = np.zeros(idx.size)
-    lumbar_max = np.full(idx.size, -np.inf)
+    maxima = np.full((5, idx.size), -np.inf)
     k3, c3 = p.k_lumbar[idx], p.c_lumbar[idx]
+    k1, c1 = p.k_cervical[idx], p.c_cervical[idx]
+    kb, cb = p.k_buttocks[idx], p.c_buttocks[idx]
+    m = model.masses[idx]
     # the fine propagators take the full-step changes and advance them by 1 / FINE_SUBSTEPS
     da, dl = a1 - a0, dleg
     impulse = np.zeros(idx.size)
@@ -546,9 +601,9 @@ def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs):
         f_start = fleg_res + dl * (j / FINE_SUBSTEPS)
         stroke = -x[:, SEAT]
         contact = stroke > limit
-        xf, ff = _advance(*cols[0], x, a_start, w_abs, f_start, da, dl, cap)
+        xf, ff = _advance(*cols[0], x, a_start, w_abs, f_start, da, dl, cap, c0, fmax)
         if contact.any():
-            xc, fc = _advance(*cols[1], x, a_start, w_abs - k_es * limit, f_start, da, dl, cap)
+            xc, fc = _advance(*cols[1], x, a_start, w_abs - k_es * limit, f_start, da, dl, cap, c0, fmax)
             xn = np.where(contact[:, None], xc, xf)
             f_abs = np.where(contact, fc, ff)
         else:
@@ -556,14 +611,21 @@ def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs):
         engaged += contact
         stroke_new = -xn[:, SEAT]
         work += f_abs * (stroke_new - stroke)
+        visc_work += (0.5 * h_sub) * c0 * (x[:, VS] ** 2 + xn[:, VS] ** 2)
         impulse += f_abs
         entering = (~contact) & (stroke_new > limit) & (impact == 0.0)
         impact = np.where(entering, -xn[:, VS], impact)
+        pen = stroke_new - limit
+        f_es = np.where(pen > 0, np.maximum(k_es * pen - c_es * xn[:, VS], 0.0), 0.0)
+        f_butt = kb * (xn[:, SEAT] - xn[:, PELVIS]) + cb * (xn[:, VS] - xn[:, NDOF + PELVIS])
+        seat_acc = (-f_butt + f_abs - c0 * xn[:, VS] + w_abs + f_es) / m[:, SEAT]
+        head_acc = (k1 * (xn[:, THORAX] - xn[:, HEAD]) + c1 * (xn[:, NDOF + THORAX] - xn[:, NDOF + HEAD])) / m[:, HEAD]
         lumbar = k3 * (xn[:, PELVIS] - xn[:, ABDOMEN]) + c3 * (xn[:, NDOF + PELVIS] - xn[:, NDOF + ABDOMEN])
-        lumbar_max = np.maximum(lumbar_max, lumbar)
+        np.maximum(maxima, [lumbar, np.abs(seat_acc), np.abs(head_acc), xn[:, DRI_X], xn[:, DRI_PELVIS_X]],
+                   out=maxima)
         x = xn
-    return (x, impulse / FINE_SUBSTEPS, f_abs, work, impact, lumbar_max + model.static_load_N[idx, 2],
-            engaged * (model.dt / FINE_SUBSTEPS))
+    maxima[0] += model.static_load_N[idx, 2]
+    return x, impulse / FINE_SUBSTEPS, f_abs, work, visc_work, impact, maxima, engaged * h_sub
 
 
 def _raise_non_finite(model: SimModel, state: SimState, xn: np.ndarray):
@@ -575,26 +637,16 @@ def _raise_non_finite(model: SimModel, state: SimState, xn: np.ndarray):
     )
 
 
-def element_forces(model: SimModel, x: np.ndarray) -> dict:
-    """Deviation forces (N, compression positive) of the linear elements from the 1 g preloads."""
-    p = model.params
-    out = {}
-    for (name, u, l), (k, c) in zip(ELEMENTS, _element_kc(p).values()):
-        yl = x[:, l] if l >= 0 else 0.0
-        vl = x[:, NDOF + l] if l >= 0 else 0.0
-        out[name] = k * (yl - x[:, u]) + c * (vl - x[:, NDOF + u])
-    return out
+def initial_outputs(model: SimModel, state: SimState) -> StepOutputs:
+    """The outputs of a system at rest at its 1 g equilibrium (what an env observes at reset)."""
+    z = np.zeros(model.n)
+    return _outputs(model, state, model.absorber_static_N, z, z)
 
 
-def end_stop_force(model: SimModel, x: np.ndarray) -> np.ndarray:
-    p = model.params
-    pen = -x[:, SEAT] - p.stroke_limit_m
-    return np.where(pen > 0, np.maximum(p.end_stop_k * pen - p.end_stop_c * x[:, VS], 0.0), 0.0)
-
-
-def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, lumbar_sub_max, f_mean=None,
+def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, sub_max=None, f_mean=None,
              engaged=None) -> StepOutputs:
-    # the same formulas as element_forces and end_stop_force, on batch-last rows
+    """The step's outputs from the end-of-step state; ``sub_max`` is ``(idx, maxima)`` of the systems
+    re-run in sub-steps (see :func:`_fine_steps`), folded into the step maxima."""
     p = model.params
     hot = _hot_arrays(model)
     x = s.x
@@ -620,13 +672,21 @@ def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, lumbar_sub
         f_es = np.zeros(model.n)
     ea = f_abs + model.mr_viscous * stroke_rate
     seat_acc = (-f_butt + ea - model.absorber_static_N + f_es) / m[SEAT]
+    head_acc = f3[0] / m[HEAD]
     static = hot["static"]
     floor_v = s.floor_vel_mps
     lumbar = static[2] + f3[2]
+    step_max = [lumbar, np.abs(seat_acc), np.abs(head_acc), xt[DRI_X], xt[DRI_PELVIS_X]]
+    if sub_max is not None:
+        idx, maxima = sub_max
+        step_max = [v.copy() for v in step_max]
+        for v, mx in zip(step_max, maxima):
+            v[idx] = np.maximum(v[idx], mx)
+    ea_yield, ea_visc = s.ea_yield_energy_J, s.ea_viscous_energy_J
     return StepOutputs(
         t_s=s.t,
         lumbar_N=lumbar,
-        lumbar_step_max_N=np.maximum(lumbar, lumbar_sub_max),
+        lumbar_step_max_N=step_max[0],
         cervical_N=static[0] + f3[0],
         thoracic_N=static[1] + f3[1],
         buttocks_N=static[3] + f_butt,
@@ -640,13 +700,21 @@ def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, lumbar_sub
         stroke_rate_mps=stroke_rate,
         seat_acc_mps2=seat_acc,
         floor_acc_mps2=s.floor_acc_mps2,
-        head_acc_mps2=f3[0] / m[HEAD],
+        head_acc_mps2=head_acc,
         seat_vel_mps=floor_v + xt[VS],
         floor_vel_mps=floor_v,
-        ea_energy_J=s.ea_energy_J,
+        ea_energy_J=ea_yield + ea_visc,
+        ea_yield_energy_J=ea_yield,
+        ea_viscous_energy_J=ea_visc,
         dri_deflection_m=xt[DRI_X],
+        dri_pelvis_deflection_m=xt[DRI_PELVIS_X],
         ea_coulomb_mean_N=f_abs if f_mean is None else f_mean,
         end_stop_engaged_s=np.zeros(model.n) if engaged is None else engaged,
+        seat_acc_abs_step_max_mps2=step_max[1],
+        head_acc_abs_step_max_mps2=step_max[2],
+        dri_step_max_m=step_max[3],
+        dri_pelvis_step_max_m=step_max[4],
+        leg_over_centre=(xt[FOOT] - xt[PELVIS]) > model.leg_geometry.height0_m,
     )
 
 
@@ -719,7 +787,6 @@ def update_systems(model: SimModel, idx, new_params: SimParams) -> None:
     model.unique_index[idx] = fill + sub.unique_index
     model._alloc["fill"] = fill + k
     object.__setattr__(model, "any_lag", bool(np.any(model.is_mrea & (p.mr_lag_s > 0))))
-    model._gather_cache.clear()
     if model._hot:
         _hot_set_rows(model, model._hot, idx, np.zeros(idx.size, dtype=bool))
         _hot_set_coefficients(model, model._hot, idx)

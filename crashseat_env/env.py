@@ -110,8 +110,12 @@ class CrashSeatVectorEnv(VectorEnv):
     command in [0, 15 kN] (``action_space="normalized"``, default), or
     ``Box(0, 15000, (1,), float32)`` in newtons (``action_space="newtons"``).
     Values outside the box are clipped; NaN or inf raise ``ValueError``.  The
-    device delivers the command semi-actively: it only opposes the stroke
-    (plus its off-state viscous force) and may lag (``mr_lag_s``).
+    command sets the MR yield force, clipped to [0, 15 kN] (``mr_max_force_N``).
+    The device delivers it semi-actively: the yield force only opposes the
+    stroke, may lag (``mr_lag_s``), and is joined by the off-state viscous
+    force (300 N s/m x stroke rate); the delivered force, yield plus viscous
+    (``info["ea_force_N"]``), is itself held within 15 kN: where the two would
+    exceed it, the device delivers 15 kN.
 
     ## Observation space
     ``Box(-10, 10, (10,), float32)`` (``observe="basic"``): what a seat
@@ -145,8 +149,11 @@ class CrashSeatVectorEnv(VectorEnv):
     the end-stop faster than that.  Truncated at ``max_episode_s`` (0.25 s,
     long enough for every shipped pulse).  The last step's ``info`` holds
     the episode summary: ``peak_lumbar_N``, ``iarv_N``, ``lumbar_iarv_ratio``,
-    ``stroke_max_m``, ``end_stop_hit``, ``end_stop_impact_mps``, ``dri``,
-    ``energy_absorbed_J``.
+    ``stroke_max_m``, ``end_stop_hit``, ``end_stop_impact_mps``, ``dri_seat``
+    (DRI driven by the seat pan's acceleration), ``dri_pelvis`` (driven by the
+    pelvis acceleration), ``energy_absorbed_J`` (all the absorber dissipated,
+    yield and viscous parts), ``ea_force_max_N``, ``leg_over_centre`` (the
+    hip went below the ankle, outside the leg model's valid range).
 
     ## Arguments
     ``num_envs``; scenario: ``occupant`` (``"5F"``, ``"50M"``, ``"95M"`` or a
@@ -175,6 +182,13 @@ class CrashSeatVectorEnv(VectorEnv):
     seed, the first reset draws one from the operating system.
 
     ## Version history
+    * v1: the physics corrected (#13): the delivered MR force, yield plus
+      viscous, never exceeds ``mr_max_force_N`` (v0 let the viscous term add
+      up to ~1.9 kN on top of a full command); ``energy_absorbed_J`` books the
+      viscous part too; the summary's ``dri`` became ``dri_seat`` beside the new
+      ``dri_pelvis``, with ``ea_force_max_N`` and ``leg_over_centre``; peaks
+      include the integrator's end-stop sub-steps.  Observation and action
+      spaces unchanged; agents trained on v0 see a different device.
     * v0: initial release (before the first tagged release the basic
       observation gained index 9, the floor velocity latched at impact;
       models trained on the 9-value observation must be retrained; later
@@ -376,8 +390,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self._autoreset[idx] = False
 
     def _initial_outputs(self) -> dyn.StepOutputs:
-        return dyn._outputs(self.model, self._state, self.model.absorber_static_N, np.zeros(self.num_envs),
-                            np.zeros(self.num_envs), np.full(self.num_envs, -np.inf))
+        return dyn.initial_outputs(self.model, self._state)
 
     def _observe(self, out: dyn.StepOutputs, fresh: np.ndarray, only_fresh: bool = False) -> np.ndarray:
         """Observation with noise and delay.  ``fresh`` systems (re)started their episode; with

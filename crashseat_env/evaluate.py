@@ -18,7 +18,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from .env import CrashSeatVectorEnv
-from .injury import LBF
+from .injury import LBF, faa_lumbar_limit_N
 from .policy import ScenarioView
 from .task import SUMMARY_FIELDS
 
@@ -46,7 +46,8 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
     """Play ``policy`` on every scenario at once; returns ``{"records": [...], "history": {...}}``.
 
     Each record is the scenario plus the episode summary (``peak_lumbar_N``,
-    ``iarv_N``, ``stroke_max_m``, ``end_stop_hit``, ``dri``, ...).  With
+    ``iarv_N``, ``stroke_max_m``, ``end_stop_hit``, ``dri_seat``, ``dri_pelvis``,
+    ``faa_lumbar_limit_N`` (50M only) ...).  With
     ``record``, ``history`` holds (T, N) arrays of lumbar load, stroke and
     delivered damper force (NaN after a system's episode ended) and ``t_s``.
     """
@@ -92,8 +93,12 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
                "pulse": params.pulse_name[i], "equipment_kg": float(params.equipment_kg[i])}
         for k in SUMMARY_FIELDS:
             v = summary[k][i]
-            rec[k] = bool(v) if k == "end_stop_hit" else float(v)
+            rec[k] = bool(v) if k in ("end_stop_hit", "leg_over_centre") else float(v)
         rec["peak_lumbar_lbf"] = rec["peak_lumbar_N"] / LBF
+        faa = faa_lumbar_limit_N(params, i)
+        rec["faa_lumbar_limit_N"] = faa
+        rec["lumbar_faa_ratio"] = None if faa is None else rec["peak_lumbar_N"] / faa
+        rec["peak_sample_dt_s"] = float(dt)
         records.append(rec)
     history = {k: np.array(v) for k, v in hist.items()} if record else {}
     return {"records": records, "history": history}
@@ -126,15 +131,18 @@ def summarise(records: list[dict]) -> list[dict]:
 
 def format_table(records: list[dict], summary: list[dict]) -> str:
     head = (f"{'policy':>24} {'occupant':>8} {'pulse':>7} {'eq kg':>5} {'peak N':>7} {'lbf':>6} {'IARV N':>6} "
-            f"{'/IARV':>6} {'/oracle':>7} {'stroke mm':>9} {'end-stop':>8} {'DRI':>5}")
+            f"{'/IARV':>6} {'/FAA':>6} {'/oracle':>7} {'stroke mm':>9} {'end-stop':>8} {'DRIseat':>7} {'DRIpelv':>7}")
     lines = [head, "-" * len(head)]
     key = (lambda r: (r["occupant_mass_kg"], r["pulse"], r["equipment_kg"]))
     for r in sorted(records, key=key):
         orc = r.get("oracle_ratio", float("nan"))
+        faa = r.get("lumbar_faa_ratio")
         lines.append(f"{r['policy']:>24} {r['occupant']:>8} {r['pulse']:>7} {r['equipment_kg']:>5.0f} "
                      f"{r['peak_lumbar_N']:>7.0f} {r['peak_lumbar_lbf']:>6.0f} {r['iarv_N']:>6.0f} "
-                     f"{r['lumbar_iarv_ratio']:>6.3f} {('-' if math.isnan(orc) else f'{orc:.3f}'):>7} "
-                     f"{1000 * r['stroke_max_m']:>9.1f} {('HIT' if r['end_stop_hit'] else 'no'):>8} {r['dri']:>5.1f}")
+                     f"{r['lumbar_iarv_ratio']:>6.3f} {('-' if faa is None else f'{faa:.3f}'):>6} "
+                     f"{('-' if math.isnan(orc) else f'{orc:.3f}'):>7} "
+                     f"{1000 * r['stroke_max_m']:>9.1f} {('HIT' if r['end_stop_hit'] else 'no'):>8} "
+                     f"{r['dri_seat']:>7.1f} {r['dri_pelvis']:>7.1f}")
     return "\n".join(lines + ["", format_summary(summary)])
 
 

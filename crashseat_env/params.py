@@ -46,6 +46,19 @@ SKYHOOK_TABLE3 = {
 
 OCCUPANT_MASS_RANGE_KG = (40.0, 130.0)
 
+#: Share of the thigh mass m5 carried with the pelvis; the rest rides with the calf + foot
+#: (docs/MODEL.md section 2; its sensitivity is in docs/VALIDATION.md).
+THIGH_PELVIS_FRACTION = 1.0
+
+#: Second lumbar limit for the 50th-percentile occupant: 14 CFR 27.562(c)(7), the FAA's civil rotorcraft
+#: dynamic test, limits the pelvis-lumbar compressive load to 1500 lbf for its 170 lb (77 kg) ATD.
+FAA_27_562_LUMBAR_LIMIT_N = 1500.0 * 4.4482216152605
+
+#: DRI limits, each for its own input: MIL-S-9479 (ejection seats) drives the DRI with the seat's acceleration,
+#: limit 18; STANAG 4569 / AEP-55 vol. 2 drives it with the pelvis acceleration, limit 17.7.
+DRI_SEAT_LIMIT = 18.0
+DRI_PELVIS_LIMIT = 17.7
+
 # ---------------------------------------------------------------- Table 2 ---
 # Linear elements (N/m, N s/m).  The table's layout is garbled; the lumbar
 # damping is 4585 N s/m and the thoracic 4750 N s/m (see docs/MODEL.md).
@@ -184,6 +197,7 @@ class SimParams:
     m_calf_foot: np.ndarray
     equipment_kg: np.ndarray
     equipment_thorax_fraction: np.ndarray
+    thigh_pelvis_fraction: np.ndarray
     iarv_N: np.ndarray
     k_cervical: np.ndarray
     c_cervical: np.ndarray
@@ -259,7 +273,7 @@ _NONNEGATIVE = {
     "equipment_kg", "c_cervical", "c_thoracic", "c_lumbar", "c_buttocks", "c_boot", "hip_damping",
     "knee_damping", "end_stop_c", "mr_viscous", "mr_lag_s", "leg_count", "pulse_dv_mps", "pulse_peak_g",
 }
-_UNIT_INTERVAL = {"equipment_thorax_fraction", "leg_coupled", "leg_exact", "leg_sliding"}
+_UNIT_INTERVAL = {"equipment_thorax_fraction", "thigh_pelvis_fraction", "leg_coupled", "leg_exact", "leg_sliding"}
 _ANGLES = {"thigh_angle_rad": (-1.2, 1.2), "knee_angle_rad": (math.radians(30), math.radians(175))}
 
 
@@ -378,6 +392,7 @@ def make_params(occupant="50M", pulse="paper", absorber="passive", equipment_kg=
             except (TypeError, ValueError):
                 raise ValueError(f"{key} must be a number, got {col[key][i]!r}") from None
         rec["equipment_thorax_fraction"].append(1.0)
+        rec["thigh_pelvis_fraction"].append(THIGH_PELVIS_FRACTION)
         rec["stroke_limit_m"].append(STROKE_LIMIT_M)
         rec["end_stop_k"].append(END_STOP_STIFFNESS_N_PER_M)
         rec["end_stop_c"].append(END_STOP_DAMPING_NS_PER_M)

@@ -3,7 +3,9 @@
 This module owns the slow, event-driven reference: one system at a time, the
 absorber's stick/slip and the end-stop contact as explicit modes switched at
 located events, the leg force exact, the pulse's knots as segment breaks.  It
-runs constant force commands only (passive, or MREA at a fixed command).
+runs constant force commands only (passive, or MREA at a fixed command).  While
+sliding, the MREA's delivered force (yield plus viscous) is held within
+``mr_max_force_N``, as in the simulator.
 """
 from __future__ import annotations
 
@@ -43,6 +45,9 @@ def solve_reference(model: dyn.SimModel, i: int, force_cmd_N: float = 0.0, t_end
     is_mrea = bool(sys_model.is_mrea[0])
     cmd = float(np.clip(force_cmd_N, 0.0, p.mr_max_force_N[0]))
     lag = float(p.mr_lag_s[0]) if is_mrea else 0.0
+    # the device limit: the delivered force, yield plus viscous, within +-fmax (dynamics.device_limit)
+    c_visc = float(sys_model.mr_viscous[0])
+    fmax = float(p.mr_max_force_N[0]) if is_mrea else np.inf
     table, tdt = p.pulse_table, p.pulse_table_dt_s
     foot_x, lag_i = dyn.NX, dyn.NX + 1  # extra states: foot position, lagged MR yield force
 
@@ -65,7 +70,8 @@ def solve_reference(model: dyn.SimModel, i: int, force_cmd_N: float = 0.0, t_end
             if mode == STICK:
                 f = -base[dyn.VS] / B[dyn.VS, 1]
             else:
-                f = mode * cap
+                rate = -y[dyn.VS]
+                f = mode * min(cap, fmax - c_visc * mode * rate)
             dx = base + B[:, 1] * f
             if mode == STICK:
                 dx[dyn.SEAT] = 0.0

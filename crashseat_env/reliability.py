@@ -254,7 +254,7 @@ def cases() -> list[Case]:
            'dyn.update_systems(m, [5], make_params(occupant="95M"))', "system index 5 in a batch of 2", "5"),
         # --------------------------------------------------------------- env
         _a("env", 'CrashSeatEnv(ocupant="5F")', "unknown keyword (typo)", "ocupant", "valid"),
-        _a("env", 'gym.make("CrashSeat-v0", foo=1)', "unknown keyword through gym.make", "foo", "valid"),
+        _a("env", 'gym.make("CrashSeat-v1", foo=1)', "unknown keyword through gym.make", "foo", "valid"),
         _a("env", 'CrashSeatEnv(num_envs=4)', "vector-only keyword on the single env", "num_envs"),
         _a("env", 'CrashSeatEnv(occupant="7F")', "unknown occupant", "occupant", "7F"),
         _a("env", 'CrashSeatEnv(pulse="bumpy")', "unknown pulse", "pulse", "bumpy"),
@@ -337,7 +337,7 @@ def cases() -> list[Case]:
         _a("vector env", 'CrashSeatVectorEnv("4")', "num_envs as a string", "num_envs", "4"),
         _a("vector env", 'CrashSeatVectorEnv(True)', "num_envs a bool", "num_envs", "True"),
         _a("vector env", 'CrashSeatVectorEnv(2, foo=1)', "unknown keyword", "foo", "valid"),
-        _a("vector env", 'gym.make_vec("CrashSeat-v0", num_envs=2, foo=1)', "unknown keyword through make_vec",
+        _a("vector env", 'gym.make_vec("CrashSeat-v1", num_envs=2, foo=1)', "unknown keyword through make_vec",
            "foo", "valid"),
         _a("vector env", 'CrashSeatVectorEnv(2, autoreset_mode="sometimes")', "unknown autoreset_mode",
            "autoreset_mode", "sometimes"),

@@ -84,7 +84,7 @@ def observe(model: dyn.SimModel, state: dyn.SimState, out: dyn.StepOutputs, mode
         np.divide(col, _BASIC_SCALE[j], out=rows[j])
     obs = rows.T
     if mode == "full":
-        extra = np.concatenate([state.x, (out.lumbar_N / model.params.iarv_N)[:, None], out.leg_N[:, None],
+        extra = np.concatenate([state.x[:, :dyn.DRI_V + 1], (out.lumbar_N / model.params.iarv_N)[:, None], out.leg_N[:, None],
                                 out.end_stop_N[:, None]], axis=1) / _FULL_SCALE
         obs = np.concatenate([obs, extra], axis=1)
     elif mode == "stopping":
@@ -243,7 +243,8 @@ def termination(model: dyn.SimModel, ts: TaskState, out: dyn.StepOutputs, end_st
 
 
 SUMMARY_FIELDS = ("peak_lumbar_N", "iarv_N", "lumbar_iarv_ratio", "stroke_max_m", "end_stop_hit",
-                  "end_stop_impact_mps", "dri", "energy_absorbed_J")
+                  "end_stop_impact_mps", "dri_seat", "dri_pelvis", "energy_absorbed_J", "ea_force_max_N",
+                  "leg_over_centre")
 
 
 def summary_arrays(summary, model: dyn.SimModel) -> dict:
@@ -256,6 +257,9 @@ def summary_arrays(summary, model: dyn.SimModel) -> dict:
         "stroke_max_m": summary.stroke_max_m.copy(),
         "end_stop_hit": summary.end_stop_hit.copy(),
         "end_stop_impact_mps": summary.end_stop_impact_mps.copy(),
-        "dri": summary.dri,
+        "dri_seat": summary.dri_seat,
+        "dri_pelvis": summary.dri_pelvis,
         "energy_absorbed_J": summary.energy_absorbed_J.copy(),
+        "ea_force_max_N": summary.ea_force_max_N.copy(),
+        "leg_over_centre": summary.leg_over_centre.copy(),
     }

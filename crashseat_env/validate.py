@@ -26,6 +26,16 @@ REPORT_PASSIVE_LBF = {"5F": 1477.0, "50M": 2248.0, "95M": 2342.0}
 LBF = 4.4482216152605
 STH_BAND_HZ = (4.0, 6.0)          # seated-human STH peak (Boileau & Rakheja 1998; ISO 5982)
 STH_MAG_BAND = (1.3, 1.7)
+
+
+def sth_frequency_in_band(d: dict) -> bool:
+    """Whether a :func:`frequency_response` result's STH peak frequency lies in :data:`STH_BAND_HZ`."""
+    return STH_BAND_HZ[0] <= d["peak_hz"] <= STH_BAND_HZ[1]
+
+
+def sth_magnitude_in_band(d: dict) -> bool:
+    """Whether its STH peak magnitude lies in :data:`STH_MAG_BAND`."""
+    return STH_MAG_BAND[0] <= d["peak_magnitude"] <= STH_MAG_BAND[1]
 FREQ_HZ = np.arange(0.5, 100.0 + 1e-9, 0.5)
 
 
@@ -54,7 +64,8 @@ def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: 
     integrator had the stop engaged (``StepOutputs.end_stop_engaged_s``): a step that enters or leaves
     the stop engages it for whole sub-steps only, and a trapezoid across the switch would book half a
     step of the stop's full power (``c_es v^2`` is ~0.1 MW at 5 m/s) that was never dissipated.
-    Returns the worst closure error relative to the energy absorbed by the EA.
+    The absorber's dissipation is what the simulator books (``energy_absorbed_J``: yield and viscous
+    parts), so the balance checks that book.  Returns the worst closure error relative to it.
     """
     model = dyn.build_model(params, dt)
     p = model.params
@@ -74,8 +85,9 @@ def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: 
         return c_es[i] * rate ** 2, (k_es[i] * pen + c_es[i] * rate) * vf
 
     def snapshot(s: dyn.SimState):
-        """Kinetic, elastic, dissipation power and floor/gravity power, without the EA's Coulomb force
-        and the end-stop's damper and floor terms (returned apart, for the stop engaged)."""
+        """Kinetic, elastic, dissipation power and floor/gravity power, without the EA's dissipation
+        (the simulator books it) and the end-stop's damper and floor terms (returned apart, for the stop
+        engaged)."""
         x = s.x
         vf = s.floor_vel_mps
         v_abs = vf[:, None] + x[:, dyn.NDOF:2 * dyn.NDOF]
@@ -100,8 +112,7 @@ def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: 
         stroke, rate = -x[:, dyn.SEAT], -x[:, dyn.VS]
         pen = stroke - lim
         elastic += np.where(pen > 0, 0.5 * k_es * pen ** 2, 0.0)
-        diss_power += model.mr_viscous * rate ** 2
-        floor_force += model.mr_viscous * rate
+        floor_force += model.mr_viscous * rate      # its dissipation is the simulator's own book (below)
         stop_diss, stop_floor = stop_powers(pen, rate, vf)
         return (ke, elastic, diss_power, floor_force * vf - G * (m * v_abs).sum(1), vf, stroke, rate,
                 stop_diss, stop_floor)
@@ -134,23 +145,53 @@ def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: 
     e0 = prev[0] + prev[1]
     work = np.zeros(model.n)
     dissipated = np.zeros(model.n)
+    def absorbed(s):
+        return s.ea_yield_energy_J + s.ea_viscous_energy_J
+
     for _ in range(n_steps):
-        ea_before = state.ea_energy_J
+        ea_before = absorbed(state)
         state, out = dyn.step(model, state, cmd)
         cur = snapshot(state)
-        # the EA's Coulomb force: its dissipation is exact (force x stroke, per sub-step), its work on
-        # the floor is its impulse (mean force over the step) x mean floor velocity
+        # the EA: its dissipation is the simulator's book (yield force x stroke, exact; viscous term by the
+        # trapezoid rule); the Coulomb part's work on the floor is its impulse (mean force over the step)
+        # x mean floor velocity
         coulomb = out.ea_coulomb_mean_N
         stop_diss, stop_floor = stop_terms(prev, cur, out.end_stop_engaged_s)
         work += 0.5 * dt * (prev[3] + cur[3]) + coulomb * 0.5 * dt * (prev[4] + cur[4]) + stop_floor
-        dissipated += 0.5 * dt * (prev[2] + cur[2]) + (state.ea_energy_J - ea_before) + stop_diss
+        dissipated += 0.5 * dt * (prev[2] + cur[2]) + (absorbed(state) - ea_before) + stop_diss
         prev = cur
     e1 = prev[0] + prev[1]
     closure = work - (e1 - e0) - dissipated
-    ea_exact = state.ea_energy_J
+    ea_exact = absorbed(state)
     rel = np.abs(closure) / np.maximum(ea_exact, 1e-9)
-    return {"dt_s": dt, "max_rel_error": float(rel.max()), "closure_J": closure.tolist(),
+    labels = [f"{p.occupant_label[i]} +{p.equipment_kg[i]:g} kg {p.absorber_name[i]}"
+              + (f" {float(cmd[i]):.0f} N" if model.is_mrea[i] else "") + f" `{p.pulse_name[i]}`" for i in range(model.n)]
+    return {"dt_s": dt, "max_rel_error": float(rel.max()), "closure_J": closure.tolist(), "labels": labels,
             "ea_energy_J": ea_exact.tolist(), "floor_gravity_work_J": work.tolist()}
+
+
+def energy_cases():
+    """The energy-balance cases: passive presets on `paper`, 95M passive on `severe` (end-stop), 5F MREA 6 kN on
+    `sled` (end-stop), and a 40 kg occupant with 50 kg of equipment on `severe` with the MREA at 0 N (viscous
+    term only) and at 15 kN (at the device limit)."""
+    p = make_params(occupant=list(PRESET_NAMES) + ["95M", "5F", 40.0, 40.0],
+                    pulse=["paper", "paper", "paper", "severe", "sled", "severe", "severe"],
+                    absorber=["passive"] * 4 + ["mrea"] * 3, equipment_kg=[0.0] * 5 + [50.0, 50.0])
+    return p, [0.0, 0.0, 0.0, 0.0, 6000.0, 0.0, 15000.0]
+
+
+def device_limit_check() -> dict:
+    """The largest delivered MREA force at a full (and an over-range) command on the fastest strokes of the
+    shipped pulses, every preset with and without 20 kg of equipment, against ``mr_max_force_N``."""
+    occ = [o for o in PRESET_NAMES for _ in ("paper", "sled", "severe", "far27") for _ in (0.0, 20.0)]
+    pul = [pu for _ in PRESET_NAMES for pu in ("paper", "sled", "severe", "far27") for _ in (0.0, 20.0)]
+    eqp = [e for _ in PRESET_NAMES for _ in ("paper", "sled", "severe", "far27") for e in (0.0, 20.0)]
+    p = make_params(occupant=occ, pulse=pul, equipment_kg=eqp, absorber="mrea")
+    out = {"mr_max_force_N": float(p.mr_max_force_N.max()), "cases": p.n}
+    for cmd in (15000.0, 1e6):
+        r = rollout(p, force_N=cmd)
+        out[f"max_delivered_N_at_{cmd:.0f}"] = float(r.summary.ea_force_max_N.max())
+    return out
 
 
 def frequency_response(occupant: str, leg: str = "coupled") -> dict:
@@ -212,37 +253,90 @@ def leg_force_peaks() -> dict:
     return out
 
 
+# (parameter, values, occupant, pulse): each choice is varied on a case where it acts; the end-stop on 95M
+# `severe`, which reaches the stop (50M on `paper` never does), the thigh split on every preset
 SENSITIVITY = [
-    ("seat_mass_kg", [10.0, 20.0, 30.0]),
-    ("thigh_angle_rad", [np.radians(-20.0), np.radians(-10.0), np.radians(0.0)]),
-    ("knee_angle_rad", [np.radians(95.0), np.radians(110.0), np.radians(125.0)]),
-    ("k_buttocks", [45e3, 90e3, 180e3]),
-    ("end_stop_k", [2e6, 5e6, 10e6]),
-    ("hip_damping", [0.0, 1.0, 10.0]),
+    ("seat_mass_kg", [10.0, 20.0, 30.0], "50M", "paper"),
+    ("thigh_angle_rad", [np.radians(-20.0), np.radians(-10.0), np.radians(0.0)], "50M", "paper"),
+    ("knee_angle_rad", [np.radians(95.0), np.radians(110.0), np.radians(125.0)], "50M", "paper"),
+    ("k_buttocks", [45e3, 90e3, 180e3], "50M", "paper"),
+    ("hip_damping", [0.0, 1.0, 10.0], "50M", "paper"),
+    ("end_stop_k", [2e6, 5e6, 20e6], "95M", "severe"),
+    ("end_stop_c", [2e3, 5e3, 10e3], "95M", "severe"),
+    *[("thigh_pelvis_fraction", [0.5, 0.75, 1.0], o, "paper") for o in PRESET_NAMES],
 ]
 
 
 def sensitivity_table() -> list[dict]:
-    """50M on `paper`: passive peak and constant-force bound as one documented choice varies."""
+    """Passive peak (and seat acceleration, end-stop hit) and the constant-force bound as one documented
+    choice varies on its case."""
+    from .params import flea_load_for
+
     rows = []
-    for name, values in SENSITIVITY:
-        kw = {name: values} if name != "seat_mass_kg" else {"seat_mass_kg": values}
-        p = make_params(occupant="50M", **kw)
+    for name, values, occupant, pulse in SENSITIVITY:
+        p = make_params(occupant=occupant, pulse=pulse, **{name: values})
         passive = rollout(p).summary
         force, bound, _, feasible = constant_force_bound(p)
         for j, v in enumerate(values):
-            rows.append({"parameter": name, "value": float(v), "passive_peak_lumbar_N": float(passive.peak_lumbar_N[j]),
-                         "passive_stroke_m": float(passive.stroke_max_m[j]), "flea_load_N": float(p.flea_load_N[j]),
+            rows.append({"parameter": name, "value": float(v), "occupant": occupant, "pulse": pulse,
+                         "passive_peak_lumbar_N": float(passive.peak_lumbar_N[j]),
+                         "passive_stroke_m": float(passive.stroke_max_m[j]),
+                         "passive_end_stop_hit": bool(passive.end_stop_hit[j]),
+                         "passive_seat_acc_peak_g": float(passive.seat_acc_peak_mps2[j] / G),
+                         "flea_load_N": float(p.flea_load_N[j]),
                          "constant_force_N": float(force[j]), "constant_force_bound_N": float(bound[j])})
-    # effective weight rule (FLEA sizing fraction) and MR viscous term
+    # effective weight rule (FLEA sizing fraction)
     for frac in (0.7, 0.8, 0.9):
-        from .params import flea_load_for
         load = flea_load_for("50M", occupant_fraction=frac)
-        s = rollout(make_params(occupant=list(PRESET_NAMES), flea_load_N=load)).summary
-        rows.append({"parameter": "effective_occupant_fraction", "value": frac,
-                     "passive_peak_lumbar_N": float(s.peak_lumbar_N[1]), "passive_stroke_m": float(s.stroke_max_m[1]),
+        s = rollout(make_params(occupant="50M", flea_load_N=load)).summary
+        rows.append({"parameter": "effective_occupant_fraction", "value": frac, "occupant": "50M", "pulse": "paper",
+                     "passive_peak_lumbar_N": float(s.peak_lumbar_N[0]), "passive_stroke_m": float(s.stroke_max_m[0]),
+                     "passive_end_stop_hit": bool(s.end_stop_hit[0]),
+                     "passive_seat_acc_peak_g": float(s.seat_acc_peak_mps2[0] / G),
                      "flea_load_N": load, "constant_force_N": float("nan"), "constant_force_bound_N": float("nan")})
     return rows
+
+
+def flea_and_stop_table() -> list[dict]:
+    """Per preset: the FLEA load, the mass that strokes on it and the deceleration it gives that mass, and the
+    end-stop's damping ratio against the bucket alone and against the stroking mass."""
+    p = make_params(occupant=list(PRESET_NAMES))
+    model = dyn.build_model(p)
+    m = model.masses
+    stroking = m.sum(1) - m[:, dyn.FOOT]          # everything above the boot: seat, equipment, body less calf + foot
+    rows = []
+    for i, o in enumerate(PRESET_NAMES):
+        k, c = p.end_stop_k[i], p.end_stop_c[i]
+        rows.append({"occupant": o, "flea_load_N": float(p.flea_load_N[i]), "stroking_mass_kg": float(stroking[i]),
+                     "flea_deceleration_g": float(p.flea_load_N[i] / (stroking[i] * G)),
+                     "end_stop_zeta_bucket": float(c / (2 * np.sqrt(k * m[i, dyn.SEAT]))),
+                     "end_stop_zeta_stroking": float(c / (2 * np.sqrt(k * stroking[i])))})
+    return rows
+
+
+def leg_over_centre_table() -> dict:
+    """On the default evaluation grid, passive and constant-ideal seats: which crashes take the hip below the
+    ankle (outside the leg's valid range), and how much the peak lumbar load of those crashes changes when the
+    leg is removed altogether (``decoupled``), the limit of any leg that unloads there."""
+    occ = [o for o in PRESET_NAMES for _ in ("paper", "sled", "severe", "far27") for _ in (0.0, 20.0)]
+    pul = [pu for _ in PRESET_NAMES for pu in ("paper", "sled", "severe", "far27") for _ in (0.0, 20.0)]
+    eqp = [e for _ in PRESET_NAMES for _ in ("paper", "sled", "severe", "far27") for e in (0.0, 20.0)]
+    out = {}
+    for seat in ("passive", "constant-ideal"):
+        runs = {}
+        for lg in ("coupled", "decoupled"):
+            p = make_params(occupant=occ, pulse=pul, equipment_kg=eqp, leg=lg)
+            if seat == "constant-ideal":
+                force, summary, _ = full_stroke_constant_force(p, "coulomb")
+            else:
+                summary = rollout(p).summary
+            runs[lg] = summary
+        over = runs["coupled"].leg_over_centre
+        change = runs["decoupled"].peak_lumbar_N / runs["coupled"].peak_lumbar_N - 1
+        out[seat] = {"cases": len(occ), "over_centre": int(over.sum()),
+                     "max_abs_peak_change": float(np.abs(change[over]).max()) if over.any() else 0.0,
+                     "max_abs_peak_change_all": float(np.abs(change).max())}
+    return out
 
 
 def solver_accuracy(quick: bool = False) -> dict:
@@ -252,7 +346,8 @@ def solver_accuracy(quick: bool = False) -> dict:
                                      half_sine(peak_g=40.0, duration_s=0.06, name="halfsine40g"),
                                      trapezoid(peak_g=30.0, duration_s=0.07, name="trap30g")]
     absorbers = [("passive", 0.0, {})] if quick else [("passive", 0.0, {}), ("mrea", 6000.0, {}),
-                                                      ("mrea", 9000.0, {"mr_lag_s": 0.015})]
+                                                      ("mrea", 9000.0, {"mr_lag_s": 0.015}),
+                                                      ("mrea", 15000.0, {})]   # at the device limit
     occupants = ["50M"] if quick else list(PRESET_NAMES)
     for pulse in pulses:
         for absorber, force, extra in absorbers:
@@ -287,16 +382,14 @@ def run_validation(docs_dir="docs", quick: bool = False, progress: bool = True) 
         raise ValueError(f"docs folder {str(docs)!r} does not exist")
     figs = docs / "figures"
     figs.mkdir(exist_ok=True)
-    steps = ["equilibrium", "energy", "frequency", "baseline", "legs", "sensitivity", "solver"]
+    steps = ["equilibrium", "energy", "frequency", "baseline", "legs", "sensitivity", "solver", "device"]
     bar = tqdm(total=len(steps), desc="validate", disable=not progress)
     t_start = time.time()
     eq = {lg: static_equilibrium(lg) for lg in LEG_NAMES}
     bar.update()
-    p_energy = make_params(occupant=list(PRESET_NAMES) + ["95M", "5F"],
-                           pulse=["paper", "paper", "paper", "severe", "sled"],
-                           absorber=["passive", "passive", "passive", "passive", "mrea"])
-    energy = energy_balance(p_energy, force_N=[0, 0, 0, 0, 6000.0], dt=1e-4 if quick else 1e-5)
-    energy_default = energy_balance(p_energy, force_N=[0, 0, 0, 0, 6000.0], dt=1e-3)
+    p_energy, f_energy = energy_cases()
+    energy = energy_balance(p_energy, force_N=f_energy, dt=1e-4 if quick else 1e-5)
+    energy_default = energy_balance(p_energy, force_N=f_energy, dt=1e-3)
     bar.update()
     sth = {o: frequency_response(o) for o in PRESET_NAMES}
     bar.update()
@@ -309,10 +402,14 @@ def run_validation(docs_dir="docs", quick: bool = False, progress: bool = True) 
     bar.update()
     legs = leg_variant_table()
     leg_peaks = leg_force_peaks()
+    over_centre = leg_over_centre_table()
+    flea_stop = flea_and_stop_table()
     bar.update()
     sens = [] if quick else sensitivity_table()
     bar.update()
     solver = solver_accuracy(quick=quick)
+    bar.update()
+    device = device_limit_check()
     bar.update()
     bar.close()
 
@@ -334,6 +431,9 @@ def run_validation(docs_dir="docs", quick: bool = False, progress: bool = True) 
         "baseline": baseline,
         "baseline_by_leg": by_leg,
         "leg_force_peak_N": leg_peaks,
+        "leg_over_centre": over_centre,
+        "flea_and_stop": flea_stop,
+        "device_limit": device,
         "sensitivity": sens,
         "solver_peak_lumbar_max_rel_error": solver["peak_max_rel_error"],
         "solver_stroke_max_abs_error_m": solver["stroke_max_abs_error_m"],
@@ -415,8 +515,16 @@ def _markdown(r: dict, quick: bool) -> str:
     eb, ebd = r["energy_balance"], r["energy_balance_default_dt"]
     add("Work of the floor and gravity = kinetic + elastic energy + dissipation (dampers, leg joints, end-stop, "
         "absorber), trapezoid quadrature along the trajectory (the end-stop's damper and floor terms over the time "
-        "the integrator had it engaged); error relative to the energy absorbed by the EA. "
-        "Cases: 5F/50M/95M passive on `paper`, 95M passive on `severe` (end-stop), 5F MREA 6 kN on `sled` (end-stop).")
+        "the integrator had it engaged). The absorber's dissipation is the simulator's own `energy_absorbed_J` "
+        "(its yield force's work plus its viscous term's), so the balance checks that book; the error is relative "
+        "to it. Cases: 5F/50M/95M passive on `paper`, 95M passive on `severe` (end-stop), 5F MREA 6 kN on `sled` "
+        "(end-stop), a 40 kg occupant with 50 kg of equipment on `severe` with the MREA at 0 N (viscous term only) "
+        "and at 15 kN (at the device limit).")
+    add("")
+    add("| case | energy absorbed (J), dt = " + f"{eb['dt_s']:g} s | closure error |")
+    add("|---|---|---|")
+    for label, ea, cl in zip(eb["labels"], eb["ea_energy_J"], eb["closure_J"]):
+        add(f"| {label} | {ea:.0f} | {100 * cl / max(ea, 1e-9):+.2g} % |")
     add("")
     add(f"- at dt = {eb['dt_s']:g} s: worst closure error **{100 * eb['max_rel_error']:.2g} %** of the energy absorbed "
         f"(target 0.1 %: {'met' if eb['max_rel_error'] < 1e-3 else 'MISSED'})")
@@ -426,15 +534,17 @@ def _markdown(r: dict, quick: bool) -> str:
     add("")
     add("![frequency response](figures/frequency_response.png)")
     add("")
-    add("| occupant | STH peak (Hz) | STH peak magnitude | in 4-6 Hz band | DPM impedance peak (Hz) | impedance peak (N s/m) |")
-    add("|---|---|---|---|---|---|")
+    add(f"| occupant | STH peak (Hz) | peak in {STH_BAND_HZ[0]:g}-{STH_BAND_HZ[1]:g} Hz | STH peak magnitude | "
+        f"magnitude in {STH_MAG_BAND[0]}-{STH_MAG_BAND[1]} | DPM impedance peak (Hz) | impedance peak (N s/m) |")
+    add("|---|---|---|---|---|---|---|")
     for o, d in r["sth"].items():
-        inband = STH_BAND_HZ[0] <= d["peak_hz"] <= STH_BAND_HZ[1]
-        add(f"| {o} | {d['peak_hz']:.1f} | {d['peak_magnitude']:.2f} | {'yes' if inband else 'NO'} | "
-            f"{d['impedance_peak_hz']:.1f} | {d['impedance_peak_Nspm']:.0f} |")
+        add(f"| {o} | {d['peak_hz']:.1f} | {'yes' if sth_frequency_in_band(d) else 'NO'} | {d['peak_magnitude']:.2f} | "
+            f"{'yes' if sth_magnitude_in_band(d) else 'NO'} | {d['impedance_peak_hz']:.1f} | {d['impedance_peak_Nspm']:.0f} |")
     add("")
     add(f"Literature: STH peak near {STH_BAND_HZ[0]:g}-{STH_BAND_HZ[1]:g} Hz with magnitude about "
-        f"{STH_MAG_BAND[0]}-{STH_MAG_BAND[1]} (Boileau & Rakheja 1998; ISO 5982).")
+        f"{STH_MAG_BAND[0]}-{STH_MAG_BAND[1]} (Boileau & Rakheja 1998; ISO 5982). Each column is checked on its own "
+        "quantity. The model's parameters are the report's Table 1-2 and are not tuned to this band; a peak "
+        "magnitude outside it is a property of the report's model as we read it (docs/MODEL.md section 3).")
     add("")
     add("## The report's passive baseline (`paper` pulse, FLEA sized for 50M), default model")
     add("")
@@ -452,30 +562,71 @@ def _markdown(r: dict, quick: bool) -> str:
     add("")
     add("![leg variants](figures/leg_variants.png)")
     add("")
-    add("| leg | occupant | passive peak (N) | vs report | within 15 % | constant force (N) | its peak lumbar (N) | IARV (N) | under IARV | peak leg force, passive (N) |")
-    add("|---|---|---|---|---|---|---|---|---|---|")
+    add("| leg | occupant | passive peak (N) | vs report | constant force (N) | its peak lumbar (N) | IARV (N) | under IARV | peak leg force, passive (N) |")
+    add("|---|---|---|---|---|---|---|---|---|")
     for lg, rows in r["baseline_by_leg"].items():
         for j, row in enumerate(rows):
             add(f"| {lg} | {row['occupant']} | {row['peak_lumbar_N']:.0f} | {100 * row['rel_error']:+.1f} % | "
-                f"{'yes' if abs(row['rel_error']) <= 0.15 else 'no'} | {row['constant_force_N']:.0f} | "
+                f"{row['constant_force_N']:.0f} | "
                 f"{row['constant_force_bound_N']:.0f} | {row['iarv_N']:.0f} | "
                 f"{'yes' if row['bound_under_iarv'] else 'NO'} | {r['leg_force_peak_N'][lg][j]:.0f} |")
-    within = [lg for lg, rows in r["baseline_by_leg"].items() if all(abs(x["rel_error"]) <= 0.15 for x in rows)]
     add("")
-    add("Variants within 15 % of all three report peaks: " + (", ".join(within) if within else "**none**") + ".")
+    add("This per-variant comparison is the record of how each leg reading compares with the report's passive "
+        "peaks. The earlier target that some variant come within 15 % of all three was withdrawn (#13): no "
+        "physically defensible leg reaches it, and the model is not tuned to the report's numbers.")
+    oc = r["leg_over_centre"]
+    add("")
+    add("### The leg's valid range: over centre")
+    add("")
+    add("The two-link leg is valid while the hip stays above the ankle (`delta < h0`, 0.26 / 0.30 / 0.32 m for "
+        "5F / 50M / 95M); a longer stroke takes it over centre, which a real crew seat cannot do. The simulator "
+        "flags it (`leg_over_centre` in every step's outputs and episode summary). On the default evaluation "
+        "grid (24 crashes), the crashes that go over centre, and the change in their peak lumbar load when the leg "
+        "carries nothing at all (`decoupled`, the limit of a leg that unloads there, e.g. by lifting the heel):")
+    add("")
+    add("| seat | crashes over centre | largest peak change of those, leg removed | largest over all 24 |")
+    add("|---|---|---|---|")
+    for seat, d in oc.items():
+        add(f"| {seat} | {d['over_centre']} of {d['cases']} | {100 * d['max_abs_peak_change']:.2f} % | "
+            f"{100 * d['max_abs_peak_change_all']:.2f} % |")
+    add("")
+    add("### The FLEA's load and the end-stop's damping, against the mass that strokes")
+    add("")
+    add("The FLEA is sized at 14.5 g on the effective weight (seat + 80 % of the 50M occupant); the mass that "
+        "actually strokes on it is the seat plus the whole body above the boot, so its deceleration is not 14.5 g. "
+        "The end-stop's damping ratio is `c / (2 sqrt(k m))`.")
+    add("")
+    add("| occupant | FLEA load (N) | stroking mass (kg) | its deceleration at the FLEA load (g) | end-stop damping ratio, bucket alone | against the stroking mass |")
+    add("|---|---|---|---|---|---|")
+    for f in r["flea_and_stop"]:
+        add(f"| {f['occupant']} | {f['flea_load_N']:.0f} | {f['stroking_mass_kg']:.1f} | {f['flea_deceleration_g']:.1f} | "
+            f"{f['end_stop_zeta_bucket']:.2f} | {f['end_stop_zeta_stroking']:.2f} |")
     if r["sensitivity"]:
         add("")
-        add("## Sensitivity of the documented choices (50M, `paper`)")
+        add("## Sensitivity of the documented choices")
         add("")
-        add("| parameter | value | FLEA load (N) | passive peak lumbar (N) | passive stroke (mm) | constant force (N) | its peak lumbar (N) |")
-        add("|---|---|---|---|---|---|---|")
+        add("Each choice on a case where it acts (the end-stop on 95M `severe`, which reaches it; the thigh split on "
+            "every preset). Passive seat, FLEA sized for 50M.")
+        add("")
+        add("| parameter | value | case | FLEA load (N) | passive peak lumbar (N) | passive stroke (mm) | end-stop | seat acc peak (g) | constant force (N) | its peak lumbar (N) |")
+        add("|---|---|---|---|---|---|---|---|---|---|")
         for s in r["sensitivity"]:
             v = s["value"]
             vs = f"{np.degrees(v):.0f} deg" if s["parameter"].endswith("_rad") else f"{v:g}"
             cf = "-" if np.isnan(s["constant_force_N"]) else f"{s['constant_force_N']:.0f}"
             cb = "-" if np.isnan(s["constant_force_bound_N"]) else f"{s['constant_force_bound_N']:.0f}"
-            add(f"| {s['parameter']} | {vs} | {s['flea_load_N']:.0f} | {s['passive_peak_lumbar_N']:.0f} | "
-                f"{1000 * s['passive_stroke_m']:.0f} | {cf} | {cb} |")
+            add(f"| {s['parameter']} | {vs} | {s['occupant']} `{s['pulse']}` | {s['flea_load_N']:.0f} | "
+                f"{s['passive_peak_lumbar_N']:.0f} | {1000 * s['passive_stroke_m']:.0f} | "
+                f"{'HIT' if s['passive_end_stop_hit'] else 'no'} | {s['passive_seat_acc_peak_g']:.0f} | {cf} | {cb} |")
+    add("")
+    dl = r["device_limit"]
+    add("## The MREA's force limit")
+    add("")
+    add(f"The delivered force, yield plus viscous, is held within `mr_max_force_N` = {dl['mr_max_force_N']:.0f} N. "
+        f"Largest delivered force over {dl['cases']} crashes (every preset, the four shipped pulses, 0 and 20 kg "
+        f"of equipment): {dl['max_delivered_N_at_15000']:.1f} N at a 15 kN command, "
+        f"{dl['max_delivered_N_at_1000000']:.1f} N at a 1 MN command "
+        f"({'within' if max(dl['max_delivered_N_at_15000'], dl['max_delivered_N_at_1000000']) <= dl['mr_max_force_N'] * (1 + 1e-12) else 'OVER'} the limit).")
     add("")
     add("## Solver accuracy against SciPy Radau (rtol 1e-9), default step 1 ms")
     add("")

@@ -21,7 +21,7 @@ def test_simulate_prints_table_and_writes_json_and_plot(tmp_path, capsys):
     rows = data["results"]
     assert [r["occupant"] for r in rows] == ["5F", "50M", "95M"]
     for r in rows:
-        for key in ("peak_lumbar_N", "iarv_N", "stroke_max_m", "end_stop_hit", "dri"):
+        for key in ("peak_lumbar_N", "iarv_N", "stroke_max_m", "end_stop_hit", "dri_seat", "dri_pelvis"):
             assert key in r
         assert 1000 < r["peak_lumbar_N"] < 30000
         assert 0 < r["stroke_max_m"] < 0.45

@@ -14,13 +14,13 @@ import pytest
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-import crashseat_env  # noqa: F401  (registers CrashSeat-v0)
+import crashseat_env  # noqa: F401  (registers CrashSeat-v1)
 from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
 from crashseat_env.params import DEFAULT_SEAT_MASS_KG, OCCUPANT_PRESETS
 from crashseat_env.pulses import FT, G
 
 SUMMARY_KEYS = ("peak_lumbar_N", "iarv_N", "lumbar_iarv_ratio", "stroke_max_m", "end_stop_hit",
-                "end_stop_impact_mps", "dri", "energy_absorbed_J")
+                "end_stop_impact_mps", "dri_seat", "dri_pelvis", "energy_absorbed_J")
 TERM_KEYS = ("reward_peak", "reward_iarv", "reward_end_stop")
 SHORT = 0.05  # s: an episode prefix long enough to cover the impact onset
 
@@ -90,9 +90,9 @@ def assert_infos_match(native: dict, sync: dict, where: str):
 
 # ------------------------------------------------------------ registration --
 def test_make_single_env_with_kwargs():
-    env = gym.make("CrashSeat-v0", occupant="95M")
+    env = gym.make("CrashSeat-v1", occupant="95M")
     assert isinstance(env.unwrapped, CrashSeatEnv)
-    assert env.spec.id == "CrashSeat-v0"
+    assert env.spec.id == "CrashSeat-v1"
     obs, info = env.reset(seed=0)
     assert obs.shape == (10,) and obs.dtype == np.float32
     assert env.unwrapped.scenario["occupant"] == "95M"
@@ -105,7 +105,7 @@ def test_make_single_env_with_kwargs():
 
 
 def test_make_vec_is_native_and_steps_all_systems():
-    venv = gym.make_vec("CrashSeat-v0", num_envs=8)
+    venv = gym.make_vec("CrashSeat-v1", num_envs=8)
     native = unwrap_vec(venv)
     assert type(native) is CrashSeatVectorEnv
     assert venv.num_envs == 8
@@ -125,15 +125,15 @@ def test_make_vec_is_native_and_steps_all_systems():
 
 
 def test_make_vec_forwards_kwargs():
-    venv = gym.make_vec("CrashSeat-v0", num_envs=3, occupant="5F", max_episode_s=SHORT)
+    venv = gym.make_vec("CrashSeat-v1", num_envs=3, occupant="5F", max_episode_s=SHORT)
     native = unwrap_vec(venv)
     assert [s["occupant"] for s in native.scenarios] == ["5F"] * 3
     assert native.max_episode_s == SHORT
 
 
 @pytest.mark.parametrize("factory", [
-    lambda: gym.make("CrashSeat-v0", bogus_arg=1),
-    lambda: gym.make_vec("CrashSeat-v0", num_envs=2, bogus_arg=1),
+    lambda: gym.make("CrashSeat-v1", bogus_arg=1),
+    lambda: gym.make_vec("CrashSeat-v1", num_envs=2, bogus_arg=1),
     lambda: CrashSeatEnv(bogus_arg=1),
     lambda: CrashSeatVectorEnv(2, bogus_arg=1),
 ])
@@ -151,7 +151,7 @@ def test_gymnasium_check_env_passes_without_warnings(monkeypatch):
     monkeypatch.delenv("DISPLAY", raising=False)
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make("CrashSeat-v0", max_episode_s=SHORT)
+    env = gym.make("CrashSeat-v1", max_episode_s=SHORT)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         check_env(env.unwrapped)
@@ -742,7 +742,7 @@ def test_stopping_observation_is_the_deceleration_that_uses_the_stroke_left(nois
 
 
 def test_rgb_array_render_changes_over_the_episode():
-    env = gym.make("CrashSeat-v0", render_mode="rgb_array", max_episode_s=0.08)
+    env = gym.make("CrashSeat-v1", render_mode="rgb_array", max_episode_s=0.08)
     env.reset(seed=0)
     first = env.render()
     assert isinstance(first, np.ndarray) and first.dtype == np.uint8

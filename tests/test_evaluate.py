@@ -70,7 +70,7 @@ def test_evaluate_cli_writes_json_csv_and_plots(tmp_path, capsys):
     assert len(rows) == 6
     for r in rows:
         for k in ("policy", "occupant", "occupant_mass_kg", "pulse", "equipment_kg", "peak_lumbar_N", "iarv_N",
-                  "stroke_max_m", "end_stop_hit", "dri", "oracle_peak_lumbar_N"):
+                  "stroke_max_m", "end_stop_hit", "dri_seat", "dri_pelvis", "oracle_peak_lumbar_N"):
             assert k in r
     assert cs.read_text().splitlines()[0].startswith("policy,")
     assert (tmp_path / "peak_over_iarv.png").stat().st_size > 5000

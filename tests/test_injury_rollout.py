@@ -12,7 +12,7 @@ from crashseat_env import params as P
 from crashseat_env import rollout as ro
 from crashseat_env.pulses import G
 
-FIELDS = ("peak_lumbar_N", "iarv_N", "stroke_max_m", "end_stop_hit", "dri", "peak_lumbar_lbf",
+FIELDS = ("peak_lumbar_N", "iarv_N", "stroke_max_m", "end_stop_hit", "dri_seat", "dri_pelvis", "peak_lumbar_lbf",
           "lumbar_iarv_ratio", "energy_absorbed_J", "end_stop_impact_mps", "seat_acc_peak_g", "head_acc_peak_g")
 
 
@@ -72,7 +72,7 @@ def test_summary_matches_recorded_history(cases):
 
 def test_dri_positive_finite_and_defined(cases):
     p, r = cases
-    dri = r.summary.dri
+    dri = r.summary.dri_seat
     assert np.all(np.isfinite(dri)) and np.all(dri > 0)
     np.testing.assert_allclose(dri, dyn.DRI_OMEGA ** 2 * r.summary.dri_deflection_max_m / G, rtol=1e-15)
     # plausible range for these pulses (spinal DRI of seat accelerations of a few tens of g)
@@ -87,12 +87,13 @@ def test_dri_of_a_rigid_seat_follows_the_pulse():
     p = P.make_params(pulse=slow, flea_load_N=1e7)
     r = ro.rollout(p, horizon_s=1.2)
     assert r.summary.stroke_max_m[0] < 1e-6
-    assert r.summary.dri[0] == pytest.approx(5.0, rel=0.05)
+    assert r.summary.dri_seat[0] == pytest.approx(5.0, rel=0.05)
 
 
 def test_energy_absorbed_in_summary(cases):
     p, r = cases
-    np.testing.assert_allclose(r.summary.energy_absorbed_J, r.final_state.ea_energy_J, rtol=1e-15)
+    np.testing.assert_allclose(r.summary.energy_absorbed_J,
+                               r.final_state.ea_yield_energy_J + r.final_state.ea_viscous_energy_J, rtol=1e-15)
     assert np.all(r.summary.energy_absorbed_J > 0)
 
 

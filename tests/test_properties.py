@@ -50,6 +50,9 @@ def test_state_stays_finite_and_physical(scen, actions, bang_bang):
         assert -0.2 < out.stroke_m[0] < p.stroke_limit_m[0] + 0.15
         # the absorber never pushes the stroke along
         assert out.ea_force_N[0] * out.stroke_rate_mps[0] >= -1e-6
+        # an MREA delivers at most its limit, yield plus viscous, whatever it is commanded
+        if scen["absorber"] == "mrea":
+            assert abs(out.ea_force_N[0]) <= p.mr_max_force_N[0] * (1 + 1e-12)
 
 
 @settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -52,12 +52,14 @@ LAG_REBOUND = dict(occupant=85.0, equipment_kg=0.0, seat_mass_kg=38.0, pulse=tri
                    absorber="mrea", leg="decoupled", mr_lag_s=0.015625)
 LAG_REBOUND_ACTIONS = [0.0, 0.0, 0.0, 14678.0, 0.0, 43.0, 20.0]
 
-# the same defect without any lag (found by a random search over the property test's scenario space)
-NO_LAG_REVERSAL = dict(occupant=129.71406244757273, equipment_kg=37.07353908637853, seat_mass_kg=49.37131588785737,
-                       pulse=trapezoid(peak_g=79.77577198043689, dv_mps=7.064598236664464), absorber="mrea",
+# the same defect without any lag (found by a random search over the property test's scenario space; the
+# earlier example stopped reversing within a sub-stepped step once the device limit held its 72 kN command
+# to 15 kN delivered)
+NO_LAG_REVERSAL = dict(occupant=109.58692200885149, equipment_kg=31.334929167056778, seat_mass_kg=47.38676375529316,
+                       pulse=trapezoid(peak_g=19.25738108574889, dv_mps=17.782344283484647), absorber="mrea",
                        leg="coupled", mr_lag_s=0.0)
-NO_LAG_REVERSAL_ACTIONS = [70.89234253326381, 72059.23782195713, 0.0, -97838.6904250264, -0.0, 63583.07874966084,
-                           2359.598995337111]
+NO_LAG_REVERSAL_ACTIONS = [0.0, -62056.74793262275, 10368.47289255177, 31378.064109329105, 0.0, 51146.00379076428,
+                           9402.033005500216]
 
 
 def test_lag_rebound_example_is_the_one_hypothesis_found():

@@ -66,7 +66,7 @@ def test_judge_flags_unclear_errors_and_silent_results(ws, call, expect, problem
 def test_judge_accepts_a_clear_error_and_follows_wrapped_causes(ws):
     assert rel.run_api_case(_api("make_params(occupant='7F')", "occupant", "7F"), ws).verdict == rel.OK
     # gymnasium re-raises our TypeError from its own code; the cause chain leads back to the package
-    r = rel.run_api_case(_api("gym.make('CrashSeat-v0', foo=1)", "foo"), ws)
+    r = rel.run_api_case(_api("gym.make('CrashSeat-v1', foo=1)", "foo"), ws)
     assert r.verdict == rel.OK, r.problems
 
 

@@ -16,7 +16,7 @@ from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv  # noqa: E402
 from crashseat_env.sb3 import CrashSeatSB3VecEnv  # noqa: E402
 
 SUMMARY_KEYS = ("peak_lumbar_N", "iarv_N", "lumbar_iarv_ratio", "stroke_max_m", "end_stop_hit",
-                "end_stop_impact_mps", "dri", "energy_absorbed_J")
+                "end_stop_impact_mps", "dri_seat", "dri_pelvis", "energy_absorbed_J")
 
 
 def _rollout(vec, actions):
