@@ -144,8 +144,8 @@ class CrashSeatVectorEnv(VectorEnv):
 
     ## Episode end
     Terminated when, after the pulse, the seat has been at rest relative to
-    the floor (absorber sticking, stroke rate exactly 0) for 10 consecutive
-    steps, or, if ``terminate_on_end_stop_mps`` is set, when the seat enters
+    the floor (absorber sticking, stroke rate exactly 0) with the lumbar load
+    setting no new episode peak for 10 consecutive steps, or, if ``terminate_on_end_stop_mps`` is set, when the seat enters
     the end-stop faster than that.  Truncated at ``max_episode_s`` (0.25 s,
     long enough for every shipped pulse).  The last step's ``info`` holds
     the episode summary: ``peak_lumbar_N``, ``iarv_N``, ``lumbar_iarv_ratio``,
@@ -187,7 +187,9 @@ class CrashSeatVectorEnv(VectorEnv):
       up to ~1.9 kN on top of a full command); ``energy_absorbed_J`` books the
       viscous part too; the summary's ``dri`` became ``dri_seat`` beside the new
       ``dri_pelvis``, with ``ea_force_max_N`` and ``leg_over_centre``; peaks
-      include the integrator's end-stop sub-steps.  Observation and action
+      include the integrator's end-stop sub-steps; the rest test that ends an
+      episode also waits for the lumbar load to stop setting new peaks (a body
+      still loading a seat stopped on the end-stop is not at rest).  Observation and action
       spaces unchanged; agents trained on v0 see a different device.
     * v0: initial release (before the first tagged release the basic
       observation gained index 9, the floor velocity latched at impact;

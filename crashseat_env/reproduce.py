@@ -51,9 +51,44 @@ def run(docs_dir="docs") -> dict:
         results[name] = res
     paths = ev.plot(results, figs)
     rows = {name: res["records"] for name, res in results.items()}
-    text = _markdown(rows, missing, [p.relative_to(docs) for p in paths])
+    sled = section10_case()
+    text = _markdown(rows, missing, [p.relative_to(docs) for p in paths]) + _section10_markdown(sled)
     atomic_write_text(docs / "REPRODUCTION.md", text)
-    return {"results": {k: v for k, v in rows.items()}, "missing": missing}
+    return {"results": {k: v for k, v in rows.items()}, "missing": missing, "section10": sled}
+
+
+def section10_case() -> list[dict]:
+    """Report section 10: 50M, passive seat, the 51 g / 51 ms `sled` pulse, 20 kg of equipment "added to the
+    seat" (the report's placement) and, for comparison, on the thorax (this project's default)."""
+    from .injury import summary_records
+    from .params import make_params
+    from .rollout import rollout
+
+    p = make_params(occupant="50M", pulse="sled", equipment_kg=20.0, equipment_thorax_fraction=[0.0, 1.0])
+    r = rollout(p)
+    recs = summary_records(r.summary, p, dt=r.model.dt)
+    for rec, place in zip(recs, ("seat (report)", "thorax")):
+        rec["equipment_on"] = place
+    return recs
+
+
+def _section10_markdown(recs: list[dict]) -> str:
+    L = ["## Report section 10: the sled case with 20 kg of equipment", "",
+         "50M, passive seat (FLEA sized for 50M without equipment), the `sled` pulse (51 g, 51 ms). The report "
+         "adds the 20 kg \"to the seat\" and states that the passive absorber does not stop the seat within the "
+         "15 in stroke (figure 13: the seat hits the end-stop). Both placements are shown; `crashseat simulate "
+         "--occupant 50M --pulse sled --equipment 20 --equipment-on seat` reproduces the first row. The second "
+         "lumbar limit is the FAA's 1500 lbf (14 CFR 27.562(c)(7), 170 lb ATD).", "",
+         "| equipment on | peak lumbar (N) | (lbf) | /IARV | /FAA 1500 lbf | stroke (mm) | end-stop | impact (m/s) |",
+         "|---|---|---|---|---|---|---|---|"]
+    for r in recs:
+        L.append(f"| {r['equipment_on']} | {r['peak_lumbar_N']:.0f} | {r['peak_lumbar_lbf']:.0f} | "
+                 f"{r['lumbar_iarv_ratio']:.2f} | {r['lumbar_faa_ratio']:.2f} | {1000 * r['stroke_max_m']:.0f} | "
+                 f"{'HIT' if r['end_stop_hit'] else 'no'} | {r['end_stop_impact_mps']:.2f} |")
+    hit = all(r["end_stop_hit"] for r in recs)
+    L += ["", f"Section 10's statement that the passive seat bottoms out {'holds' if hit else 'does NOT hold'} "
+          f"for {'both placements' if hit else 'every placement'} here.", ""]
+    return "\n".join(L)
 
 
 def _fmt_pct(x):
@@ -67,14 +102,19 @@ def _markdown(rows: dict, missing: dict, figures: list) -> str:
          f"(Python {platform.python_version()}). Every number below comes from the current code; rerun the command after "
          "any change. The model is not tuned to the report's numbers (docs/MODEL.md).", "",
          "Scenario: the `paper` pulse (48 g, 54 ms, 41.7 ft/s), no equipment, default model (leg `coupled`). "
-         "Peak lumbar load in lbf (N in brackets); `/IARV` is the peak over the occupant's limit; HIT marks an end-stop hit.",
-         "", "| controller | " + " | ".join(f"{o} peak | {o} /IARV" for o in occ) + " |",
-         "|---|" + "---|---|" * len(occ)]
+         "Peak lumbar load in lbf (N in brackets); `/IARV` is the peak over the occupant's limit (Table 4); "
+         "`50M /FAA` is the 50M peak over the FAA's 1500 lbf (14 CFR 27.562(c)(7)); HIT marks an end-stop hit. "
+         "The delivered MR force never exceeds 15 kN (yield plus viscous; docs/MODEL.md section 5).",
+         "", "| controller | " + " | ".join(f"{o} peak | {o} /IARV" for o in occ) + " | 50M /FAA |",
+         "|---|" + "---|---|" * len(occ) + "---|"]
+    faa_lbf = 1500.0
     L.append("| report: passive (fig. 9-11) | " + " | ".join(
-        f"{REPORT_LBF[o]['passive']:.0f} | {REPORT_LBF[o]['passive'] / REPORT_LBF[o]['iarv']:.2f}" for o in occ) + " |")
+        f"{REPORT_LBF[o]['passive']:.0f} | {REPORT_LBF[o]['passive'] / REPORT_LBF[o]['iarv']:.2f}" for o in occ)
+        + f" | {REPORT_LBF['50M']['passive'] / faa_lbf:.2f} |")
     L.append("| report: MREA with control | " + " | ".join(
-        f"{REPORT_LBF[o]['mrea']:.0f} | {REPORT_LBF[o]['mrea'] / REPORT_LBF[o]['iarv']:.2f}" for o in occ) + " |")
-    L.append("| IARV (Table 4) | " + " | ".join(f"{REPORT_LBF[o]['iarv']:.0f} | 1.00" for o in occ) + " |")
+        f"{REPORT_LBF[o]['mrea']:.0f} | {REPORT_LBF[o]['mrea'] / REPORT_LBF[o]['iarv']:.2f}" for o in occ)
+        + f" | {REPORT_LBF['50M']['mrea'] / faa_lbf:.2f} |")
+    L.append("| IARV (Table 4) | " + " | ".join(f"{REPORT_LBF[o]['iarv']:.0f} | 1.00" for o in occ) + " | - |")
     for name, recs in rows.items():
         by = {r["occupant"]: r for r in recs}
         cells = []
@@ -82,9 +122,9 @@ def _markdown(rows: dict, missing: dict, figures: list) -> str:
             r = by[o]
             hit = " HIT" if r["end_stop_hit"] else ""
             cells.append(f"{r['peak_lumbar_N'] / LBF:.0f} ({r['peak_lumbar_N']:.0f}){hit} | {r['lumbar_iarv_ratio']:.2f}")
-        L.append(f"| {name} | " + " | ".join(cells) + " |")
+        L.append(f"| {name} | " + " | ".join(cells) + f" | {by['50M']['peak_lumbar_N'] / LBF / faa_lbf:.2f} |")
     for name, why in missing.items():
-        L.append(f"| {name} | not available: {why} |" + " |" * (2 * len(occ) - 1))
+        L.append(f"| {name} | not available: {why} |" + " |" * (2 * len(occ)))
     L += ["", "## What reproduces and what does not", ""]
     if "passive" in rows:
         by = {r["occupant"]: r for r in rows["passive"]}
@@ -117,7 +157,7 @@ def _markdown(rows: dict, missing: dict, figures: list) -> str:
                       + ", ".join(f"{o}: {best[o]}" for o in occ)
                       + ". As printed, the largest damper force delivered is "
                       + ", ".join(f"{o} {printed[o]['ea_force_max_N'] / 1000:.1f} kN" for o in occ)
-                      + " (the command saturates at 15 kN; the delivered force adds the off-state viscous term), "
+                      + " (the delivered force, yield plus viscous, is held within 15 kN), "
                       "and the low G2 gains leave the seat nearly free in the other stroke region. The report gives "
                       "neither the MR device model, nor the signals' filtering, nor the co-simulation step; any of "
                       "them could explain the difference.")

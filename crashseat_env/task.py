@@ -227,14 +227,18 @@ def reward(w: RewardWeights, model: dyn.SimModel, ts: TaskState, out: dyn.StepOu
 
 
 #: Rest test: after the pulse has ended, the stroke rate is exactly 0 (the
-#: absorber sticks) for this many consecutive control steps.
+#: absorber sticks, or the seat rests on the end-stop) and the lumbar load sets
+#: no new episode peak, for this many consecutive control steps.
 REST_STEPS = 10
 
 
 def termination(model: dyn.SimModel, ts: TaskState, out: dyn.StepOutputs, end_stop_limit_mps=None):
-    """Terminated (N,) bool and the updated task state (rest counter)."""
+    """Terminated (N,) bool and the updated task state (rest counter).  ``ts`` is the state after this
+    step's :func:`reward` (its running peak includes this step)."""
     after_pulse = out.t_s >= model.params.pulse_duration_s
-    resting = after_pulse & (out.stroke_rate_mps == 0.0)
+    # a body still loading the stopped seat (lumbar load at a new peak) is not at rest
+    still_loading = out.lumbar_step_max_N / model.params.iarv_N >= ts.peak_ratio
+    resting = after_pulse & (out.stroke_rate_mps == 0.0) & ~still_loading
     rest = np.where(resting, ts.rest_steps + 1, 0)
     terminated = rest >= REST_STEPS
     if end_stop_limit_mps is not None:
