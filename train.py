@@ -26,6 +26,8 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import numpy as np  # noqa: E402
 
+import crashseat_env  # noqa: E402
+
 # ----------------------------------------------------------------------------- 1. configuration
 DEFAULT_CONFIG = {
     "algo": "ppo",                  # ppo | sac | td3
@@ -611,7 +613,8 @@ def export_pretrained(model_path: Path, run: Path, config: dict, steps: int, wal
         shutil.copyfile(settings_path(model_path), settings_path(dest / "model.zip"))
     meta = {"command": "python train.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "model": model_path.name, "num_timesteps": int(steps), "wall_s": wall, "config": config,
-            "machine": f"{platform.platform()}, {os.cpu_count()} CPUs", "final_evaluation_summary": summary}
+            "machine": f"{platform.platform()}, {os.cpu_count()} CPUs", "env_id": crashseat_env.ENV_ID,
+            "final_evaluation_summary": summary}
     atomic_write_text(dest / "training_summary.json", json.dumps(meta, indent=2) + "\n")
     print(f"exported {model_path} to {dest}")
 

@@ -9,10 +9,14 @@
 """
 __version__ = "0.1.0"
 
+#: The registered id of the crash task; its version changes whenever what an agent sees or is scored on
+#: changes (history in :class:`crashseat_env.env.CrashSeatVectorEnv`'s docstring).
+ENV_ID = "CrashSeat-v1"
+
 import gymnasium as _gym
 
 _gym.register(
-    id="CrashSeat-v1",
+    id=ENV_ID,
     entry_point="crashseat_env.env:CrashSeatEnv",
     vector_entry_point="crashseat_env.env:CrashSeatVectorEnv",
 )

@@ -19,6 +19,7 @@ from gymnasium.vector import AutoresetMode
 
 from .env import CrashSeatVectorEnv
 from .injury import LBF, faa_lumbar_limit_N
+from .params import MR_MAX_FORCE_N
 from .policy import ScenarioView
 from .task import SUMMARY_FIELDS
 
@@ -210,6 +211,7 @@ def plot(results: dict, folder) -> list[Path]:
         axes[1].axhline(381, color="k", ls=":", label="stroke limit")
         axes[0].set_ylabel("lumbar load (lbf)")
         axes[1].set_ylabel("stroke (mm)")
+        axes[2].axhline(MR_MAX_FORCE_N / 1000, color="k", ls=":", lw=1, label="MR force limit")
         axes[2].set_ylabel("damper force (kN)")
         axes[2].set_xlabel("time (ms)")
         for a in axes:

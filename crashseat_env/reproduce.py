@@ -73,7 +73,7 @@ def section10_case() -> list[dict]:
 
 
 def _section10_markdown(recs: list[dict]) -> str:
-    L = ["## Report section 10: the sled case with 20 kg of equipment", "",
+    L = ["", "## Report section 10: the sled case with 20 kg of equipment", "",
          "50M, passive seat (FLEA sized for 50M without equipment), the `sled` pulse (51 g, 51 ms). The report "
          "adds the 20 kg \"to the seat\" and states that the passive absorber does not stop the seat within the "
          "15 in stroke (figure 13: the seat hits the end-stop). Both placements are shown; `crashseat simulate "

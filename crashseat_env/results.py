@@ -108,7 +108,7 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
          f"(Python {platform.python_version()}) for the policy `{policy_spec}`. Rerun after retraining.", ""]
     if meta:
         L += [f"Trained by `{meta.get('command')}`: {meta.get('num_timesteps')} steps in {meta.get('wall_s', 0):.0f} s "
-              f"on {meta.get('machine')}.", ""]
+              f"on {meta.get('machine')}. " + trained_on_note(meta), ""]
     L += ["## Targets", "", "| target | measured | met |", "|---|---|---|"]
     for t, m, ok in _targets(data, policy_spec):
         L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")
@@ -124,6 +124,18 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
         L += [f"## {gname} grid", "", "```", format_table(d["records"], d["summary"]), "```", ""]
     atomic_write_text(docs / "RESULTS.md", "\n".join(L))
     return data
+
+
+def trained_on_note(meta: dict) -> str:
+    """Which task version a shipped model was trained on (its training_summary.json) against the one it is
+    measured on here."""
+    from . import ENV_ID
+
+    trained = meta.get("env_id") or "CrashSeat-v0 (the summary predates env ids)"
+    if trained == ENV_ID:
+        return f"Trained and measured on {ENV_ID}."
+    return (f"Trained on {trained}, measured here on {ENV_ID}: the physics changed in between (the MR device "
+            "limit and the rest of #13, see the env's version history); the model was not retrained for it. ")
 
 
 def _selection_note(config: dict) -> str:
@@ -163,7 +175,8 @@ def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
     if meta_path.is_file():
         meta = json.loads(meta_path.read_text())
         L += [f"`{ROBUST_POLICY}` was trained by `{meta.get('command')}`: {meta.get('num_timesteps')} steps in "
-              f"{meta.get('wall_s', 0):.0f} s on {meta.get('machine')}." + _selection_note(meta.get("config", {}))
+              f"{meta.get('wall_s', 0):.0f} s on {meta.get('machine')}. " + trained_on_note(meta)
+              + _selection_note(meta.get("config", {}))
               + " " + PICK_NOTE, ""]
     data = measure(ROBUST_POLICY, policies=(nominal_spec,), env_kwargs=ROBUST_CONDITION)
     L += ["| target | measured | met |", "|---|---|---|"]
