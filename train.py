@@ -105,7 +105,7 @@ def _check_keys(data: dict, where: str) -> dict:
 
 
 def validate_config(c: dict) -> dict:
-    from agents.hyperparams import ALGORITHMS
+    from crashseat_env.agents.hyperparams import ALGORITHMS
 
     if c["algo"] not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {c['algo']!r}; valid: {', '.join(ALGORITHMS)}")
@@ -138,8 +138,8 @@ def validate_config(c: dict) -> dict:
 
     if c["observe"] not in OBSERVE_MODES:
         raise ValueError(f"config observe must be one of {', '.join(OBSERVE_MODES)}, got {c['observe']!r}")
-    from agents.policy import ACTION_MAPPINGS
-    from agents.wrappers import check_history_lags
+    from crashseat_env.agents.policy import ACTION_MAPPINGS
+    from crashseat_env.agents.wrappers import check_history_lags
 
     if c["action_mapping"] not in ACTION_MAPPINGS:
         raise ValueError(f"config action_mapping must be one of {', '.join(ACTION_MAPPINGS)}, "
@@ -153,7 +153,7 @@ def validate_config(c: dict) -> dict:
         if c["algo"] != "ppo" or c["algo_kwargs"].get("use_sde"):
             raise ValueError("config log_std_schedule applies to PPO without gSDE only")
         c["log_std_schedule"] = [float(sched[0]), float(sched[1])]
-    from agents.selection import SELECT_BY
+    from crashseat_env.agents.selection import SELECT_BY
     if c["select_by"] not in SELECT_BY:
         raise ValueError(f"config select_by must be one of {', '.join(SELECT_BY)}, got {c['select_by']!r}")
     from crashseat_env.env import RANDOMIZE_SAMPLINGS
@@ -186,7 +186,7 @@ def check_algo_kwargs(c: dict) -> None:
     """Every key of algo_kwargs must be an argument of the algorithm's constructor (policy_kwargs: of its policy)."""
     import stable_baselines3 as sb3
 
-    from agents.hyperparams import hyperparams
+    from crashseat_env.agents.hyperparams import hyperparams
 
     algo = getattr(sb3, c["algo"].upper())
     _unknown_arguments("algo_kwargs", c["algo_kwargs"], algo.__init__,
@@ -233,7 +233,7 @@ def make_env(c: dict, stats_path: Path | None = None):
 
     from crashseat_env import make_sb3_vec_env
 
-    from agents.wrappers import ActionRepeat, History, RelativeAction
+    from crashseat_env.agents.wrappers import ActionRepeat, History, RelativeAction
 
     venv = make_sb3_vec_env(c["num_envs"], **env_kwargs(c))
     venv.seed(c["seed"])
@@ -254,7 +254,7 @@ def make_env(c: dict, stats_path: Path | None = None):
 def make_model(c: dict, venv, run: Path):
     import stable_baselines3 as sb3
 
-    from agents.hyperparams import hyperparams
+    from crashseat_env.agents.hyperparams import hyperparams
 
     algo = getattr(sb3, c["algo"].upper())
     kwargs = {**hyperparams(c["algo"]), **c["algo_kwargs"]}
@@ -275,8 +275,8 @@ def warm_start(model, venv, c: dict, run: Path) -> dict:
     demonstrations first so the model sees them normalised as in training.  Summary in imitation.json."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.imitation import oracle_demonstrations, pretrain
-    from crashseat_env.cli import atomic_write_text
+    from crashseat_env.agents.imitation import oracle_demonstrations, pretrain
+    from crashseat_env.io import atomic_write_text
 
     t0 = time.time()
     demos = oracle_demonstrations(env_kwargs(c), c["imitation_scenarios"], seed=c["seed"] + 1_000_003,
@@ -316,9 +316,9 @@ def make_callbacks(c: dict, run: Path, total: int):
     from stable_baselines3.common.callbacks import BaseCallback
     from tqdm import tqdm
 
-    from agents import evaluation_condition
-    from agents.selection import selection_score, validation_grid
-    from crashseat_env.cli import atomic_write_text
+    from crashseat_env.agents import evaluation_condition
+    from crashseat_env.agents.selection import selection_score, validation_grid
+    from crashseat_env.io import atomic_write_text
     from crashseat_env.evaluate import make_grid, run_policy
     from crashseat_env.task import REWARD_TERMS
 
@@ -375,7 +375,7 @@ def make_callbacks(c: dict, run: Path, total: int):
             self.next_eval = (t // c["eval_every"] + 1) * c["eval_every"]
             self.next_ckpt = (t // c["checkpoint_every"] + 1) * c["checkpoint_every"]
             if c["select_by"] != "iarv":
-                from crashseat_env.cli import resolve_policy
+                from crashseat_env.agents.registry import resolve_policy
 
                 oracle = run_policy(resolve_policy("oracle"), self.grid, env_kwargs=self.env_kwargs)["records"]
                 self.bound = np.array([r["peak_lumbar_N"] for r in oracle])
@@ -427,7 +427,7 @@ def as_policy(model, action_repeat: int = 1, observe: str = "basic", history_lag
     """The model as a crashseat policy, with its current normalisation statistics."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.policy import SB3Policy
+    from crashseat_env.agents.policy import SB3Policy
 
     env = model.get_env()
     rms = env.obs_rms if isinstance(env, VecNormalize) else None
@@ -442,8 +442,8 @@ def save_model(model, path: Path, c: dict) -> None:
     (``<stem>.crashseat.json``), each written atomically."""
     from stable_baselines3.common.vec_env import VecNormalize
 
-    from agents.policy import settings_path
-    from crashseat_env.cli import atomic_write_text
+    from crashseat_env.agents.policy import settings_path
+    from crashseat_env.io import atomic_write_text
 
     tmp = path.with_name(f".{path.name}.tmp.zip")
     model.save(str(tmp))
@@ -463,7 +463,7 @@ def save_checkpoint(model, run: Path, c: dict) -> None:
     if c["keep_checkpoints"]:
         (run / "checkpoints").mkdir(exist_ok=True)
         save_model(model, run / "checkpoints" / f"step{int(model.num_timesteps)}.zip", c)
-    from crashseat_env.cli import atomic_write_text
+    from crashseat_env.io import atomic_write_text
 
     atomic_write_text(run / "checkpoint.json", json.dumps({"num_timesteps": int(model.num_timesteps)}) + "\n")
 
@@ -471,9 +471,10 @@ def save_checkpoint(model, run: Path, c: dict) -> None:
 # ----------------------------------------------------------------------------- 8. final evaluation
 def final_evaluation(model_path: Path, run: Path, grid_name: str = "default",
                      baselines=("passive", "skyhook-paper", "skyhook-tuned")) -> dict:
-    from agents.policy import load_sb3_policy
+    from crashseat_env.agents.policy import load_sb3_policy
     from crashseat_env import evaluate as ev
-    from crashseat_env.cli import atomic_write_text, resolve_policy
+    from crashseat_env.io import atomic_write_text
+    from crashseat_env.agents.registry import resolve_policy
 
     grid = ev.make_grid() if grid_name == "default" else ev.make_grid(pulses=["paper"], equipment=[0.0])
     learned = load_sb3_policy(model_path)
@@ -496,7 +497,7 @@ def final_evaluation(model_path: Path, run: Path, grid_name: str = "default",
 
 # ----------------------------------------------------------------------------- main
 def parse_args(argv=None):
-    from agents.selection import SELECT_BY
+    from crashseat_env.agents.selection import SELECT_BY
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--config", help="TOML or JSON file with any keys of DEFAULT_CONFIG")
@@ -541,7 +542,7 @@ def main(argv=None) -> int:
     import torch
     from stable_baselines3.common.utils import set_random_seed
 
-    from crashseat_env.cli import atomic_write_text
+    from crashseat_env.io import atomic_write_text
 
     torch.set_num_threads(config["torch_threads"])
     set_random_seed(config["seed"])
@@ -597,7 +598,7 @@ def export_pretrained(model_path: Path, run: Path, config: dict, steps: int, wal
     import platform
     import shutil
 
-    from crashseat_env.cli import atomic_write_text
+    from crashseat_env.io import atomic_write_text
 
     dest = Path(__file__).resolve().parent / "agents" / "pretrained"
     if name == "pretrained-robust":
@@ -607,7 +608,7 @@ def export_pretrained(model_path: Path, run: Path, config: dict, steps: int, wal
     stats = model_path.with_suffix(".vecnormalize.pkl")
     if stats.is_file():
         shutil.copyfile(stats, dest / "model.vecnormalize.pkl")
-    from agents.policy import settings_path
+    from crashseat_env.agents.policy import settings_path
 
     if settings_path(model_path).is_file():
         shutil.copyfile(settings_path(model_path), settings_path(dest / "model.zip"))

@@ -27,11 +27,11 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
                           action_mapping: str = "absolute") -> dict:
     """Observations (M, d), normalised actions (M,) and returns to go (M,) of the oracle on
     ``n_scenarios`` scenarios drawn with ``env_kwargs``'s randomisation (sensor noise off);
-    ``oracle_settings`` overrides :class:`baselines.oracle.OracleSettings` fields (tests use a cheap one);
-    ``action_mapping`` says how the actions are expressed (see :class:`agents.wrappers.RelativeAction`)."""
+    ``oracle_settings`` overrides :class:`crashseat_env.baselines.oracle.OracleSettings` fields (tests use a cheap one);
+    ``action_mapping`` says how the actions are expressed (see :class:`crashseat_env.agents.wrappers.RelativeAction`)."""
     from gymnasium.vector import AutoresetMode
 
-    from baselines.oracle import Oracle
+    from crashseat_env.baselines.oracle import Oracle
     from crashseat_env.env import CrashSeatVectorEnv
     from crashseat_env.policy import ScenarioView
 

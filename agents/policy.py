@@ -21,7 +21,7 @@ from crashseat_env.task import OBS_BOUND, OBSERVE_MODES, observation_size
 
 ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 #: How a model's action becomes a force: ``absolute`` (0-15 kN across the action range) or ``relative``
-#: (a multiple of each crash's reference force, :class:`agents.wrappers.RelativeAction`).
+#: (a multiple of each crash's reference force, :class:`crashseat_env.agents.wrappers.RelativeAction`).
 ACTION_MAPPINGS = ("absolute", "relative")
 
 

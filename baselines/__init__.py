@@ -1,14 +1,13 @@
 """crashseat-env baselines: passive, skyhook (paper readings and tuned), constant-ideal, oracle.
 
-Every controller implements :class:`baselines.base.Policy`; :func:`get_policy`
-turns a name (or a user callable) into one.  This is crashseat-env's
-``baselines`` package, not OpenAI's (``CRASHSEAT_BASELINES`` marks it).
+Every controller implements :class:`crashseat_env.baselines.base.Policy`; :func:`get_policy`
+turns a name (or a user callable) into one.  The folder is ``baselines/`` in
+the repository and installs as ``crashseat_env.baselines``, so it never
+shadows another distribution's top-level ``baselines``.
 """
 from __future__ import annotations
 
 from .base import CallablePolicy, Passive, Policy, ScenarioView, decode
-
-CRASHSEAT_BASELINES = True
 
 #: skyhook-paper is eq. 3 as printed (d_seat = stroke, product form); the -text / -remaining variants
 #: read d_seat otherwise, the -switched variants use the on-off skyhook form (see baselines/skyhook.py).
@@ -49,5 +48,4 @@ def get_policy(spec) -> Policy:
     raise ValueError(f"unknown policy {spec!r}; valid names: {', '.join(POLICY_NAMES)} (or 'pretrained', or a path to a .zip model)")
 
 
-__all__ = ["Policy", "ScenarioView", "CallablePolicy", "Passive", "decode", "get_policy", "POLICY_NAMES",
-           "CRASHSEAT_BASELINES"]
+__all__ = ["Policy", "ScenarioView", "CallablePolicy", "Passive", "decode", "get_policy", "POLICY_NAMES"]

@@ -71,7 +71,7 @@ METHOD_VERSION = 1
 #: Modules whose source text is the physics fingerprint of a cache key (the simulator, the parameter
 #: tables, the pulses, the injury summary, the rollout loop, and this module).
 PHYSICS_MODULES = ("crashseat_env.dynamics", "crashseat_env.leg", "crashseat_env.params", "crashseat_env.pulses",
-                   "crashseat_env.injury", "crashseat_env.rollout", "baselines.oracle")
+                   "crashseat_env.injury", "crashseat_env.rollout", "crashseat_env.baselines.oracle")
 
 CACHE_ENV_VAR = "CRASHSEAT_CACHE_DIR"
 METHOD = "piecewise-linear schedule; SLP trust region on the epigraph (minimax) form, batched forward differences"
@@ -173,7 +173,7 @@ def physics_fingerprint() -> str:
 
         h = hashlib.sha256()
         for name in PHYSICS_MODULES:
-            path = __file__ if name == "baselines.oracle" else importlib.import_module(name).__file__
+            path = __file__ if name == "crashseat_env.baselines.oracle" else importlib.import_module(name).__file__
             h.update(name.encode() + b"\0")
             h.update(Path(path).read_bytes())
             h.update(b"\0")

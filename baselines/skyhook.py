@@ -107,10 +107,10 @@ def skyhook_paper(form: str = "printed", d_seat: str = "stroke") -> Skyhook:
 
 
 def skyhook_tuned(path=TUNED_GAINS_FILE) -> Skyhook:
-    """The law with the gains found by ``python -m baselines.tune_skyhook`` (stored in skyhook_tuned.json)."""
+    """The law with the gains found by ``python -m crashseat_env.baselines.tune_skyhook`` (stored in skyhook_tuned.json)."""
     path = Path(path)
     if not path.is_file():
-        raise ValueError(f"tuned skyhook gains {str(path)!r} not found; run `python -m baselines.tune_skyhook`")
+        raise ValueError(f"tuned skyhook gains {str(path)!r} not found; run `python -m crashseat_env.baselines.tune_skyhook`")
     try:
         data = json.loads(path.read_text())
         return Skyhook(data["gains"], form=data.get("form", "printed"), d_seat=data.get("d_seat", "stroke"),

@@ -1,17 +1,17 @@
-"""Re-tune the eq. 3 skyhook law's gains on this project's model: ``python -m baselines.tune_skyhook``.
+"""Re-tune the eq. 3 skyhook law's gains on this project's model: ``python -m crashseat_env.baselines.tune_skyhook``.
 
 For every occupant preset separately the search minimises the peak lumbar
 load on the ``paper`` pulse (no equipment) subject to no end-stop hit, over
 the law's parameters G1, G2 (N/(m/s)) and d_L (m), for each reading of the
-law (``form`` x ``d_seat``, see :mod:`baselines.skyhook`).  The result is
+law (``form`` x ``d_seat``, see :mod:`crashseat_env.baselines.skyhook`).  The result is
 written to ``baselines/skyhook_tuned.json``, which
-:func:`baselines.skyhook.skyhook_tuned` loads as the ``skyhook-tuned``
+:func:`crashseat_env.baselines.skyhook.skyhook_tuned` loads as the ``skyhook-tuned``
 baseline.
 
 The search is deterministic (no random numbers), and every stage plays many
 candidates at once: one :func:`crashseat_env.evaluate.run_policy` batch holds
 N copies of each preset's scenario, and :class:`BatchedSkyhook` (the law of
-:class:`~baselines.skyhook.Skyhook`, with per-system gains taken from the
+:class:`~crashseat_env.baselines.skyhook.Skyhook`, with per-system gains taken from the
 candidate list instead of interpolated from the seat-pan weight) drives them.
 
 1. Coarse grid: G1, G2 log-spaced over [10, 1e5] N/(m/s), d_L linear over
@@ -279,7 +279,7 @@ def write_json(payload: dict, out) -> Path:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m baselines.tune_skyhook", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m crashseat_env.baselines.tune_skyhook", description=__doc__.split("\n")[0])
     ap.add_argument("--out", default=str(TUNED_GAINS_FILE), help="JSON file to write (default: %(default)s)")
     ap.add_argument("--quick", action="store_true", help="small grid, few iterations (seconds; for tests)")
     args = ap.parse_args(argv)
@@ -287,7 +287,7 @@ def main(argv=None) -> int:
     print(f"tuning skyhook gains on the '{PULSE}' pulse ({'quick' if args.quick else 'full'} search)")
     payload = tune(quick=args.quick)
     default_out = Path(args.out).resolve() == TUNED_GAINS_FILE.resolve()
-    payload["command"] = ("python -m baselines.tune_skyhook" + ("" if default_out else f" --out {args.out}")
+    payload["command"] = ("python -m crashseat_env.baselines.tune_skyhook" + ("" if default_out else f" --out {args.out}")
                           + (" --quick" if args.quick else ""))
     out = write_json(payload, args.out)
     print(f"reading: form={payload['form']}, d_seat={payload['d_seat']}")

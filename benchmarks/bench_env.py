@@ -105,7 +105,7 @@ def render_section(rows: list[dict], command: str) -> str:
 
 def write_section(path, name: str, text: str) -> None:
     """This benchmark's section of docs/BENCHMARKS.md (see :func:`crashseat_env.cli.write_section`)."""
-    from crashseat_env.cli import write_section as _write
+    from crashseat_env.io import write_section as _write
 
     _write(path, name, text, title="# Benchmarks")
 
@@ -118,7 +118,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out-md", default="docs/BENCHMARKS.md")
     ap.add_argument("--no-md", action="store_true", help="do not write the Markdown section")
     args = ap.parse_args(argv)
-    from crashseat_env.cli import atomic_write_text, check_output_path
+    from crashseat_env.io import atomic_write_text, check_output_path
 
     if args.json:
         check_output_path(args.json)

@@ -485,7 +485,7 @@ def main(argv=None) -> int:
                             out_png=args.out_png, min_time_s=args.min_time,
                             command=shlex.join(["python3", "-m", "benchmarks.bench_sim", *argv]))
     if args.json:
-        from crashseat_env.cli import atomic_write_text
+        from crashseat_env.io import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
     v = results["verdict"]

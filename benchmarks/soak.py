@@ -117,7 +117,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out-md", default="docs/RELIABILITY.md")
     ap.add_argument("--no-md", action="store_true")
     args = ap.parse_args(argv)
-    from crashseat_env.cli import atomic_write_text, check_output_path
+    from crashseat_env.io import atomic_write_text, check_output_path
 
     if args.episodes < 1 or args.num_envs < 1:
         raise ValueError(f"--episodes and --num-envs must be positive, got {args.episodes}, {args.num_envs}")
@@ -128,7 +128,7 @@ def main(argv=None) -> int:
     if args.json:
         atomic_write_text(args.json, json.dumps(r, indent=2) + "\n")
     if not args.no_md:
-        from crashseat_env.cli import write_section
+        from crashseat_env.io import write_section
 
         cmd = "crashseat soak" + ("" if args.episodes == 1_000_000 else f" --episodes {args.episodes}")
         write_section(args.out_md, "soak", render_section(r, cmd), title="# Reliability")

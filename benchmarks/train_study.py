@@ -229,9 +229,9 @@ STUDY = {
 def score(model_path: Path, env_kwargs: dict | None = None) -> dict:
     """Mean and worst peak / oracle, mean peak / IARV and end-stop hits over both grids of docs/RESULTS.md
     (under ``env_kwargs``, e.g. the sensor noise and MR lag of its robustness section)."""
-    from agents import load_sb3_policy
+    from crashseat_env.agents import load_sb3_policy
     from crashseat_env import evaluate as ev
-    from crashseat_env.cli import resolve_policy
+    from crashseat_env.agents.registry import resolve_policy
     from crashseat_env.results import _grids
 
     policy = load_sb3_policy(model_path)
@@ -321,7 +321,7 @@ def _validation_cell(rec: dict) -> str:
 
 
 def write_report(results: Path, docs: Path) -> Path:
-    from crashseat_env.cli import atomic_write_text
+    from crashseat_env.io import atomic_write_text
 
     rows = load_results(results)
     L = ["# Training study", "",
@@ -414,7 +414,7 @@ def main(argv=None) -> int:
                     continue
                 rescore(rec, out)
                 print(f"{rec['name']} seed {rec['seed']}: rescored", flush=True)
-        from crashseat_env.cli import atomic_write_text
+        from crashseat_env.io import atomic_write_text
 
         atomic_write_text(results, "".join(json.dumps(r) + "\n" for r in rows))
     elif not args.report:

@@ -9,6 +9,36 @@
 """
 __version__ = "0.1.0"
 
+import importlib.abc as _abc
+import importlib.util as _util
+import sys as _sys
+from pathlib import Path as _Path
+
+#: The repository's top-level folders that install as subpackages of this one (pyproject's package-dir).
+_SIBLING_SUBPACKAGES = ("baselines", "agents")
+
+
+class _CheckoutFinder(_abc.MetaPathFinder):
+    """In a source checkout, ``crashseat_env.baselines`` and ``crashseat_env.agents`` are the top-level
+    ``baselines/`` and ``agents/`` folders (installed, they are inside this package and this finder is not used)."""
+
+    def __init__(self, root: _Path):
+        self.root = root
+
+    def find_spec(self, fullname, path=None, target=None):
+        head, _, sub = fullname.partition(".")
+        if head != __name__ or sub not in _SIBLING_SUBPACKAGES:
+            return None
+        folder = self.root / sub
+        return _util.spec_from_file_location(fullname, folder / "__init__.py",
+                                             submodule_search_locations=[str(folder)])
+
+
+_here = _Path(__file__).resolve().parent
+if not (_here / "baselines").is_dir() and all((_here.parent / s / "__init__.py").is_file()
+                                              for s in _SIBLING_SUBPACKAGES):
+    _sys.meta_path.insert(0, _CheckoutFinder(_here.parent))
+
 #: The registered id of the crash task; its version changes whenever what an agent sees or is scored on
 #: changes (history in :class:`crashseat_env.env.CrashSeatVectorEnv`'s docstring).
 ENV_ID = "CrashSeat-v1"

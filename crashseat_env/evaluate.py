@@ -184,7 +184,7 @@ def plot(results: dict, folder) -> list[Path]:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .cli import atomic_savefig
+    from .io import atomic_savefig
 
     folder = Path(folder)
     if not folder.is_dir():

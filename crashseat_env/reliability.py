@@ -693,8 +693,8 @@ def namespace(ws: Workspace) -> dict:
     """The names an API case's ``call`` may use."""
     import gymnasium as gym
 
-    from agents import load_sb3_policy
-    from baselines import get_policy
+    from crashseat_env.agents import load_sb3_policy
+    from crashseat_env.baselines import get_policy
 
     from . import dynamics as dyn
     from . import evaluate as ev
@@ -759,7 +759,7 @@ def _exec(source: str, ns: dict):
 
 def _project_dirs() -> list[Path]:
     dirs = [Path(__file__).resolve().parent]
-    for name in ("baselines", "agents"):
+    for name in ("crashseat_env.baselines", "crashseat_env.agents"):
         mod = sys.modules.get(name)
         if mod is not None and getattr(mod, "__file__", None):
             dirs.append(Path(mod.__file__).resolve().parent)
@@ -1121,7 +1121,7 @@ def render_markdown(results: list[Result], command: str = COMMAND, readonly: str
         "",
         "Python calls run in-process with `np`, `nan`, `inf`, `make_params`, `dyn` (`crashseat_env.dynamics`), "
         "the pulse makers, the env classes, `make_sb3_vec_env`, `ev` (`crashseat_env.evaluate`), "
-        "`baselines.get_policy` and `agents.load_sb3_policy`; `TMP` / `$TMP` is a fresh temporary folder of "
+        "`crashseat_env.baselines.get_policy` and `crashseat_env.agents.load_sb3_policy`; `TMP` / `$TMP` is a fresh temporary folder of "
         "fixtures (CSV pulses, a folder with mode 0o500, corrupt and mismatched PPO models saved by SB3); "
         "commands are `python -m crashseat_env ...` (shown as `crashseat ...`) on the working tree.",
         "",
@@ -1149,7 +1149,7 @@ def render_markdown(results: list[Result], command: str = COMMAND, readonly: str
 
 def write_report(out=DEFAULT_OUT, jobs: int = 1, command: str = COMMAND) -> list[Result]:
     """Run every case and write the table to ``out`` (atomically); returns the results."""
-    from .cli import check_output_path, write_section
+    from .io import check_output_path, write_section
 
     check_output_path(out)
     with Workspace(models=True) as ws:

@@ -29,7 +29,8 @@ POLICIES = ("passive", "skyhook-paper", "skyhook-paper-text", "skyhook-paper-rem
 
 def run(docs_dir="docs") -> dict:
     from . import evaluate as ev
-    from .cli import atomic_write_text, resolve_policy
+    from .io import atomic_write_text
+    from .agents.registry import resolve_policy
 
     docs = Path(docs_dir)
     if not docs.is_dir():
@@ -165,10 +166,10 @@ def _markdown(rows: dict, missing: dict, figures: list) -> str:
         by = {r["occupant"]: r for r in rows["skyhook-tuned"]}
         import json as _json
 
-        from baselines.skyhook import TUNED_GAINS_FILE
+        from crashseat_env.baselines.skyhook import TUNED_GAINS_FILE
         tuned = _json.loads(TUNED_GAINS_FILE.read_text())
         L.append(f"- **Re-tuned skyhook** (eq. 3 with gains and reading searched on this model by "
-                 f"`python -m baselines.tune_skyhook`; stored reading: form `{tuned.get('form')}`, d_seat "
+                 f"`python -m crashseat_env.baselines.tune_skyhook`; stored reading: form `{tuned.get('form')}`, d_seat "
                  f"`{tuned.get('d_seat')}`): peaks / IARV "
                  + ", ".join(f"{o} {by[o]['lumbar_iarv_ratio']:.2f}" for o in occ) + ".")
     if "oracle" in rows and "constant-ideal" in rows:

@@ -45,7 +45,7 @@ def _grids():
 def measure(policy_spec: str = "pretrained", policies=(), env_kwargs=None) -> dict:
     """Every policy on both grids beside the baselines and the oracle (under ``env_kwargs``, e.g. noise and lag)."""
     from . import evaluate as ev
-    from .cli import resolve_policy
+    from .agents.registry import resolve_policy
 
     out = {}
     names = tuple(dict.fromkeys((policy_spec,) + tuple(policies) + BASELINES))
@@ -92,7 +92,7 @@ def _targets(data: dict, name: str) -> list[tuple[str, str, bool]]:
 
 
 def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
-    from .cli import atomic_write_text
+    from .io import atomic_write_text
     from .evaluate import format_table
 
     docs = Path(docs_dir)
@@ -140,7 +140,7 @@ def trained_on_note(meta: dict) -> str:
 
 def _selection_note(config: dict) -> str:
     """How a run kept its best model (train.py's select_by and eval_condition; older runs lack the keys)."""
-    from agents import evaluation_condition
+    from crashseat_env.agents import evaluation_condition
 
     cond = evaluation_condition(config)
     how = (f"with noise {cond['sensor_noise_std']:g} and a {cond['mr_lag_s'] * 1000:g} ms lag (`eval_condition` "
@@ -158,7 +158,7 @@ def _selection_note(config: dict) -> str:
 
 def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
     """The targets and summaries again with sensor noise and MR lag on, for the policy trained with them."""
-    from agents import PRETRAINED_MODELS
+    from crashseat_env.agents import PRETRAINED_MODELS
 
     from .evaluate import format_summary
 

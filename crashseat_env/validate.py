@@ -441,7 +441,7 @@ def run_validation(docs_dir="docs", quick: bool = False, progress: bool = True) 
         "wall_time_s": time.time() - t_start,
     }
     _plots(figs, sth, legs)
-    from .cli import atomic_write_text
+    from .io import atomic_write_text
 
     atomic_write_text(docs / "VALIDATION.md", _markdown(report, quick))
     return report
@@ -453,7 +453,7 @@ def _plots(figs: Path, sth: dict, legs: list) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from .cli import atomic_savefig
+    from .io import atomic_savefig
 
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
     for o, d in sth.items():

@@ -1,7 +1,7 @@
 """The yardsticks' ordering on the default grid (issue: baselines and evaluation, 'Done when')."""
 import pytest
 
-from baselines import get_policy
+from crashseat_env.baselines import get_policy
 from crashseat_env.evaluate import make_grid, run_policy
 
 NAMES = ("passive", "constant-ideal", "oracle", "skyhook-paper", "skyhook-tuned", "skyhook-paper-switched")

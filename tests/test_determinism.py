@@ -60,7 +60,7 @@ def test_system_trajectory_independent_of_batch_size_and_neighbours():
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from crashseat_env.cli import atomic_write_text
+    from crashseat_env.io import atomic_write_text
     path = sys.argv[1]
     chunk = "x" * 1_000_000
     # write a large payload many times; the test kills us in the middle

@@ -4,8 +4,8 @@ import json
 import numpy as np
 import pytest
 
-import baselines
-from baselines import get_policy
+from crashseat_env import baselines
+from crashseat_env.baselines import get_policy
 from crashseat_env.cli import main
 from crashseat_env.evaluate import make_grid, run_policy, summarise
 
@@ -13,7 +13,7 @@ GRID = make_grid(pulses=["paper"], equipment=[0.0])
 
 
 def test_our_baselines_package_is_the_one_imported():
-    assert baselines.CRASHSEAT_BASELINES is True
+    assert baselines.__name__ == "crashseat_env.baselines"
     assert "skyhook-paper" in baselines.POLICY_NAMES
 
 
@@ -105,7 +105,7 @@ def test_trained_sb3_model_loads_as_a_policy_and_mismatch_is_caught(tmp_path):
     import gymnasium as gym
     from stable_baselines3 import PPO
 
-    from agents import load_sb3_policy
+    from crashseat_env.agents import load_sb3_policy
     from crashseat_env import make_sb3_vec_env
 
     model = PPO("MlpPolicy", make_sb3_vec_env(4, max_episode_s=0.05), n_steps=32, batch_size=64, device="cpu", seed=0)
@@ -138,7 +138,7 @@ def test_skyhook_readings_differ_and_respect_saturation():
 
 
 def test_skyhook_gains_interpolate_between_presets():
-    from baselines.skyhook import Skyhook, preset_seat_pan_weights_N
+    from crashseat_env.baselines.skyhook import Skyhook, preset_seat_pan_weights_N
 
     sk = Skyhook()
     w = preset_seat_pan_weights_N()

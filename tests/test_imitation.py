@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import train
-from agents.imitation import oracle_demonstrations, pretrain
+from crashseat_env.agents.imitation import oracle_demonstrations, pretrain
 
 CHEAP_ORACLE = dict(knots=5, max_rounds=2, restarts=0, ci_iterations=8)
 RANGES = {"randomize": {"occupant_mass_kg": (50.0, 100.0), "dv_ftps": (35.0, 45.0), "peak_g": (35.0, 48.0)}}
@@ -41,7 +41,7 @@ def test_pretraining_fits_the_mean_action_and_value(tmp_path):
 
 
 def test_train_py_warm_start_writes_its_summary(tmp_path, monkeypatch):
-    import agents.imitation as im
+    import crashseat_env.agents.imitation as im
 
     real = im.oracle_demonstrations
     monkeypatch.setattr(im, "oracle_demonstrations",

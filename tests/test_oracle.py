@@ -11,8 +11,8 @@ import json
 import numpy as np
 import pytest
 
-from baselines import oracle as O
-from baselines.constant import ConstantIdeal
+from crashseat_env.baselines import oracle as O
+from crashseat_env.baselines.constant import ConstantIdeal
 from crashseat_env import dynamics as dyn
 from crashseat_env.evaluate import run_policy
 from crashseat_env.params import MR_MAX_FORCE_N, STROKE_LIMIT_M, make_params

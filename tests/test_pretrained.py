@@ -3,7 +3,7 @@ import json
 
 import pytest
 
-from agents import PRETRAINED, PRETRAINED_MODELS, load_pretrained
+from crashseat_env.agents import PRETRAINED, PRETRAINED_MODELS, load_pretrained
 from crashseat_env.cli import main
 from crashseat_env.evaluate import make_grid, run_policy
 

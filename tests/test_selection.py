@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from agents.selection import VALIDATION_RANGES, selection_score, validation_grid
+from crashseat_env.agents.selection import VALIDATION_RANGES, selection_score, validation_grid
 
 CONFIG = {"occupant_mass_kg": [45.0, 110.0], "equipment_kg": [0.0, 20.0], "dv_ftps": [27.0, 50.0],
           "peak_g": [27.0, 51.0], "validation_scenarios": 48}

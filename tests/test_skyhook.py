@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from baselines import get_policy
-from baselines.skyhook import D_SEAT_READINGS, FORMS, TUNED_GAINS_FILE, Skyhook, skyhook_tuned
-from baselines.tune_skyhook import BatchedSkyhook, write_json
+from crashseat_env.baselines import get_policy
+from crashseat_env.baselines.skyhook import D_SEAT_READINGS, FORMS, TUNED_GAINS_FILE, Skyhook, skyhook_tuned
+from crashseat_env.baselines.tune_skyhook import BatchedSkyhook, write_json
 from crashseat_env.evaluate import run_policy
 from crashseat_env.params import IARV_N, PRESET_NAMES, STROKE_LIMIT_M
 
@@ -108,7 +108,7 @@ def test_batched_variant_rejects_wrong_candidate_count():
 def test_quick_search_writes_a_valid_file(tmp_path):
     out = tmp_path / "tuned.json"
     before = TUNED_GAINS_FILE.read_bytes()
-    proc = subprocess.run([sys.executable, "-m", "baselines.tune_skyhook", "--quick", "--out", str(out)], cwd=ROOT,
+    proc = subprocess.run([sys.executable, "-m", "crashseat_env.baselines.tune_skyhook", "--quick", "--out", str(out)], cwd=ROOT,
                           capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     assert TUNED_GAINS_FILE.read_bytes() == before

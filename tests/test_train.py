@@ -31,7 +31,7 @@ def test_train_writes_every_promised_output(tmp_path):
 
 
 def test_keep_checkpoints_keeps_every_checkpoint_loadable(tmp_path):
-    from agents import load_sb3_policy
+    from crashseat_env.agents import load_sb3_policy
 
     cfg = tmp_path / "c.toml"
     cfg.write_text("keep_checkpoints = true\n")
@@ -80,7 +80,7 @@ def test_interrupt_saves_checkpoint_and_resume_finishes_budget(tmp_path, monkeyp
 
 
 def test_saved_model_loads_through_the_policy_interface(tmp_path):
-    from agents import load_sb3_policy
+    from crashseat_env.agents import load_sb3_policy
     from crashseat_env.evaluate import make_grid, run_policy
 
     assert train.main(TINY + ["--out", str(tmp_path), "--name", "m", "--no-final-eval"]) == 0
@@ -148,7 +148,7 @@ def test_grid_evaluations_run_under_the_training_noise_and_mean_lag(condition, e
     cfg.write_text(json.dumps({"sensor_noise_std": 0.02, "mr_lag_s": [0.0, 0.02], "eval_condition": condition}))
     assert train.main(TINY + ["--config", str(cfg), "--out", str(tmp_path), "--name", "e", "--no-final-eval"]) == 0
     assert len(seen) == 2 and all(k == expected for k in seen)
-    from agents import evaluation_condition
+    from crashseat_env.agents import evaluation_condition
 
     nominal = {**train.DEFAULT_CONFIG, "eval_condition": "training"}
     assert evaluation_condition(nominal) is None       # nothing to add for a run trained without either
@@ -168,7 +168,7 @@ def test_action_repeat_and_overrides_reach_the_model_and_its_policy(observe, wid
     import numpy as np
     import stable_baselines3 as sb3
 
-    from agents import load_sb3_policy
+    from crashseat_env.agents import load_sb3_policy
     from crashseat_env.evaluate import make_grid, run_policy
 
     cfg = tmp_path / "c.json"
@@ -205,7 +205,7 @@ def test_sb3_policy_holds_its_command_for_action_repeat_steps():
     import numpy as np
     from gymnasium import spaces
 
-    from agents.policy import SB3Policy
+    from crashseat_env.agents.policy import SB3Policy
     from crashseat_env.policy import ScenarioView
 
     class Echo:  # a stand-in model whose action is observation 0
@@ -235,7 +235,7 @@ def test_select_by_the_bound_keeps_the_best_model_on_its_grid(select_by, scenari
     the training ranges (mean + hit rate + worst of peak/bound)."""
     import crashseat_env.cli as cli
     import crashseat_env.evaluate as ev
-    from baselines.oracle import Oracle
+    from crashseat_env.baselines.oracle import Oracle
 
     real = cli.resolve_policy
     monkeypatch.setattr(cli, "resolve_policy", lambda spec: Oracle(progress=False, knots=5, max_rounds=2, restarts=0,

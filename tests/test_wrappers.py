@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from agents.policy import SB3Policy
-from agents.wrappers import (RELATIVE_CENTER, RELATIVE_SPAN, History, ObsHistory, RelativeAction,
+from crashseat_env.agents.policy import SB3Policy
+from crashseat_env.agents.wrappers import (RELATIVE_CENTER, RELATIVE_SPAN, History, ObsHistory, RelativeAction,
                              check_history_lags, reference_force_N)
 from crashseat_env import make_sb3_vec_env
 from crashseat_env.evaluate import run_policy

@@ -1,0 +1,111 @@
+"""Writing files safely: the one place below every module that writes a file.
+
+This module owns the output-path checks (raised early, as ``ValueError``
+naming the path), the atomic writes (a temporary file in the same folder,
+then a rename, so an interrupted command leaves the previous file or none)
+and the replacement of one generated section of a Markdown document.  It
+imports nothing of the package.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+
+def _probe_folder(folder: Path, name: str, for_what: str) -> None:
+    """Create and remove a temporary file named like the output, to prove it can be written."""
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"output folder {str(folder)!r} is not writable (for {for_what!r})")
+    try:
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{name}.", suffix=".tmp")
+    except OSError as exc:
+        raise ValueError(f"cannot write {for_what!r}: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(tmp)
+
+
+def check_output_path(path) -> Path:
+    """Raise ``ValueError`` early unless ``path`` can be written: its folder exists and is writable."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    try:
+        if not folder.is_dir():
+            raise ValueError(f"output folder {str(folder)!r} does not exist (for {str(path)!r})")
+        if path.is_dir():
+            raise ValueError(f"output path {str(path)!r} is a folder, not a file")
+    except OSError as exc:
+        raise ValueError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    _probe_folder(folder, path.name, str(path))
+    return folder
+
+
+def check_output_folder(folder, option: str) -> Path:
+    """Raise ``ValueError`` early unless ``folder`` exists and files can be written in it."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"{option} folder {str(folder)!r} does not exist")
+    _probe_folder(folder, "probe", str(folder))
+    return folder
+
+
+PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
+
+
+def check_plot_path(path, option: str = "--plot") -> Path:
+    folder = check_output_path(path)
+    if Path(path).suffix.lower() not in PLOT_SUFFIXES:
+        raise ValueError(f"{option} {str(path)!r} must end in one of {', '.join(PLOT_SUFFIXES)}")
+    return folder
+
+
+def _atomic(path, write, suffix: str = ".tmp") -> None:
+    """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it over ``path``."""
+    path = Path(path)
+    folder = check_output_path(path)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=suffix)
+    os.close(fd)
+    try:
+        write(tmp)
+        os.chmod(tmp, 0o644)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path, text: str) -> None:
+    """Write ``text`` to ``path`` via a temporary file in the same folder and a rename."""
+    def write(tmp):
+        with open(tmp, "w") as fh:
+            fh.write(text)
+    _atomic(path, write)
+
+
+def atomic_savefig(fig, path) -> None:
+    """Save a matplotlib figure atomically (same rules as :func:`atomic_write_text`)."""
+    _atomic(path, lambda tmp: fig.savefig(tmp, dpi=110), suffix=Path(path).suffix or ".png")
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (same rules as :func:`atomic_write_text`)."""
+    def write(tmp):
+        with open(tmp, "wb") as fh:
+            fh.write(data)
+    _atomic(path, write)
+
+
+def write_section(path, name: str, text: str, title: str = "# Generated report") -> None:
+    """Replace the ``name`` section of a Markdown file (between marker comments), keeping the others."""
+    path = Path(path)
+    begin, end = f"<!-- begin:{name} -->", f"<!-- end:{name} -->"
+    block = f"{begin}\n{text.rstrip()}\n{end}\n"
+    old = path.read_text() if path.exists() else ""
+    if "<!-- begin:" not in old:
+        old = f"{title}\n\nEach section below is written by a command of the project; nothing here is typed by hand.\n"
+    if begin in old and end in old:
+        new = old[:old.index(begin)] + block + old[old.index(end) + len(end):].lstrip("\n")
+    else:
+        new = old.rstrip() + "\n\n" + block
+    atomic_write_text(path, new)
