@@ -232,11 +232,11 @@ def score(model_path: Path, env_kwargs: dict | None = None) -> dict:
     from crashseat_env.agents import load_sb3_policy
     from crashseat_env import evaluate as ev
     from crashseat_env.agents.registry import resolve_policy
-    from crashseat_env.results import _grids
+    from crashseat_env.results import scored_grids
 
     policy = load_sb3_policy(model_path)
     ratios, iarv, hits, paper = [], [], 0, {}
-    for gname, grid in _grids().items():
+    for gname, grid in scored_grids().items():
         oracle = ev.run_policy(resolve_policy("oracle"), grid, env_kwargs=env_kwargs)["records"]
         for r, o in zip(ev.run_policy(policy, grid, env_kwargs=env_kwargs)["records"], oracle):
             ratios.append(r["peak_lumbar_N"] / o["peak_lumbar_N"])

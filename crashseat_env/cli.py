@@ -129,11 +129,15 @@ def _plot_histories(result, records, path) -> None:
 
 
 def _validate(args) -> int:
-    from .validate import run_validation
+    from .validate import render_markdown, run_validation
 
     if args.json:
         check_output_path(args.json)
     report = run_validation(docs_dir=args.docs, quick=args.quick)
+    if report["document"]:
+        print(f"wrote {report['document']}")
+    else:
+        print(render_markdown(report))
     if args.json:
         atomic_write_text(args.json, json.dumps(report, indent=2) + "\n")
         print(f"wrote {args.json}")
@@ -194,8 +198,8 @@ def _evaluate(args) -> int:
 def _results(args) -> int:
     from .results import write
 
-    write(args.docs, args.policy)
-    print(f"wrote {args.docs}/RESULTS.md")
+    out = write(args.docs, args.policy)
+    print(f"wrote {out['document']}" if out["document"] else out["markdown"])
     return 0
 
 
@@ -206,12 +210,11 @@ def _reliability(args) -> int:
 
 
 def _soak(args) -> int:
-    try:
-        from benchmarks import soak
-    except ImportError:
-        raise ValueError("the soak test needs a source checkout (benchmarks/); run from the repository root") from None
+    from .bench import soak
+
     argv = ["--episodes", str(args.episodes), "--num-envs", str(args.num_envs)]
     argv += ["--json", args.json] if args.json else []
+    argv += ["--docs", args.docs] if args.docs else []
     return soak.main(argv)
 
 
@@ -219,26 +222,32 @@ def _reproduce(args) -> int:
     from .reproduce import run
 
     out = run(args.docs)
-    print(f"wrote {args.docs}/REPRODUCTION.md ({len(out['results'])} controllers"
+    if out["document"] is None:
+        print(out["markdown"])
+    print(f"{'wrote ' + out['document'] if out['document'] else 'no document written (pass --docs DIR)'} "
+          f"({len(out['results'])} controllers"
           + (f"; not available: {', '.join(out['missing'])}" if out["missing"] else "") + ")")
     return 0
 
 
 def _bench(args) -> int:
-    try:
-        from benchmarks import bench_env, bench_sim
-    except ImportError:
-        raise ValueError("the benchmarks need a source checkout (benchmarks/); run from the repository root") from None
+    from .bench import environment, simulator
+
     if args.json:
         check_output_path(args.json)
+    docs = ["--docs", args.docs] if args.docs else []
     rc = 0
     if args.only in (None, "sim"):
-        rc = bench_sim.main(["--quick"] if args.quick else [])
+        rc = simulator.main((["--quick"] if args.quick else []) + docs)
     if args.only in (None, "env"):
-        env_argv = (["--sizes", "1", "64", "--min-time", "0.3"] if args.quick else [])
+        env_argv = (["--sizes", "1", "64", "--min-time", "0.3", "--quick"] if args.quick else [])
         env_argv += ["--json", args.json] if args.json else []
-        rc = rc or bench_env.main(env_argv)
+        rc = rc or environment.main(env_argv + docs)
     return rc
+
+
+DOCS_HELP = ("docs folder for {doc} (default: the checkout's docs/ for a full run from a source checkout; "
+             "from an installed package, or for a --quick run, nothing is written unless this is given)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -262,15 +271,16 @@ def build_parser() -> argparse.ArgumentParser:
     sp.set_defaults(func=_simulate)
     rs = sub.add_parser("results", help="regenerate docs/RESULTS.md (a learned policy against the training targets)")
     rs.add_argument("--policy", default="pretrained", help="policy to measure (default: the shipped pretrained one)")
-    rs.add_argument("--docs", default="docs")
+    rs.add_argument("--docs", help=DOCS_HELP.format(doc="RESULTS.md"))
     rs.set_defaults(func=_results)
     lp = sub.add_parser("reliability", help="regenerate docs/RELIABILITY.md (every bad input tried, the error it gets)")
-    lp.add_argument("--out", default="docs/RELIABILITY.md", help="file to write")
+    lp.add_argument("--out", help="file to write (default: the checkout's docs/RELIABILITY.md; from an installed "
+                                  "package the table is printed)")
     lp.add_argument("--jobs", type=int, default=2, help="command-line cases run in parallel")
     lp.set_defaults(func=_reliability)
     vp = sub.add_parser("validate", help="regenerate docs/VALIDATION.md and its figures")
     vp.add_argument("--json", help="also write the figures as JSON")
-    vp.add_argument("--docs", default="docs", help="folder for VALIDATION.md and figures/")
+    vp.add_argument("--docs", help=DOCS_HELP.format(doc="VALIDATION.md and figures/"))
     vp.add_argument("--quick", action="store_true", help="fewer cases (for tests); does not meet the full report")
     vp.set_defaults(func=_validate)
     ep = sub.add_parser("evaluate", help="compare controllers across occupants and crash pulses")
@@ -289,14 +299,17 @@ def build_parser() -> argparse.ArgumentParser:
     sp2.add_argument("--episodes", type=int, default=1_000_000)
     sp2.add_argument("--num-envs", type=int, default=4096)
     sp2.add_argument("--json", help="write the figures as JSON")
+    sp2.add_argument("--docs", help=DOCS_HELP.format(doc="RELIABILITY.md's soak section"))
     sp2.set_defaults(func=_soak)
     rp = sub.add_parser("reproduce", help="regenerate docs/REPRODUCTION.md (the report's figures 9-11 against ours)")
-    rp.add_argument("--docs", default="docs", help="folder for REPRODUCTION.md and figures/reproduction/")
+    rp.add_argument("--docs", help=DOCS_HELP.format(doc="REPRODUCTION.md and figures/reproduction/"))
     rp.set_defaults(func=_reproduce)
     bp = sub.add_parser("bench", help="speed benchmarks (simulator and environment), regenerate docs/BENCHMARKS.md")
     bp.add_argument("--json", help="write the environment benchmark results as JSON")
     bp.add_argument("--only", choices=("sim", "env"), help="run only one of the two benchmarks")
-    bp.add_argument("--quick", action="store_true", help="small sizes, short timing (a smoke run)")
+    bp.add_argument("--quick", action="store_true", help="small sizes, short timing (a smoke run: writes no "
+                                                          "document unless --docs is given)")
+    bp.add_argument("--docs", help=DOCS_HELP.format(doc="BENCHMARKS.md and figures/batch_scaling.png"))
     bp.set_defaults(func=_bench)
     return ap
 

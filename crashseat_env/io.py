@@ -109,3 +109,33 @@ def write_section(path, name: str, text: str, title: str = "# Generated report")
     else:
         new = old.rstrip() + "\n\n" + block
     atomic_write_text(path, new)
+
+
+def source_checkout() -> Path | None:
+    """The repository root when the package runs from a source checkout of crashseat-env (imported from it, or
+    run with the checkout as the working folder), else None (an installed package)."""
+    for root in (Path(__file__).resolve().parents[1], Path.cwd()):
+        project = root / "pyproject.toml"
+        try:
+            if (project.is_file() and (root / "docs").is_dir() and (root / "crashseat_env").is_dir()
+                    and 'name = "crashseat-env"' in project.read_text()):
+                return root
+        except OSError:
+            continue
+    return None
+
+
+def docs_folder(given=None, quick: bool = False) -> Path | None:
+    """The folder a command that regenerates the project's documents writes into.
+
+    ``given`` (a ``--docs`` option) is checked and used.  Otherwise a full run from a source checkout writes
+    the checkout's ``docs/``; a quick (smoke) run, or a run from an installed package, writes nothing
+    (None: the command prints its document instead), so that no command leaves files it was not asked for
+    and smoke figures never overwrite the committed ones.
+    """
+    if given is not None:
+        return check_output_folder(given, "--docs")
+    if quick:
+        return None
+    root = source_checkout()
+    return None if root is None else root / "docs"

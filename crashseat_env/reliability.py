@@ -56,13 +56,16 @@ from pathlib import Path
 
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
+from .io import source_checkout
+
+#: The source checkout the ``train.py`` cases run in; None from an installed package (those cases are then
+#: not run, and say so).
+ROOT = source_checkout()
 OK, PROBLEM = "OK", "PROBLEM"
 API_TIMEOUT_S = 30.0
 CLI_TIMEOUT_S = 120.0
 MESSAGE_CHARS = 160
 LONG_NAME = "a" * 300          # a file name over every common file system's 255-byte limit
-DEFAULT_OUT = "docs/RELIABILITY.md"
 COMMAND = "python -m crashseat_env.reliability"
 AREAS = ("params", "pulses", "simulator", "env", "vector env", "SB3 adapter", "evaluate", "CLI", "train.py")
 
@@ -898,7 +901,8 @@ def run_api_case(case: Case, ws: Workspace, ns: dict | None = None) -> Result:
 
 def _cli_env() -> dict:
     env = dict(os.environ)
-    env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    if ROOT is not None:
+        env["PYTHONPATH"] = str(ROOT) + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     env["MPLBACKEND"] = "Agg"
     env["PYTHONWARNINGS"] = "default"
     return env
@@ -955,7 +959,7 @@ def _invoke(case: Case, ws: Workspace, prefix=()):
     argv = [ws.sub(a) for a in case.argv]
     entry = [str(ROOT / "train.py"), *argv[1:]] if argv[:1] == ["train.py"] else ["-m", "crashseat_env", *argv]
     try:
-        return subprocess.run([*prefix, sys.executable, *entry], cwd=ROOT, env=_cli_env(),
+        return subprocess.run([*prefix, sys.executable, *entry], cwd=ROOT or ws.root, env=_cli_env(),
                               capture_output=True, text=True, timeout=CLI_TIMEOUT_S)
     except subprocess.TimeoutExpired:
         return None
@@ -1040,10 +1044,15 @@ def run_case(case: Case, ws: Workspace, ns: dict | None = None) -> Result:
                       [f"the reliability harness failed: {type(exc).__name__}"])
 
 
+def runnable_cases() -> list[Case]:
+    """Every case of the catalogue that can run here: the ``train.py`` cases need a source checkout."""
+    return [c for c in cases() if ROOT is not None or c.area != "train.py"]
+
+
 def run_cases(selected=None, jobs: int = 1, ws: Workspace | None = None) -> list[Result]:
     """Run ``selected`` cases (default: all): CLI subprocesses on ``jobs`` threads while the API
     cases run in this (main) thread.  Results come back in catalogue order."""
-    selected = list(cases() if selected is None else selected)
+    selected = list(runnable_cases() if selected is None else selected)
     own = ws is None
     ws = ws or Workspace(models=True)
     try:
@@ -1147,28 +1156,43 @@ def render_markdown(results: list[Result], command: str = COMMAND, readonly: str
     return "\n".join(lines) + "\n"
 
 
-def write_report(out=DEFAULT_OUT, jobs: int = 1, command: str = COMMAND) -> list[Result]:
-    """Run every case and write the table to ``out`` (atomically); returns the results."""
+def write_report(out=None, jobs: int = 1, command: str = COMMAND) -> tuple[list[Result], str]:
+    """Run every case that can run here and write the table into ``out`` (its own section, atomically) when
+    ``out`` is given; returns the results and the table's Markdown."""
     from .io import check_output_path, write_section
 
-    check_output_path(out)
+    if out is not None:
+        check_output_path(out)
     with Workspace(models=True) as ws:
         results = run_cases(jobs=jobs, ws=ws)
         text = render_markdown(results, command=command, readonly=ws.readonly_description())
-    # its own section of the file: the soak test (`crashseat soak`) writes another
-    write_section(out, "bad-inputs", text, title="# Reliability")
-    return results
+    if out is not None:
+        # its own section of the file: the soak test (`crashseat soak`) writes another
+        write_section(out, "bad-inputs", text, title="# Reliability")
+    return results, text
 
 
 def command(args) -> int:
-    """The ``crashseat reliability`` subcommand (``args.out``, ``args.jobs``)."""
+    """The ``crashseat reliability`` subcommand (``args.out``, ``args.jobs``).  Without ``--out`` it writes the
+    checkout's docs/RELIABILITY.md from a source checkout, and from an installed package prints the table."""
+    from .io import docs_folder
+
     jobs = getattr(args, "jobs", 2)
     if not isinstance(jobs, int) or jobs < 1:
         raise ValueError(f"--jobs must be a positive integer, got {jobs!r}")
-    shown = COMMAND if args.out == DEFAULT_OUT else f"{COMMAND} --out {args.out}"
-    results = write_report(args.out, jobs=jobs, command=shown)
+    out = args.out
+    if out is None:
+        docs = docs_folder()
+        out = None if docs is None else str(docs / "RELIABILITY.md")
+    shown = COMMAND if args.out is None else f"{COMMAND} --out {args.out}"
+    results, text = write_report(out, jobs=jobs, command=shown)
     bad = [r for r in results if r.verdict == PROBLEM]
-    print(f"wrote {args.out}: {len(results)} cases, {len(results) - len(bad)} OK, {len(bad)} PROBLEM")
+    if out is None:
+        print(text)
+    skipped = len(cases()) - len(results)
+    print(f"{'wrote ' + out if out else 'no document written (pass --out FILE)'}: {len(results)} cases, "
+          f"{len(results) - len(bad)} OK, {len(bad)} PROBLEM"
+          + (f"; {skipped} train.py cases not run (they need a source checkout)" if skipped else ""))
     for r in bad:
         print(f"  PROBLEM [{r.case.area}] {r.case.shown.replace(chr(10), '; ')}: {'; '.join(r.problems)}")
     return 0
@@ -1176,7 +1200,8 @@ def command(args) -> int:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m crashseat_env.reliability", description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=DEFAULT_OUT, help=f"file to write (default {DEFAULT_OUT})")
+    ap.add_argument("--out", help="file to write (default: the checkout's docs/RELIABILITY.md; from an installed "
+                                  "package the table is printed)")
     ap.add_argument("--jobs", type=int, default=2, help="command-line cases run in parallel (default 2)")
     args = ap.parse_args(argv)
     try:

@@ -27,16 +27,15 @@ POLICIES = ("passive", "skyhook-paper", "skyhook-paper-text", "skyhook-paper-rem
             "oracle")
 
 
-def run(docs_dir="docs") -> dict:
+def run(docs_dir=None) -> dict:
+    """Run every controller on the report's cases; write REPRODUCTION.md and its figures into the docs folder
+    (``docs_dir``, else the checkout's: :func:`crashseat_env.io.docs_folder`), or only return the Markdown
+    (``"markdown"``; ``"document"`` is the path written or None)."""
     from . import evaluate as ev
-    from .io import atomic_write_text
     from .agents.registry import resolve_policy
+    from .io import atomic_write_text, docs_folder
 
-    docs = Path(docs_dir)
-    if not docs.is_dir():
-        raise ValueError(f"docs folder {str(docs)!r} does not exist")
-    figs = docs / "figures" / "reproduction"
-    figs.mkdir(parents=True, exist_ok=True)
+    docs = docs_folder(docs_dir)
     grid = ev.make_grid(("5F", "50M", "95M"), ("paper",), (0.0,))
     results, missing = {}, {}
     for name in POLICIES:
@@ -50,12 +49,18 @@ def run(docs_dir="docs") -> dict:
         for i, r in enumerate(res["records"]):
             r["ea_force_max_N"] = float(peak_force[i])
         results[name] = res
-    paths = ev.plot(results, figs)
+    paths = []
+    if docs is not None:
+        figs = docs / "figures" / "reproduction"
+        figs.mkdir(parents=True, exist_ok=True)
+        paths = [p.relative_to(docs) for p in ev.plot(results, figs)]
     rows = {name: res["records"] for name, res in results.items()}
     sled = section10_case()
-    text = _markdown(rows, missing, [p.relative_to(docs) for p in paths]) + _section10_markdown(sled)
-    atomic_write_text(docs / "REPRODUCTION.md", text)
-    return {"results": {k: v for k, v in rows.items()}, "missing": missing, "section10": sled}
+    text = _markdown(rows, missing, paths) + _section10_markdown(sled)
+    if docs is not None:
+        atomic_write_text(docs / "REPRODUCTION.md", text)
+    return {"results": {k: v for k, v in rows.items()}, "missing": missing, "section10": sled, "markdown": text,
+            "document": None if docs is None else str(docs / "REPRODUCTION.md")}
 
 
 def section10_case() -> list[dict]:

@@ -32,7 +32,8 @@ PICK_NOTE = ("Which study run each shipped policy is, and why: agents/pretrained
              "its recipe measure: docs/TRAINING_STUDY.md (the table across seeds).")
 
 
-def _grids():
+def scored_grids() -> dict:
+    """The two scored grids by name: ``default`` (presets x named pulses x 0/20 kg) and ``held-out``."""
     from .evaluate import make_grid
 
     default = make_grid()
@@ -49,7 +50,7 @@ def measure(policy_spec: str = "pretrained", policies=(), env_kwargs=None) -> di
 
     out = {}
     names = tuple(dict.fromkeys((policy_spec,) + tuple(policies) + BASELINES))
-    for gname, grid in _grids().items():
+    for gname, grid in scored_grids().items():
         oracle = ev.run_policy(resolve_policy("oracle"), grid, env_kwargs=env_kwargs)["records"]
         recs = []
         for name in names:
@@ -91,16 +92,18 @@ def _targets(data: dict, name: str) -> list[tuple[str, str, bool]]:
     return rows
 
 
-def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
-    from .io import atomic_write_text
+def write(docs_dir=None, policy_spec: str = "pretrained") -> dict:
+    """Measure ``policy_spec`` and write RESULTS.md into the docs folder (``docs_dir``, else the checkout's:
+    :func:`crashseat_env.io.docs_folder`); the returned data carries the Markdown (``"markdown"``) and the path
+    written (``"document"``, None when nothing was)."""
+    from .agents import PRETRAINED_DIR
     from .evaluate import format_table
+    from .io import atomic_write_text, docs_folder
 
-    docs = Path(docs_dir)
-    if not docs.is_dir():
-        raise ValueError(f"docs folder {str(docs)!r} does not exist")
+    docs = docs_folder(docs_dir)
     data = measure(policy_spec)
     meta = {}
-    meta_path = Path(__file__).resolve().parents[1] / "agents" / "pretrained" / "training_summary.json"
+    meta_path = PRETRAINED_DIR / "training_summary.json"
     if policy_spec == "pretrained" and meta_path.is_file():
         meta = json.loads(meta_path.read_text())
     L = ["# Training results", "",
@@ -122,7 +125,11 @@ def write(docs_dir="docs", policy_spec: str = "pretrained") -> dict:
     for gname in ("default", "held-out"):
         d = data[gname]
         L += [f"## {gname} grid", "", "```", format_table(d["records"], d["summary"]), "```", ""]
-    atomic_write_text(docs / "RESULTS.md", "\n".join(L))
+    text = "\n".join(L)
+    if docs is not None:
+        atomic_write_text(docs / "RESULTS.md", text)
+    data["markdown"] = text
+    data["document"] = None if docs is None else str(docs / "RESULTS.md")
     return data
 
 

@@ -373,15 +373,15 @@ def solver_accuracy(quick: bool = False) -> dict:
 
 # ----------------------------------------------------------------- report --
 
-def run_validation(docs_dir="docs", quick: bool = False, progress: bool = True) -> dict:
-    """Compute every validation figure, write ``docs_dir``/VALIDATION.md and figures, return the JSON dict."""
+def run_validation(docs_dir=None, quick: bool = False, progress: bool = True) -> dict:
+    """Compute every validation figure and return the JSON dict; write VALIDATION.md and its figures into the
+    docs folder (``docs_dir``, else the checkout's for a full run: :func:`crashseat_env.io.docs_folder`).
+    ``report["document"]`` is the path written, or None when nothing was (render it with :func:`render_markdown`)."""
     from tqdm import tqdm
 
-    docs = Path(docs_dir)
-    if not docs.is_dir():
-        raise ValueError(f"docs folder {str(docs)!r} does not exist")
-    figs = docs / "figures"
-    figs.mkdir(exist_ok=True)
+    from .io import atomic_write_text, docs_folder
+
+    docs = docs_folder(docs_dir, quick=quick)
     steps = ["equilibrium", "energy", "frequency", "baseline", "legs", "sensitivity", "solver", "device"]
     bar = tqdm(total=len(steps), desc="validate", disable=not progress)
     t_start = time.time()
@@ -440,10 +440,13 @@ def run_validation(docs_dir="docs", quick: bool = False, progress: bool = True) 
         "solver_cases": solver["cases"],
         "wall_time_s": time.time() - t_start,
     }
-    _plots(figs, sth, legs)
-    from .io import atomic_write_text
-
-    atomic_write_text(docs / "VALIDATION.md", _markdown(report, quick))
+    report["document"] = None
+    if docs is not None:
+        figs = docs / "figures"
+        figs.mkdir(exist_ok=True)
+        _plots(figs, sth, legs)
+        atomic_write_text(docs / "VALIDATION.md", render_markdown(report))
+        report["document"] = str(docs / "VALIDATION.md")
     return report
 
 
@@ -491,7 +494,9 @@ def _plots(figs: Path, sth: dict, legs: list) -> None:
     plt.close(fig)
 
 
-def _markdown(r: dict, quick: bool) -> str:
+def render_markdown(r: dict) -> str:
+    """VALIDATION.md from a :func:`run_validation` report."""
+    quick = r["quick"]
     L = []
     add = L.append
     add("# Validation of the seat-occupant model")

@@ -35,9 +35,9 @@ def test_validation_grid_is_fixed_and_follows_the_ranges_not_the_seed():
 
 
 def test_validation_scenarios_are_not_on_the_scored_grids():
-    from crashseat_env.results import _grids
+    from crashseat_env.results import scored_grids
 
-    scored = {(s["occupant"], s["equipment_kg"]) for g in _grids().values() for s in g}
+    scored = {(s["occupant"], s["equipment_kg"]) for g in scored_grids().values() for s in g}
     assert not any((s["occupant"], s["equipment_kg"]) in scored for s in validation_grid(CONFIG))
 
 

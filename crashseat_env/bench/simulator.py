@@ -1,4 +1,4 @@
-"""Speed and accuracy benchmark of the vectorised simulator (``python3 -m benchmarks.bench_sim``).
+"""Speed and accuracy benchmark of the vectorised simulator (``python -m crashseat_env.bench.simulator``).
 
 This module owns the benchmark command and everything it writes:
 ``docs/BENCHMARKS.md`` (written whole from the measurements, no hand-typed
@@ -38,6 +38,7 @@ import numpy as np
 import scipy
 
 from crashseat_env import dynamics as dyn
+from crashseat_env.io import docs_folder
 from crashseat_env.params import PRESET_NAMES, make_params
 from crashseat_env.reference import solve_reference
 from crashseat_env.rollout import rollout
@@ -195,7 +196,7 @@ def _load_average():
 
 def code_version() -> str:
     """Commit of the checkout and whether ``crashseat_env`` has uncommitted changes."""
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     try:
         def git(*args):
             return subprocess.run(["git", "-C", str(root), *args], capture_output=True, text=True,
@@ -308,7 +309,7 @@ def render_markdown(results: dict, out_md: str | os.PathLike, out_png: str | os.
     L = [
         "## Simulator",
         "",
-        "This section is written by `benchmarks/bench_sim.py` (`crashseat bench`); do not edit it by hand. Rerun:",
+        "This section is written by `crashseat_env/bench/simulator.py` (`crashseat bench`); do not edit it by hand. Rerun:",
         "",
         "```",
         results["command"],
@@ -397,7 +398,7 @@ def render_markdown(results: dict, out_md: str | os.PathLike, out_png: str | os.
           f"{radau['batched_episode_per_system_s'] * 1e6:.3g} us per system-episode, "
           f"**{radau['speedup_batched']:.0f}x** faster than Radau per episode.", ""]
     text = "\n".join(L)
-    from benchmarks.bench_env import write_section
+    from .environment import write_section
 
     Path(out_md).parent.mkdir(parents=True, exist_ok=True)
     write_section(out_md, "simulator", text)
@@ -405,8 +406,8 @@ def render_markdown(results: dict, out_md: str | os.PathLike, out_png: str | os.
 
 
 # --------------------------------------------------------------- driver ---
-def run_benchmark(sizes=DEFAULT_SIZES, quick=False, out_md="docs/BENCHMARKS.md",
-                  out_png="docs/figures/batch_scaling.png", *, min_time_s=None, command=None) -> dict:
+def run_benchmark(sizes=DEFAULT_SIZES, quick=False, out_md=None, out_png=None, *, min_time_s=None,
+                  command=None) -> dict:
     """Measure speed and accuracy, write ``out_md`` and ``out_png`` (skip either with None) and return
     the numbers as a JSON-ready dict.
 
@@ -421,7 +422,7 @@ def run_benchmark(sizes=DEFAULT_SIZES, quick=False, out_md="docs/BENCHMARKS.md",
     if min_time_s is None:
         min_time_s = QUICK_MIN_TIME_S if quick else MIN_TIME_S
     if command is None:
-        command = (f"python3 -c 'from benchmarks.bench_sim import run_benchmark; "
+        command = (f"python -c 'from crashseat_env.bench.simulator import run_benchmark; "
                    f"run_benchmark(sizes={sizes!r}, quick={quick!r})'")
     machine = machine_info()
     results = {"command": command, "date": _dt.datetime.now().astimezone().isoformat(timespec="seconds"),
@@ -467,12 +468,15 @@ def run_benchmark(sizes=DEFAULT_SIZES, quick=False, out_md="docs/BENCHMARKS.md",
 
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    ap = argparse.ArgumentParser(prog="python3 -m benchmarks.bench_sim", description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m crashseat_env.bench.simulator", description=__doc__.split("\n")[0])
     ap.add_argument("--sizes", type=int, nargs="+", metavar="N", help=f"batch sizes (default {DEFAULT_SIZES})")
     ap.add_argument("--quick", action="store_true", help="paper pulse only, sizes 1 and 64, short timing")
     ap.add_argument("--min-time", type=float, metavar="S", help=f"least timed seconds per row (default {MIN_TIME_S})")
-    ap.add_argument("--out-md", default="docs/BENCHMARKS.md", help="Markdown report to write")
-    ap.add_argument("--out-png", default="docs/figures/batch_scaling.png", help="scaling figure to write")
+    ap.add_argument("--docs", help="docs folder to write BENCHMARKS.md and figures/batch_scaling.png into (default: "
+                                   "the checkout's docs/ for a full run from a source checkout; otherwise nothing "
+                                   "is written)")
+    ap.add_argument("--out-md", help="Markdown report to write (overrides --docs)")
+    ap.add_argument("--out-png", help="scaling figure to write (overrides --docs)")
     ap.add_argument("--json", metavar="FILE", help="also write the measured numbers as JSON")
     args = ap.parse_args(argv)
     if args.quick and args.sizes:
@@ -481,16 +485,19 @@ def main(argv=None) -> int:
         ap.error("--sizes must be positive")
     if args.min_time is not None and not args.min_time > 0:
         ap.error("--min-time must be positive")
-    results = run_benchmark(sizes=tuple(args.sizes or DEFAULT_SIZES), quick=args.quick, out_md=args.out_md,
-                            out_png=args.out_png, min_time_s=args.min_time,
-                            command=shlex.join(["python3", "-m", "benchmarks.bench_sim", *argv]))
+    docs = docs_folder(args.docs, quick=args.quick) if args.out_md is None or args.out_png is None else None
+    out_md = args.out_md or (docs / "BENCHMARKS.md" if docs else None)
+    out_png = args.out_png or (docs / "figures" / "batch_scaling.png" if docs else None)
+    results = run_benchmark(sizes=tuple(args.sizes or DEFAULT_SIZES), quick=args.quick, out_md=out_md,
+                            out_png=out_png, min_time_s=args.min_time,
+                            command=shlex.join(["python", "-m", "crashseat_env.bench.simulator", *argv]))
     if args.json:
         from crashseat_env.io import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
     v = results["verdict"]
     _log(f"target {'met' if v['met'] else 'NOT met'}: best {_msps(v['best_system_steps_per_s'])} system-steps/s "
-         f"at N={v['best_n']}; wrote {args.out_md}")
+         f"at N={v['best_n']}; " + (f"wrote {out_md}" if out_md else "no document written (pass --docs DIR)"))
     return 0
 
 

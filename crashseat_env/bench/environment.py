@@ -104,7 +104,7 @@ def render_section(rows: list[dict], command: str) -> str:
 
 
 def write_section(path, name: str, text: str) -> None:
-    """This benchmark's section of docs/BENCHMARKS.md (see :func:`crashseat_env.cli.write_section`)."""
+    """This benchmark's section of docs/BENCHMARKS.md (see :func:`crashseat_env.io.write_section`)."""
     from crashseat_env.io import write_section as _write
 
     _write(path, name, text, title="# Benchmarks")
@@ -115,10 +115,12 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=list(DEFAULT_SIZES))
     ap.add_argument("--min-time", type=float, default=1.0, help="seconds per measurement")
     ap.add_argument("--json", help="write the results as JSON")
-    ap.add_argument("--out-md", default="docs/BENCHMARKS.md")
+    ap.add_argument("--docs", help="docs folder whose BENCHMARKS.md gets this section (default: the checkout's "
+                                   "docs/ from a source checkout; otherwise nothing is written)")
+    ap.add_argument("--quick", action="store_true", help="a smoke run: writes no document unless --docs is given")
     ap.add_argument("--no-md", action="store_true", help="do not write the Markdown section")
     args = ap.parse_args(argv)
-    from crashseat_env.io import atomic_write_text, check_output_path
+    from crashseat_env.io import atomic_write_text, check_output_path, docs_folder
 
     if args.json:
         check_output_path(args.json)
@@ -133,10 +135,12 @@ def main(argv=None) -> int:
               f"env/sim cost {r['native_cost_over_simulator']:.2f}", flush=True)
     if args.json:
         atomic_write_text(args.json, json.dumps({"results": rows}, indent=2) + "\n")
-    if not args.no_md:
+    docs = None if args.no_md else docs_folder(args.docs, quick=args.quick)
+    if docs is not None:
+        out_md = docs / "BENCHMARKS.md"
         cmd = "crashseat bench" + ("" if args.sizes == list(DEFAULT_SIZES) else " --sizes " + " ".join(map(str, args.sizes)))
-        write_section(args.out_md, SECTION, render_section(rows, cmd))
-        print(f"wrote {args.out_md}")
+        write_section(out_md, SECTION, render_section(rows, cmd))
+        print(f"wrote {out_md}")
     return 0
 
 

@@ -114,10 +114,11 @@ def main(argv=None) -> int:
     ap.add_argument("--num-envs", type=int, default=4096)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", help="write the figures as JSON")
-    ap.add_argument("--out-md", default="docs/RELIABILITY.md")
-    ap.add_argument("--no-md", action="store_true")
+    ap.add_argument("--docs", help="docs folder whose RELIABILITY.md gets the soak section (default: the checkout's "
+                                   "docs/ for a full run from a source checkout; otherwise nothing is written)")
+    ap.add_argument("--no-md", action="store_true", help="do not write the Markdown section")
     args = ap.parse_args(argv)
-    from crashseat_env.io import atomic_write_text, check_output_path
+    from crashseat_env.io import atomic_write_text, check_output_path, docs_folder
 
     if args.episodes < 1 or args.num_envs < 1:
         raise ValueError(f"--episodes and --num-envs must be positive, got {args.episodes}, {args.num_envs}")
@@ -127,12 +128,15 @@ def main(argv=None) -> int:
     print(json.dumps({k: v for k, v in r.items() if k != "randomize"}, indent=1))
     if args.json:
         atomic_write_text(args.json, json.dumps(r, indent=2) + "\n")
-    if not args.no_md:
+    # a shorter soak than the full million is a smoke run: it writes the document only when given --docs
+    docs = None if args.no_md else docs_folder(args.docs, quick=args.episodes < 1_000_000)
+    if docs is not None:
         from crashseat_env.io import write_section
 
+        out_md = docs / "RELIABILITY.md"
         cmd = "crashseat soak" + ("" if args.episodes == 1_000_000 else f" --episodes {args.episodes}")
-        write_section(args.out_md, "soak", render_section(r, cmd), title="# Reliability")
-        print(f"wrote {args.out_md}")
+        write_section(out_md, "soak", render_section(r, cmd), title="# Reliability")
+        print(f"wrote {out_md}")
     return 0 if r["non_finite"] == 0 and r["failed_to_end"] == 0 else 1
 
 
