@@ -66,6 +66,7 @@ def test_failed_json_write_leaves_no_file(tmp_path):
     assert not target.exists()
 
 
+@pytest.mark.slow
 def test_validate_quick_writes_doc_and_json(tmp_path):
     docs = tmp_path / "docs"
     docs.mkdir()

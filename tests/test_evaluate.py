@@ -151,6 +151,7 @@ def test_skyhook_gains_interpolate_between_presets():
         Skyhook(d_seat="elsewhere")
 
 
+@pytest.mark.slow
 def test_reproduce_writes_document(tmp_path):
     from crashseat_env.reproduce import run
 

@@ -60,6 +60,7 @@ def test_docs_folder_rules(tmp_path, monkeypatch):
     assert io.docs_folder() is None                        # an installed package writes nothing unasked
 
 
+@pytest.mark.slow
 def test_quick_validate_without_docs_writes_nothing(tmp_path, monkeypatch, capsys):
     before = {p: p.stat().st_mtime_ns for p in (ROOT / "docs").rglob("*") if p.is_file()}
     monkeypatch.chdir(tmp_path)

@@ -9,6 +9,9 @@ import pytest
 import train
 from crashseat_env.agents.imitation import oracle_demonstrations, pretrain
 
+#: Minutes of subprocesses, oracle solves or training: outside the inner loop (`pytest -m "not slow"`).
+pytestmark = pytest.mark.slow
+
 CHEAP_ORACLE = dict(knots=5, max_rounds=2, restarts=0, ci_iterations=8)
 RANGES = {"randomize": {"occupant_mass_kg": (50.0, 100.0), "dv_ftps": (35.0, 45.0), "peak_g": (35.0, 48.0)}}
 

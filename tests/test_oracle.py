@@ -20,6 +20,9 @@ from crashseat_env.policy import ScenarioView
 from crashseat_env.pulses import half_sine
 from crashseat_env.rollout import rollout
 
+#: Minutes of subprocesses, oracle solves or training: outside the inner loop (`pytest -m "not slow"`).
+pytestmark = pytest.mark.slow
+
 SMALL = dict(knots=9, max_rounds=8, restarts=0)
 FEASIBLE = {"occupant": "5F", "pulse": "far27", "equipment_kg": 0.0}
 INFEASIBLE = {"occupant": "95M", "pulse": "severe", "equipment_kg": 20.0}

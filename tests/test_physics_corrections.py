@@ -79,6 +79,7 @@ def test_radau_reference_agrees_at_the_device_limit():
     assert abs(r.summary.stroke_max_m[0] - ref.stroke_max_m) < 1e-3
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("absorber, cmd", [("mrea", 0.0), ("mrea", 15000.0), ("passive", 0.0)])
 def test_energy_absorbed_is_the_integral_of_the_delivered_force(absorber, cmd):
     # a 40 kg occupant with 50 kg of equipment on `severe`: at 0 N the viscous term does all the work

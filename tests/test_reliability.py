@@ -13,6 +13,9 @@ import pytest
 
 from crashseat_env import reliability as rel
 
+#: Minutes of subprocesses, oracle solves or training: outside the inner loop (`pytest -m "not slow"`).
+pytestmark = pytest.mark.slow
+
 CASES = rel.cases()
 IDS = [f"{i:03d}-{c.area.replace(' ', '-')}" for i, c in enumerate(CASES, 1)]
 DOC = Path(__file__).resolve().parents[1] / "docs" / "RELIABILITY.md"

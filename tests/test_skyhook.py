@@ -105,6 +105,7 @@ def test_batched_variant_rejects_wrong_candidate_count():
         run_policy(policy, PAPER)
 
 
+@pytest.mark.slow
 def test_quick_search_writes_a_valid_file(tmp_path):
     out = tmp_path / "tuned.json"
     before = TUNED_GAINS_FILE.read_bytes()

@@ -9,6 +9,9 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 import train  # noqa: E402
 
+#: Minutes of subprocesses, oracle solves or training: outside the inner loop (`pytest -m "not slow"`).
+pytestmark = pytest.mark.slow
+
 # select_by iarv: the default, validation, solves the oracle on 48 crashes first (tested with a cheap oracle below)
 TINY = ["--total-timesteps", "2048", "--num-envs", "8", "--eval-every", "1024", "--checkpoint-every", "1024",
         "--final-eval-grid", "paper", "--select-by", "iarv"]
