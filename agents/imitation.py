@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from crashseat_env.params import MR_MAX_FORCE_N
+from crashseat_env.task import force_to_action
 
 
 def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: float, history_lags=(),
@@ -55,7 +55,7 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
         if action_mapping == "relative":
             acts.append(np.clip((force / reference - RELATIVE_CENTER) / RELATIVE_SPAN, -1.0, 1.0))
         else:
-            acts.append(np.clip(force / (0.5 * MR_MAX_FORCE_N) - 1.0, -1.0, 1.0))
+            acts.append(np.clip(force_to_action(force), -1.0, 1.0))
         alives.append(alive.copy())
         obs, reward, term, trunc, _ = env.step(force[:, None])
         rews.append(np.where(alive, reward, 0.0))

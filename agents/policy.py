@@ -17,7 +17,7 @@ import numpy as np
 
 from crashseat_env.params import MR_MAX_FORCE_N
 from crashseat_env.policy import Policy
-from crashseat_env.task import OBS_BOUND, OBSERVE_MODES, observation_size
+from crashseat_env.task import OBS_BOUND, OBSERVE_MODES, action_to_force_N, observation_size
 
 ALGORITHMS = ("PPO", "SAC", "TD3", "A2C", "DDPG")
 #: How a model's action becomes a force: ``absolute`` (0-15 kN across the action range) or ``relative``
@@ -108,7 +108,7 @@ class SB3Policy(Policy):
 
             return relative_force_N(a, self._reference)
         if self.normalized:
-            return (np.clip(a, -1.0, 1.0) + 1.0) * (0.5 * MR_MAX_FORCE_N)
+            return action_to_force_N(a)
         return np.clip(a, 0.0, MR_MAX_FORCE_N)
 
 

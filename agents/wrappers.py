@@ -188,10 +188,10 @@ class RelativeAction(VecEnvWrapper):
         return obs
 
     def step_async(self, actions) -> None:
-        from crashseat_env.params import MR_MAX_FORCE_N
+        from crashseat_env.task import force_to_action
 
         force = relative_force_N(actions, self._reference)
-        self.venv.step_async((force / (0.5 * MR_MAX_FORCE_N) - 1.0).astype(np.float32)[:, None])
+        self.venv.step_async(force_to_action(force).astype(np.float32)[:, None])
 
     def step_wait(self):
         obs, reward, done, infos = self.venv.step_wait()

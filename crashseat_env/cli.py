@@ -19,8 +19,8 @@ import numpy as np
 from .injury import LBF, summary_records
 from .agents.registry import resolve_policy
 from .io import atomic_savefig, atomic_write_text, check_output_folder, check_output_path, check_plot_path
-from .params import ABSORBER_NAMES, LEG_NAMES, PRESET_NAMES, make_params
-from .pulses import NAMED_PULSES
+from .params import ABSORBER_NAMES, LEG_NAMES, PRESET_NAMES, STROKE_LIMIT_M, make_params
+from .pulses import NAMED_PULSES, G
 
 
 def _split(value: str, option: str) -> list[str]:
@@ -103,7 +103,7 @@ def _plot_histories(result, records, path) -> None:
     t_ms = 1000 * h["t_s"][:, 0]
     fig, axes = plt.subplots(2, 2, figsize=(11, 7), sharex=True)
     panels = [("lumbar_N", "lumbar load (kN)", 1e-3), ("stroke_m", "stroke (mm)", 1e3),
-              ("ea_force_N", "absorber force (kN)", 1e-3), ("seat_acc_mps2", "seat / floor acceleration (g)", 1 / 9.80665)]
+              ("ea_force_N", "absorber force (kN)", 1e-3), ("seat_acc_mps2", "seat / floor acceleration (g)", 1 / G)]
     for ax, (key, label, scale) in zip(axes.ravel(), panels):
         for i, r in enumerate(records):
             ax.plot(t_ms, scale * h[key][:, i], label=f"{r['occupant']} {r['pulse']} +{r['equipment_kg']:g} kg")
@@ -111,7 +111,7 @@ def _plot_histories(result, records, path) -> None:
             for i, r in enumerate(records):
                 ax.axhline(r["iarv_N"] * scale, ls=":", lw=0.8, color=ax.lines[i].get_color())
         if key == "stroke_m":
-            ax.axhline(381.0, color="k", ls="--", lw=0.8)
+            ax.axhline(STROKE_LIMIT_M * scale, color="k", ls="--", lw=0.8)
         if key == "ea_force_N" and _any_mrea(result):
             ax.axhline(result.model.params.mr_max_force_N[0] * scale, color="k", ls="--", lw=0.8)
         if key == "seat_acc_mps2":

@@ -20,12 +20,14 @@ spring and damper in the exact propagator.  See docs/MODEL.md.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import expm
 
 from . import leg as leg_mod
+from .checks import finite_number
 from .params import SimParams
 from .pulses import G, pulse_accel
 
@@ -56,9 +58,16 @@ class NonFiniteStateError(FloatingPointError):
     """Raised when a system's state stops being finite."""
 
 
-@dataclass(frozen=True)
+@dataclass
 class SimModel:
-    """Discrete model of a batch: parameters plus per-system propagators for step ``dt``."""
+    """Discrete model of a batch: parameters plus per-system propagators for step ``dt``.
+
+    Built by :func:`build_model` and changed afterwards only by :func:`update_systems` (the env's reset
+    path), which rewrites the rows of the systems it is given in place: their parameters (also in
+    ``params``), masses, loads, leg coefficients and propagators, and may widen the pulse tables
+    (``pulse_flat``, ``pulse_row_offset``), grow the ``*_u`` buffers and reset ``any_lag``.  ``_hot`` caches
+    the step's batch-last arrays and is kept in step by the same function.
+    """
 
     params: SimParams
     dt: float
@@ -159,7 +168,8 @@ def masses(p: SimParams) -> np.ndarray:
                      p.m_calf_foot + (p.m_thigh - thigh_pelvis), p.seat_mass_kg + eq_seat], axis=1)
 
 
-def _element_kc(p: SimParams):
+def element_coefficients(p: SimParams) -> dict:
+    """``{element name: (stiffness N/m, damping N s/m)}`` of the linear elements, per system."""
     return {
         "cervical": (p.k_cervical, p.c_cervical),
         "thoracic": (p.k_thoracic, p.c_thoracic),
@@ -177,7 +187,7 @@ def linear_system(p: SimParams, leg_k0, leg_c0, mr_viscous, contact: bool):
     B = np.zeros((n, NX, 3))
     for i in range(NDOF):
         A[:, i, NDOF + i] = 1.0
-    links = [(u, l, *(_element_kc(p)[name])) for name, u, l in ELEMENTS]
+    links = [(u, l, *(element_coefficients(p)[name])) for name, u, l in ELEMENTS]
     links.append((PELVIS, FOOT, leg_k0, leg_c0))
     links.append((SEAT, -1, np.zeros(n), mr_viscous))
     if contact:
@@ -256,11 +266,8 @@ def _dedupe_rows(p: SimParams):
 
 def build_model(params: SimParams, dt: float = DEFAULT_DT) -> SimModel:
     """Precompute the propagators of every system for control step ``dt`` (s)."""
-    try:
-        dt = float(dt)
-    except (TypeError, ValueError):
-        raise ValueError(f"dt must be a number, got {dt!r}") from None
-    if not np.isfinite(dt) or not 1e-6 <= dt <= 0.01:
+    dt = finite_number("dt", dt)
+    if not 1e-6 <= dt <= 0.01:
         raise ValueError(f"dt must be between 1e-6 and 0.01 s, got {dt!r}")
     p = params
     m = masses(p)
@@ -347,33 +354,33 @@ def device_limit(f_coulomb, f_req, bvs, c0, fmax, rate0):
     return np.minimum(np.maximum(f_coulomb, lo), hi)
 
 
-def _advance(prop, vs_row, x, a0, fseat_const, fleg, da0, dfleg, cap, c0, fmax):
-    """One exact step with the absorber's Coulomb force chosen to stop the stroke, within ``cap``
-    and within the device limit (:func:`device_limit`).
+def _exact_step(A, z, cap, bvs, c0=None, fmax=None):
+    """One exact step of a batch (batch last) with the absorber's Coulomb force chosen to stop the stroke,
+    within ``cap`` and, given ``c0`` and ``fmax``, within the device limit (:func:`device_limit`).
 
-    The seat's velocity row is applied first to find the force that would stop
-    the stroke; the clipped force then enters the full propagation once.
+    ``A`` (NCOL, NX, n) is each system's propagator, ``z`` (NCOL, n) the state and inputs with the constant seat
+    force only in ``COL_FSEAT``, and ``bvs`` (n,) the stroke rate's response to the seat force, ``A[COL_FSEAT, VS]``.
+    The product is taken once; the clipped absorber force is then added through its column, so that each
+    system's arithmetic is independent of the batch it is in.  Returns the end state (NX, n) and the force.
     """
-    z = np.empty((x.shape[0], NCOL))
-    z[:, :NX] = x
-    z[:, COL_A0] = a0
-    z[:, COL_FSEAT] = fseat_const
-    z[:, COL_FLEG] = fleg
-    z[:, COL_DA0] = da0
-    z[:, COL_DFLEG] = dfleg
-    bvs = vs_row[:, COL_FSEAT]
-    f_req = -np.einsum("nj,nj->n", vs_row, z) / bvs
-    f_abs = device_limit(np.minimum(np.maximum(f_req, -cap), cap), f_req, bvs, c0, fmax, -x[:, VS])
-    z[:, COL_FSEAT] += f_abs
-    xn = np.einsum("nij,nj->ni", prop, z)
+    xn = np.einsum("jin,jn->in", A, z)
+    f_req = xn[VS] / bvs
+    np.negative(f_req, out=f_req)
+    f_abs = np.minimum(np.maximum(f_req, -cap), cap)
+    if c0 is not None:
+        f_abs = device_limit(f_abs, f_req, bvs, c0, fmax, -z[VS])
+    xn += A[COL_FSEAT] * f_abs
     # sticking: the stroke rate is exactly 0; a seat that was already stuck keeps its stroke
     stuck = f_abs == f_req
-    xn[:, VS] = np.where(stuck, 0.0, xn[:, VS])
-    xn[:, SEAT] = np.where(stuck & (x[:, VS] == 0.0), x[:, SEAT], xn[:, SEAT])
+    xn[VS][stuck] = 0.0
+    keep_stroke = stuck & (z[VS] == 0.0)
+    if keep_stroke.any():
+        np.copyto(xn[SEAT], z[SEAT], where=keep_stroke)
     return xn, f_abs
 
 
-def _check_command(force_cmd, n):
+def check_command(force_cmd, n) -> np.ndarray:
+    """Force commands as a float array (n,) (a scalar or an (n, 1) array is accepted), or a ``ValueError``."""
     if force_cmd is None:
         return np.zeros(n)
     if np.iscomplexobj(force_cmd):
@@ -460,7 +467,7 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
     if state.x.shape != (n, NX):
         raise ValueError(f"state has {state.x.shape[0]} systems but the model has {n}; "
                          "use the state from initial_state(model)")
-    force_cmd = _check_command(force_cmd, n)
+    force_cmd = check_command(force_cmd, n)
     t = state.t
     xt = state.x.T                          # (NX, N), batch last
     if not xt.flags.c_contiguous:
@@ -499,24 +506,12 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
     # (the product is taken with the constant seat force only, and the absorber's force column added
     # after it: each system's arithmetic is then independent of the batch it is in)
     z[COL_FSEAT] = hot["fconst"]
-    A = hot["A"]
-    xnt = np.einsum("jin,jn->in", A, z)
-    f_req = xnt[VS] / hot["bvs"]
-    np.negative(f_req, out=f_req)
-    f_abs = np.minimum(np.maximum(f_req, -cap), cap)
+    viscous = hot["any_viscous"]
+    xnt, f_abs = _exact_step(hot["A"], z, cap, hot["bvs"], *((hot["c0"], hot["fmax"]) if viscous else ()))
     rate0 = -xt[VS]
-    if hot["any_viscous"]:
-        f_abs = device_limit(f_abs, f_req, hot["bvs"], hot["c0"], hot["fmax"], rate0)
-    xnt += A[COL_FSEAT] * f_abs
-    # sticking: the stroke rate is exactly 0; a seat that was already stuck keeps its stroke
-    stuck = f_abs == f_req
-    xnt[VS][stuck] = 0.0
-    keep_stroke = stuck & (xt[VS] == 0.0)
-    if keep_stroke.any():
-        np.copyto(xnt[SEAT], xt[SEAT], where=keep_stroke)
     stroke1 = -xnt[SEAT]
     ea_work = f_abs * (stroke1 - stroke0)
-    visc_work = (0.5 * h) * hot["c0"] * (rate0 * rate0 + xnt[VS] * xnt[VS]) if hot["any_viscous"] else 0.0
+    visc_work = (0.5 * h) * hot["c0"] * (rate0 * rate0 + xnt[VS] * xnt[VS]) if viscous else 0.0
     # steps that enter or leave the stop (a resting system that would leave it, a free one that
     # would enter it) are re-run in sub-steps
     involved = start_contact ^ (stroke1 > limit)
@@ -528,16 +523,15 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         idx = np.nonzero(involved)[0]
         zi = z[:, idx]
         xs, fa_mean, fa_end, ea_w, v_w, imp, maxima, eng = _fine_steps(
-            model, idx, np.ascontiguousarray(zi[:NX].T), zi[COL_A0], a1[idx], zi[COL_FLEG], zi[COL_DFLEG],
-            cap[idx], hot["w_abs"][idx], hot["c0"][idx], hot["fmax"][idx])
-        xnt[:, idx] = xs.T
+            model, idx, zi, a1[idx], cap[idx], hot["w_abs"][idx], hot["c0"][idx], hot["fmax"][idx])
+        xnt[:, idx] = xs
         # the force reported with the end-of-step state is the one acting then (the last sub-step's); its
         # step average (impulse / dt) can have the other sign when the stroke rate reverses within the step
         f_mean = f_abs.copy()
         f_mean[idx] = fa_mean
         f_abs[idx] = fa_end
         ea_work[idx] = ea_w
-        if hot["any_viscous"]:
+        if viscous:
             visc_work[idx] = v_w
         impact[idx] = imp
         engaged[idx] = eng
@@ -570,59 +564,60 @@ def _floor_accel(model: SimModel, t: np.ndarray) -> np.ndarray:
     return pulse_accel(t, p.pulse_table, p.pulse_table_dt_s, model.pulse_flat, model.pulse_row_offset)
 
 
-def _fine_steps(model, idx, x, a0, a1, fleg_res, dleg, cap, w_abs, c0, fmax):
-    """Re-run one step for systems entering or leaving the end-stop in FINE_SUBSTEPS sub-steps.
+def _fine_steps(model, idx, z_step, a1, cap, w_abs, c0, fmax):
+    """Re-run one step for systems ``idx`` entering or leaving the end-stop in FINE_SUBSTEPS sub-steps.
 
-    Returns the end state, the Coulomb force averaged over the step and the one of its last sub-step,
-    the absorber's yield and viscous work, the impact speed, the maxima over the sub-steps' ends of
-    (lumbar load, |seat acceleration|, |head acceleration|, seat DRI deflection, pelvis DRI deflection),
-    and the time during which the stop was engaged (a sub-step engages it when it starts beyond the limit)."""
+    ``z_step`` (NCOL, m) is the step's state and inputs (batch last, as in :func:`step`).  Returns the end state
+    (NX, m), the Coulomb force averaged over the step and the one of its last sub-step, the absorber's yield
+    and viscous work, the impact speed, the maxima over the sub-steps' ends of (lumbar load, |seat
+    acceleration|, |head acceleration|, seat DRI deflection, pelvis DRI deflection), and the time during which
+    the stop was engaged (a sub-step engages it when it starts beyond the limit)."""
     p = model.params
     limit = p.stroke_limit_m[idx]
     k_es, c_es = p.end_stop_k[idx], p.end_stop_c[idx]
     u = model.unique_index[idx]
-    pf, pc = model.prop_fine_u[u], model.prop_fine_contact_u[u]
-    cols = [(q, np.ascontiguousarray(q[:, VS, :])) for q in (pf, pc)]
+    # the fine propagators, batch last; they take the full-step changes and advance them by 1 / FINE_SUBSTEPS
+    free, engaged_prop = (np.ascontiguousarray(q[u].transpose(2, 1, 0))
+                          for q in (model.prop_fine_u, model.prop_fine_contact_u))
     h_sub = model.dt / FINE_SUBSTEPS
-    work = np.zeros(idx.size)
-    visc_work = np.zeros(idx.size)
-    impact = np.zeros(idx.size)
-    maxima = np.full((5, idx.size), -np.inf)
+    m_sys = idx.size
+    work, visc_work, impact, impulse, engaged = (np.zeros(m_sys) for _ in range(5))
+    maxima = np.full((5, m_sys), -np.inf)
     k3, c3 = p.k_lumbar[idx], p.c_lumbar[idx]
     k1, c1 = p.k_cervical[idx], p.c_cervical[idx]
     kb, cb = p.k_buttocks[idx], p.c_buttocks[idx]
     m = model.masses[idx]
-    # the fine propagators take the full-step changes and advance them by 1 / FINE_SUBSTEPS
-    da, dl = a1 - a0, dleg
-    impulse = np.zeros(idx.size)
-    engaged = np.zeros(idx.size)
+    a0, da = z_step[COL_A0], a1 - z_step[COL_A0]
+    fleg_res, dl = z_step[COL_FLEG], z_step[COL_DFLEG]
+    z = z_step.copy()
+    x = z_step[:NX]
     for j in range(FINE_SUBSTEPS):
-        a_start = a0 + da * (j / FINE_SUBSTEPS)
-        f_start = fleg_res + dl * (j / FINE_SUBSTEPS)
-        stroke = -x[:, SEAT]
+        z[:NX] = x
+        z[COL_A0] = a0 + da * (j / FINE_SUBSTEPS)
+        z[COL_FLEG] = fleg_res + dl * (j / FINE_SUBSTEPS)
+        z[COL_FSEAT] = w_abs
+        stroke = -x[SEAT]
         contact = stroke > limit
-        xf, ff = _advance(*cols[0], x, a_start, w_abs, f_start, da, dl, cap, c0, fmax)
+        xn, f_abs = _exact_step(free, z, cap, free[COL_FSEAT, VS], c0, fmax)
         if contact.any():
-            xc, fc = _advance(*cols[1], x, a_start, w_abs - k_es * limit, f_start, da, dl, cap, c0, fmax)
-            xn = np.where(contact[:, None], xc, xf)
-            f_abs = np.where(contact, fc, ff)
-        else:
-            xn, f_abs = xf, ff
+            z[COL_FSEAT] = w_abs - k_es * limit
+            xc, fc = _exact_step(engaged_prop, z, cap, engaged_prop[COL_FSEAT, VS], c0, fmax)
+            xn = np.where(contact, xc, xn)
+            f_abs = np.where(contact, fc, f_abs)
         engaged += contact
-        stroke_new = -xn[:, SEAT]
+        stroke_new = -xn[SEAT]
         work += f_abs * (stroke_new - stroke)
-        visc_work += (0.5 * h_sub) * c0 * (x[:, VS] ** 2 + xn[:, VS] ** 2)
+        visc_work += (0.5 * h_sub) * c0 * (x[VS] ** 2 + xn[VS] ** 2)
         impulse += f_abs
         entering = (~contact) & (stroke_new > limit) & (impact == 0.0)
-        impact = np.where(entering, -xn[:, VS], impact)
+        impact = np.where(entering, -xn[VS], impact)
         pen = stroke_new - limit
-        f_es = np.where(pen > 0, np.maximum(k_es * pen - c_es * xn[:, VS], 0.0), 0.0)
-        f_butt = kb * (xn[:, SEAT] - xn[:, PELVIS]) + cb * (xn[:, VS] - xn[:, NDOF + PELVIS])
-        seat_acc = (-f_butt + f_abs - c0 * xn[:, VS] + w_abs + f_es) / m[:, SEAT]
-        head_acc = (k1 * (xn[:, THORAX] - xn[:, HEAD]) + c1 * (xn[:, NDOF + THORAX] - xn[:, NDOF + HEAD])) / m[:, HEAD]
-        lumbar = k3 * (xn[:, PELVIS] - xn[:, ABDOMEN]) + c3 * (xn[:, NDOF + PELVIS] - xn[:, NDOF + ABDOMEN])
-        np.maximum(maxima, [lumbar, np.abs(seat_acc), np.abs(head_acc), xn[:, DRI_X], xn[:, DRI_PELVIS_X]],
-                   out=maxima)
+        f_es = np.where(pen > 0, np.maximum(k_es * pen - c_es * xn[VS], 0.0), 0.0)
+        f_butt = kb * (xn[SEAT] - xn[PELVIS]) + cb * (xn[VS] - xn[NDOF + PELVIS])
+        seat_acc = (-f_butt + f_abs - c0 * xn[VS] + w_abs + f_es) / m[:, SEAT]
+        head_acc = (k1 * (xn[THORAX] - xn[HEAD]) + c1 * (xn[NDOF + THORAX] - xn[NDOF + HEAD])) / m[:, HEAD]
+        lumbar = k3 * (xn[PELVIS] - xn[ABDOMEN]) + c3 * (xn[NDOF + PELVIS] - xn[NDOF + ABDOMEN])
+        np.maximum(maxima, [lumbar, np.abs(seat_acc), np.abs(head_acc), xn[DRI_X], xn[DRI_PELVIS_X]], out=maxima)
         x = xn
     maxima[0] += model.static_load_N[idx, 2]
     return x, impulse / FINE_SUBSTEPS, f_abs, work, visc_work, impact, maxima, engaged * h_sub
@@ -724,8 +719,6 @@ def update_systems(model: SimModel, idx, new_params: SimParams) -> None:
     This is the environment's reset path: only the changed systems' propagators
     are computed.  The caller resets their states afterwards (:func:`reset_systems`).
     """
-    import dataclasses
-
     idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
     if idx.size and (idx.min() < 0 or idx.max() >= model.n):
         raise ValueError(f"update_systems: indices must be in [0, {model.n}), got {idx.tolist()}")
@@ -742,8 +735,8 @@ def update_systems(model: SimModel, idx, new_params: SimParams) -> None:
         wide = np.zeros((p.n, k_sub))
         wide[:, :k_model] = p.pulse_table
         object.__setattr__(p, "pulse_table", wide)
-        object.__setattr__(model, "pulse_flat", wide.ravel())
-        object.__setattr__(model, "pulse_row_offset", np.arange(p.n) * k_sub)
+        model.pulse_flat = wide.ravel()
+        model.pulse_row_offset = np.arange(p.n) * k_sub
     for f in dataclasses.fields(SimParams):
         new = getattr(new_params, f.name)
         if isinstance(new, tuple):
@@ -778,7 +771,7 @@ def update_systems(model: SimModel, idx, new_params: SimParams) -> None:
             old = getattr(model, name)
             new = np.empty((cap,) + old.shape[1:])
             new[:used.size] = old[used]
-            object.__setattr__(model, name, new)
+            setattr(model, name, new)
         keep = model.unique_index >= 0
         model.unique_index[keep] = remap[model.unique_index[keep]]
         fill = used.size
@@ -786,7 +779,7 @@ def update_systems(model: SimModel, idx, new_params: SimParams) -> None:
         getattr(model, name)[fill:fill + k] = getattr(sub, name)
     model.unique_index[idx] = fill + sub.unique_index
     model._alloc["fill"] = fill + k
-    object.__setattr__(model, "any_lag", bool(np.any(model.is_mrea & (p.mr_lag_s > 0))))
+    model.any_lag = bool(np.any(model.is_mrea & (p.mr_lag_s > 0)))
     if model._hot:
         _hot_set_rows(model, model._hot, idx, np.zeros(idx.size, dtype=bool))
         _hot_set_coefficients(model, model._hot, idx)

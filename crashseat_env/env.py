@@ -55,10 +55,7 @@ def make_pulse(spec) -> Pulse:
         shape = d.pop("shape", "triangle")
         for key in ("peak_g", "duration_s", "dv_mps", "dv_ftps", "rise_fraction"):
             if key in d:
-                try:
-                    d[key] = float(d[key])
-                except (TypeError, ValueError):
-                    raise ValueError(f"pulse parameter {key} must be a number, got {d[key]!r}") from None
+                d[key] = finite_number(f"pulse parameter {key}", d[key])
         if "dv_ftps" in d:
             d["dv_mps"] = d.pop("dv_ftps") * FT
         makers = {"triangle": triangle, "half_sine": half_sine, "trapezoid": trapezoid}
@@ -480,7 +477,7 @@ class CrashSeatVectorEnv(VectorEnv):
             raise ValueError(f"actions must be finite, got {a[i]!r} for system {i}")
         lo, hi = float(self.single_action_space.low[0]), float(self.single_action_space.high[0])
         a = np.clip(a, lo, hi)
-        return (a + 1.0) * (0.5 * MR_MAX_FORCE_N) if self.action_mode == "normalized" else a
+        return task.action_to_force_N(a) if self.action_mode == "normalized" else a
 
     def step(self, actions):
         if self._needs_reset:

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .params import STROKE_LIMIT_M
 from .pulses import FT, triangle
 
 HELD_OUT_OCCUPANTS = (50.0, 65.0, 85.0, 105.0)
@@ -171,7 +172,7 @@ def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
 
     L = ["## Robustness: sensor noise and MR lag", "",
          f"Every observation carries Gaussian noise of standard deviation {ROBUST_NOISE_STD:g} (scaled units: "
-         f"{ROBUST_NOISE_STD * 0.381 * 1000:.1f} mm of stroke, {ROBUST_NOISE_STD * 50:.1f} g of acceleration, "
+         f"{ROBUST_NOISE_STD * STROKE_LIMIT_M * 1000:.1f} mm of stroke, {ROBUST_NOISE_STD * 50:.1f} g of acceleration, "
          f"{ROBUST_NOISE_STD * 15:.2f} m/s of velocity) and the MR yield force follows its command with a "
          f"first-order lag of {ROBUST_MR_LAG_S * 1000:g} ms, for every controller; the oracle is re-solved "
          "with the lag (it plans open loop, so the noise does not reach it).", ""]

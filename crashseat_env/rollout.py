@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import dynamics as dyn
+from .checks import finite_number
 from .injury import EpisodeSummary, new_summary, update_summary
 from .params import SimParams
 
@@ -35,17 +36,16 @@ def rollout(params: SimParams, force_N=None, controller=None, horizon_s: float =
     given, is called as ``controller(outputs, state) -> force (N,)`` after every
     step (the first command is ``force_N`` or 0).  Passive systems ignore commands.
     """
-    try:
-        horizon_s = float(horizon_s)
-    except (TypeError, ValueError):
-        raise ValueError(f"horizon_s must be a number, got {horizon_s!r}") from None
-    if not np.isfinite(horizon_s) or not 0 < horizon_s <= 10.0:
+    horizon_s = finite_number("horizon_s", horizon_s)
+    if not 0 < horizon_s <= 10.0:
         raise ValueError(f"horizon_s must be in (0, 10] s, got {horizon_s!r}")
     model = model or dyn.build_model(params, dt)
+    if horizon_s < model.dt * (1 - 1e-9):
+        raise ValueError(f"horizon_s must be at least one control step ({model.dt:g} s), got {horizon_s!r}")
     n_steps = int(round(horizon_s / model.dt))
     state = dyn.initial_state(model)
     summary = new_summary(model.n)
-    cmd = dyn._check_command(force_N, model.n)
+    cmd = dyn.check_command(force_N, model.n)
     hist = {k: [] for k in RECORDED} if record else {}
     for _ in range(n_steps):
         state, out = dyn.step(model, state, cmd)
@@ -54,7 +54,7 @@ def rollout(params: SimParams, force_N=None, controller=None, horizon_s: float =
             for k in RECORDED:
                 hist[k].append(getattr(out, k))
         if controller is not None:
-            cmd = dyn._check_command(controller(out, state), model.n)
+            cmd = dyn.check_command(controller(out, state), model.n)
     history = {k: np.array(v) for k, v in hist.items()}
     return RolloutResult(model, summary, history, state)
 

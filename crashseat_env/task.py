@@ -44,11 +44,13 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from . import dynamics as dyn
+from .checks import finite_number
+from .params import MR_MAX_FORCE_N, STROKE_LIMIT_M
 from .pulses import G
 
 OBS_BOUND = 10.0
 BASIC_OBS = (
-    ("stroke", 0.381), ("stroke_rate", 10.0), ("seat_velocity", 15.0), ("seat_acceleration", 50 * G),
+    ("stroke", STROKE_LIMIT_M), ("stroke_rate", 10.0), ("seat_velocity", 15.0), ("seat_acceleration", 50 * G),
     ("floor_velocity", 15.0), ("floor_acceleration", 50 * G), ("damper_force", 15000.0),
     ("time_since_impact", 0.25), ("seat_pan_weight", 1500.0), ("impact_floor_velocity", 15.0),
 )
@@ -58,6 +60,16 @@ FULL_EXTRA_OBS = tuple([(f"y_{i}", 0.1) for i in range(dyn.NDOF)] + [(f"v_{i}", 
 STOPPING_OBS = (("stopping_deceleration", 10 * G),)
 OBSERVE_MODES = ("basic", "full", "stopping")
 _MIN_STROKE_LEFT_M = 1e-3
+
+
+def action_to_force_N(action) -> np.ndarray:
+    """The normalised action in [-1, 1] (clipped) as the MREA command in newtons, [0, MR_MAX_FORCE_N]."""
+    return (np.clip(action, -1.0, 1.0) + 1.0) * (0.5 * MR_MAX_FORCE_N)
+
+
+def force_to_action(force_N) -> np.ndarray:
+    """The inverse of :func:`action_to_force_N` (not clipped)."""
+    return np.asarray(force_N, dtype=np.float64) / (0.5 * MR_MAX_FORCE_N) - 1.0
 
 
 def observation_names(mode: str) -> tuple[str, ...]:
@@ -138,14 +150,7 @@ class RewardWeights:
         unknown = sorted(set(d) - set(valid))
         if unknown:
             raise ValueError(f"unknown reward weight(s) {unknown}; valid: {', '.join(valid)}")
-        for k, v in d.items():
-            try:
-                v = float(v)
-            except (TypeError, ValueError):
-                raise ValueError(f"reward weight {k} must be a number, got {v!r}") from None
-            if not np.isfinite(v) or v < 0:
-                raise ValueError(f"reward weight {k} must be finite and >= 0, got {v!r}")
-        return cls(**{k: float(v) for k, v in d.items()})
+        return cls(**{k: finite_number(f"reward weight {k}", v, non_negative=True) for k, v in d.items()})
 
 
 REWARD_TERMS = ("reward_peak", "reward_iarv", "reward_end_stop")

@@ -72,11 +72,11 @@ def energy_balance(params: SimParams, force_N=0.0, dt: float = 1e-5, horizon_s: 
     m = model.masses
     state = dyn.initial_state(model)
     n_steps = int(round(horizon_s / dt))
-    kc = dyn._element_kc(p)
+    kc = dyn.element_coefficients(p)
     pre = {"cervical": model.static_load_N[:, 0], "thoracic": model.static_load_N[:, 1],
            "lumbar": model.static_load_N[:, 2], "buttocks": model.static_load_N[:, 3], "boot": m[:, dyn.FOOT] * G}
     geo = model.leg_geometry
-    cmd = dyn._check_command(force_N, model.n)
+    cmd = dyn.check_command(force_N, model.n)
 
     lim, k_es, c_es = p.stroke_limit_m, p.end_stop_k, p.end_stop_c
 

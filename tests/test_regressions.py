@@ -29,18 +29,18 @@ def _fine_step_forces(p, actions, k):
     for j in range(k):
         state, _ = dyn.step(model, state, np.array([actions[j % len(actions)]]))
     forces = []
-    advance = dyn._advance
+    advance = dyn._exact_step
 
     def spy(*args):
         xn, f = advance(*args)
         forces.append(float(f[0]))
         return xn, f
 
-    dyn._advance = spy
+    dyn._exact_step = spy
     try:
         state, out = dyn.step(model, state, np.array([actions[k % len(actions)]]))
     finally:
-        dyn._advance = advance
+        dyn._exact_step = advance
     return out, forces
 
 
