@@ -156,7 +156,7 @@ def validate_config(c: dict) -> dict:
     from crashseat_env.agents.selection import SELECT_BY
     if c["select_by"] not in SELECT_BY:
         raise ValueError(f"config select_by must be one of {', '.join(SELECT_BY)}, got {c['select_by']!r}")
-    from crashseat_env.env import RANDOMIZE_SAMPLINGS
+    from crashseat_env.scenarios import RANDOMIZE_SAMPLINGS
     if c["range_sampling"] not in RANDOMIZE_SAMPLINGS:
         raise ValueError(f"config range_sampling must be one of {', '.join(RANDOMIZE_SAMPLINGS)}, "
                          f"got {c['range_sampling']!r}")
@@ -203,14 +203,15 @@ def check_algo_kwargs(c: dict) -> None:
 
 
 def env_kwargs(c: dict) -> dict:
-    from crashseat_env.env import CrashSeatVectorEnv
+    from crashseat_env.checks import finite_number
+    from crashseat_env.scenarios import check_randomize
 
     randomize = {k: tuple(c[k]) for k in RANGE_KEYS}
     kwargs = {"randomize": randomize, "randomize_sampling": c["range_sampling"],
               "sensor_noise_std": float(c["sensor_noise_std"]),
               "reward_weights": c["reward_weights"] or None, "observe": c["observe"]}
-    CrashSeatVectorEnv._check_randomize(randomize)
-    CrashSeatVectorEnv._nonneg("sensor_noise_std", kwargs["sensor_noise_std"])
+    check_randomize(randomize)
+    finite_number("sensor_noise_std", kwargs["sensor_noise_std"], non_negative=True)
     from crashseat_env.task import RewardWeights
     RewardWeights.from_dict(kwargs["reward_weights"])
     return kwargs

@@ -713,73 +713,112 @@ def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, sub_max=No
     )
 
 
-def update_systems(model: SimModel, idx, new_params: SimParams) -> None:
+_PARAM_FIELDS = tuple(f.name for f in dataclasses.fields(SimParams))
+_LEG_FIELDS = tuple(f.name for f in dataclasses.fields(leg_mod.LegGeometry))
+_MODEL_ROW_FIELDS = ("masses", "static_load_N", "absorber_static_N", "leg_k0", "leg_c0", "mr_viscous", "is_mrea",
+                     "prop", "vs_row")
+
+
+def update_systems(model: SimModel, idx, new_params: SimParams | None = None, *, source: SimModel | None = None,
+                   source_rows=None) -> None:
     """Replace the parameters of systems ``idx`` by ``new_params`` (one row each), **in place**.
 
-    This is the environment's reset path: only the changed systems' propagators
-    are computed.  The caller resets their states afterwards (:func:`reset_systems`).
+    This is the environment's reset path: only the changed systems' propagators are computed.  Or they are
+    copied from ``source``, a model built earlier (for instance of a batch of next episodes), rows
+    ``source_rows`` (default: all of it), in which case ``new_params`` is not needed.  The caller resets the
+    systems' states afterwards (:func:`reset_systems`).
     """
     idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
     if idx.size and (idx.min() < 0 or idx.max() >= model.n):
         raise ValueError(f"update_systems: indices must be in [0, {model.n}), got {idx.tolist()}")
-    if new_params.n != idx.size:
-        raise ValueError(f"update_systems: {idx.size} indices but {new_params.n} parameter rows")
-    if idx.size == 0:
+    if source is None:
+        if new_params is None:
+            raise ValueError("update_systems needs new_params or a prebuilt source model")
+        if new_params.n != idx.size:
+            raise ValueError(f"update_systems: {idx.size} indices but {new_params.n} parameter rows")
+        if idx.size == 0:
+            return
+        if float(new_params.pulse_table_dt_s.min()) <= 0:
+            raise ValueError("pulse table step must be positive")
+        source = build_model(new_params, model.dt)
+    update_systems_from(model, [(idx, source, np.arange(source.n) if source_rows is None else source_rows)])
+
+
+def update_systems_from(model: SimModel, parts) -> None:
+    """:func:`update_systems` for several prebuilt sources at once: ``parts`` is a list of
+    ``(idx, source, source_rows)``; the rows are copied part by part and the model's batch-wide caches are
+    refreshed once."""
+    touched = []
+    for idx, source, rows in parts:
+        idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
+        rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
+        if idx.size and (idx.min() < 0 or idx.max() >= model.n):
+            raise ValueError(f"update_systems: indices must be in [0, {model.n}), got {idx.tolist()}")
+        if rows.size != idx.size:
+            raise ValueError(f"update_systems: {idx.size} indices but {rows.size} source rows")
+        if idx.size:
+            _copy_rows(model, idx, source, rows)
+            touched.append(idx)
+    if not touched:
         return
-    if float(new_params.pulse_table_dt_s.min()) <= 0:
-        raise ValueError("pulse table step must be positive")
-    sub = build_model(new_params, model.dt)
-    p = model.params
-    k_model, k_sub = p.pulse_table.shape[1], new_params.pulse_table.shape[1]
-    if k_sub > k_model:
-        wide = np.zeros((p.n, k_sub))
-        wide[:, :k_model] = p.pulse_table
-        object.__setattr__(p, "pulse_table", wide)
-        model.pulse_flat = wide.ravel()
-        model.pulse_row_offset = np.arange(p.n) * k_sub
-    for f in dataclasses.fields(SimParams):
-        new = getattr(new_params, f.name)
-        if isinstance(new, tuple):
-            old = list(getattr(p, f.name))
-            for j, i in enumerate(idx):
-                old[i] = new[j]
-            object.__setattr__(p, f.name, tuple(old))
-        elif f.name == "pulse_table":
-            p.pulse_table[idx] = 0.0
-            p.pulse_table[idx, :k_sub] = new
-        else:
-            getattr(p, f.name)[idx] = new
-    for name in ("masses", "static_load_N", "absorber_static_N", "leg_k0", "leg_c0", "mr_viscous", "is_mrea",
-                 "prop", "vs_row"):
-        getattr(model, name)[idx] = getattr(sub, name)
-    g_new = sub.leg_geometry
-    for f in dataclasses.fields(leg_mod.LegGeometry):
-        getattr(model.leg_geometry, f.name)[idx] = getattr(g_new, f.name)
+    idx = np.concatenate(touched)
     model.leg_geometry.__post_init__()
-    # the subset's rare propagators go into free rows of the *_u buffers (amortised O(1));
-    # when they are full, the rows still in use are compacted into a buffer twice as large
-    names = ("prop_contact_u", "prop_fine_u", "prop_fine_contact_u")
-    k = sub.prop_contact_u.shape[0]
-    fill = model._alloc.get("fill", model.prop_contact_u.shape[0])
-    if fill + k > model.prop_contact_u.shape[0]:
-        model.unique_index[idx] = -1                      # these rows are being replaced
-        used = np.unique(model.unique_index[model.unique_index >= 0])
-        remap = np.full(max(fill, 1), -1, dtype=np.intp)
-        remap[used] = np.arange(used.size)
-        cap = max(2 * (used.size + k), 64)
-        for name in names:
-            old = getattr(model, name)
-            new = np.empty((cap,) + old.shape[1:])
-            new[:used.size] = old[used]
-            setattr(model, name, new)
-        keep = model.unique_index >= 0
-        model.unique_index[keep] = remap[model.unique_index[keep]]
-        fill = used.size
-    for name in names:
-        getattr(model, name)[fill:fill + k] = getattr(sub, name)
-    model.unique_index[idx] = fill + sub.unique_index
-    model._alloc["fill"] = fill + k
-    model.any_lag = bool(np.any(model.is_mrea & (p.mr_lag_s > 0)))
+    model.any_lag = bool(np.any(model.is_mrea & (model.params.mr_lag_s > 0)))
     if model._hot:
         _hot_set_rows(model, model._hot, idx, np.zeros(idx.size, dtype=bool))
         _hot_set_coefficients(model, model._hot, idx)
+
+
+def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndarray) -> None:
+    """Copy systems ``rows`` of ``source`` into systems ``idx`` of ``model`` (not its batch-wide caches)."""
+    if source.dt != model.dt:
+        raise ValueError(f"update_systems: the source model's dt {source.dt!r} is not the model's {model.dt!r}")
+    p, q = model.params, source.params
+    k_model, k_src = p.pulse_table.shape[1], q.pulse_table.shape[1]
+    if k_src > k_model:
+        wide = np.zeros((p.n, k_src))
+        wide[:, :k_model] = p.pulse_table
+        object.__setattr__(p, "pulse_table", wide)
+        model.pulse_flat = wide.ravel()
+        model.pulse_row_offset = np.arange(p.n) * k_src
+    for name in _PARAM_FIELDS:
+        new = getattr(q, name)
+        if isinstance(new, tuple):
+            old = list(getattr(p, name))
+            for i, j in zip(idx, rows):
+                old[i] = new[j]
+            object.__setattr__(p, name, tuple(old))
+        elif name == "pulse_table":
+            p.pulse_table[idx] = 0.0
+            p.pulse_table[idx, :k_src] = new[rows]
+        else:
+            getattr(p, name)[idx] = new[rows]
+    for name in _MODEL_ROW_FIELDS:
+        getattr(model, name)[idx] = getattr(source, name)[rows]
+    g, g_src = model.leg_geometry, source.leg_geometry
+    for name in _LEG_FIELDS:
+        getattr(g, name)[idx] = getattr(g_src, name)[rows]
+    # the rows' rare propagators go into free rows of the *_u buffers (amortised O(1));
+    # when they are full, the rows still in use are compacted into a buffer twice as large
+    used, inverse = np.unique(source.unique_index[rows], return_inverse=True)
+    names = ("prop_contact_u", "prop_fine_u", "prop_fine_contact_u")
+    k = used.size
+    fill = model._alloc.get("fill", model.prop_contact_u.shape[0])
+    if fill + k > model.prop_contact_u.shape[0]:
+        model.unique_index[idx] = -1                      # these rows are being replaced
+        kept = np.unique(model.unique_index[model.unique_index >= 0])
+        remap = np.full(max(fill, 1), -1, dtype=np.intp)
+        remap[kept] = np.arange(kept.size)
+        cap = max(2 * (kept.size + k), 64)
+        for name in names:
+            old = getattr(model, name)
+            new = np.empty((cap,) + old.shape[1:])
+            new[:kept.size] = old[kept]
+            setattr(model, name, new)
+        keep = model.unique_index >= 0
+        model.unique_index[keep] = remap[model.unique_index[keep]]
+        fill = kept.size
+    for name in names:
+        getattr(model, name)[fill:fill + k] = getattr(source, name)[used]
+    model.unique_index[idx] = fill + inverse.ravel()
+    model._alloc["fill"] = fill + k

@@ -22,74 +22,12 @@ from . import task
 from .checks import finite_number
 from .injury import new_summary, reset_summary, update_summary
 from .params import (ABSORBER_NAMES, DEFAULT_SEAT_MASS_KG, LEG_NAMES, MR_MAX_FORCE_N, make_params)
-from .pulses import FT, Pulse, get_pulse, half_sine, trapezoid, triangle
+from .scenarios import (DEFAULT_RANDOMIZATION, RANDOMIZABLE, RANDOMIZE_LIMITS, RANDOMIZE_SAMPLINGS,  # noqa: F401
+                        SCENARIO_KEYS, ScenarioSampler, check_randomize, per_system)
 
-#: Scenario keys: fixed by constructor argument, per episode through
-#: ``reset(options=...)``, or drawn when listed in ``randomize``.
-SCENARIO_KEYS = ("occupant", "equipment_kg", "seat_mass_kg", "pulse", "absorber", "leg", "mr_lag_s")
-
-#: How a randomised value is drawn within its range (``randomize_sampling``).
-RANDOMIZE_SAMPLINGS = ("uniform", "arcsine")
-#: Default randomisation ranges (uniform), used by ``randomize=True``.
-DEFAULT_RANDOMIZATION = {
-    "occupant_mass_kg": (45.0, 110.0),
-    "dv_ftps": (30.0, 50.0),
-    "peak_g": (30.0, 51.0),
-    "equipment_kg": (0.0, 20.0),
-}
-RANDOMIZABLE = ("occupant_mass_kg", "dv_ftps", "peak_g", "equipment_kg", "seat_mass_kg", "mr_lag_s")
-#: Allowed range of each randomised quantity: (min, max, min excluded).
-RANDOMIZE_LIMITS = {"occupant_mass_kg": (40.0, 130.0, False), "dv_ftps": (0.0, 200.0, True),
-                    "peak_g": (0.0, 500.0, True), "equipment_kg": (0.0, 200.0, False),
-                    "seat_mass_kg": (0.0, 500.0, True), "mr_lag_s": (0.0, 1.0, False)}
 RESET_OPTION_KEYS = SCENARIO_KEYS + ("reset_mask", "randomize")
 ACTION_SPACES = ("normalized", "newtons")
 DEFAULT_MAX_EPISODE_S = 0.25
-
-
-def make_pulse(spec) -> Pulse:
-    """A pulse from a name, CSV path, :class:`Pulse`, or a dict
-    ``{"shape": "triangle"|"half_sine"|"trapezoid", "peak_g", "duration_s", "dv_mps" or "dv_ftps", ...}``."""
-    if isinstance(spec, dict):
-        d = dict(spec)
-        shape = d.pop("shape", "triangle")
-        for key in ("peak_g", "duration_s", "dv_mps", "dv_ftps", "rise_fraction"):
-            if key in d:
-                d[key] = finite_number(f"pulse parameter {key}", d[key])
-        if "dv_ftps" in d:
-            d["dv_mps"] = d.pop("dv_ftps") * FT
-        makers = {"triangle": triangle, "half_sine": half_sine, "trapezoid": trapezoid}
-        if shape not in makers:
-            raise ValueError(f"unknown pulse shape {shape!r}; valid: {', '.join(makers)}")
-        allowed = {"peak_g", "duration_s", "dv_mps", "name"} | ({"rise_fraction"} if shape == "trapezoid" else set())
-        unknown = sorted(set(d) - allowed)
-        if unknown:
-            raise ValueError(f"unknown pulse parameter(s) {unknown} for shape {shape!r}; valid: {sorted(allowed)}")
-        return makers[shape](**d)
-    return get_pulse(spec)
-
-
-def _per_system(value, n: int, name: str) -> list:
-    """A scalar applies to every system; a list/tuple/array must have one entry per system."""
-    if isinstance(value, (list, tuple, np.ndarray)) and not (name == "pulse" and isinstance(value, tuple)):
-        vals = list(value)
-        if len(vals) != n:
-            raise ValueError(f"{name} has {len(vals)} entries for {n} systems")
-        return vals
-    return [value] * n
-
-
-def _spec_key(spec: dict) -> tuple:
-    """A comparable key of a scenario spec (pulses compared by their tables)."""
-    out = []
-    for k in SCENARIO_KEYS:
-        v = spec[k]
-        if isinstance(v, Pulse):
-            v = ("pulse", v.name, v.table_dt_s, v.accel_mps2.tobytes())
-        elif isinstance(v, dict):
-            v = tuple(sorted(v.items()))
-        out.append(v)
-    return tuple(out)
 
 
 class CrashSeatVectorEnv(VectorEnv):
@@ -242,15 +180,14 @@ class CrashSeatVectorEnv(VectorEnv):
         self.reward_weights = task.RewardWeights.from_dict(reward_weights)
         self.terminate_on_end_stop_mps = (None if terminate_on_end_stop_mps is None
                                           else self._positive("terminate_on_end_stop_mps", terminate_on_end_stop_mps))
-        self.randomize = self._check_randomize(randomize)
+        ranges = check_randomize(randomize)
         if randomize_sampling not in RANDOMIZE_SAMPLINGS:
             raise ValueError(f"randomize_sampling must be one of {RANDOMIZE_SAMPLINGS}, got {randomize_sampling!r}")
         self.randomize_sampling = randomize_sampling
         base = {"occupant": occupant, "equipment_kg": equipment_kg, "seat_mass_kg": seat_mass_kg, "pulse": pulse,
                 "absorber": absorber, "leg": leg, "mr_lag_s": mr_lag_s}
-        self._base = [{k: _per_system(v, n, k)[i] for k, v in base.items()} for i in range(n)]
-        self._spec = [dict(b) for b in self._base]
-        self._on_base = np.ones(n, dtype=bool)   # system's scenario is its constructor scenario
+        base_specs = [{k: per_system(v, n, k)[i] for k, v in base.items()} for i in range(n)]
+        self._scenarios = ScenarioSampler(base_specs, ranges, randomize_sampling, self._positive("dt", dt))
 
         d = task.observation_size(observe)
         self.single_observation_space = spaces.Box(-task.OBS_BOUND, task.OBS_BOUND, (d,), np.float32)
@@ -265,7 +202,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self._seeds = np.zeros(n, dtype=np.uint64)
         self._episode = np.zeros(n, dtype=np.int64)
         self._seeded = False
-        self.model = dyn.build_model(self._params_for(range(n), [dict(s) for s in self._spec]), dt)
+        self.model = dyn.build_model(self._scenarios.initial_params(), dt)
         self.dt = self.model.dt
         self._max_steps = int(round(self.max_episode_s / self.dt))
         self._state = dyn.initial_state(self.model)
@@ -288,100 +225,35 @@ class CrashSeatVectorEnv(VectorEnv):
     def _nonneg(name, v) -> float:
         return finite_number(name, v, non_negative=True)
 
-    @staticmethod
-    def _check_randomize(r) -> dict:
-        if r is None or r is False:
-            return {}
-        if r is True:
-            return dict(DEFAULT_RANDOMIZATION)
-        if not isinstance(r, dict):
-            raise ValueError(f"randomize must be None, True or a dict of (low, high) ranges, got {r!r}")
-        unknown = sorted(set(r) - set(RANDOMIZABLE))
-        if unknown:
-            raise ValueError(f"unknown randomize key(s) {unknown}; valid: {', '.join(RANDOMIZABLE)}")
-        out = {}
-        for k, v in r.items():
-            try:
-                lo, hi = (float(x) for x in v)
-            except (TypeError, ValueError):
-                raise ValueError(f"randomize[{k!r}] must be a (low, high) pair, got {v!r}") from None
-            if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
-                raise ValueError(f"randomize[{k!r}] must have finite low <= high, got {v!r}")
-            vmin, vmax, strict = RANDOMIZE_LIMITS[k]
-            if lo < vmin or hi > vmax or (strict and lo <= vmin):
-                raise ValueError(f"randomize[{k!r}] must lie within {'(' if strict else '['}{vmin:g}, {vmax:g}], "
-                                 f"got {v!r}")
-            out[k] = (lo, hi)
-        return out
+    @property
+    def randomize(self) -> dict:
+        """The randomisation ranges ``{key: (low, high)}`` that every later episode is drawn from (empty: fixed
+        scenarios).  Assigning it (None, True, or a dict over :data:`RANDOMIZABLE`) validates the ranges at
+        once and applies from the next reset or autoreset on."""
+        return self._scenarios.randomize
+
+    @randomize.setter
+    def randomize(self, value) -> None:
+        self._scenarios.randomize = check_randomize(value)
+        self._scenarios.clear_stage()
 
     # ------------------------------------------------------------ scenarios --
-    def _params_for(self, idx, specs):
-        pulses = [make_pulse(s["pulse"]) for s in specs]
-        for s in specs:
-            if s["absorber"] not in ABSORBER_NAMES:
-                raise ValueError(f"unknown absorber {s['absorber']!r}; valid: {', '.join(ABSORBER_NAMES)}")
-            if s["leg"] not in LEG_NAMES:
-                raise ValueError(f"unknown leg {s['leg']!r}; valid: {', '.join(LEG_NAMES)}")
-        return make_params(occupant=[s["occupant"] for s in specs], pulse=pulses,
-                           absorber=[s["absorber"] for s in specs], equipment_kg=[s["equipment_kg"] for s in specs],
-                           leg=[s["leg"] for s in specs], seat_mass_kg=[s["seat_mass_kg"] for s in specs],
-                           mr_lag_s=[s["mr_lag_s"] for s in specs])
-
-    def _draw(self, idx: np.ndarray, specs: list, randomize: dict) -> None:
-        """Fill the randomised keys of ``specs`` (systems ``idx``) from each system's own stream."""
-        for k, key in enumerate(RANDOMIZABLE):
-            if key not in randomize:
-                continue
-            lo, hi = randomize[key]
-            u = rng.uniform(self._seeds[idx], self._episode[idx], rng.STREAM_SCENARIO, k)
-            if self.randomize_sampling == "arcsine":     # density 1 / (pi sqrt(x (1 - x))): more near both ends
-                u = np.sin(0.5 * np.pi * u) ** 2
-            vals = lo + (hi - lo) * u
-            for j, s in enumerate(specs):
-                v = float(vals[j])
-                if key == "occupant_mass_kg":
-                    s["occupant"] = v
-                elif key in ("dv_ftps", "peak_g"):
-                    s.setdefault("_pulse_draw", {})[key] = v
-                else:
-                    s[key] = v
-        for s in specs:
-            draw = s.pop("_pulse_draw", None)
-            if draw:
-                base = make_pulse(s["pulse"])
-                peak = draw.get("peak_g", base.peak_g)
-                dv = draw.get("dv_ftps", base.dv_mps / FT) * FT
-                s["pulse"] = triangle(peak_g=peak, dv_mps=dv, name=f"tri{peak:.0f}g{dv / FT:.0f}fps")
-
     def _prepare(self, idx: np.ndarray, options: dict) -> None:
         """Choose the scenarios of systems ``idx`` for their next episode and rebuild what changed."""
-        n = self.num_envs
-        randomize = self.randomize if options.get("randomize", True) else {}
-        overrides = {k: _per_system(options[k], n, k) for k in SCENARIO_KEYS if k in options}
-        if not randomize and not overrides and self._on_base[idx].all():
-            return  # fixed scenarios: nothing to rebuild
-        specs = []
-        for i in idx:
-            s = dict(self._base[i])
-            for k, vals in overrides.items():
-                s[k] = vals[i]
-            specs.append(s)
-        if randomize:
-            self._draw(idx, specs, randomize)
-        changed = [j for j, i in enumerate(idx) if _spec_key(specs[j]) != _spec_key(self._spec[i])]
-        if changed:
-            rows = idx[changed]
-            new = self._params_for(rows, [specs[j] for j in changed])
-            dyn.update_systems(self.model, rows, new)
-            for j in changed:
-                self._spec[idx[j]] = specs[j]
-        self._on_base[idx] = [_spec_key(specs[j]) == _spec_key(self._base[i]) for j, i in enumerate(idx)]
+        parts = []
+        for rows, params, source, source_rows in self._scenarios.prepare(idx, self._seeds[idx], self._episode[idx],
+                                                                        options):
+            if source is None:       # built now
+                source, source_rows = dyn.build_model(params, self.dt), np.arange(params.n)
+            parts.append((rows, source, source_rows))
+        dyn.update_systems_from(self.model, parts)
 
     # ------------------------------------------------------------- episodes --
     def _reset_systems(self, mask: np.ndarray, options: dict) -> None:
         idx = np.nonzero(mask)[0]
         self._episode[idx] += 1
         self._prepare(idx, options)
+        self._scenarios.refill(self._seeds, self._episode)
         self._state = dyn.reset_systems(self.model, self._state, mask)
         self._summary = reset_summary(self._summary, mask)
         self._task = task.reset_task_state(self._task, self.model, mask)

@@ -236,3 +236,25 @@ def pulse_accel(t_s: np.ndarray, table: np.ndarray, table_dt_s: np.ndarray, flat
     at = i0 + row_offset
     a = flat[at] * (1.0 - frac) + flat[at + 1] * frac
     return np.where((pos >= 0) & (pos < k_last), a, 0.0)
+
+
+def make_pulse(spec) -> Pulse:
+    """A pulse from a name, CSV path, :class:`Pulse`, or a dict
+    ``{"shape": "triangle"|"half_sine"|"trapezoid", "peak_g", "duration_s", "dv_mps" or "dv_ftps", ...}``."""
+    if isinstance(spec, dict):
+        d = dict(spec)
+        shape = d.pop("shape", "triangle")
+        for key in ("peak_g", "duration_s", "dv_mps", "dv_ftps", "rise_fraction"):
+            if key in d:
+                d[key] = finite_number(f"pulse parameter {key}", d[key])
+        if "dv_ftps" in d:
+            d["dv_mps"] = d.pop("dv_ftps") * FT
+        makers = {"triangle": triangle, "half_sine": half_sine, "trapezoid": trapezoid}
+        if shape not in makers:
+            raise ValueError(f"unknown pulse shape {shape!r}; valid: {', '.join(makers)}")
+        allowed = {"peak_g", "duration_s", "dv_mps", "name"} | ({"rise_fraction"} if shape == "trapezoid" else set())
+        unknown = sorted(set(d) - allowed)
+        if unknown:
+            raise ValueError(f"unknown pulse parameter(s) {unknown} for shape {shape!r}; valid: {sorted(allowed)}")
+        return makers[shape](**d)
+    return get_pulse(spec)

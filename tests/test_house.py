@@ -110,7 +110,7 @@ LAYERS = (
     ("leg",),
     ("dynamics",),
     ("injury", "reference", "render", "task"),
-    ("rollout", "policy"),
+    ("rollout", "policy", "scenarios"),
     ("env",),
     ("sb3", "evaluate", ""),                     # "" is the package face, crashseat_env/__init__.py
     ("baselines",),
