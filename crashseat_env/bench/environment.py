@@ -5,9 +5,13 @@ for each N it measures, in one run and side by side, the bare simulator step
 (:func:`crashseat_env.dynamics.step`), the native vector env step, and
 Gymnasium's ``SyncVectorEnv`` over N single envs, all on the same scenario
 mix (occupant presets x named pulses, MREA at a constant mid-range action,
-auto-reset on).  It writes its section of docs/BENCHMARKS.md and, with
-``--json``, ``{"results": [{"num_envs", "native_steps_per_s",
-"sync_steps_per_s", "simulator_steps_per_s", ...}]}``.
+auto-reset on), and the native env with scenario randomisation on
+(``randomize=True``, as every training run uses it).  From a source checkout
+it also measures training throughput: ``train.py``'s default PPO run for a
+few rollouts, with the share of its wall time spent inside the env.  It
+writes its section of docs/BENCHMARKS.md and, with ``--json``,
+``{"results": [{"num_envs", "randomize", "native_steps_per_s", ...}],
+"training": {...}}`` (one row per N and ``randomize``).
 """
 from __future__ import annotations
 
@@ -23,7 +27,11 @@ from crashseat_env import dynamics as dyn
 from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
 from crashseat_env.params import PRESET_NAMES
 
-DEFAULT_SIZES = (1, 64, 1024, 4096)
+DEFAULT_SIZES = (1, 64, 256, 1024, 4096)
+#: Randomised env at least this fraction of the fixed-scenario env's speed, at these N (#15).
+RANDOMIZED_TARGET, RANDOMIZED_TARGET_SIZES = 0.8, (256, 4096)
+#: The env at most this share of PPO's wall time at train.py's defaults (#15).
+TRAINING_ENV_SHARE_TARGET = 0.15
 PULSES = ("paper", "sled", "severe", "far27")
 SECTION = "env"
 
@@ -70,11 +78,69 @@ def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200) -> dict:
     sync.reset(seed=0)
     syn = _rate(lambda: sync.step(action), n, min_time_s, sync_max_steps)
     sync.close()
-    return {"num_envs": n, "simulator_steps_per_s": sim, "native_steps_per_s": nat, "sync_steps_per_s": syn,
-            "native_over_sync": nat / syn, "native_cost_over_simulator": sim / nat, "sync_build_s": sync_build}
+    randomized = CrashSeatVectorEnv(n, randomize=True)
+    randomized.reset(seed=0)
+    for _ in range(300):                     # past the first episodes, into the autoreset regime
+        randomized.step(action)
+    rnd = _rate(lambda: randomized.step(action), n, min_time_s, 10 ** 9)
+    return {"num_envs": n, "randomize": False, "simulator_steps_per_s": sim, "native_steps_per_s": nat,
+            "sync_steps_per_s": syn, "native_over_sync": nat / syn, "native_cost_over_simulator": sim / nat,
+            "sync_build_s": sync_build, "randomized_steps_per_s": rnd, "randomized_over_fixed": rnd / nat}
 
 
-def render_section(rows: list[dict], command: str) -> str:
+def measure_training(total_timesteps: int = 10 * 64 * 128) -> dict | None:
+    """train.py's default run (its DEFAULT_CONFIG: PPO, 64 systems, history, normalisation) for
+    ``total_timesteps``: steps per second and the share of the wall time spent stepping the env.  None outside
+    a source checkout (train.py is not installed)."""
+    import importlib.util
+
+    from crashseat_env.io import source_checkout
+
+    root = source_checkout()
+    if root is None or not (root / "train.py").is_file():
+        return None
+    spec = importlib.util.spec_from_file_location("_crashseat_train", root / "train.py")
+    train = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(train)
+    import torch
+
+    config = train.validate_config(json.loads(json.dumps(train.DEFAULT_CONFIG)))
+    torch.set_num_threads(config["torch_threads"])
+    venv = train.make_env(config)
+    from crashseat_env.sb3 import CrashSeatSB3VecEnv
+
+    base = venv                              # the adapter under SB3's wrappers: its step is the env's work
+    while not isinstance(base, CrashSeatSB3VecEnv):
+        base = base.venv
+    spent = {"env_s": 0.0}
+    inner = base.step_wait
+
+    def timed_step_wait():
+        t0 = time.perf_counter()
+        out = inner()
+        spent["env_s"] += time.perf_counter() - t0
+        return out
+
+    base.step_wait = timed_step_wait
+    import stable_baselines3 as sb3
+
+    from crashseat_env.agents.hyperparams import hyperparams
+
+    kwargs = {**hyperparams(config["algo"]), **config["algo_kwargs"]}
+    policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **config["policy_kwargs"],
+                     "net_arch": {"pi": list(config["net"]), "vf": list(config["net"])}}
+    model = getattr(sb3, config["algo"].upper())("MlpPolicy", venv, seed=0, device="cpu", verbose=0,
+                                                 policy_kwargs=policy_kwargs, **kwargs)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps)
+    wall = time.perf_counter() - t0
+    venv.close()
+    return {"algo": config["algo"], "num_envs": config["num_envs"], "timesteps": int(model.num_timesteps),
+            "wall_s": wall, "steps_per_s": model.num_timesteps / wall, "env_s": spent["env_s"],
+            "env_share": spent["env_s"] / wall}
+
+
+def render_section(rows: list[dict], command: str, training: dict | None = None) -> str:
     lines = [
         "## Environment: native vector env against SyncVectorEnv",
         "",
@@ -99,7 +165,34 @@ def render_section(rows: list[dict], command: str) -> str:
         f"**{'met' if big['native_cost_over_simulator'] <= 1.5 else 'MISSED'}** "
         f"({big['native_cost_over_simulator']:.2f}x).",
         "",
+        "### With scenario randomisation (`randomize=True`, as in training)",
+        "",
+        "The same env with every episode's occupant mass, equipment and pulse drawn (the default ranges), after "
+        "300 warm-up steps so that systems autoreset at their own times; each autoreset takes its parameters and "
+        "propagators from a batch staged ahead (`crashseat_env.scenarios`).",
+        "",
+        "| N | fixed scenarios, steps/s | randomised, steps/s | randomised / fixed |",
+        "|---|---|---|---|",
     ]
+    for r in rows:
+        lines.append(f"| {r['num_envs']} | {r['native_steps_per_s']:,.0f} | {r['randomized_steps_per_s']:,.0f} | "
+                     f"{r['randomized_over_fixed']:.2f} |")
+    checked = [r for r in rows if r["num_envs"] in RANDOMIZED_TARGET_SIZES]
+    if checked:
+        verdicts = ", ".join(f"N = {r['num_envs']}: {r['randomized_over_fixed']:.2f} "
+                             f"({'met' if r['randomized_over_fixed'] >= RANDOMIZED_TARGET else 'MISSED'})"
+                             for r in checked)
+        lines += ["", f"Target: randomised at least {RANDOMIZED_TARGET:g}x the fixed-scenario env. {verdicts}."]
+    lines += ["", "### Training throughput", ""]
+    if training is None:
+        lines += ["Not measured: it runs the checkout's `train.py` (from an installed package there is none).", ""]
+    else:
+        lines += [f"`train.py`'s default run ({training['algo'].upper()}, {training['num_envs']} systems, history "
+                  f"and normalisation) for {training['timesteps']:,} steps: {training['steps_per_s']:,.0f} steps/s, "
+                  f"{training['wall_s']:.1f} s, of which {training['env_s']:.1f} s inside the env "
+                  f"(**{100 * training['env_share']:.0f} %** of the wall time; target at most "
+                  f"{100 * TRAINING_ENV_SHARE_TARGET:.0f} %: "
+                  f"{'met' if training['env_share'] <= TRAINING_ENV_SHARE_TARGET else 'MISSED'}).", ""]
     return "\n".join(lines)
 
 
@@ -119,6 +212,7 @@ def main(argv=None) -> int:
                                    "docs/ from a source checkout; otherwise nothing is written)")
     ap.add_argument("--quick", action="store_true", help="a smoke run: writes no document unless --docs is given")
     ap.add_argument("--no-md", action="store_true", help="do not write the Markdown section")
+    ap.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
     args = ap.parse_args(argv)
     from crashseat_env.io import atomic_write_text, check_output_path, docs_folder
 
@@ -133,13 +227,24 @@ def main(argv=None) -> int:
         print(f"N={n:5d}  simulator {r['simulator_steps_per_s']:12,.0f}  native {r['native_steps_per_s']:12,.0f}  "
               f"sync {r['sync_steps_per_s']:10,.0f}  native/sync {r['native_over_sync']:6.0f}x  "
               f"env/sim cost {r['native_cost_over_simulator']:.2f}", flush=True)
+        print(f"N={n:5d}  randomised {r['randomized_steps_per_s']:12,.0f}  randomised/fixed "
+              f"{r['randomized_over_fixed']:.2f}", flush=True)
+    training = None if args.no_training or args.quick else measure_training()
+    if training is not None:
+        print(f"training: {training['steps_per_s']:,.0f} steps/s, env {100 * training['env_share']:.0f} % of "
+              f"{training['wall_s']:.1f} s", flush=True)
     if args.json:
-        atomic_write_text(args.json, json.dumps({"results": rows}, indent=2) + "\n")
+        flat = []
+        for r in rows:
+            flat.append({k: v for k, v in r.items() if not k.startswith("randomized_")})
+            flat.append({"num_envs": r["num_envs"], "randomize": True,
+                         "native_steps_per_s": r["randomized_steps_per_s"]})
+        atomic_write_text(args.json, json.dumps({"results": flat, "training": training}, indent=2) + "\n")
     docs = None if args.no_md else docs_folder(args.docs, quick=args.quick)
     if docs is not None:
         out_md = docs / "BENCHMARKS.md"
         cmd = "crashseat bench" + ("" if args.sizes == list(DEFAULT_SIZES) else " --sizes " + " ".join(map(str, args.sizes)))
-        write_section(out_md, SECTION, render_section(rows, cmd))
+        write_section(out_md, SECTION, render_section(rows, cmd, training))
         print(f"wrote {out_md}")
     return 0
 
