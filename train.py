@@ -471,7 +471,8 @@ def save_checkpoint(model, run: Path, c: dict) -> None:
 
 # ----------------------------------------------------------------------------- 8. final evaluation
 def final_evaluation(model_path: Path, run: Path, grid_name: str = "default",
-                     baselines=("passive", "skyhook-paper", "skyhook-tuned")) -> dict:
+                     baselines=("passive", "skyhook-paper", "skyhook-tuned", "soft-landing",
+                                "soft-landing-feedback", "vlea")) -> dict:
     from crashseat_env.agents.policy import load_sb3_policy
     from crashseat_env import evaluate as ev
     from crashseat_env.io import atomic_write_text

@@ -1,4 +1,5 @@
-"""crashseat-env baselines: passive, skyhook (paper readings and tuned), constant-ideal, oracle.
+"""crashseat-env baselines: passive, skyhook (paper readings and tuned), soft landing, its feedback form, the
+VLEA, constant-ideal, oracle.
 
 Every controller implements :class:`crashseat_env.baselines.base.Policy`; :func:`get_policy`
 turns a name (or a user callable) into one.  The folder is ``baselines/`` in
@@ -13,7 +14,10 @@ from .base import CallablePolicy, Passive, Policy, ScenarioView, decode
 #: read d_seat otherwise, the -switched variants use the on-off skyhook form (see baselines/skyhook.py).
 POLICY_NAMES = ("passive", "skyhook-paper", "skyhook-paper-text", "skyhook-paper-remaining",
                 "skyhook-paper-switched", "skyhook-paper-text-switched", "skyhook-paper-remaining-switched",
-                "skyhook-tuned", "constant-ideal", "oracle")
+                "skyhook-tuned", "soft-landing", "soft-landing-feedback", "vlea", "constant-ideal", "oracle")
+#: The causal sensor-feedback laws of the field, each tuned by its command (baselines/feedback.py); the
+#: yardsticks a learned controller is measured against beside the oracle bound.
+SENSOR_FEEDBACK = ("skyhook-tuned", "soft-landing", "soft-landing-feedback", "vlea")
 
 
 def get_policy(spec) -> Policy:
@@ -39,6 +43,9 @@ def get_policy(spec) -> Policy:
         return policy
     if spec == "skyhook-tuned":
         return skyhook.skyhook_tuned()
+    if spec in ("soft-landing", "soft-landing-feedback", "vlea"):
+        from .feedback import tuned
+        return tuned(spec)
     if spec == "constant-ideal":
         from .constant import ConstantIdeal
         return ConstantIdeal()
@@ -48,4 +55,5 @@ def get_policy(spec) -> Policy:
     raise ValueError(f"unknown policy {spec!r}; valid names: {', '.join(POLICY_NAMES)} (or 'pretrained', or a path to a .zip model)")
 
 
-__all__ = ["Policy", "ScenarioView", "CallablePolicy", "Passive", "decode", "get_policy", "POLICY_NAMES"]
+__all__ = ["Policy", "ScenarioView", "CallablePolicy", "Passive", "decode", "get_policy", "POLICY_NAMES",
+           "SENSOR_FEEDBACK"]

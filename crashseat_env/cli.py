@@ -144,7 +144,7 @@ def _validate(args) -> int:
     return 0
 
 
-DEFAULT_EVAL_POLICIES = ("passive", "skyhook-paper", "skyhook-tuned", "constant-ideal")
+DEFAULT_EVAL_POLICIES = ("passive", "skyhook-paper", "skyhook-tuned", "soft-landing-feedback", "constant-ideal")
 
 
 def _evaluate(args) -> int:

@@ -400,6 +400,10 @@ def cases() -> list[Case]:
         # ---------------------------------------------------------- evaluate
         _a("evaluate", 'get_policy("skyhook-foo")', "unknown policy name", "skyhook-foo", "valid"),
         _a("evaluate", 'get_policy(42)', "policy of the wrong type", "policy", "42"),
+        _a("evaluate", 'FeedbackLaw("soft-landing", margin_m=0.5)', "soft-landing margin beyond the stroke",
+           "margin_m"),
+        _a("evaluate", 'FeedbackLaw("vlea", gain=1.0)', "parameter the VLEA does not have", "unknown parameter",
+           "gain"),
         _a("evaluate", 'ev.make_grid([], ["paper"], [0])', "empty occupant list", "occupants"),
         _a("evaluate", 'ev.make_grid(["50M"], [], [0])', "empty pulse list", "pulses"),
         _a("evaluate", 'ev.make_grid(["50M"], ["paper"], ["heavy"])', "non-numeric equipment", "equipment",
@@ -698,6 +702,7 @@ def namespace(ws: Workspace) -> dict:
 
     from crashseat_env.agents import load_sb3_policy
     from crashseat_env.baselines import get_policy
+    from crashseat_env.baselines.feedback import FeedbackLaw
 
     from . import dynamics as dyn
     from . import evaluate as ev
@@ -711,7 +716,7 @@ def namespace(ws: Workspace) -> dict:
             "trapezoid": trapezoid, "from_samples": from_samples, "from_csv": from_csv, "get_pulse": get_pulse,
             "CrashSeatEnv": CrashSeatEnv, "CrashSeatVectorEnv": CrashSeatVectorEnv,
             "make_sb3_vec_env": make_sb3_vec_env, "ev": ev, "get_policy": get_policy,
-            "load_sb3_policy": load_sb3_policy}
+            "load_sb3_policy": load_sb3_policy, "FeedbackLaw": FeedbackLaw}
 
 
 # ---------------------------------------------------------------- results ---

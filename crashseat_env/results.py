@@ -3,8 +3,8 @@
 This module owns the measurement of a learned controller (default: the
 shipped ``pretrained`` policy) on the default grid and on held-out
 continuous occupants (50, 65, 85, 105 kg) with pulses inside the training
-ranges, beside ``passive``, ``skyhook-paper``, ``skyhook-tuned`` and the
-``oracle`` bound, and the verdict on each target of the training issue.
+ranges, beside ``passive``, ``skyhook-paper``, the causal sensor-feedback laws (``skyhook-tuned``,
+``soft-landing``, ``soft-landing-feedback``, ``vlea``) and the ``oracle`` bound, and the verdict on each target of the training issue.
 Every number in the document is computed here.
 """
 from __future__ import annotations
@@ -21,7 +21,7 @@ from .pulses import FT, triangle
 
 HELD_OUT_OCCUPANTS = (50.0, 65.0, 85.0, 105.0)
 HELD_OUT_PULSES = (("tri40g35fps", 40.0, 35.0), ("tri45g45fps", 45.0, 45.0))
-BASELINES = ("passive", "skyhook-paper", "skyhook-tuned")
+BASELINES = ("passive", "skyhook-paper", "skyhook-tuned", "soft-landing", "soft-landing-feedback", "vlea")
 #: The robustness condition: every observation with Gaussian noise of this standard deviation (scaled
 #: units, see crashseat_env.task) and the MR yield force lagging its command by this time constant.
 ROBUST_NOISE_STD = 0.01
@@ -93,6 +93,42 @@ def _targets(data: dict, name: str) -> list[tuple[str, str, bool]]:
     return rows
 
 
+def best_sensor_feedback(data: dict) -> tuple[str, float]:
+    """The causal sensor-feedback law with the lowest mean peak / oracle over both grids, and that mean."""
+    from .baselines import SENSOR_FEEDBACK
+
+    means = {}
+    for name in SENSOR_FEEDBACK:
+        recs = [r for g in ("default", "held-out") for r in data[g]["records"] if r["policy"] == name]
+        if recs:
+            means[name] = float(np.mean([r["oracle_ratio"] for r in recs]))
+    best = min(means, key=means.get)
+    return best, means[best]
+
+
+def yardstick_targets(data: dict, name: str, robust: bool = False) -> list[tuple[str, str, bool]]:
+    """The targets of #20 against the yardsticks (the MPC is not in yet, so its target is not listed)."""
+    both = [r for g in ("default", "held-out") for r in data[g]["records"] if r["policy"] == name]
+    ratios = np.array([r["oracle_ratio"] for r in both])
+    rows = []
+    if robust:
+        rows += [("mean peak / oracle <= 1.05 (under noise and lag)", f"{ratios.mean():.3f}", bool(ratios.mean() <= 1.05)),
+                 ("worst peak / oracle <= 1.15 (under noise and lag)", f"{ratios.max():.3f}", bool(ratios.max() <= 1.15))]
+    else:
+        rows += [("mean peak / oracle <= 1.03", f"{ratios.mean():.3f}", bool(ratios.mean() <= 1.03)),
+                 ("worst peak / oracle <= 1.10", f"{ratios.max():.3f}", bool(ratios.max() <= 1.10))]
+    best, best_mean = best_sensor_feedback(data)
+    rows.append((f"mean peak / oracle at least 5 % lower than the best sensor-feedback law ({best})",
+                 f"{ratios.mean():.3f} vs {best_mean:.3f} ({100 * (1 - ratios.mean() / best_mean):+.1f} %)",
+                 bool(ratios.mean() <= 0.95 * best_mean)))
+    for g in ("default", "held-out"):
+        hits = sum(r["end_stop_hit"] for r in data[g]["records"] if r["policy"] == name)
+        oracle_hits = sum(r["end_stop_hit"] for r in data[g]["records"] if r["policy"] == "oracle")
+        rows.append((f"end-stop hits on the {g} grid at most one more than the oracle's", f"{hits} vs {oracle_hits}",
+                     bool(hits <= oracle_hits + 1)))
+    return rows
+
+
 def write(docs_dir=None, policy_spec: str = "pretrained") -> dict:
     """Measure ``policy_spec`` and write RESULTS.md into the docs folder (``docs_dir``, else the checkout's:
     :func:`crashseat_env.io.docs_folder`); the returned data carries the Markdown (``"markdown"``) and the path
@@ -115,6 +151,14 @@ def write(docs_dir=None, policy_spec: str = "pretrained") -> dict:
               f"on {meta.get('machine')}. " + trained_on_note(meta), ""]
     L += ["## Targets", "", "| target | measured | met |", "|---|---|---|"]
     for t, m, ok in _targets(data, policy_spec):
+        L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")
+    L += ["", "## Against the sensor-feedback yardsticks (#20)", "",
+          "The causal laws of the field (`skyhook-tuned`, `soft-landing`, `soft-landing-feedback`, `vlea`; "
+          "docs/MODEL.md section 12), each tuned by its command on crashes drawn from the training ranges, read only "
+          "the seat's sensors. The oracle knows what none of them can: the whole future pulse and the occupant. "
+          "The model-predictive yardstick of #20 is not in yet.", "",
+          "| target | measured | met |", "|---|---|---|"]
+    for t, m, ok in yardstick_targets(data, policy_spec):
         L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")
     L += ["", "Held-out set: occupants " + ", ".join(f"{m:g} kg" for m in HELD_OUT_OCCUPANTS)
           + "; pulses " + ", ".join(f"{g:g} g / {v:g} ft/s triangle" for _, g, v in HELD_OUT_PULSES)
@@ -188,7 +232,7 @@ def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
               + " " + PICK_NOTE, ""]
     data = measure(ROBUST_POLICY, policies=(nominal_spec,), env_kwargs=ROBUST_CONDITION)
     L += ["| target | measured | met |", "|---|---|---|"]
-    for t, m, ok in _targets(data, ROBUST_POLICY):
+    for t, m, ok in _targets(data, ROBUST_POLICY) + yardstick_targets(data, ROBUST_POLICY, robust=True)[2:]:
         L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")
     L.append("")
     for gname in ("default", "held-out"):
