@@ -444,17 +444,12 @@ def save_model(model, path: Path, c: dict) -> None:
     from stable_baselines3.common.vec_env import VecNormalize
 
     from crashseat_env.agents.policy import settings_path
-    from crashseat_env.io import atomic_write_text
+    from crashseat_env.io import atomic_write, atomic_write_text
 
-    tmp = path.with_name(f".{path.name}.tmp.zip")
-    model.save(str(tmp))
-    os.replace(tmp, path)
+    atomic_write(path, lambda tmp: model.save(tmp), suffix=".zip")
     env = model.get_env()
     if isinstance(env, VecNormalize):
-        stats = path.with_suffix(".vecnormalize.pkl")
-        tmp_stats = stats.with_name(f".{stats.name}.tmp")
-        env.save(str(tmp_stats))
-        os.replace(tmp_stats, stats)
+        atomic_write(path.with_suffix(".vecnormalize.pkl"), lambda tmp: env.save(tmp))
     settings = {k: c[k] for k in ("action_repeat", "observe", "history_lags", "action_mapping")}
     atomic_write_text(settings_path(path), json.dumps(settings) + "\n")
 

@@ -52,7 +52,6 @@ import hashlib
 import json
 import math
 import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,6 +59,7 @@ from pathlib import Path
 import numpy as np
 
 from crashseat_env import dynamics as dyn
+from crashseat_env.io import atomic_write_text
 from crashseat_env.params import SimParams
 from crashseat_env.rollout import DEFAULT_HORIZON_S, full_stroke_constant_force, rollout
 
@@ -226,21 +226,7 @@ def cache_path(cache_dir, row: SimParams, settings: OracleSettings, dt: float) -
 
 def _atomic_write_json(path: Path, doc: dict) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            json.dump(doc, fh, indent=1)
-            fh.write("\n")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
+    atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
 
 
 def _load_cached(path: Path, key: str, settings: OracleSettings):

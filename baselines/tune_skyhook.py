@@ -38,15 +38,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from crashseat_env.evaluate import run_policy
+from crashseat_env.io import atomic_write_text
 from crashseat_env.params import IARV_N, PRESET_NAMES, SKYHOOK_TABLE3, STROKE_LIMIT_M
 
 from .base import Passive
@@ -261,21 +260,9 @@ def tune(quick: bool = False, log=print) -> dict:
 
 
 def write_json(payload: dict, out) -> Path:
-    """Write ``payload`` to ``out`` atomically (temp file in the same folder, then os.replace)."""
-    out = Path(out)
-    if not out.parent.is_dir():
-        raise ValueError(f"output folder {str(out.parent)!r} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".tmp", dir=out.parent)
-    try:
-        with os.fdopen(fd, "w") as f:
-            f.write(json.dumps(payload, indent=2) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, out)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-    return out
+    """Write ``payload`` to ``out`` atomically (:func:`crashseat_env.io.atomic_write_text`)."""
+    atomic_write_text(out, json.dumps(payload, indent=2) + "\n")
+    return Path(out)
 
 
 def main(argv=None) -> int:

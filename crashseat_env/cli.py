@@ -19,7 +19,7 @@ import numpy as np
 from .injury import LBF, summary_records
 from .agents.registry import resolve_policy
 from .io import atomic_savefig, atomic_write_text, check_output_folder, check_output_path, check_plot_path
-from .params import ABSORBER_NAMES, LEG_NAMES, PRESET_NAMES, STROKE_LIMIT_M, make_params
+from .params import ABSORBER_NAMES, LEG_NAMES, MR_MAX_FORCE_N, PRESET_NAMES, STROKE_LIMIT_M, make_params
 from .pulses import NAMED_PULSES, G
 
 
@@ -55,8 +55,8 @@ def _simulate(args) -> int:
     if args.absorber == "mrea" and args.force is None:
         raise ValueError("--absorber mrea needs --force N (the constant command in newtons, 0-15000)")
     force = 0.0 if args.force is None else float(args.force)
-    if not np.isfinite(force):
-        raise ValueError(f"--force must be finite, got {args.force!r}")
+    if not np.isfinite(force) or not 0.0 <= force <= MR_MAX_FORCE_N:
+        raise ValueError(f"--force must be a finite command between 0 and {MR_MAX_FORCE_N:g} N, got {args.force!r}")
     params = make_params(occupant=[g[0] for g in grid], pulse=[g[1] for g in grid],
                          equipment_kg=[g[2] for g in grid], absorber=args.absorber, leg=args.leg,
                          equipment_thorax_fraction=EQUIPMENT_PLACES[args.equipment_on])
@@ -317,9 +317,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
+    from .dynamics import NonFiniteStateError
+
     try:
         return args.func(args)
-    except ValueError as exc:
+    except (ValueError, NonFiniteStateError) as exc:
         print(f"crashseat {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

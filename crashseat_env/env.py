@@ -304,7 +304,7 @@ class CrashSeatVectorEnv(VectorEnv):
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
                 raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
-            seeds = (np.uint64(seed) + np.arange(self.num_envs, dtype=np.uint64))
+            seeds = rng.system_keys(seed, self.num_envs)
             self._seeds[mask] = seeds[mask]
             self._episode[mask] = -1
             self._seeded = True

@@ -9,6 +9,7 @@ imports nothing of the package.
 from __future__ import annotations
 
 import os
+import stat
 import tempfile
 from pathlib import Path
 
@@ -25,10 +26,34 @@ def _probe_folder(folder: Path, name: str, for_what: str) -> None:
     os.unlink(tmp)
 
 
-def check_output_path(path) -> Path:
-    """Raise ``ValueError`` early unless ``path`` can be written: its folder exists and is writable."""
+def output_target(path) -> tuple[Path, bool]:
+    """Where a write to ``path`` lands and whether it is a stream: a symlink is followed to its target (which is
+    then written atomically, the link kept); a character device or FIFO (``/dev/null``, a pipe) is a stream,
+    written directly; any other special file is refused."""
     path = Path(path)
+    try:
+        if path.is_symlink():
+            path = path.resolve()
+        if path.exists() and not path.is_file() and not path.is_dir():
+            mode = path.stat().st_mode
+            if stat.S_ISCHR(mode) or stat.S_ISFIFO(mode):
+                return path, True
+            raise ValueError(f"output path {str(path)!r} is a special file (neither a regular file, a character "
+                             "device nor a FIFO); refusing to write it")
+    except OSError as exc:
+        raise ValueError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+    return path, False
+
+
+def check_output_path(path) -> Path:
+    """Raise ``ValueError`` early unless ``path`` can be written: its folder exists and is writable (a symlink
+    is checked at its target; a character device or FIFO needs only to be writable)."""
+    path, stream = output_target(path)
     folder = path.parent if str(path.parent) else Path(".")
+    if stream:
+        if not os.access(path, os.W_OK):
+            raise ValueError(f"output {str(path)!r} is not writable")
+        return folder
     try:
         if not folder.is_dir():
             raise ValueError(f"output folder {str(folder)!r} does not exist (for {str(path)!r})")
@@ -59,19 +84,31 @@ def check_plot_path(path, option: str = "--plot") -> Path:
     return folder
 
 
-def _atomic(path, write, suffix: str = ".tmp") -> None:
-    """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it over ``path``."""
-    path = Path(path)
+def atomic_write(path, write, suffix: str = ".tmp") -> None:
+    """Call ``write(tmp_path)`` on a temporary file beside ``path``, then rename it over ``path``.
+
+    A symlink's target is replaced (the link stays); a character device or FIFO is written directly.  An
+    ``OSError`` on the way (a full disk, say) becomes a one-line ``ValueError`` naming the path, and the
+    temporary file is removed."""
     folder = check_output_path(path)
+    path, stream = output_target(path)
+    if stream:
+        try:
+            write(str(path))
+        except OSError as exc:
+            raise ValueError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
+        return
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}.", suffix=suffix)
     os.close(fd)
     try:
         write(tmp)
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError):
+            raise ValueError(f"cannot write {str(path)!r}: {exc.strerror or exc}") from None
         raise
 
 
@@ -80,12 +117,15 @@ def atomic_write_text(path, text: str) -> None:
     def write(tmp):
         with open(tmp, "w") as fh:
             fh.write(text)
-    _atomic(path, write)
+            fh.flush()
+            if os.path.isfile(tmp):
+                os.fsync(fh.fileno())
+    atomic_write(path, write)
 
 
 def atomic_savefig(fig, path) -> None:
     """Save a matplotlib figure atomically (same rules as :func:`atomic_write_text`)."""
-    _atomic(path, lambda tmp: fig.savefig(tmp, dpi=110), suffix=Path(path).suffix or ".png")
+    atomic_write(path, lambda tmp: fig.savefig(tmp, dpi=110), suffix=Path(path).suffix or ".png")
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
@@ -93,7 +133,7 @@ def atomic_write_bytes(path, data: bytes) -> None:
     def write(tmp):
         with open(tmp, "wb") as fh:
             fh.write(data)
-    _atomic(path, write)
+    atomic_write(path, write)
 
 
 def write_section(path, name: str, text: str, title: str = "# Generated report") -> None:

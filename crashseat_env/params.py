@@ -271,9 +271,16 @@ OVERRIDABLE = tuple(
 
 _NONNEGATIVE = {
     "equipment_kg", "c_cervical", "c_thoracic", "c_lumbar", "c_buttocks", "c_boot", "hip_damping",
-    "knee_damping", "end_stop_c", "mr_viscous", "mr_lag_s", "leg_count", "pulse_dv_mps", "pulse_peak_g",
+    "knee_damping", "end_stop_c", "mr_viscous", "mr_lag_s", "pulse_dv_mps", "pulse_peak_g",
 }
-_UNIT_INTERVAL = {"equipment_thorax_fraction", "thigh_pelvis_fraction", "leg_coupled", "leg_exact", "leg_sliding"}
+_UNIT_INTERVAL = {"equipment_thorax_fraction", "thigh_pelvis_fraction"}
+#: Switches: exactly 0 or 1 (a value in between would be read as one or the other without a word).
+_SWITCHES = {"leg_coupled", "leg_exact", "leg_sliding"}
+#: Upper bounds beyond which a value is plainly a mistake or far outside a survivable crash (docs/MODEL.md
+#: section 6).  They refuse the inputs that used to blow up at step 37 (80 g with 150 ft/s, 300 g with 100 ft/s);
+#: some extreme corners inside them still go non-finite past the end-stop and are reported then.
+UPPER_BOUNDS = {"equipment_kg": 100.0, "seat_mass_kg": 200.0, "flea_load_N": 1e7, "mr_max_force_N": 1e6,
+                "pulse_peak_g": 100.0, "pulse_dv_mps": 100.0 * 0.3048}
 _ANGLES = {"thigh_angle_rad": (-1.2, 1.2), "knee_angle_rad": (math.radians(30), math.radians(175))}
 
 
@@ -299,13 +306,19 @@ def _as_list(value):
 def _check_field(name: str, arr: np.ndarray) -> None:
     if not np.all(np.isfinite(arr)):
         i = int(np.argmax(~np.isfinite(arr)))
-        raise ValueError(f"{name} must be finite, got {arr[i]!r} (system {i})")
+        raise ValueError(f"{name} must be finite, got {float(arr[i])!r} (system {i})")
     if name in _NONNEGATIVE:
         bad = arr < 0
         what = "non-negative"
     elif name in _UNIT_INTERVAL:
         bad = (arr < 0) | (arr > 1)
         what = "in [0, 1]"
+    elif name in _SWITCHES:
+        bad = (arr != 0) & (arr != 1)
+        what = "0 or 1"
+    elif name == "leg_count":
+        bad = (arr != 1) & (arr != 2)
+        what = "1 or 2 (legs)"
     elif name in _ANGLES:
         lo, hi = _ANGLES[name]
         bad = (arr < lo) | (arr > hi)
@@ -315,7 +328,10 @@ def _check_field(name: str, arr: np.ndarray) -> None:
         what = "positive"
     if np.any(bad):
         i = int(np.argmax(bad))
-        raise ValueError(f"{name} must be {what}, got {arr[i]!r} (system {i})")
+        raise ValueError(f"{name} must be {what}, got {float(arr[i])!r} (system {i})")
+    if name in UPPER_BOUNDS and np.any(arr > UPPER_BOUNDS[name]):
+        i = int(np.argmax(arr > UPPER_BOUNDS[name]))
+        raise ValueError(f"{name} must be at most {UPPER_BOUNDS[name]:g}, got {float(arr[i])!r} (system {i})")
 
 
 def make_params(occupant="50M", pulse="paper", absorber="passive", equipment_kg=0.0, leg=DEFAULT_LEG,
@@ -423,8 +439,16 @@ def make_params(occupant="50M", pulse="paper", absorber="passive", equipment_kg=
     segment_fields = ("m_head", "m_thorax", "m_abdomen", "m_pelvis", "m_thigh", "m_calf_foot")
     if any(k in overrides for k in segment_fields):
         totals = [float(sum(rec[k][i] for k in segment_fields)) for i in range(n)]
-        # a bad segment value is reported under its own name below
+        lo, hi = OCCUPANT_MASS_RANGE_KG
+        for i, t in enumerate(totals):
+            # a non-finite or negative segment value is reported under its own name below
+            if math.isfinite(t) and all(rec[k][i] > 0 for k in segment_fields) and not lo <= t <= hi:
+                given = {k: rec[k][i] for k in segment_fields if k in overrides}
+                raise ValueError(f"segment masses {given} make an occupant of {t:g} kg (system {i}); the model "
+                                 f"holds {lo:g} to {hi:g} kg")
         rec["occupant_mass_kg"] = [t if math.isfinite(t) else m for t, m in zip(totals, rec["occupant_mass_kg"])]
+        if "iarv_N" not in overrides:      # the limit follows the occupant the segments make
+            rec["iarv_N"] = [float(iarv_for_mass(m)) for m in rec["occupant_mass_kg"]]
     table, dts = stack_tables(pulse_objs)
     kw = {}
     for f in dataclasses.fields(SimParams):

@@ -146,36 +146,69 @@ def from_samples(t_s, accel_mps2, name="user", dt_s: float | None = None) -> Pul
     return Pulse(name, "samples", table, dt_s, dv, peak, float(grid[-1]))
 
 
+#: The most data rows a pulse CSV may hold (a crash pulse sampled at 10 kHz for 100 s).
+MAX_CSV_ROWS = 1_000_000
+_TIME_UNITS = {"s": 1.0, "ms": 1e-3}
+_ACCEL_UNITS = {"mps2": 1.0, "m/s^2": 1.0, "m/s2": 1.0, "g": G}
+
+
+def _header_unit(cell: str, units: dict, bare: tuple) -> float | None:
+    """The scale of a header cell naming its unit (``t_ms``, ``accel (g)``, ``a [m/s^2]``), or None."""
+    c = cell.strip().lower()
+    if c in bare:
+        return 1.0
+    for unit, scale in units.items():
+        if c == unit or c.endswith("_" + unit) or c.endswith(f"({unit})") or c.endswith(f"[{unit}]"):
+            return scale
+    return None
+
+
+def _is_number(cell: str) -> bool:
+    try:
+        float(cell)
+    except ValueError:
+        return False
+    return True
+
+
 def from_csv(path, name=None, dt_s: float | None = None) -> Pulse:
-    """Read a CSV of ``t_s, accel`` rows (header optional; accel in m/s^2, or in g if the header says ``g``)."""
+    """Read a CSV of ``t, accel`` rows: time in s and acceleration in m/s^2 unless a header names the units
+    (``t_s`` / ``t_ms``, ``a_mps2`` / ``a_g``, or ``(unit)`` / ``[unit]`` suffixes).
+
+    A first row is a header only when none of its cells is a number; a header whose units cannot be read is an
+    error, as is a file of more than :data:`MAX_CSV_ROWS` rows.  A UTF-8 byte-order mark is ignored."""
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"pulse CSV {str(path)!r} does not exist")
+    t_scale, a_scale = 1.0, 1.0
     rows = []
-    scale = 1.0
     try:
-        with p.open(newline="", encoding="utf-8") as fh:
-            lines = list(csv.reader(fh))
+        with p.open(newline="", encoding="utf-8-sig") as fh:
+            for i, row in enumerate(csv.reader(fh)):
+                if not row or all(not c.strip() for c in row):
+                    continue
+                if not rows and i == 0 and not any(_is_number(c) for c in row):
+                    t_unit = _header_unit(row[0], _TIME_UNITS, ("t", "time")) if row else None
+                    a_unit = (_header_unit(row[1], _ACCEL_UNITS, ("a", "accel", "acceleration"))
+                              if len(row) > 1 else None)
+                    if t_unit is None or a_unit is None:
+                        raise ValueError(f"pulse CSV {str(path)!r}: cannot tell the units from the header {row!r}; "
+                                         "name the columns t_s or t_ms, and a_mps2 or a_g")
+                    t_scale, a_scale = t_unit, a_unit
+                    continue
+                if len(rows) >= MAX_CSV_ROWS:
+                    raise ValueError(f"pulse CSV {str(path)!r} has more than {MAX_CSV_ROWS:,} rows")
+                try:
+                    rows.append((float(row[0]), float(row[1])))
+                except (ValueError, IndexError):
+                    raise ValueError(f"pulse CSV {str(path)!r} line {i + 1} is not two numbers: {row!r}") from None
     except (UnicodeDecodeError, csv.Error) as exc:
         raise ValueError(f"pulse CSV {str(path)!r} is not a readable text CSV ({type(exc).__name__})") from None
-    if True:
-        for i, row in enumerate(lines):
-            if not row or all(not c.strip() for c in row):
-                continue
-            try:
-                rows.append((float(row[0]), float(row[1])))
-            except (ValueError, IndexError):
-                if i == 0 and not rows:
-                    unit = row[1].strip().lower() if len(row) > 1 else ""
-                    if unit in ("g", "accel_g", "a_g") or unit.endswith("(g)") or unit.endswith("[g]"):
-                        scale = G
-                    continue
-                raise ValueError(f"pulse CSV {str(path)!r} line {i + 1} is not two numbers: {row!r}") from None
     if not rows:
         raise ValueError(f"pulse CSV {str(path)!r} has no data rows")
     arr = np.array(rows)
     try:
-        return from_samples(arr[:, 0], arr[:, 1] * scale, name=name or p.stem, dt_s=dt_s)
+        return from_samples(arr[:, 0] * t_scale, arr[:, 1] * a_scale, name=name or p.stem, dt_s=dt_s)
     except ValueError as exc:
         raise ValueError(f"pulse CSV {str(path)!r}: {exc}") from None
 

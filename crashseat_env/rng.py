@@ -52,3 +52,15 @@ def normal(seed, episode, stream: int, counter) -> np.ndarray:
 def seed_from_entropy() -> int:
     """A fresh 63-bit seed from the operating system (used when no seed is given)."""
     return int(np.random.SeedSequence().entropy % (2 ** 63))
+
+
+def system_keys(seed: int, n: int) -> np.ndarray:
+    """The 64-bit keys of ``n`` systems reset with ``seed``: system i takes ``seed + i`` (as Gymnasium's
+    ``SyncVectorEnv`` seeds its sub-environments), used as it is below 2**64 and otherwise folded to 64 bits
+    by NumPy's ``SeedSequence``, so that every seed Gymnasium accepts works and none wraps onto another."""
+    seed = int(seed)
+    if seed + n <= 2 ** 64:
+        return np.uint64(seed) + np.arange(n, dtype=np.uint64)
+    return np.array([v if v < 2 ** 64 else int(np.random.SeedSequence(v).generate_state(1, np.uint64)[0])
+                     for v in range(seed, seed + n)], dtype=np.uint64)
+

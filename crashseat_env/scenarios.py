@@ -36,9 +36,9 @@ DEFAULT_RANDOMIZATION = {
 }
 RANDOMIZABLE = ("occupant_mass_kg", "dv_ftps", "peak_g", "equipment_kg", "seat_mass_kg", "mr_lag_s")
 #: Allowed range of each randomised quantity: (min, max, min excluded).
-RANDOMIZE_LIMITS = {"occupant_mass_kg": (40.0, 130.0, False), "dv_ftps": (0.0, 200.0, True),
-                    "peak_g": (0.0, 500.0, True), "equipment_kg": (0.0, 200.0, False),
-                    "seat_mass_kg": (0.0, 500.0, True), "mr_lag_s": (0.0, 1.0, False)}
+RANDOMIZE_LIMITS = {"occupant_mass_kg": (40.0, 130.0, False), "dv_ftps": (0.0, 100.0, True),
+                    "peak_g": (0.0, 100.0, True), "equipment_kg": (0.0, 100.0, False),
+                    "seat_mass_kg": (0.0, 200.0, True), "mr_lag_s": (0.0, 1.0, False)}   # params.UPPER_BOUNDS
 
 
 def per_system(value, n: int, name: str) -> list:
@@ -145,6 +145,17 @@ class ScenarioSampler:
 
     def __init__(self, base: list, randomize: dict, sampling: str, dt: float, stage_batch: int | None = None):
         n = len(base)
+        # every pulse given by name, CSV path or dict is made once, here: a CSV is read once, not at every
+        # reset (a file edited or deleted during a run changes nothing)
+        made = {}
+        for spec in base:
+            pulse = spec["pulse"]
+            if isinstance(pulse, str):
+                if pulse not in made:
+                    made[pulse] = make_pulse(pulse)
+                spec["pulse"] = made[pulse]
+            elif isinstance(pulse, dict):
+                spec["pulse"] = make_pulse(pulse)
         self.base = base
         self.spec = [dict(b) for b in base]
         self.on_base = np.ones(n, dtype=bool)        # system's scenario is its constructor scenario

@@ -48,7 +48,7 @@ def test_simulate_mass_occupant_and_mrea(tmp_path):
     (["simulate", "--occupant", "150"], "between 40 and 130 kg"),
     (["simulate", "--pulse", "bumpy"], "valid names: paper, sled, severe, far27"),
     (["simulate", "--absorber", "mrea"], "--force"),
-    (["simulate", "--absorber", "mrea", "--force", "nan"], "--force must be finite"),
+    (["simulate", "--absorber", "mrea", "--force", "nan"], "--force must be a finite command"),
     (["simulate", "--dt", "0"], "dt must be between"),
     (["simulate", "--equipment", "-5"], "equipment_kg"),
     (["simulate", "--json", "/nonexistent-dir/x.json"], "does not exist"),

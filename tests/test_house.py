@@ -170,3 +170,40 @@ def test_import_arrows_point_down_and_form_no_circle():
     for node in graph:
         if node not in state:
             visit(node, [node])
+
+
+def test_writes_follow_symlinks_and_write_devices_in_place(tmp_path):
+    target = tmp_path / "real.json"
+    target.write_text("old")
+    link = tmp_path / "link.json"
+    link.symlink_to(target)
+    io.atomic_write_text(link, "new")
+    assert link.is_symlink() and target.read_text() == "new"
+    node = tmp_path / "null"
+    os.mknod(node, 0o666 | __import__("stat").S_IFCHR, os.makedev(1, 3))   # the kernel's null device
+    io.atomic_write_text(node, "discarded")
+    assert __import__("stat").S_ISCHR(node.stat().st_mode)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["link.json", "null", "real.json"]
+    sock = tmp_path / "sock"
+    import socket
+
+    s = socket.socket(socket.AF_UNIX)
+    s.bind(str(sock))
+    try:
+        with pytest.raises(ValueError, match="special file"):
+            io.atomic_write_text(sock, "x")
+    finally:
+        s.close()
+
+
+def test_a_full_disk_is_a_one_line_error_and_leaves_no_temporary(tmp_path):
+    import errno
+
+    def full(tmp):
+        with open(tmp, "w") as fh:
+            fh.write("partial")
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    with pytest.raises(ValueError, match="No space left on device"):
+        io.atomic_write(tmp_path / "out.json", full)
+    assert list(tmp_path.iterdir()) == []
