@@ -187,7 +187,7 @@ def from_csv(path, name=None, dt_s: float | None = None) -> Pulse:
             for i, row in enumerate(csv.reader(fh)):
                 if not row or all(not c.strip() for c in row):
                     continue
-                if not rows and i == 0 and not any(_is_number(c) for c in row):
+                if not rows and i == 0 and len(row) >= 2 and not any(_is_number(c) for c in row):
                     t_unit = _header_unit(row[0], _TIME_UNITS, ("t", "time")) if row else None
                     a_unit = (_header_unit(row[1], _ACCEL_UNITS, ("a", "accel", "acceleration"))
                               if len(row) > 1 else None)

@@ -212,7 +212,7 @@ def cases() -> list[Case]:
         _a("pulses", 'from_csv(TMP / "nonnumeric.csv")', "CSV row 0.01,lots", "nonnumeric.csv", "line 3"),
         _a("pulses", 'from_csv(TMP / "one_row.csv")', "CSV with one data row", "one_row", "samples"),
         _a("pulses", 'from_csv(TMP / "semicolons.csv")', "CSV separated by semicolons", "semicolons.csv",
-           "line 2"),
+           "line 1"),
         _a("pulses", 'from_csv(TMP / "binary.csv")', "CSV of binary bytes (not text)", "binary.csv"),
         _a("pulses", 'from_csv(TMP / "missing.csv")', "CSV file that does not exist", "missing.csv",
            "does not exist"),
