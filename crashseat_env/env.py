@@ -104,7 +104,9 @@ class CrashSeatVectorEnv(VectorEnv):
     ``max_episode_s``, ``action_space``, ``observe``, ``sensor_noise_std``,
     ``sensor_delay_steps``, ``reward_weights``, ``terminate_on_end_stop_mps``,
     ``autoreset_mode`` (``NEXT_STEP`` default, ``SAME_STEP``, ``DISABLED``),
-    ``render_mode``.  ``reset(options=...)`` takes any scenario key (scalar
+    ``render_mode``.  The ranges can change between episodes with
+    ``set_scenario_ranges(...)`` (or by assigning ``randomize``), validated at
+    once.  ``reset(options=...)`` takes any scenario key (scalar
     or per system), ``randomize`` (bool) and, in the vector env,
     ``reset_mask``.
 
@@ -432,6 +434,18 @@ class CrashSeatVectorEnv(VectorEnv):
         return obs.copy(), rew.astype(np.float64), terminated, truncated, info
 
     # ----------------------------------------------------------- attributes --
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        """What each index of an observation is (units and scales in :mod:`crashseat_env.task`)."""
+        return task.observation_names(self.observe_mode)
+
+    def set_scenario_ranges(self, ranges) -> dict:
+        """Change the distribution later episodes are drawn from (a curriculum): ``ranges`` is None, True or a
+        dict over :data:`RANDOMIZABLE`, validated at once; it applies from the next reset or autoreset on.
+        Reachable through SB3 as ``vec.env_method("set_scenario_ranges", {...})``.  Returns the new ranges."""
+        self.randomize = ranges
+        return dict(self.randomize)
+
     @property
     def scenarios(self) -> list[dict]:
         """The current scenario of every system (occupant, mass, pulse, absorber, leg, equipment, seat)."""

@@ -38,3 +38,20 @@ def test_assigning_ranges_validates_at_once_and_applies_to_later_episodes():
     np.testing.assert_allclose(env.model.params.occupant_mass_kg, 100.0)
     env.randomize = None
     assert env.randomize == {} and check_randomize(False) == {}
+
+
+def test_scenario_ranges_change_through_sb3_env_method():
+    import crashseat_env
+
+    vec = crashseat_env.make_sb3_vec_env(4, randomize=True)
+    vec.seed(0)
+    vec.reset()
+    assert vec.env_method("set_scenario_ranges", {"occupant_mass_kg": (120.0, 120.0)})[0] == {
+        "occupant_mass_kg": (120.0, 120.0)}
+    with pytest.raises(ValueError, match="occupant_mass_kg"):
+        vec.env_method("set_scenario_ranges", {"occupant_mass_kg": (0.0, 10.0)})
+    vec.reset()
+    masses = [s["occupant_mass_kg"] for s in vec.get_attr("scenarios")]
+    assert masses == [120.0] * 4
+    names = vec.get_attr("observation_names")[0]
+    assert names[0] == "stroke" and len(names) == vec.observation_space.shape[0]
