@@ -285,7 +285,8 @@ def build_parser() -> argparse.ArgumentParser:
     vp.set_defaults(func=_validate)
     ep = sub.add_parser("evaluate", help="compare controllers across occupants and crash pulses")
     ep.add_argument("--policy", action="append",
-                    help="baseline name or SB3 .zip path; repeat for several (default: "
+                    help="baseline or shipped policy name, your controller (file.py:name or module:name), "
+                         "or an SB3 .zip path; repeat for several (default: "
                          + ", ".join(DEFAULT_EVAL_POLICIES) + ")")
     ep.add_argument("--occupants", default="5F,50M,95M", help="comma list of presets or masses in kg")
     ep.add_argument("--pulses", default="paper,sled,severe,far27", help="comma list of pulse names or CSV paths")

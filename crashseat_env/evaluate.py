@@ -71,6 +71,7 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
     summary = {k: np.zeros(n) for k in SUMMARY_FIELDS}
     hist = {k: [] for k in HISTORY_KEYS + ("t_s",)}
     name = getattr(policy, "name", "policy")
+    largest, outside = 0.0, None
     while not done.all():
         force = np.asarray(policy.act(obs, ScenarioView(params, env.time_s, env.dt)), dtype=np.float64)
         if force.shape != (n,):
@@ -79,6 +80,12 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
                 raise ValueError(f"policy {name!r} returned shape {np.shape(force)}, expected ({n},)")
         if not np.isfinite(force).all():
             raise ValueError(f"policy {name!r} returned a non-finite force for system {int(np.argmax(~np.isfinite(force)))}")
+        live = force[~done]
+        if live.size:
+            largest = max(largest, float(np.abs(live).max()))
+            bad = (live < -1e-9) | (live > MR_MAX_FORCE_N * (1 + 1e-9))
+            if outside is None and bad.any():
+                outside = float(live[np.argmax(bad)])
         obs, _, term, trunc, info = env.step(force[:, None])
         ended = (term | trunc) & ~done
         for k in SUMMARY_FIELDS:
@@ -88,6 +95,7 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
             for k in HISTORY_KEYS + ("t_s",):
                 hist[k].append(np.where(done, np.nan, info[k]))
         done |= ended
+    _warn_units(name, largest, outside)
     records = []
     for i, s in enumerate(scenarios):
         rec = {"policy": name, "occupant": params.occupant_label[i], "occupant_mass_kg": float(params.occupant_mass_kg[i]),
@@ -103,6 +111,18 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
         records.append(rec)
     history = {k: np.array(v) for k, v in hist.items()} if record else {}
     return {"records": records, "history": history}
+
+
+def _warn_units(name: str, largest: float, outside: float | None) -> None:
+    """Warn once per evaluation when a policy's commands cannot be meant in newtons, the interface's unit."""
+    import warnings
+
+    if outside is not None:
+        warnings.warn(f"policy {name!r} commanded {outside:g} N, outside the MREA's 0-{MR_MAX_FORCE_N:g} N: "
+                      "commands are in newtons and are clipped to that range", stacklevel=3)
+    elif 0.0 < largest <= 1.0:
+        warnings.warn(f"policy {name!r} never commanded more than {largest:g} N: the policy interface takes "
+                      "newtons (0-15000), not the env's normalised action in [-1, 1]", stacklevel=3)
 
 
 def attach_bound(records: list[dict], bound: dict) -> None:

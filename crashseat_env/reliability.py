@@ -463,6 +463,8 @@ def cases() -> list[Case]:
         _c("CLI", "simulate --absorber magnetic", "unknown absorber (argparse)", "--absorber", "magnetic"),
         _c("CLI", "simulate --leg wobbly", "unknown leg (argparse)", "--leg", "wobbly"),
         _c("CLI", "simulate --absorber mrea --force -5000", "negative MR command", "--force", "-5000"),
+        _c("CLI", "evaluate --policy $TMP/nosuch.py:ctrl --no-oracle", "user controller file missing",
+           "nosuch.py", "does not exist"),
         _c("CLI", "simulate --absorber mrea --force 1e9", "MR command far above 15 kN", "--force"),
         _c("CLI", "simulate --horizon 1e-9", "horizon shorter than one step", "horizon_s"),
         _c("CLI", "simulate --equipment 20 --equipment-on lap", "unknown equipment place (argparse)", "--equipment-on",
