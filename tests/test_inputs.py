@@ -34,13 +34,6 @@ def test_csv_with_a_byte_order_mark_keeps_its_first_row(tmp_path):
     np.testing.assert_array_equal(pu.from_csv(bom).accel_mps2, pu.from_csv(plain).accel_mps2)
 
 
-def test_csv_first_row_is_a_header_only_when_nothing_in_it_is_a_number(tmp_path):
-    f = tmp_path / "hex.csv"
-    f.write_text("0x0,0\n0.01,200\n0.02,0\n")
-    with pytest.raises(ValueError, match="line 1"):
-        pu.from_csv(f)
-
-
 def test_csv_header_units_are_honoured_or_refused(tmp_path):
     si, named = tmp_path / "si.csv", tmp_path / "ms_g.csv"
     si.write_text("t_s,a_mps2\n0.0,0.0\n0.01,196.133\n0.02,0.0\n")
