@@ -219,9 +219,23 @@ def env_kwargs(c: dict) -> dict:
 
 # ----------------------------------------------------------------------------- 2. run directory
 def prepare_run_dir(c: dict, force: bool) -> Path:
-    run = Path(c["out"]) / (c["name"] or f"{c['algo']}-seed{c['seed']}")
-    if run.exists() and any(run.iterdir()) and not force:
-        raise ValueError(f"run directory {str(run)!r} already exists; use --force to overwrite or --resume to continue")
+    """The run's folder, ``out/name``.  The name is a plain folder name (it cannot reach outside ``out``); an
+    existing run folder is an error, or with ``force`` is emptied first, so that nothing of an earlier run
+    (its best model, its score) survives into the new one; a non-empty folder that is not a run is refused."""
+    import shutil
+
+    name = c["name"] or f"{c['algo']}-seed{c['seed']}"
+    if not isinstance(name, str) or Path(name).name != name or name in (".", "..") or Path(name).is_absolute():
+        raise ValueError(f"config name must be a plain folder name (no path), got {name!r}")
+    run = Path(c["out"]) / name
+    if run.exists() and any(run.iterdir()):
+        if not force:
+            raise ValueError(f"run directory {str(run)!r} already exists; use --force to start it again or "
+                             "--resume to continue")
+        if not (run / "config.json").is_file():
+            raise ValueError(f"run directory {str(run)!r} is not empty and holds no train.py run (no config.json); "
+                             "refusing to clear it")
+        shutil.rmtree(run)
     run.mkdir(parents=True, exist_ok=True)
     if not os.access(run, os.W_OK):
         raise ValueError(f"run directory {str(run)!r} is not writable")

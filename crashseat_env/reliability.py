@@ -534,6 +534,8 @@ def cases() -> list[Case]:
         _c("train.py", "train.py --total-timesteps 0 --out $TMP/runs", "zero budget", "total_timesteps", "0"),
         _c("train.py", "train.py --num-envs -3 --out $TMP/runs", "negative number of envs", "num_envs", "-3"),
         _c("train.py", "train.py --bogus 1", "unknown option (argparse)", "unrecognized", "--bogus"),
+        _c("train.py", "train.py --name ../../escape --out $TMP/runs", "run name escaping --out",
+           "plain folder name", "../../escape"),
         _c("train.py", "train.py --config $TMP/missing.toml", "missing config file", "config file", "missing.toml"),
         _c("train.py", "train.py --config $TMP/unknown_key.toml --out $TMP/runs", "config file with an unknown key",
            "unknown config key", "lerning_rate"),

@@ -100,3 +100,39 @@ def test_a_non_finite_state_is_a_one_line_cli_error(monkeypatch, capsys):
     assert main(["simulate"]) == 2
     err = capsys.readouterr().err
     assert "non-finite" in err and "Traceback" not in err
+
+
+def _train():
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    if str(root) not in sys.path:
+        sys.path.insert(0, str(root))
+    import train
+
+    return train
+
+
+@pytest.mark.parametrize("name", ["../../escape", "/tmp/abs", "a/b", ".."])
+def test_run_names_are_plain_names(tmp_path, name):
+    train = _train()
+    with pytest.raises(ValueError, match="plain folder name"):
+        train.prepare_run_dir({"out": str(tmp_path), "name": name, "algo": "ppo", "seed": 0}, force=True)
+
+
+def test_force_starts_a_run_folder_clean_and_refuses_other_folders(tmp_path):
+    train = _train()
+    c = {"out": str(tmp_path), "name": "run", "algo": "ppo", "seed": 0}
+    run = train.prepare_run_dir(c, force=False)
+    (run / "config.json").write_text("{}")
+    (run / "best_model.zip").write_text("an earlier run's model")
+    with pytest.raises(ValueError, match="already exists"):
+        train.prepare_run_dir(c, force=False)
+    assert train.prepare_run_dir(c, force=True) == run and list(run.iterdir()) == []
+    other = tmp_path / "mine"
+    other.mkdir()
+    (other / "notes.txt").write_text("keep me")
+    with pytest.raises(ValueError, match="holds no train.py run"):
+        train.prepare_run_dir({**c, "name": "mine"}, force=True)
+    assert (other / "notes.txt").read_text() == "keep me"
