@@ -106,17 +106,17 @@ def best_sensor_feedback(data: dict) -> tuple[str, float]:
     return best, means[best]
 
 
-def yardstick_targets(data: dict, name: str, robust: bool = False) -> list[tuple[str, str, bool]]:
-    """The targets of #20 against the yardsticks (the MPC is not in yet, so its target is not listed)."""
+def yardstick_targets(data: dict, name: str, ratio_limits: tuple | None = (1.03, 1.10)) -> list[tuple[str, str, bool]]:
+    """The targets of #20 against the yardsticks: mean and worst peak / oracle within ``ratio_limits`` (None
+    leaves them out, where :func:`_targets` already states them), at least 5 % below the best sensor-feedback
+    law, and end-stop hits at most one more than the oracle's.  (The MPC is not in yet, so its target is not.)"""
     both = [r for g in ("default", "held-out") for r in data[g]["records"] if r["policy"] == name]
     ratios = np.array([r["oracle_ratio"] for r in both])
     rows = []
-    if robust:
-        rows += [("mean peak / oracle <= 1.05 (under noise and lag)", f"{ratios.mean():.3f}", bool(ratios.mean() <= 1.05)),
-                 ("worst peak / oracle <= 1.15 (under noise and lag)", f"{ratios.max():.3f}", bool(ratios.max() <= 1.15))]
-    else:
-        rows += [("mean peak / oracle <= 1.03", f"{ratios.mean():.3f}", bool(ratios.mean() <= 1.03)),
-                 ("worst peak / oracle <= 1.10", f"{ratios.max():.3f}", bool(ratios.max() <= 1.10))]
+    if ratio_limits is not None:
+        mean_max, worst_max = ratio_limits
+        rows += [(f"mean peak / oracle <= {mean_max:.2f}", f"{ratios.mean():.3f}", bool(ratios.mean() <= mean_max)),
+                 (f"worst peak / oracle <= {worst_max:.2f}", f"{ratios.max():.3f}", bool(ratios.max() <= worst_max))]
     best, best_mean = best_sensor_feedback(data)
     rows.append((f"mean peak / oracle at least 5 % lower than the best sensor-feedback law ({best})",
                  f"{ratios.mean():.3f} vs {best_mean:.3f} ({100 * (1 - ratios.mean() / best_mean):+.1f} %)",
@@ -232,7 +232,7 @@ def robustness_section(nominal_spec: str = "pretrained") -> list[str]:
               + " " + PICK_NOTE, ""]
     data = measure(ROBUST_POLICY, policies=(nominal_spec,), env_kwargs=ROBUST_CONDITION)
     L += ["| target | measured | met |", "|---|---|---|"]
-    for t, m, ok in _targets(data, ROBUST_POLICY) + yardstick_targets(data, ROBUST_POLICY, robust=True)[2:]:
+    for t, m, ok in _targets(data, ROBUST_POLICY) + yardstick_targets(data, ROBUST_POLICY, ratio_limits=None):
         L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")
     L.append("")
     for gname in ("default", "held-out"):

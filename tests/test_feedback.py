@@ -79,3 +79,18 @@ def test_quick_tuning_writes_a_file_that_loads(tmp_path):
     for name in fb.NAMES:
         assert data["laws"][name]["score"] >= data["laws"][name]["mean_iarv_ratio"]
         fb.tuned(name, out)
+
+
+def test_yardstick_targets_name_the_best_law_and_judge_each_row():
+    from crashseat_env.results import yardstick_targets
+
+    def recs(pol, ratios, hits):
+        return [{"policy": pol, "oracle_ratio": v, "end_stop_hit": h} for v, h in zip(ratios, hits)]
+
+    data = {g: {"records": recs("learned", [1.0, 1.2], [0, 1]) + recs("soft-landing-feedback", [1.1, 1.3], [0, 0])
+                + recs("vlea", [1.4, 1.5], [0, 0]) + recs("oracle", [1.0, 1.0], [0, 0])}
+            for g in ("default", "held-out")}
+    rows = yardstick_targets(data, "learned")
+    assert [ok for _, _, ok in rows] == [False, False, True, True, True]
+    assert "(soft-landing-feedback)" in rows[2][0] and rows[2][1] == "1.100 vs 1.200 (+8.3 %)"
+    assert len(yardstick_targets(data, "learned", ratio_limits=None)) == 3   # the robust section's rows
