@@ -6,6 +6,9 @@
     env = gymnasium.make("CrashSeat-v1", occupant="95M", pulse="sled")
     envs = gymnasium.make_vec("CrashSeat-v1", num_envs=1024, randomize=True)
     vec = crashseat_env.make_sb3_vec_env(1024, randomize=True)   # for Stable-Baselines3
+
+and ``CrashSeatRide-v0``, the ride-and-crash task (flight vibration on a seat suspension, a crash at an
+unknown moment; ``make_sb3_vec_env(256, task="ride-crash")``).
 """
 __version__ = "0.2.0"
 
@@ -58,8 +61,22 @@ _gym.register(
 )
 
 
+#: The registered id of the ride-and-crash task (#19): flight on a seat suspension, then maybe a crash
+#: (:class:`crashseat_env.ride_env.CrashSeatRideVectorEnv`); its registered length is the default 3 s segment.
+RIDE_ENV_ID = "CrashSeatRide-v0"
+RIDE_MAX_EPISODE_STEPS = 3000
+
+_gym.register(
+    id=RIDE_ENV_ID,
+    entry_point="crashseat_env.ride_env:CrashSeatRideEnv",
+    vector_entry_point="crashseat_env.ride_env:CrashSeatRideVectorEnv",
+    max_episode_steps=RIDE_MAX_EPISODE_STEPS,
+)
+
+
 def make_sb3_vec_env(num_envs: int = 1, **kwargs):
-    """A Stable-Baselines3 ``VecEnv`` over one native :class:`~crashseat_env.env.CrashSeatVectorEnv`."""
+    """A Stable-Baselines3 ``VecEnv`` over one native :class:`~crashseat_env.env.CrashSeatVectorEnv`
+    (``task="ride-crash"``: over one :class:`~crashseat_env.ride_env.CrashSeatRideVectorEnv`)."""
     from .sb3 import CrashSeatSB3VecEnv
 
     return CrashSeatSB3VecEnv(num_envs, **kwargs)

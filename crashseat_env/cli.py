@@ -308,6 +308,24 @@ def _results(args) -> int:
     return 0
 
 
+def _ride(args) -> int:
+    from . import ride_results as rr
+
+    if args.json:
+        check_output_path(args.json)
+    if isinstance(args.flight_systems, int) and args.flight_systems < 1:
+        raise ValueError(f"--flight-systems must be a positive integer, got {args.flight_systems}")
+    specs = args.policy or list(rr.RIDE_CONTROLLERS)
+    for spec in specs:
+        rr.resolve(spec)                      # an unknown controller fails before any run
+    data = rr.measure(specs, flight_systems=args.flight_systems, sweep=False)
+    print(rr.format_table(data))
+    if args.json:
+        atomic_write_text(args.json, rr.to_json(data) + "\n")
+        print(f"wrote {args.json}")
+    return 0
+
+
 def _soak(args) -> int:
     from .bench import soak
 
@@ -391,6 +409,17 @@ def build_parser() -> argparse.ArgumentParser:
     rs.add_argument("--policy", default="pretrained", help="policy to measure (default: the shipped pretrained one)")
     rs.add_argument("--docs", help=DOCS_HELP.format(doc="RESULTS.md"))
     rs.set_defaults(func=_results)
+    rd = sub.add_parser("ride", help="the ride-and-crash task (CrashSeatRide-v0): ride comfort in flight, crash "
+                                     "protection, false alarms and latency of ride controllers")
+    rd.add_argument("--policy", action="append",
+                    help="a ride controller (repeatable): ride-passive, ride-flea, ride-skyhook, ride-switched, "
+                         "ride-crash-switched (optionally +CRASH, e.g. ride-crash-switched+pretrained), a model .zip "
+                         "trained by train.py --task ride-crash, or file.py:name; default: the RESULTS set")
+    rd.add_argument("--flight-systems", type=int, default=1053,
+                    help="flight segments of 10 s without a crash for the ride figures and false alarms "
+                         "(default 1053: about 10^4 flight seconds)")
+    rd.add_argument("--json", help="write every figure as JSON")
+    rd.set_defaults(func=_ride)
     vp = sub.add_parser("validate", help="regenerate docs/VALIDATION.md and its figures")
     vp.add_argument("--json", help="also write the figures as JSON")
     vp.add_argument("--docs", help=DOCS_HELP.format(doc="VALIDATION.md and figures/"))

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -74,6 +74,9 @@ class EnvConfig:
     terminate_on_end_stop_mps: float | None = None
     render_mode: str | None = None
     render_speed: float = 1.0
+    #: the observation modes and the reward weights' type of the task (the ride task's config changes them)
+    OBSERVE_MODES: ClassVar[tuple] = task.OBSERVE_MODES
+    WEIGHTS: ClassVar[type] = task.RewardWeights
     #: the checked randomisation ranges and reward weights (derived, not arguments)
     randomize_ranges: dict = field(init=False, repr=False, compare=False)
     weights: task.RewardWeights = field(init=False, repr=False, compare=False)
@@ -81,8 +84,8 @@ class EnvConfig:
     def __post_init__(self):
         if self.action_space not in ACTION_SPACES:
             raise ValueError(f"action_space must be one of {ACTION_SPACES}, got {self.action_space!r}")
-        if self.observe not in task.OBSERVE_MODES:
-            raise ValueError(f"observe must be one of {task.OBSERVE_MODES}, got {self.observe!r}")
+        if self.observe not in self.OBSERVE_MODES:
+            raise ValueError(f"observe must be one of {self.OBSERVE_MODES}, got {self.observe!r}")
         if self.render_mode is not None and self.render_mode not in RENDER_MODES:
             raise ValueError(f"render_mode must be one of {list(RENDER_MODES)} or None, got {self.render_mode!r}")
         rs = self.render_speed
@@ -107,7 +110,7 @@ class EnvConfig:
             raise ValueError(f"randomize_sampling must be one of {RANDOMIZE_SAMPLINGS}, "
                              f"got {self.randomize_sampling!r}")
         object.__setattr__(self, "randomize_ranges", check_randomize(self.randomize))
-        object.__setattr__(self, "weights", task.RewardWeights.from_dict(self.reward_weights))
+        object.__setattr__(self, "weights", self.WEIGHTS.from_dict(self.reward_weights))
 
     # ------------------------------------------------------------------ derived --
     @property
@@ -141,7 +144,8 @@ class EnvConfig:
         if base is None:
             return cls(**kwargs)
         if not isinstance(base, cls):
-            raise TypeError(f"config must be an EnvConfig, got {type(base).__name__}")
+            article = "an" if cls.__name__[0] in "AEIOU" else "a"
+            raise TypeError(f"config must be {article} {cls.__name__}, got {type(base).__name__}")
         return dataclasses.replace(base, **kwargs) if kwargs else base
 
     def replace(self, **changes) -> EnvConfig:

@@ -197,9 +197,12 @@ class CrashSeatVectorEnv(VectorEnv):
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 1000, "render_speed": 1.0,
                 "autoreset_mode": AutoresetMode.NEXT_STEP}
 
+    #: the config type of the task (the ride-and-crash env's adds its fields)
+    CONFIG = EnvConfig
+
     def __init__(self, num_envs: int = 1, config: EnvConfig | None = None, *,
                  autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs):
-        cfg = EnvConfig.from_kwargs(config, **kwargs)
+        cfg = self.CONFIG.from_kwargs(config, **kwargs)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         n = int(num_envs)
@@ -225,9 +228,9 @@ class CrashSeatVectorEnv(VectorEnv):
         dt = float(cfg.dt)
         base_specs = [{k: per_system(v, n, k)[i] for k, v in cfg.scenario.items()} for i in range(n)]
         self._scenarios = ScenarioSampler(base_specs, cfg.randomize_ranges, cfg.randomize_sampling, dt,
-                                          resolution=cfg.randomize_resolution)
+                                          resolution=cfg.randomize_resolution, model_params=self._model_params())
 
-        d = task.observation_size(observe)
+        d = self._observation_size()
         self.single_observation_space = spaces.Box(-task.OBS_BOUND, task.OBS_BOUND, (d,), np.float32)
         if self.action_mode == "normalized":
             self.single_action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
@@ -248,6 +251,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self._state = dyn.initial_state(self.model)
         self._summary = new_summary(n)
         self._task = task.new_task_state(self.model)
+        self._task_init()
         self._steps = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
         self._needs_reset = True
@@ -268,6 +272,41 @@ class CrashSeatVectorEnv(VectorEnv):
         self._scenarios.randomize = check_randomize(value)
         self._scenarios.clear_stage()
 
+    # ----------------------------------------------------------- task hooks --
+    # What a task built on this env (the ride-and-crash task, :mod:`crashseat_env.ride_env`) changes; the crash
+    # task's are the functions of :mod:`crashseat_env.task`.
+    #: The info of a (re)started episode, each a field of SimParams (the docstring's *Info*).
+    RESET_INFO_KEYS = RESET_INFO_KEYS
+    #: The reward terms of every step's info, and the summary keys of an episode's last step.
+    REWARD_TERMS = task.REWARD_TERMS
+    SUMMARY_FIELDS = task.SUMMARY_FIELDS
+
+    def _model_params(self) -> dict:
+        """Further ``make_params`` arguments shared by every system (none for the crash task)."""
+        return {}
+
+    def _observation_size(self) -> int:
+        return task.observation_size(self.observe_mode)
+
+    def _task_init(self) -> None:
+        """Set up the task's own per-system state (the crash task keeps all of it in ``self._task``)."""
+
+    def _task_reset_rows(self, idx: np.ndarray) -> None:
+        """Put the task's own state of systems ``idx`` at the start of an episode."""
+
+    def _task_observe(self, model, state, out, idx) -> np.ndarray:
+        """The noise-free observation (n, d) of ``model``'s systems (``idx``: their rows in the env, None: all)."""
+        return task.observe(model, state, out, self.observe_mode)
+
+    def _task_reward(self, out) -> tuple[np.ndarray, dict]:
+        """This step's reward (N,) and its terms, advancing the task state."""
+        rew, terms, self._task = task.reward(self.reward_weights, self.model, self._task, out)
+        return rew, terms
+
+    def _task_summary(self) -> dict:
+        """The running episode summary, arrays (N,)."""
+        return task.summary_arrays(self._summary, self.model)
+
     # ------------------------------------------------------------ scenarios --
     def _prepare(self, idx: np.ndarray, options: dict) -> None:
         """Choose the scenarios of systems ``idx`` for their next episode and rebuild what changed."""
@@ -285,6 +324,7 @@ class CrashSeatVectorEnv(VectorEnv):
         # reward/termination make new ones every step)
         reset_summary_rows(self._summary, idx)
         task.reset_task_rows(self._task, self.model, idx)
+        self._task_reset_rows(idx)
         self._steps[idx] = 0
         self._autoreset[idx] = False
 
@@ -300,7 +340,7 @@ class CrashSeatVectorEnv(VectorEnv):
             return self._observe(self._initial_outputs(), mask, only_fresh=True)[idx]
         model = dyn.model_rows(self.model, idx)
         state = dyn.state_rows(self._state, idx)
-        obs = task.observe(model, state, dyn.initial_outputs(model, state), self.observe_mode)
+        obs = self._task_observe(model, state, dyn.initial_outputs(model, state), idx)
         if self.sensor_noise_std > 0:
             obs = task.add_sensor_noise(model, obs, self.sensor_noise_std, self._seeds[idx], self._episode[idx],
                                         self._steps[idx], self.observe_mode)
@@ -313,7 +353,7 @@ class CrashSeatVectorEnv(VectorEnv):
     def _observe(self, out: dyn.StepOutputs, fresh: np.ndarray, only_fresh: bool = False) -> np.ndarray:
         """Observation with noise and delay.  ``fresh`` systems (re)started their episode; with
         ``only_fresh`` the others' delay history is left untouched (their rows are then meaningless)."""
-        obs = task.observe(self.model, self._state, out, self.observe_mode)
+        obs = self._task_observe(self.model, self._state, out, None)
         if self.sensor_noise_std > 0:
             obs = task.add_sensor_noise(self.model, obs, self.sensor_noise_std, self._seeds, self._episode,
                                         self._steps, self.observe_mode)
@@ -371,7 +411,7 @@ class CrashSeatVectorEnv(VectorEnv):
     def _reset_info(self, mask) -> dict:
         p = self.model.params
         info = {}
-        for key in RESET_INFO_KEYS:
+        for key in self.RESET_INFO_KEYS:
             info[key] = np.where(mask, getattr(p, key), 0.0)
             info["_" + key] = mask.copy()
         return info
@@ -400,7 +440,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self._reset_systems(mask, {})
         obs[idx] = self._observe_rows(idx)       # the reset systems' first observations, computed for them only
         p = self.model.params
-        for key in RESET_INFO_KEYS:
+        for key in self.RESET_INFO_KEYS:
             # as merging _reset_info(mask): the reset rows take their value, the others keep info's (or 0)
             merged = np.zeros(n) if key not in info else np.where(mask, 0.0, info[key])
             merged[idx] = getattr(p, key)[idx]
@@ -421,7 +461,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self._state, out = dyn.step(self.model, self._state, force)
         self._steps += 1
         self._summary = update_summary(self._summary, out)
-        rew, terms, self._task = task.reward(self.reward_weights, self.model, self._task, out)
+        rew, terms = self._task_reward(out)
         terminated, self._task = task.termination(self.model, self._task, out, self.terminate_on_end_stop_mps)
         truncated = (self._steps >= self._max_steps) & ~terminated
         done = terminated | truncated
@@ -434,7 +474,7 @@ class CrashSeatVectorEnv(VectorEnv):
         for key in list(info):
             info["_" + key] = np.ones(n, dtype=bool)
         if done.any():
-            summ = task.summary_arrays(self._summary, self.model)
+            summ = self._task_summary()
             for key, arr in summ.items():
                 info[key] = np.where(done, arr, np.zeros_like(arr))
                 info["_" + key] = done.copy()
@@ -535,7 +575,7 @@ class CrashSeatVectorEnv(VectorEnv):
     @property
     def episode_summary(self) -> dict:
         """Running summary of the current episode of every system (arrays (N,))."""
-        return task.summary_arrays(self._summary, self.model)
+        return self._task_summary()
 
     # ------------------------------------------------------------ rendering --
     def _start_history(self, mask):
@@ -584,11 +624,14 @@ class CrashSeatEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 1000, "render_speed": 1.0}
+    #: the vector env this is one system of
+    VECTOR_ENV = CrashSeatVectorEnv
 
     def __init__(self, config: EnvConfig | None = None, **kwargs):
         if "num_envs" in kwargs or "autoreset_mode" in kwargs:
-            raise TypeError("CrashSeatEnv takes no num_envs/autoreset_mode; use CrashSeatVectorEnv or make_vec")
-        self._vec = CrashSeatVectorEnv(1, config, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
+            raise TypeError(f"{type(self).__name__} takes no num_envs/autoreset_mode; use "
+                            f"{self.VECTOR_ENV.__name__} or make_vec")
+        self._vec = self.VECTOR_ENV(1, config, autoreset_mode=AutoresetMode.DISABLED, **kwargs)
         self.config = self._vec.config
         self.render_mode = self.config.render_mode
         self.metadata = {**self.metadata, "render_fps": self._vec.metadata["render_fps"],

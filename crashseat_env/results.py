@@ -130,6 +130,10 @@ def write(docs_dir=None, policy_spec: str = "pretrained") -> dict:
           + " Where the training defaults come from: docs/TRAINING_STUDY.md (`python -m benchmarks.train_study`).",
           ""]
     L += robustness_section(policy_spec)
+    from . import ride_results
+
+    data["ride"] = ride_results.measure()
+    L += ride_results.section(data["ride"])
     for gname in ("default", "held-out"):
         d = data[gname]
         L += [f"## {gname} grid", "", "```", format_table(d["records"], d["summary"]), "```", ""]

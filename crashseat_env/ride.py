@@ -57,8 +57,8 @@ WK_PARAMS = {
 #: Nyquist band (the response error at 80 Hz is then 5.5 %; see the module docstring).
 MIN_FS_HZ = 5.0 * WK_PARAMS["f2"]
 
-#: Stream id of the flight-vibration draws (counter-based, see :mod:`crashseat_env.rng`; 1 and 2 are taken there).
-STREAM_VIBRATION = 19
+#: Stream id of the flight-vibration draws (counter-based, registered in :mod:`crashseat_env.rng`).
+STREAM_VIBRATION = rng.STREAM_VIBRATION
 
 #: Default rotor: four blades at 258 rpm, i.e. 4.3 Hz once per revolution and a 4/rev tone of 17.2 Hz
 #: (the HH-60M's measured blade-passage peak is 17-17.5 Hz; docs/SOURCES.md section 8).

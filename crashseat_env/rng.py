@@ -18,6 +18,8 @@ _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
 #: Stream ids (what the draws are for).
 STREAM_SCENARIO = 1
 STREAM_NOISE = 2
+STREAM_VIBRATION = 19   # flight vibration of the ride task (ride.py)
+STREAM_FLIGHT = 20      # whether and when the ride task's crash comes (ride_task.py)
 
 
 def _mix(z: np.ndarray) -> np.ndarray:

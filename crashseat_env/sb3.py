@@ -1,4 +1,5 @@
-"""Stable-Baselines3 adapter: one native :class:`CrashSeatVectorEnv` as an SB3 ``VecEnv``.
+"""Stable-Baselines3 adapter: one native :class:`CrashSeatVectorEnv` (or, with ``task="ride-crash"``, one
+:class:`~crashseat_env.ride_env.CrashSeatRideVectorEnv`) as an SB3 ``VecEnv``.
 
 This module owns the translation to SB3's conventions: same-step auto-reset
 with ``terminal_observation``, ``TimeLimit.truncated``, per-episode
@@ -18,30 +19,36 @@ from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .env import CrashSeatVectorEnv
-from .task import REWARD_TERMS, SUMMARY_FIELDS
+from .ride_env import CrashSeatRideVectorEnv
 
-
-#: The per-step info keys passed through to SB3's infos (``step_info=True``).
-STEP_INFO_KEYS = ("t_s", "lumbar_N", "stroke_m", "ea_force_N") + tuple(REWARD_TERMS)
+#: The vector env of each task.
+TASKS = {"crash": CrashSeatVectorEnv, "ride-crash": CrashSeatRideVectorEnv}
+#: The per-step info keys passed through to SB3's infos (``step_info=True``), before the task's reward terms.
+STEP_INFO_KEYS = ("t_s", "lumbar_N", "stroke_m", "ea_force_N")
 
 
 class CrashSeatSB3VecEnv(VecEnv):
     """``PPO("MlpPolicy", CrashSeatSB3VecEnv(1024, randomize=True))`` trains on one batched simulator."""
 
-    def __init__(self, num_envs: int = 1, step_info: bool = True, **env_kwargs):
+    def __init__(self, num_envs: int = 1, step_info: bool = True, task: str = "crash", **env_kwargs):
         if "autoreset_mode" in env_kwargs:
             raise TypeError("the SB3 adapter always uses same-step auto-reset; do not pass autoreset_mode")
         if not isinstance(step_info, bool):
             raise ValueError(f"step_info must be True or False, got {step_info!r}")
+        if task not in TASKS:
+            raise ValueError(f"task must be one of {list(TASKS)}, got {task!r}")
         self.step_info = step_info      # False: infos carry only the episode ends (a trainer's fast path)
-        self.venv = CrashSeatVectorEnv(num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+        self.task = task
+        self.venv = TASKS[task](num_envs, autoreset_mode=AutoresetMode.SAME_STEP, **env_kwargs)
+        self.reward_terms = self.venv.REWARD_TERMS
+        self.step_info_keys = STEP_INFO_KEYS + tuple(self.reward_terms)
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
         self.render_mode = self.venv.render_mode
         self._actions = None
         self._seed = None
         self._options = {}
         self._ep_return = np.zeros(num_envs)
-        self._ep_terms = np.zeros((num_envs, len(REWARD_TERMS)))
+        self._ep_terms = np.zeros((num_envs, len(self.reward_terms)))
         self._ep_length = np.zeros(num_envs, dtype=np.int64)
         self._t0 = time.time()
 
@@ -66,10 +73,10 @@ class CrashSeatSB3VecEnv(VecEnv):
         self._ep_return += rew
         self._ep_length += 1
         final = info.get("final_info", {})
-        for k, name in enumerate(REWARD_TERMS):
+        for k, name in enumerate(self.reward_terms):
             self._ep_terms[:, k] += np.where(done, final[name], info[name]) if final else info[name]
         if self.step_info:
-            keys = STEP_INFO_KEYS
+            keys = self.step_info_keys
             cols = [np.where(done, final[k], info[k]).tolist() if final else info[k].tolist() for k in keys]
             infos = [dict(zip(keys, vals)) for vals in zip(*cols)]
         else:
@@ -81,8 +88,8 @@ class CrashSeatSB3VecEnv(VecEnv):
                 d["terminal_observation"] = info["final_obs"][i]
                 d["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
                 d["episode"] = {"r": float(self._ep_return[i]), "l": int(self._ep_length[i]), "t": elapsed}
-                d["episode_reward_terms"] = dict(zip(REWARD_TERMS, self._ep_terms[i].tolist()))
-                for key in SUMMARY_FIELDS:
+                d["episode_reward_terms"] = dict(zip(self.reward_terms, self._ep_terms[i].tolist()))
+                for key in self.venv.SUMMARY_FIELDS:
                     if key in final:
                         d[key] = final[key][i].item()
             self._ep_return[done] = 0.0

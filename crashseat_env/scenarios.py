@@ -132,8 +132,10 @@ def draw(specs: list, seeds: np.ndarray, episodes: np.ndarray, randomize: dict, 
                                   duration / 2.0, dv, peak, duration)
 
 
-def params_for(specs: list):
-    """The :class:`~crashseat_env.params.SimParams` of a list of scenario specs (one system each)."""
+def params_for(specs: list, model_params: dict | None = None):
+    """The :class:`~crashseat_env.params.SimParams` of a list of scenario specs (one system each); ``model_params``
+    are further :func:`~crashseat_env.params.make_params` arguments shared by every system (the ride task's
+    suspension, #19)."""
     pulses = [make_pulse(s["pulse"]) for s in specs]
     for s in specs:
         if s["absorber"] not in ABSORBER_NAMES:
@@ -143,7 +145,7 @@ def params_for(specs: list):
     return make_params(occupant=[s["occupant"] for s in specs], pulse=pulses,
                        absorber=[s["absorber"] for s in specs], equipment_kg=[s["equipment_kg"] for s in specs],
                        leg=[s["leg"] for s in specs], seat_mass_kg=[s["seat_mass_kg"] for s in specs],
-                       mr_lag_s=[s["mr_lag_s"] for s in specs])
+                       mr_lag_s=[s["mr_lag_s"] for s in specs], **(model_params or {}))
 
 
 #: Grid of the randomised quantities that shape the propagators (``randomize_resolution``): draws are rounded
@@ -203,8 +205,9 @@ class RowLibrary:
     and kept in one model of growing capacity so that a reset copies its rows from it in one operation.
     ``generation`` changes when the library starts again from none (past :data:`LIBRARY_MAX_ROWS`)."""
 
-    def __init__(self, dt: float, max_rows: int = LIBRARY_MAX_ROWS):
+    def __init__(self, dt: float, max_rows: int = LIBRARY_MAX_ROWS, model_params: dict | None = None):
         self.dt = dt
+        self.model_params = model_params
         self.max_rows = max_rows
         self.model = None           # a SimModel whose first ``fill`` rows are the built ones
         self.fill = 0
@@ -224,7 +227,7 @@ class RowLibrary:
                 self.model, self.fill, self.index = None, 0, {}
                 self.generation += 1
                 missing = dict(zip(keys, specs))
-            self._append(dyn.build_model(params_for(list(missing.values())), self.dt))
+            self._append(dyn.build_model(params_for(list(missing.values()), self.model_params), self.dt))
             for r, k in enumerate(missing):
                 self.index[k] = self.fill - len(missing) + r
             self.builds += len(missing)
@@ -258,7 +261,7 @@ class ScenarioSampler:
     """
 
     def __init__(self, base: list, randomize: dict, sampling: str, dt: float, stage_batch: int | None = None,
-                 resolution: dict | None = None):
+                 resolution: dict | None = None, model_params: dict | None = None):
         n = len(base)
         # every pulse given by name, CSV path or dict is made once, here: a CSV is read once, not at every
         # reset (a file edited or deleted during a run changes nothing)
@@ -282,12 +285,13 @@ class ScenarioSampler:
         self._staged = {}            # system -> (seed, episode, ranges key, spec, (generation, library row),
                                      #            episode batch, row in it)
         self._waiting = []           # systems whose next episode is not staged yet
-        self.library = RowLibrary(dt)
+        self.model_params = dict(model_params or {})    # make_params arguments shared by every system
+        self.library = RowLibrary(dt, model_params=self.model_params)
         self._next = None            # the staged episodes' pulses and lags, one row per system
         self.staged_hits = 0         # autoresets served from the stage (for benchmarks and tests)
 
     def initial_params(self):
-        return params_for([dict(s) for s in self.spec])
+        return params_for([dict(s) for s in self.spec], self.model_params)
 
     def _ranges_key(self):
         return (tuple(sorted(self.randomize.items())), self.sampling, tuple(sorted(self.resolution.items())))

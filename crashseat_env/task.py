@@ -158,7 +158,7 @@ class RewardWeights:
     def from_dict(cls, d) -> "RewardWeights":
         if d is None:
             return cls()
-        if isinstance(d, RewardWeights):
+        if isinstance(d, cls):
             return d
         valid = [f.name for f in fields(cls)]
         if not isinstance(d, dict):

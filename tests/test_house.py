@@ -112,14 +112,14 @@ LAYERS = (
     ("leg",),
     ("dynamics",),
     ("injury", "reference", "render", "task"),
-    ("rollout", "policy", "scenarios", "config", "ride"),
-    ("env",),
+    ("rollout", "policy", "scenarios", "config", "ride", "ride_task"),
+    ("env", "ride_env"),
     ("sb3", "evaluate", ""),                     # "" is the package face, crashseat_env/__init__.py
     ("suites",),
     ("baselines",),
     ("agents",),
     ("score",),
-    ("validate", "bench", "reproduce", "results", "sweep"),
+    ("validate", "bench", "reproduce", "results", "ride_results", "sweep"),
     ("cli",),
     ("__main__",),
 )

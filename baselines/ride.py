@@ -1,0 +1,205 @@
+"""Yardsticks of the ride-and-crash task (#19): the seat suspension's passive, skyhook and switched controllers.
+
+Every controller here reads the ride observation (``observe = "ride"``, :data:`crashseat_env.ride_task.RIDE_OBS`)
+and nothing else: not the scenario, not the crash's onset.  The switched ones keep their own clock (control
+steps since the episode's start) and latch their crash mode.
+
+``ride-passive``
+    The passive suspension: the MREA held at 0 command, so the spring works against the device's off-state
+    viscous term only (300 N s/m, about 13 % of critical with the 50th-percentile male).  The softest seat the
+    hardware allows; in a crash it has no authority and strokes to the end-stop.
+``ride-flea``
+    The crash task's passive seat on the same suspension: the fixed-load absorber (14.5 g for 50M, eq. 4),
+    which holds the seat to the floor in flight (a rigid mount through the cushion) and strokes in a crash.
+``ride-skyhook``
+    Semi-active on-off skyhook for ride (Karnopp, Crosby & Harwood, ASME J. Eng. Ind. 96(2), 1974): the damper
+    is asked for ``c_sky |v|`` while it can push against the seat's absolute motion ``v`` (``v``, z up, and the
+    stroke rate, positive down, of opposite signs), else 0.  ``v`` is the seat's velocity about the
+    segment's descent (index 2 minus index 8), what an integrated seat accelerometer gives in flight.  In a
+    crash it only damps, so it bottoms out.
+``ride-switched``
+    The report's switched idea (ARL-TR-6892 eq. 3: soft damping for low transmissibility, hard once the
+    stroke passes ``d_L``): soft while the stroke stays within ``d_L`` (the 40 mm ride travel), then, latched,
+    the crash task's ``vlea`` law (the tuned per-occupant fixed load) for the rest of the episode.  "Soft" is
+    the skyhook at :data:`SWITCHED_RIDE_GAIN_NS_PER_M`, 0 by its sweep: the off-state seat.
+``ride-crash-switched``
+    Soft (as ``ride-switched``) with a crash detector: crash mode, latched, once the floor's sensed upward acceleration
+    exceeds ``detect_floor_g`` (4 g: rotor vibration at the floor stays well under 1 g) for ``detect_samples``
+    consecutive decisions, or the stroke passes ``d_L`` (a backup).  In crash mode it hands the decision to a
+    crash-task controller (default ``soft-landing-feedback``, the best causal sensor-feedback law of the crash
+    task), fed the crash task's basic observation rebuilt from the ride observation, its clock reading the time
+    since detection.  ``detected_s`` holds each system's detection time (NaN until it detects), for the false
+    alarm rate and the detection latency.
+
+``ride-skyhook``'s gain is the textbook one for the suspension's nominal mode, ``c_sky = 2 zeta sqrt(k m)`` with
+``zeta`` = 0.7 and the 50M stroking mass on the suggested 16 kN/m spring (1.63 kN s/m);
+:func:`crashseat_env.ride_results.skyhook_sweep` measures a_w against the gain on flight segments drawn apart
+from the scored ones.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from crashseat_env.params import MR_MAX_FORCE_N, SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M, SUSPENSION_TRAVEL_M
+from crashseat_env.pulses import G
+from crashseat_env.ride_task import RIDE_OBS
+from crashseat_env.task import BASIC_OBS
+
+from .base import Policy
+
+RIDE_POLICY_NAMES = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched", "ride-crash-switched")
+#: The nominal stroking mass of the skyhook's default gain (50M: seat and body above the foot, about 85 kg).
+NOMINAL_STROKING_MASS_KG = 85.0
+DEFAULT_SKY_ZETA = 0.7
+DEFAULT_SKY_GAIN_NS_PER_M = 2.0 * DEFAULT_SKY_ZETA * math.sqrt(SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M
+                                                               * NOMINAL_STROKING_MASS_KG)
+#: The switched controllers' ride gain: 0, the off-state seat.  On the default flight vibration every skyhook
+#: gain above 0 raises a_w (the sweep of ``crashseat results``, docs/RESULTS.md, "Ride and crash"): the 4/rev
+#: tone sits an octave above the suspension's mode, where damping transmits, and on-off switching adds content
+#: in the W_k band.
+SWITCHED_RIDE_GAIN_NS_PER_M = 0.0
+DEFAULT_DETECT_FLOOR_G = 4.0
+DEFAULT_DETECT_SAMPLES = 2
+_RIDE_SCALE = {name: scale for name, scale in RIDE_OBS}
+_RIDE_INDEX = {name: j for j, (name, _) in enumerate(RIDE_OBS)}
+_CLOCK_SCALE = dict(BASIC_OBS)["time_since_impact"]
+
+
+def decode_ride(obs: np.ndarray) -> dict:
+    """The ride observation in SI units, by name (:data:`crashseat_env.ride_task.RIDE_OBS`)."""
+    obs = np.asarray(obs, dtype=np.float64)
+    return {name: obs[:, j] * scale for j, (name, scale) in enumerate(RIDE_OBS)}
+
+
+def crash_observation(ride_obs: np.ndarray, clock_s: np.ndarray) -> np.ndarray:
+    """The crash task's basic observation (n, 10) rebuilt from the ride observation, its clock (index 7) reading
+    ``clock_s``: indices 0-6 are the same sensors, 8 the seat-pan weight and 9 the descent velocity."""
+    o = np.asarray(ride_obs, dtype=np.float64)
+    clock = np.clip(np.asarray(clock_s, dtype=np.float64) / _CLOCK_SCALE, -10.0, 10.0)
+    return np.column_stack([o[:, :7], clock, o[:, _RIDE_INDEX["seat_pan_weight"]],
+                            o[:, _RIDE_INDEX["descent_velocity"]]])
+
+
+def skyhook_command(o: dict, gain_Ns_per_m) -> np.ndarray:
+    """The on-off skyhook command (N) from a decoded ride observation."""
+    v = o["seat_velocity"] - o["descent_velocity"]        # the seat's velocity about the descent
+    # the device pushes the seat up while it strokes down (rate > 0) and down while it extends: it can oppose
+    # v when v and the stroke rate have opposite signs (v z up, the rate positive down)
+    can_oppose = v * o["stroke_rate"] < 0.0
+    return np.where(can_oppose, np.clip(gain_Ns_per_m * np.abs(v), 0.0, MR_MAX_FORCE_N), 0.0)
+
+
+class RidePassive(Policy):
+    """``ride-passive``: the MREA at 0 command (the off-state viscous term only)."""
+
+    name = "ride-passive"
+    observe = "ride"
+
+    def act(self, obs, scenario):
+        return np.zeros(np.asarray(obs).shape[0])
+
+
+class RideFlea(RidePassive):
+    """``ride-flea``: the fixed-load absorber on the suspension (commands are ignored)."""
+
+    name = "ride-flea"
+    absorber = "passive"
+
+
+class RideSkyhook(Policy):
+    """``ride-skyhook``: on-off skyhook on the seat's velocity about the descent."""
+
+    observe = "ride"
+
+    def __init__(self, gain_Ns_per_m: float = DEFAULT_SKY_GAIN_NS_PER_M, name: str = "ride-skyhook"):
+        gain = float(gain_Ns_per_m)
+        if not (math.isfinite(gain) and gain >= 0):
+            raise ValueError(f"gain_Ns_per_m must be a finite number >= 0, got {gain_Ns_per_m!r}")
+        self.gain_Ns_per_m = gain
+        self.name = name
+
+    def act(self, obs, scenario):
+        return skyhook_command(decode_ride(obs), self.gain_Ns_per_m)
+
+
+class RideCrashSwitched(Policy):
+    """Ride skyhook until a crash is detected, then a crash-task controller (latched); see the module docstring.
+
+    ``detect_floor_g`` None turns the acceleration detector off (``ride-switched`` detects by stroke only);
+    ``detect_stroke_m`` None turns the stroke detector off."""
+
+    observe = "ride"
+
+    def __init__(self, crash_policy: Policy, gain_Ns_per_m: float = SWITCHED_RIDE_GAIN_NS_PER_M,
+                 detect_floor_g: float | None = DEFAULT_DETECT_FLOOR_G, detect_samples: int = DEFAULT_DETECT_SAMPLES,
+                 detect_stroke_m: float | None = SUSPENSION_TRAVEL_M, name: str = "ride-crash-switched"):
+        if getattr(crash_policy, "uses_scenario", False) or getattr(crash_policy, "observe", "basic") != "basic":
+            raise ValueError(f"the crash controller must be causal and read the basic observation, got "
+                             f"{getattr(crash_policy, 'name', crash_policy)!r}")
+        if detect_floor_g is None and detect_stroke_m is None:
+            raise ValueError("a switched controller needs a detector: give detect_floor_g or detect_stroke_m")
+        for label, value in (("detect_floor_g", detect_floor_g), ("detect_stroke_m", detect_stroke_m)):
+            if value is not None and not (math.isfinite(float(value)) and float(value) > 0):
+                raise ValueError(f"{label} must be a positive number or None, got {value!r}")
+        if isinstance(detect_samples, bool) or not isinstance(detect_samples, (int, np.integer)) or detect_samples < 1:
+            raise ValueError(f"detect_samples must be a positive integer, got {detect_samples!r}")
+        self.crash_policy = crash_policy
+        self.ride = RideSkyhook(gain_Ns_per_m)
+        self.detect_floor_g = detect_floor_g
+        self.detect_samples = int(detect_samples)
+        self.detect_stroke_m = detect_stroke_m
+        self.absorber = getattr(crash_policy, "absorber", "mrea")
+        self.name = name
+        self.detected_s = np.zeros(0)
+        self._steps = np.zeros(0, dtype=np.int64)
+        self._above = np.zeros(0, dtype=np.int64)
+
+    def reset(self, scenario) -> None:
+        n = scenario.params.n
+        self.detected_s = np.full(n, np.nan)
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._above = np.zeros(n, dtype=np.int64)
+        self._dt = float(scenario.dt)
+        self.crash_policy.reset(scenario)
+
+    def act(self, obs, scenario):
+        o = decode_ride(obs)
+        n = o["stroke"].shape[0]
+        if self.detected_s.shape != (n,):
+            self.reset(scenario)
+        t = self._steps * self._dt
+        trigger = np.zeros(n, dtype=bool)
+        if self.detect_floor_g is not None:
+            self._above = np.where(o["floor_acceleration"] > self.detect_floor_g * G, self._above + 1, 0)
+            trigger |= self._above >= self.detect_samples
+        if self.detect_stroke_m is not None:
+            trigger |= o["stroke"] > self.detect_stroke_m
+        fresh = trigger & np.isnan(self.detected_s)
+        self.detected_s = np.where(fresh, t, self.detected_s)
+        crash = ~np.isnan(self.detected_s)
+        clock = np.where(crash, t - np.nan_to_num(self.detected_s), 0.0)
+        # the crash controller sees every decision (a controller with memory keeps its history)
+        crash_force = np.asarray(self.crash_policy.act(crash_observation(obs, clock), scenario),
+                                 dtype=np.float64).reshape(n)
+        self._steps += 1
+        return np.where(crash, crash_force, self.ride.act(obs, scenario))
+
+
+def get_ride_policy(name: str, crash_policy: Policy | None = None) -> Policy:
+    """A ride-and-crash yardstick by name (:data:`RIDE_POLICY_NAMES`); ``crash_policy`` replaces the switched
+    controllers' crash part."""
+    from .feedback import tuned
+
+    if name == "ride-passive":
+        return RidePassive()
+    if name == "ride-flea":
+        return RideFlea()
+    if name == "ride-skyhook":
+        return RideSkyhook()
+    if name == "ride-switched":
+        return RideCrashSwitched(crash_policy or tuned("vlea"), detect_floor_g=None, name="ride-switched")
+    if name == "ride-crash-switched":
+        return RideCrashSwitched(crash_policy or tuned("soft-landing-feedback"))
+    raise ValueError(f"unknown ride policy {name!r}; valid: {', '.join(RIDE_POLICY_NAMES)}")

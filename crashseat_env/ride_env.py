@@ -1,0 +1,190 @@
+"""Gymnasium environments of the ride-and-crash task (#19): ``CrashSeatRideVectorEnv`` and ``CrashSeatRideEnv``.
+
+This module owns the task's Gymnasium face: the crash task's environment (:mod:`crashseat_env.env`: seeding,
+scenario draws, auto-reset, sensor noise and delay, infos) with the flight segment put into each episode's floor
+history, the ride observation, the ride reward term and the ride summary (:mod:`crashseat_env.ride_task`).
+"""
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from . import dynamics as dyn
+from . import ride_task
+from .env import CrashSeatEnv, CrashSeatVectorEnv
+from .ride_task import RideConfig
+
+
+class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
+    """One seat, two jobs: ride out rotor vibration softly in flight, then protect the spine in a crash that may
+    come at any moment.  N systems advanced in one array step.
+
+    ## Description
+    The crash seat of :class:`~crashseat_env.env.CrashSeatVectorEnv` on a flight suspension: a spring with
+    preload (16 kN/m, ~2 Hz with the 50th-percentile male; 40 mm ride travel) in parallel with the MREA
+    (docs/MODEL.md, "Seat suspension for flight").  An episode is a flight segment of ``segment_s`` (3 s) with
+    rotor-harmonic floor vibration (4/rev of a four-blade rotor at 17.2 Hz with two harmonics, plus broadband
+    content; ``vibration`` changes it, or replaces it with a user time history).  With probability
+    ``crash_probability`` (0.5) the scenario's crash pulse arrives at a random control step between
+    ``crash_time_range_s`` (default: from 0.5 s to 0.25 s before the segment's end); nothing in the
+    observation says when.  Soft damping isolates the vibration; a crash needs the absorber's full authority
+    within milliseconds.
+
+    ## Action space
+    As the crash task's: ``Box(-1, 1, (1,))`` mapped to an MR force command in [0, 15 kN] (``"normalized"``)
+    or ``Box(0, 15000, (1,))`` in newtons.  The device opposes the stroke in both directions (it damps the
+    suspension's extension as well as its compression).
+
+    ## Observation space
+    ``Box(-10, 10, (12,), float32)`` (``observe="ride"``), each value in SI units over its scale
+    (:data:`crashseat_env.ride_task.RIDE_OBS`; ``env.observation_names``):
+
+    ===  =======================  =========================================  ==========
+    idx  name                     quantity                                   scale
+    ===  =======================  =========================================  ==========
+    0    stroke                   seat stroke below the ride position (m)    0.381 m
+    1    stroke_rate              stroke rate (m/s, positive down)           10 m/s
+    2    seat_velocity            seat absolute velocity (m/s, z up)         15 m/s
+    3    seat_acceleration        seat absolute acceleration (m/s^2)         50 g
+    4    floor_velocity           floor velocity (m/s)                       15 m/s
+    5    floor_acceleration       floor acceleration (m/s^2)                 50 g
+    6    damper_force             delivered MREA force (N)                   15000 N
+    7    seat_pan_weight          seat-pan weight at 1 g (N)                 1500 N
+    8    descent_velocity         floor velocity at the segment's start      15 m/s
+    9    seat_acceleration_ride   index 3 at ride scale                      1 g
+    10   floor_acceleration_ride  index 5 at ride scale                      1 g
+    11   stroke_ride              index 0 over the ride travel (40 mm)       0.04 m
+    ===  =======================  =========================================  ==========
+
+    Every segment is flown at the descent rate of the scenario's pulse (its velocity change), crash or not, so
+    index 8 tells the sink rate but not whether or when the ground arrives.  Optional ``sensor_noise_std`` and
+    ``sensor_delay_steps`` as in the crash task.
+
+    ## Rewards
+    The crash task's three terms (``reward_peak``, ``reward_iarv``, ``reward_end_stop``; its weights) plus
+    ``reward_ride``: ``-ride * a_w(t)^2 * dt`` in each flight step, ``a_w`` the W_k-weighted seat acceleration
+    (m/s^2, ISO 2631-1) and ``ride`` (default 1) its weight, so a segment's ride terms sum to ``-ride x`` its
+    flight seconds ``x`` a_w(RMS)^2.  Flight is from ``ride_settle_s`` (0.5 s) to the crash's onset.
+
+    ## Starting state
+    1 g static equilibrium on the suspension at the ride position (stroke 0), the spring carrying the weight,
+    the floor moving down at the descent rate.
+
+    ## Episode end
+    Truncated at the segment's end (``segment_s``; ``max_episode_s`` or ``max_episode_steps`` may set another
+    length).  Terminated by the crash task's rest test once the crash pulse is over, or, with
+    ``terminate_on_end_stop_mps``, at a fast end-stop entry.  The last step's info holds the crash task's
+    summary (``peak_lumbar_N``, ``lumbar_iarv_ratio``, ``end_stop_hit``, ...: over the whole episode) and the
+    ride summary: ``crash``, ``crash_time_s`` (NaN without a crash), ``flight_s`` (settled flight), ``ride_aw_mps2``,
+    ``ride_vdv`` (m/s^1.75), ``ride_floor_aw_mps2``, ``ride_seat_pct`` (SEAT %), ``ride_travel_max_m`` and
+    ``ride_travel_exceeded`` (the stroke left the ride travel in flight).
+
+    ## Info
+    As the crash task's (reset: ``occupant_mass_kg``, ``iarv_N``, ``pulse_dv_mps`` -- here the descent rate --
+    and ``equipment_kg``; every step: ``t_s``, ``lumbar_N``, ``stroke_m``, ``ea_force_N`` and the reward
+    terms, ``reward_ride`` among them; the summary keys above at an episode's end).
+
+    ## Arguments
+    ``num_envs``, then ``config``, a :class:`~crashseat_env.ride_task.RideConfig`, or its fields as keywords:
+    every argument of the crash task (scenario, ``randomize``, noise, delay, ``reward_weights`` with the extra
+    ``ride`` weight, ...) and ``segment_s``, ``crash_probability``, ``crash_time_range_s``, ``ride_settle_s``,
+    ``vibration`` (a dict of :func:`crashseat_env.ride.rotor_vibration` arguments: ``n_blades``,
+    ``rotor_rpm``, ``harmonic_g``, ``broadband_g_rms``, ``broadband_band_hz``, ``time_history``),
+    ``suspension_stiffness_N_per_m``, ``suspension_travel_m``, ``suspension_preload_fraction``.
+
+    ## Seeding
+    As the crash task's: system i of ``reset(seed=s)`` draws from seed ``s + i``; the crash's coming and its
+    time (stream 20) and the vibration (stream 19) are counter-based on (seed, episode), so a system's segment
+    depends neither on the batch nor on when it reset.
+
+    ## Version history
+    * v0: initial release (#19).
+    """
+
+    CONFIG = RideConfig
+    REWARD_TERMS = CrashSeatVectorEnv.REWARD_TERMS + ("reward_ride",)
+    SUMMARY_FIELDS = CrashSeatVectorEnv.SUMMARY_FIELDS + ride_task.RIDE_SUMMARY_FIELDS
+
+    def __init__(self, num_envs: int = 1, config: RideConfig | None = None, *,
+                 autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs):
+        super().__init__(num_envs, config, autoreset_mode=autoreset_mode, **kwargs)
+        self.segment_s = float(self.config.episode_s)
+
+    # ---------------------------------------------------------------- hooks --
+    def _model_params(self) -> dict:
+        return self.config.model_params()
+
+    def _observation_size(self) -> int:
+        return len(ride_task.RIDE_OBS)
+
+    def _task_init(self) -> None:
+        n = self.num_envs
+        self._crash_pulses = ride_task.crash_pulse_fields(self.model.params, np.arange(n))
+        self._ride = ride_task.RideState.new(n)
+        self._wk = ride_task.WkStream(2 * n, 1.0 / self.model.dt)
+        self._onset_s = np.full(n, np.inf)
+
+    def _keep_crash_pulses(self, idx: np.ndarray) -> None:
+        """Remember the crash pulses the scenario draw just gave systems ``idx`` (before the flight replaces
+        them in the model)."""
+        new = ride_task.crash_pulse_fields(self.model.params, idx)
+        old = self._crash_pulses
+        k_old, k_new = old["pulse_table"].shape[1], new["pulse_table"].shape[1]
+        if k_new > k_old:
+            wide = np.zeros((self.num_envs, k_new))
+            wide[:, :k_old] = old["pulse_table"]
+            old["pulse_table"] = wide
+        old["pulse_table"][idx] = 0.0
+        old["pulse_table"][idx, :k_new] = new["pulse_table"]
+        names = list(old["pulse_name"])
+        for j, i in enumerate(idx):
+            names[i] = new["pulse_name"][j]
+        old["pulse_name"] = tuple(names)
+        for name in ("pulse_table_dt_s", "pulse_dv_mps", "pulse_peak_g", "pulse_duration_s", "mr_lag_s"):
+            old[name][idx] = new[name]
+
+    def _prepare(self, idx: np.ndarray, options: dict) -> None:
+        parts, episode = self._scenarios.prepare(idx, self._seeds[idx], self._episode[idx], options)
+        dyn.update_systems_from(self.model, parts, episode)
+        if parts or episode:
+            self._keep_crash_pulses(idx)
+        crash = {k: (tuple(v[i] for i in idx) if k == "pulse_name" else v[idx])
+                 for k, v in self._crash_pulses.items()}
+        fields, onset_s = ride_task.flight_fields(crash, self._seeds[idx], self._episode[idx], self.config)
+        dyn.update_systems_from(self.model, [], [(idx, fields, np.arange(idx.size))])
+        self._onset_s[idx] = onset_s
+
+    def _task_reset_rows(self, idx: np.ndarray) -> None:
+        self._ride.reset_rows(idx, self._onset_s[idx])
+        self._wk.reset(np.concatenate([idx, idx + self.num_envs]))
+
+    def _task_observe(self, model, state, out, idx) -> np.ndarray:
+        return ride_task.observe(model, out)
+
+    def _task_reward(self, out) -> tuple[np.ndarray, dict]:
+        rew, terms = super()._task_reward(out)
+        seat_aw, flight = ride_task.ride_step(self._ride, self._wk, self.model, out, float(self.config.ride_settle_s))
+        r_ride = np.where(flight, -self.reward_weights.ride * seat_aw * seat_aw * self.model.dt, 0.0)
+        terms["reward_ride"] = r_ride
+        return rew + r_ride, terms
+
+    def _task_summary(self) -> dict:
+        return {**super()._task_summary(), **ride_task.ride_summary(self._ride, self.model.dt)}
+
+    @property
+    def observation_names(self) -> tuple[str, ...]:
+        return ride_task.RIDE_OBS_NAMES
+
+    @property
+    def crash_onset_s(self) -> np.ndarray:
+        """Each system's crash onset in its current segment (s; inf without a crash), a copy.  For evaluation
+        (detection latency); a controller must not read it.  After an auto-reset it is the new segment's: read
+        it at the segment's start."""
+        return self._onset_s.copy()
+
+
+class CrashSeatRideEnv(CrashSeatEnv):
+    """The single-system ride-and-crash environment: :class:`CrashSeatRideVectorEnv` with one system (its
+    docstring says everything)."""
+
+    VECTOR_ENV = CrashSeatRideVectorEnv

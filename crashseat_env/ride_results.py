@@ -1,0 +1,290 @@
+"""Results of the ride-and-crash task (#19): ride comfort in flight, crash protection, false alarms, latency.
+
+This module owns the ride task's measurement and its section of docs/RESULTS.md (``crashseat results``), and
+``crashseat ride`` (one or more controllers, a table and JSON).  Three batches per controller, each one array
+step of :class:`~crashseat_env.ride_env.CrashSeatRideVectorEnv`:
+
+- **crashes**: the crash task's default grid (occupants 5F / 50M / 95M, pulses paper / sled / severe / far27,
+  equipment 0 / 20 kg), each crash arriving at a random moment of a 3 s segment (onsets drawn from seed
+  :data:`SCORED_SEED`), for the crash metrics: peak lumbar load over IARV and end-stop hits.  The same 24
+  crashes run on the crash task (:func:`crashseat_env.evaluate.run_policy`) for the crash-only controllers,
+  so that "within 3 % of the best crash-only controller" compares like with like.
+- **flight**: :data:`FLIGHT_SYSTEMS` segments of :data:`FLIGHT_SEGMENT_S` without a crash (about 10^4 flight
+  seconds after the settling time), occupants cycling through the grid's, for the ride metrics (W_k a_w,
+  VDV, SEAT %) and the false alarms.
+- A controller **responds to a crash** at its first command of at least :data:`RESPONSE_FORCE_N` (2 kN; ride
+  control needs tens of newtons): the latency is that step's time less the crash's onset, and a **false alarm**
+  is such a command during a flight without a crash.  A switched controller's own detector
+  (``detected_s``) is reported beside it.
+"""
+from __future__ import annotations
+
+import json
+import math
+import time
+
+import numpy as np
+from gymnasium.vector import AutoresetMode
+
+from .evaluate import DEFAULT_EQUIPMENT, DEFAULT_OCCUPANTS, DEFAULT_PULSES, make_grid, run_policy
+from .policy import ScenarioView
+from .ride_env import CrashSeatRideVectorEnv
+
+SCORED_SEED = 0
+FLIGHT_SEED = 1_000_000
+#: The skyhook sweep's flights: drawn apart from the scored ones.
+SWEEP_SEED = 2_000_000
+SWEEP_GAINS_NS_PER_M = (0.0, 100.0, 300.0, 1000.0, 1633.0, 3000.0)
+SWEEP_SYSTEMS = 105
+FLIGHT_SEGMENT_S = 10.0
+FLIGHT_SYSTEMS = 1053          # x 9.5 s of settled flight = 10,003 s
+RESPONSE_FORCE_N = 2000.0
+#: The controllers of the RESULTS section: the ride yardsticks, then the switched one with the shipped learned
+#: crash controller as its crash part.
+RIDE_CONTROLLERS = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched", "ride-crash-switched",
+                    "ride-crash-switched+pretrained")
+#: The crash task's controllers the ride controllers' crash metrics are compared with (on the same crashes).
+CRASH_ONLY = ("soft-landing-feedback", "pretrained", "oracle")
+TARGET_RIDE_GAIN = 0.10
+TARGET_CRASH_RATIO = 1.03
+
+
+def resolve(spec):
+    """A ride controller from a name of :data:`crashseat_env.baselines.ride.RIDE_POLICY_NAMES`, optionally with
+    ``+CRASH`` naming the switched controllers' crash part (any crash-task policy spec), or a policy object
+    with ``observe == "ride"``."""
+    from .agents.registry import is_path_spec, is_user_spec, resolve_policy
+    from .baselines.ride import RIDE_POLICY_NAMES, get_ride_policy
+
+    if isinstance(spec, str) and (is_path_spec(spec) or is_user_spec(spec)):
+        spec = resolve_policy(spec)               # a model trained by train.py --task ride-crash, or file.py:name
+    if not isinstance(spec, str):
+        if getattr(spec, "observe", None) != "ride":
+            raise ValueError(f"a ride controller must read the ride observation (observe='ride'), got "
+                             f"{getattr(spec, 'name', spec)!r} reading {getattr(spec, 'observe', 'basic')!r}")
+        return spec
+    name, _, crash = spec.partition("+")
+    if name not in RIDE_POLICY_NAMES:
+        raise ValueError(f"unknown ride controller {spec!r}; valid: {', '.join(RIDE_POLICY_NAMES)}, optionally "
+                         "with +CRASH (a crash-task policy for the switched ones' crash part), or a model trained "
+                         "by train.py --task ride-crash")
+    if crash and name not in ("ride-switched", "ride-crash-switched"):
+        raise ValueError(f"only ride-switched and ride-crash-switched take a crash part (+{crash}), got {spec!r}")
+    policy = get_ride_policy(name, resolve_policy(crash) if crash else None)
+    policy.name = spec
+    return policy
+
+
+def run_ride(policy, scenarios: list[dict], *, crash_probability: float, segment_s: float, seed: int,
+             env_kwargs: dict | None = None) -> dict:
+    """Play ``policy`` on one segment of each scenario at once; returns per-system arrays: the episode summary
+    (crash and ride keys), ``onset_s``, ``response_s`` (first command >= RESPONSE_FORCE_N after the onset;
+    NaN if none), ``false_alarm`` (such a command before the onset, or anywhere without a crash) and
+    ``detected_s`` (the controller's own detector, NaN without one)."""
+    n = len(scenarios)
+    env = CrashSeatRideVectorEnv(
+        n, occupant=[s["occupant"] for s in scenarios], pulse=[s["pulse"] for s in scenarios],
+        equipment_kg=[s.get("equipment_kg", 0.0) for s in scenarios], absorber=getattr(policy, "absorber", "mrea"),
+        action_space="newtons", segment_s=segment_s, crash_probability=crash_probability,
+        autoreset_mode=AutoresetMode.NEXT_STEP, **(env_kwargs or {}))
+    obs, _ = env.reset(seed=seed)
+    onset = env.crash_onset_s
+    params = env.model.params
+    policy.reset(ScenarioView(params, env.time_s, env.dt))
+    done = np.zeros(n, dtype=bool)
+    summary = {}
+    response = np.full(n, np.nan)
+    false_alarm = np.zeros(n, dtype=bool)
+    passive = getattr(policy, "absorber", "mrea") == "passive"
+    while not done.all():
+        t = env.time_s
+        force = np.asarray(policy.act(obs, ScenarioView(params, t, env.dt)), dtype=np.float64).reshape(n)
+        if not np.isfinite(force).all():
+            raise ValueError(f"ride controller {policy.name!r} returned a non-finite force for system "
+                             f"{int(np.argmax(~np.isfinite(force)))}")
+        big = (force >= RESPONSE_FORCE_N) & ~done & (not passive)
+        after = t >= onset - 1e-12
+        response = np.where(big & after & np.isnan(response), t - onset, response)
+        false_alarm |= big & ~after
+        obs, _, term, trunc, info = env.step(np.clip(force, 0.0, 15000.0)[:, None])
+        ended = (term | trunc) & ~done
+        if ended.any():
+            for k in env.SUMMARY_FIELDS:
+                summary[k] = np.where(ended, info[k], summary.get(k, np.zeros(n)))
+        done |= ended
+    detected = getattr(policy, "detected_s", None)
+    detected = np.full(n, np.nan) if detected is None or np.shape(detected) != (n,) else np.asarray(detected)
+    return {**summary, "onset_s": onset, "response_s": response, "false_alarm": false_alarm,
+            "detected_s": detected, "occupant": list(params.occupant_label), "pulse": [s["pulse"] for s in scenarios]}
+
+
+def _flight_scenarios(n: int) -> list[dict]:
+    occ = list(DEFAULT_OCCUPANTS)
+    return [{"occupant": occ[i % len(occ)], "pulse": DEFAULT_PULSES[i % len(DEFAULT_PULSES)],
+             "equipment_kg": DEFAULT_EQUIPMENT[(i // len(occ)) % len(DEFAULT_EQUIPMENT)]} for i in range(n)]
+
+
+def _nanmean(x) -> float:
+    x = np.asarray(x, dtype=float)
+    return float(np.nanmean(x)) if np.isfinite(x).any() else math.nan
+
+
+def measure_controller(spec, *, flight_systems: int = FLIGHT_SYSTEMS, flight_segment_s: float = FLIGHT_SEGMENT_S,
+                       env_kwargs: dict | None = None) -> dict:
+    """One controller's ride-and-crash figures (JSON-ready)."""
+    policy = resolve(spec)
+    t0 = time.perf_counter()
+    crash = run_ride(policy, make_grid(), crash_probability=1.0, segment_s=3.0, seed=SCORED_SEED,
+                     env_kwargs=env_kwargs)
+    flight = run_ride(policy, _flight_scenarios(flight_systems), crash_probability=0.0,
+                      segment_s=flight_segment_s, seed=FLIGHT_SEED, env_kwargs=env_kwargs)
+    ratio = np.asarray(crash["lumbar_iarv_ratio"], dtype=float)
+    latency = np.asarray(crash["response_s"], dtype=float)
+    det = np.asarray(crash["detected_s"], dtype=float) - np.asarray(crash["onset_s"], dtype=float)
+    return {
+        "controller": str(spec if isinstance(spec, str) else policy.name),
+        "ride_aw_mps2": _nanmean(flight["ride_aw_mps2"]), "ride_vdv": _nanmean(flight["ride_vdv"]),
+        "ride_seat_pct": _nanmean(flight["ride_seat_pct"]),
+        "ride_travel_max_m": float(np.max(flight["ride_travel_max_m"])),
+        "ride_travel_exceeded": int(np.sum(flight["ride_travel_exceeded"].astype(bool))),
+        "flight_s": float(np.sum(flight["flight_s"])),
+        "false_alarms": int(np.sum(flight["false_alarm"])),
+        "crash_false_alarms": int(np.sum(crash["false_alarm"])),
+        "crash_lumbar_iarv_mean": float(np.mean(ratio)), "crash_lumbar_iarv_worst": float(np.max(ratio)),
+        "crash_lumbar_iarv": ratio.tolist(),
+        "crash_end_stop_hits": int(np.sum(np.asarray(crash["end_stop_hit"]).astype(bool))),
+        "latency_ms_mean": _nanmean(latency * 1e3), "latency_ms_worst": float(np.nanmax(latency) * 1e3)
+        if np.isfinite(latency).any() else math.nan,
+        "missed_crashes": int(np.sum(np.isnan(latency))) if getattr(policy, "absorber", "mrea") != "passive" else 0,
+        "detector_latency_ms_mean": _nanmean(det * 1e3),
+        "passive_absorber": getattr(policy, "absorber", "mrea") == "passive",
+        "wall_s": time.perf_counter() - t0,
+    }
+
+
+def crash_only_reference(specs=CRASH_ONLY) -> dict:
+    """The crash task's controllers on the same 24 crashes (each at t = 0 of a crash-only episode)."""
+    from .agents.registry import resolve_policy
+
+    out = {}
+    for spec in specs:
+        records = run_policy(resolve_policy(spec), make_grid())["records"]
+        ratio = np.array([r["lumbar_iarv_ratio"] for r in records])
+        out[spec] = {"crash_lumbar_iarv_mean": float(ratio.mean()), "crash_lumbar_iarv_worst": float(ratio.max()),
+                     "crash_lumbar_iarv": ratio.tolist(),
+                     "crash_end_stop_hits": int(sum(bool(r["end_stop_hit"]) for r in records))}
+    return out
+
+
+def skyhook_sweep(gains=SWEEP_GAINS_NS_PER_M, flight_systems: int = SWEEP_SYSTEMS) -> list[dict]:
+    """a_w and SEAT % of ``ride-skyhook`` against its gain, on flights without a crash drawn apart from the
+    scored ones (seed :data:`SWEEP_SEED`)."""
+    from .baselines.ride import RideSkyhook
+
+    out = []
+    for gain in gains:
+        f = run_ride(RideSkyhook(gain), _flight_scenarios(flight_systems), crash_probability=0.0,
+                     segment_s=FLIGHT_SEGMENT_S, seed=SWEEP_SEED)
+        out.append({"gain_Ns_per_m": float(gain), "ride_aw_mps2": _nanmean(f["ride_aw_mps2"]),
+                    "ride_seat_pct": _nanmean(f["ride_seat_pct"])})
+    return out
+
+
+def measure(controllers=RIDE_CONTROLLERS, *, flight_systems: int = FLIGHT_SYSTEMS, sweep: bool = True,
+            progress: bool = True) -> dict:
+    """Every controller's figures, the crash-only reference and the skyhook sweep (JSON-ready)."""
+    from tqdm.auto import tqdm
+
+    rows = []
+    for spec in tqdm(list(controllers), desc="ride controllers", disable=not progress):
+        rows.append(measure_controller(spec, flight_systems=flight_systems))
+    return {"controllers": rows, "crash_only": crash_only_reference(),
+            "sweep": skyhook_sweep() if sweep else [],
+            "flight_systems": flight_systems, "flight_segment_s": FLIGHT_SEGMENT_S,
+            "response_force_N": RESPONSE_FORCE_N}
+
+
+def _fmt(x, spec=".3f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def format_table(data: dict) -> str:
+    """The controllers' ride and crash figures as a Markdown table."""
+    L = ["| controller | a_w (m/s^2) | VDV (m/s^1.75) | SEAT % | travel max (mm) | false alarms | "
+         "crash peak / IARV mean (worst) | end-stop hits | response latency ms mean (worst) | missed |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in data["controllers"]:
+        lat = "passive" if r["passive_absorber"] else \
+            f"{_fmt(r['latency_ms_mean'], '.1f')} ({_fmt(r['latency_ms_worst'], '.1f')})"
+        L.append(f"| `{r['controller']}` | {r['ride_aw_mps2']:.4f} | {r['ride_vdv']:.3f} | {r['ride_seat_pct']:.1f} | "
+                 f"{1e3 * r['ride_travel_max_m']:.2f} | {r['false_alarms']} | "
+                 f"{r['crash_lumbar_iarv_mean']:.3f} ({r['crash_lumbar_iarv_worst']:.3f}) | "
+                 f"{r['crash_end_stop_hits']} | {lat} | {r['missed_crashes']} |")
+    L += ["", "The crash task's controllers on the same 24 crashes (crash-only episodes, impact at t = 0):", "",
+          "| crash-only controller | peak / IARV mean (worst) | end-stop hits |", "|---|---:|---:|"]
+    for spec, r in data["crash_only"].items():
+        L.append(f"| `{spec}` | {r['crash_lumbar_iarv_mean']:.3f} ({r['crash_lumbar_iarv_worst']:.3f}) | "
+                 f"{r['crash_end_stop_hits']} |")
+    return "\n".join(L)
+
+
+def best_crash_only(data: dict) -> tuple[str, dict]:
+    """The causal crash-only controller with the lowest mean peak / IARV (the oracle is a bound, not a rival)."""
+    causal = {k: v for k, v in data["crash_only"].items() if k != "oracle"}
+    name = min(causal, key=lambda k: causal[k]["crash_lumbar_iarv_mean"])
+    return name, causal[name]
+
+
+def targets(data: dict, spec: str) -> list[tuple[str, str, bool]]:
+    """The #19 targets for controller ``spec``: (target, measured, met)."""
+    rows = {r["controller"]: r for r in data["controllers"]}
+    r = rows[spec]
+    passive = rows.get("ride-passive")
+    best_name, best = best_crash_only(data)
+    out = []
+    if passive:
+        gain = 1.0 - r["ride_aw_mps2"] / passive["ride_aw_mps2"]
+        out.append((f"a_w at least {100 * TARGET_RIDE_GAIN:.0f} % below the passive suspension's",
+                    f"{r['ride_aw_mps2']:.4f} vs {passive['ride_aw_mps2']:.4f} m/s^2 ({100 * gain:+.1f} %)",
+                    gain >= TARGET_RIDE_GAIN))
+    rel = r["crash_lumbar_iarv_mean"] / best["crash_lumbar_iarv_mean"]
+    out.append((f"crash mean peak / IARV within {100 * (TARGET_CRASH_RATIO - 1):.0f} % of the best crash-only "
+                f"controller (`{best_name}`)", f"{r['crash_lumbar_iarv_mean']:.3f} vs "
+                f"{best['crash_lumbar_iarv_mean']:.3f} ({rel:.3f}x)", rel <= TARGET_CRASH_RATIO))
+    out.append((f"no false alarm in {data['controllers'][0]['flight_s']:.0f} flight seconds without a crash",
+                f"{r['false_alarms']}", r["false_alarms"] == 0))
+    return out
+
+
+def section(data: dict) -> list[str]:
+    """The RESULTS.md section (Markdown lines)."""
+    flight_s = data["controllers"][0]["flight_s"] if data["controllers"] else 0.0
+    L = ["## Ride and crash (#19)", "",
+         f"`CrashSeatRide-v0`: the seat on its flight suspension (16 kN/m, 40 mm ride travel), rotor vibration at "
+         f"the floor, a crash at an unknown moment (docs/MODEL.md). Ride figures: {data['flight_systems']} flight "
+         f"segments of {data['flight_segment_s']:g} s without a crash ({flight_s:.0f} s of settled flight, "
+         f"occupants and equipment of the default grid). Crash figures: the crash task's default grid (24 "
+         f"crashes), each arriving at a random moment of a 3 s segment. A controller responds at its first command "
+         f"of at least {data['response_force_N'] / 1e3:g} kN; a false alarm is such a command in a flight without a "
+         f"crash. `+pretrained`: the switched controller with the shipped learned crash policy as its crash part. "
+         f"Measured by `crashseat results` (`crashseat ride` for any controller).", "",
+         format_table(data), ""]
+    best_name, _ = best_crash_only(data)
+    if data.get("sweep"):
+        L += ["`ride-skyhook` against its gain (flights drawn apart from the scored ones; the switched controllers' "
+              "ride gain is this sweep's best, `baselines/ride.py`):", "",
+              "| skyhook gain (N s/m) | a_w (m/s^2) | SEAT % |", "|---:|---:|---:|"]
+        L += [f"| {r['gain_Ns_per_m']:g} | {r['ride_aw_mps2']:.4f} | {r['ride_seat_pct']:.1f} |" for r in data["sweep"]]
+        L.append("")
+    L += [f"Targets (the issue's are for a controller trained by `train.py --task ride-crash`; none is trained yet, so "
+          f"they are stated here for the best switched controller, against `ride-passive` and `{best_name}`):", "",
+          "| controller | target | measured | met |", "|---|---|---|---|"]
+    for spec in ("ride-crash-switched+pretrained", "ride-crash-switched"):
+        if spec in {r["controller"] for r in data["controllers"]}:
+            for t, m, ok in targets(data, spec):
+                L.append(f"| `{spec}` | {t} | {m} | {'yes' if ok else '**no**'} |")
+    return L + [""]
+
+
+def to_json(data: dict) -> str:
+    return json.dumps(data, indent=2, allow_nan=True)

@@ -1,0 +1,338 @@
+"""The ride-and-crash task (#19) on the simulator: flight segments, the ride observation, reward and summary.
+
+This module owns what the ride-and-crash task adds to the crash task (:mod:`crashseat_env.task`), as pure
+functions on batches and one small streaming filter; :mod:`crashseat_env.ride_env` is its Gymnasium face.  It
+knows nothing of Gymnasium.
+
+**A flight segment** (:func:`flight_fields`) is ``segment_s`` seconds of flight on the seat suspension
+(docs/MODEL.md, "Seat suspension for flight"), the floor carrying rotor-harmonic vibration
+(:func:`crashseat_env.ride.rotor_vibration`).  With probability ``crash_probability`` the crash pulse of the
+system's scenario arrives at a random control step in ``crash_time_range_s``; the controller is not told when.
+Every segment is flown at a descent rate, the sink rate of the scenario's pulse, whether or not the crash comes,
+so the sensed descent rate does not reveal the crash.  The floor history is put in the simulator's pulse-table
+form, sampled at the control step: the vibration plus the crash pulse shifted to its start.  The crash starts on
+the control grid, so the simulator sees the crash task's samples of the pulse, shifted.  In the simulator's
+fields of a ride system, ``pulse_dv_mps`` is the segment's descent rate, ``pulse_peak_g`` the crash's peak (0
+without a crash) and ``pulse_duration_s`` the time the crash pulse ends (after the segment without one).
+
+**The ride metrics** of ISO 2631-1 (:mod:`crashseat_env.ride`) are taken over the segment's flight, from
+``ride_settle_s`` (the suspension's start-up from the 1 g rest) to the crash's onset or the segment's end:
+the W_k-weighted RMS seat acceleration ``ride_aw_mps2``, the vibration dose value ``ride_vdv``, SEAT %
+``ride_seat_pct`` (seat over floor, both weighted), the largest suspension travel ``ride_travel_max_m`` and
+whether the stroke left the ride travel in flight (``ride_travel_exceeded``).  The weighting runs as a causal
+filter step by step (:class:`WkStream`), bitwise the sections of :func:`crashseat_env.ride.wk_sos`, so the
+figures equal :func:`crashseat_env.ride.weighted_rms` of the recorded flight (tests/test_ride_env.py).
+
+**The ride observation** (``observe="ride"``), each value in SI units over its scale (:data:`RIDE_OBS`): the
+crash task's seat and floor sensors without its clock (there is no "time since impact" before a crash is
+detected), the seat-pan weight and the descent rate, then the seat and floor accelerations at ride scale (1 g)
+and the stroke over the ride travel.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from . import dynamics as dyn
+from . import ride, rng, task
+from .checks import finite_number
+from .config import EnvConfig
+from .params import SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M, SUSPENSION_TRAVEL_M, make_params
+from .pulses import G
+
+#: Stream id of the segment draws (whether and when the crash comes; registered in :mod:`crashseat_env.rng`).
+STREAM_FLIGHT = rng.STREAM_FLIGHT
+DEFAULT_SEGMENT_S = 3.0
+DEFAULT_CRASH_PROBABILITY = 0.5
+#: Seconds of flight before the ride metrics and the ride reward start (the suspension's start-up from rest:
+#: its ~2 Hz mode, damped ~13 %, has decayed to a few per cent by then).
+DEFAULT_RIDE_SETTLE_S = 0.5
+#: Seconds the segment keeps after the latest crash onset (the crash task's 0.25 s episode).
+CRASH_TAIL_S = 0.25
+#: Arguments of :func:`crashseat_env.ride.rotor_vibration` a config's ``vibration`` may set.
+VIBRATION_KEYS = ("n_blades", "rotor_rpm", "harmonic_g", "broadband_g_rms", "broadband_band_hz", "time_history")
+
+#: The ride observation: (name, scale).  Indices 0-6 are the crash task's, 7 and 8 its seat-pan weight and
+#: the descent rate (its index 9, here latched at the segment's start, before any crash).
+RIDE_OBS = (
+    ("stroke", 0.381), ("stroke_rate", 10.0), ("seat_velocity", 15.0), ("seat_acceleration", 50.0 * G),
+    ("floor_velocity", 15.0), ("floor_acceleration", 50.0 * G), ("damper_force", 15000.0),
+    ("seat_pan_weight", 1500.0), ("descent_velocity", 15.0),
+    ("seat_acceleration_ride", G), ("floor_acceleration_ride", G), ("stroke_ride", SUSPENSION_TRAVEL_M),
+)
+RIDE_OBS_NAMES = tuple(name for name, _ in RIDE_OBS)
+_RIDE_SCALE = np.array([s for _, s in RIDE_OBS])
+#: The ride summary keys added to the crash task's (task.SUMMARY_FIELDS) at an episode's end.
+RIDE_SUMMARY_FIELDS = ("crash", "crash_time_s", "flight_s", "ride_aw_mps2", "ride_vdv", "ride_floor_aw_mps2",
+                       "ride_seat_pct", "ride_travel_max_m", "ride_travel_exceeded")
+
+
+# ------------------------------------------------------------------------------------------ configuration
+@dataclass(frozen=True)
+class RideRewardWeights(task.RewardWeights):
+    """The crash task's weights plus ``ride``: per (m/s^2)^2 s of W_k-weighted seat acceleration in flight."""
+
+    ride: float = 1.0
+
+
+@dataclass(frozen=True)
+class RideConfig(EnvConfig):
+    """The arguments of :class:`~crashseat_env.ride_env.CrashSeatRideVectorEnv`: every
+    :class:`~crashseat_env.config.EnvConfig` field (with ``observe="ride"``) plus the flight segment's.
+
+    The episode lasts ``segment_s`` unless ``max_episode_s`` or ``max_episode_steps`` says otherwise (a crash
+    episode may end sooner, at the crash task's rest test)."""
+
+    OBSERVE_MODES: ClassVar[tuple] = ("ride",)
+    WEIGHTS: ClassVar[type] = RideRewardWeights
+
+    observe: str = "ride"
+    segment_s: float = DEFAULT_SEGMENT_S
+    crash_probability: float = DEFAULT_CRASH_PROBABILITY
+    crash_time_range_s: Any = None          # (earliest, latest) onset; None: (ride_settle_s, segment_s - 0.25)
+    ride_settle_s: float = DEFAULT_RIDE_SETTLE_S
+    vibration: Any = None                   # dict of rotor_vibration arguments (VIBRATION_KEYS)
+    suspension_stiffness_N_per_m: float = SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M
+    suspension_travel_m: float = SUSPENSION_TRAVEL_M
+    suspension_preload_fraction: float = 1.0
+
+    def __post_init__(self):
+        from .config import MAX_EPISODE_S_LIMIT
+
+        seg = finite_number("segment_s", self.segment_s, strictly_positive=True)
+        if seg > MAX_EPISODE_S_LIMIT:
+            raise ValueError(f"segment_s must be at most {MAX_EPISODE_S_LIMIT:g} s, got {self.segment_s!r}")
+        super().__post_init__()
+        p = self.crash_probability
+        if isinstance(p, bool) or finite_number("crash_probability", p) < 0 or p > 1:
+            raise ValueError(f"crash_probability must be a number in [0, 1], got {p!r}")
+        settle = finite_number("ride_settle_s", self.ride_settle_s, non_negative=True)
+        if settle >= seg:
+            raise ValueError(f"ride_settle_s must be shorter than segment_s = {seg:g} s, got {settle!r}")
+        lo, hi = self.crash_window()
+        if not (0.0 <= lo <= hi <= seg):
+            raise ValueError(f"crash_time_range_s must be (earliest, latest) with 0 <= earliest <= latest <= "
+                             f"segment_s = {seg:g}, got {self.crash_time_range_s!r}")
+        k_lo, k_hi = _window_steps(lo, hi, float(self.dt))
+        if k_lo > k_hi:
+            raise ValueError(f"crash_time_range_s {self.crash_time_range_s!r} holds no control step (dt = "
+                             f"{float(self.dt):g} s); a crash starts on the control grid")
+        if self.weights.peak_rel:
+            raise ValueError("reward weight peak_rel is not defined for the ride task (its pulse duration is the "
+                             "crash's end in the segment); leave it at 0")
+        vib = self.vibration
+        if vib is not None:
+            if not isinstance(vib, dict):
+                raise ValueError(f"vibration must be None or a dict of {', '.join(VIBRATION_KEYS)}, got {vib!r}")
+            unknown = sorted(set(vib) - set(VIBRATION_KEYS))
+            if unknown:
+                raise ValueError(f"unknown vibration key(s) {unknown}; valid: {', '.join(VIBRATION_KEYS)}")
+            # the same checks a segment's draw makes, now
+            ride.rotor_vibration(min(seg, 0.1), 1.0 / float(self.dt), **vib)
+        make_params(**self.model_params())        # the suspension's checks, with the parameter's name
+
+    @property
+    def episode_s(self) -> float:
+        """The episode length (s): ``max_episode_s`` if given, else the segment, cut to ``max_episode_steps``
+        x ``dt`` if that is shorter (``gym.make_vec`` passes the registered 3000 steps every time)."""
+        if self.max_episode_s is not None:
+            return self.max_episode_s
+        if self.max_episode_steps is not None:
+            return min(float(self.segment_s), int(self.max_episode_steps) * float(self.dt))
+        return float(self.segment_s)
+
+    def crash_window(self) -> tuple[float, float]:
+        """The (earliest, latest) crash onset (s from the segment's start)."""
+        r = self.crash_time_range_s
+        if r is None:
+            return float(self.ride_settle_s), max(float(self.ride_settle_s), float(self.segment_s) - CRASH_TAIL_S)
+        try:
+            lo, hi = (float(x) for x in r)
+        except (TypeError, ValueError):
+            raise ValueError(f"crash_time_range_s must be None or a pair (earliest, latest) in s, "
+                             f"got {r!r}") from None
+        if not (math.isfinite(lo) and math.isfinite(hi)):
+            raise ValueError(f"crash_time_range_s must be finite, got {r!r}")
+        return lo, hi
+
+    def model_params(self) -> dict:
+        """The suspension's :func:`~crashseat_env.params.make_params` arguments."""
+        return {"suspension_stiffness_N_per_m": self.suspension_stiffness_N_per_m,
+                "suspension_travel_m": self.suspension_travel_m,
+                "suspension_preload_fraction": self.suspension_preload_fraction}
+
+
+# ----------------------------------------------------------------------------------------- flight segments
+def _window_steps(lo: float, hi: float, dt: float) -> tuple[int, int]:
+    """The first and last control step in the crash window [lo, hi] (s)."""
+    return int(math.ceil(lo / dt - 1e-9)), int(math.floor(hi / dt + 1e-9))
+
+
+def crash_draws(seeds, episodes, cfg: RideConfig) -> tuple[np.ndarray, np.ndarray]:
+    """Whether each system's segment ends in a crash (bool (n,)) and its onset step (int (n,); -1 without one),
+    counter-based on (seed, episode), so independent of the batch and of when the system reset."""
+    seeds = np.asarray(seeds, dtype=np.uint64)
+    episodes = np.asarray(episodes).astype(np.uint64)
+    crash = rng.uniform(seeds, episodes, STREAM_FLIGHT, 0) < float(cfg.crash_probability)
+    dt = float(cfg.dt)
+    k_lo, k_hi = _window_steps(*cfg.crash_window(), dt)
+    u = rng.uniform(seeds, episodes, STREAM_FLIGHT, 1)
+    k = k_lo + np.minimum((u * (k_hi - k_lo + 1)).astype(np.int64), k_hi - k_lo)
+    return crash, np.where(crash, k, -1)
+
+
+def _crash_on_grid(table: np.ndarray, table_dt: np.ndarray, onset_step: np.ndarray, n_samples: int,
+                   dt: float) -> np.ndarray:
+    """The crash pulses (rows of ``table`` at ``table_dt``) sampled at ``(k - onset_step) * dt`` for
+    k = 0..n_samples-1, as :func:`crashseat_env.pulses.pulse_accel` evaluates them (0 before the onset and
+    without a crash, ``onset_step`` -1)."""
+    n, k_tab = table.shape
+    out = np.zeros((n, n_samples))
+    rows = np.nonzero(onset_step >= 0)[0]
+    if rows.size == 0:
+        return out
+    t_rel = (np.arange(n_samples)[None, :] - onset_step[rows, None]) * dt          # the crash task's t = k dt
+    pos = t_rel / table_dt[rows, None]
+    k_last = k_tab - 1
+    i0 = np.minimum(np.maximum(pos, 0.0), k_last - 1).astype(np.intp)
+    frac = pos - i0
+    tab = table[rows]
+    a = np.take_along_axis(tab, i0, axis=1) * (1.0 - frac) + np.take_along_axis(tab, i0 + 1, axis=1) * frac
+    out[rows] = np.where((pos >= 0) & (pos < k_last), a, 0.0)
+    return out
+
+
+def flight_fields(crash_pulses: dict, seeds, episodes, cfg: RideConfig) -> tuple[dict, np.ndarray]:
+    """The simulator's per-episode fields (:data:`~crashseat_env.dynamics.EPISODE_FIELDS`) of the flight
+    segments of n systems, and their crash onset times (s; inf without a crash).
+
+    ``crash_pulses`` holds the systems' crash pulses in the simulator's fields (``pulse_name``,
+    ``pulse_table``, ``pulse_table_dt_s``, ``pulse_dv_mps``, ``pulse_peak_g``, ``pulse_duration_s``,
+    ``mr_lag_s``), one row each."""
+    dt = float(cfg.dt)
+    seg_steps = int(round(cfg.episode_s / dt))
+    n_samples = seg_steps + 2                    # the last step's end and one more sample for its hold
+    seeds = np.asarray(seeds, dtype=np.uint64)
+    crash, onset = crash_draws(seeds, episodes, cfg)
+    vib = ride.rotor_vibration(n_samples * dt, 1.0 / dt, seed=seeds, episode=np.asarray(episodes).astype(np.uint64),
+                               **(cfg.vibration or {}))[:, :n_samples]
+    table = vib + _crash_on_grid(np.asarray(crash_pulses["pulse_table"], dtype=np.float64),
+                                 np.asarray(crash_pulses["pulse_table_dt_s"], dtype=np.float64), onset, n_samples, dt)
+    table[:, -1] = 0.0                           # a table ends in 0 (the simulator's convention)
+    onset_s = np.where(crash, onset * dt, np.inf)
+    duration = np.asarray(crash_pulses["pulse_duration_s"], dtype=np.float64)
+    names = tuple(("flight+" + str(name)) if c else "flight" for name, c in zip(crash_pulses["pulse_name"], crash))
+    fields = {"pulse_name": names, "pulse_table": table, "pulse_table_dt_s": np.full(len(seeds), dt),
+              "pulse_dv_mps": np.asarray(crash_pulses["pulse_dv_mps"], dtype=np.float64).copy(),
+              "pulse_peak_g": np.where(crash, crash_pulses["pulse_peak_g"], 0.0),
+              "pulse_duration_s": np.where(crash, onset * dt + duration, seg_steps * dt + 1.0),
+              "mr_lag_s": np.asarray(crash_pulses["mr_lag_s"], dtype=np.float64).copy()}
+    return fields, onset_s
+
+
+def crash_pulse_fields(params, idx) -> dict:
+    """The crash pulses of systems ``idx`` of a :class:`~crashseat_env.params.SimParams`, as the fields of
+    :func:`flight_fields` (copies)."""
+    idx = np.asarray(idx, dtype=np.intp)
+    return {"pulse_name": tuple(params.pulse_name[i] for i in idx), "pulse_table": params.pulse_table[idx].copy(),
+            **{name: np.asarray(getattr(params, name))[idx].copy() for name in
+               ("pulse_table_dt_s", "pulse_dv_mps", "pulse_peak_g", "pulse_duration_s", "mr_lag_s")}}
+
+
+# --------------------------------------------------------------------------------------- the W_k weighting
+class WkStream:
+    """The W_k weighting (:func:`crashseat_env.ride.wk_sos`) as a causal filter of m signals, one sample per
+    call: the transposed direct form II that ``scipy.signal.sosfilt`` uses, section by section, from rest."""
+
+    def __init__(self, m: int, fs: float):
+        self.sos = ride.wk_sos(fs)
+        self.z = np.zeros((self.sos.shape[0], 2, m))
+
+    def reset(self, cols) -> None:
+        self.z[:, :, cols] = 0.0
+
+    def step(self, x: np.ndarray) -> np.ndarray:
+        y = np.asarray(x, dtype=np.float64)
+        for j, (b0, b1, b2, _, a1, a2) in enumerate(self.sos):      # four sections, not systems
+            z = self.z[j]
+            out = b0 * y + z[0]
+            z[0] = b1 * y - a1 * out + z[1]
+            z[1] = b2 * y - a2 * out
+            y = out
+        return y
+
+
+# ------------------------------------------------------------------------------------------ observation
+def observe(model: dyn.SimModel, out: dyn.StepOutputs) -> np.ndarray:
+    """The noise-free ride observation (n, 12), float64, scaled and clipped (:data:`RIDE_OBS`)."""
+    p = model.params
+    cols = [out.stroke_m, out.stroke_rate_mps, out.seat_vel_mps, out.seat_acc_mps2, out.floor_vel_mps,
+            out.floor_acc_mps2, out.ea_force_N, model.static_load_N[:, 3], -p.pulse_dv_mps, out.seat_acc_mps2,
+            out.floor_acc_mps2, out.stroke_m * (SUSPENSION_TRAVEL_M / p.suspension_travel_m)]
+    obs = np.empty((model.n, len(cols)))
+    for j, col in enumerate(cols):
+        np.divide(col, _RIDE_SCALE[j], out=obs[:, j])
+    return np.clip(obs, -task.OBS_BOUND, task.OBS_BOUND, out=obs)
+
+
+# ------------------------------------------------------------------------------- flight accumulators
+@dataclass
+class RideState:
+    """Per-system running quantities of a segment's flight (n,), owned and updated in place by the env."""
+
+    onset_s: np.ndarray          # crash onset (s; inf without a crash)
+    aw2_sum: np.ndarray          # sum of weighted seat acceleration^2 over the flight steps
+    aw4_sum: np.ndarray
+    floor_aw2_sum: np.ndarray
+    flight_steps: np.ndarray
+    travel_max_m: np.ndarray     # largest |stroke| in flight
+    travel_exceeded: np.ndarray  # the stroke left the ride travel in flight
+
+    @classmethod
+    def new(cls, n: int) -> "RideState":
+        z = np.zeros(n)
+        return cls(np.full(n, np.inf), z.copy(), z.copy(), z.copy(), np.zeros(n, np.int64), z.copy(),
+                   np.zeros(n, bool))
+
+    def reset_rows(self, idx, onset_s) -> None:
+        for f in dataclasses.fields(self):
+            getattr(self, f.name)[idx] = 0
+        self.onset_s[idx] = onset_s
+
+
+def ride_step(rs: RideState, wk: WkStream, model: dyn.SimModel, out: dyn.StepOutputs, settle_s: float):
+    """Weight this step's seat and floor accelerations, fold the flight steps into ``rs`` (in place) and return
+    the weighted seat acceleration (n,) and the flight mask (n,) (settled, before the crash's onset)."""
+    n = model.n
+    aw = wk.step(np.concatenate([out.seat_acc_mps2, out.floor_acc_mps2]))
+    seat_aw, floor_aw = aw[:n], aw[n:]
+    flight = (out.t_s >= settle_s - 1e-12) & (out.t_s <= rs.onset_s + 1e-12)
+    sq = seat_aw * seat_aw
+    rs.aw2_sum += np.where(flight, sq, 0.0)
+    rs.aw4_sum += np.where(flight, sq * sq, 0.0)
+    rs.floor_aw2_sum += np.where(flight, floor_aw * floor_aw, 0.0)
+    rs.flight_steps += flight
+    travel = np.abs(out.stroke_m)
+    rs.travel_max_m[:] = np.where(flight, np.maximum(rs.travel_max_m, travel), rs.travel_max_m)
+    rs.travel_exceeded |= flight & ((out.stroke_m > model.params.suspension_travel_m) | (out.end_stop_N > 0))
+    return seat_aw, flight
+
+
+def ride_summary(rs: RideState, dt: float) -> dict:
+    """The flight's ride metrics, arrays (n,): NaN where the segment had no settled flight."""
+    steps = rs.flight_steps
+    some = steps > 0
+    safe = np.maximum(steps, 1)
+    aw = np.where(some, np.sqrt(rs.aw2_sum / safe), np.nan)
+    floor_aw = np.where(some, np.sqrt(rs.floor_aw2_sum / safe), np.nan)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        seat_pct = np.where(some & (floor_aw > 0), 100.0 * aw / floor_aw, np.nan)
+    crash = np.isfinite(rs.onset_s)
+    return {"crash": crash, "crash_time_s": np.where(crash, rs.onset_s, np.nan), "flight_s": steps * dt,
+            "ride_aw_mps2": aw, "ride_vdv": np.where(some, (rs.aw4_sum * dt) ** 0.25, np.nan),
+            "ride_floor_aw_mps2": floor_aw, "ride_seat_pct": seat_pct,
+            "ride_travel_max_m": rs.travel_max_m.copy(), "ride_travel_exceeded": rs.travel_exceeded.copy()}
