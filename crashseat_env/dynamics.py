@@ -476,7 +476,8 @@ def reset_systems(model: SimModel, state: SimState, mask: np.ndarray) -> SimStat
         out[idx] = fresh
         return out
     t0 = np.zeros(idx.size)
-    floor_acc = pulse_accel(t0, p.pulse_table[idx], p.pulse_table_dt_s[idx])
+    # at t = 0 only the tables' first two samples are read: the same arithmetic as on the whole tables
+    floor_acc = pulse_accel(t0, p.pulse_table[idx, :2], p.pulse_table_dt_s[idx])
     return SimState(x, pick("t"), pick("mr_force_N"), pick("leg_force_N"), pick("leg_residual_prev_N"),
                     pick("ea_yield_energy_J"), pick("ea_viscous_energy_J"), pick("floor_acc_mps2", floor_acc),
                     pick("floor_vel_mps", -p.pulse_dv_mps[idx]), pick("foot_x_m", model.leg_geometry.horiz_m[idx]),
@@ -1239,10 +1240,12 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
     g, g_src = model.leg_geometry, source.leg_geometry
     for name in _LEG_FIELDS:
         getattr(g, name)[idx] = getattr(g_src, name)[rows]
-    # the rows' rare propagators go into free rows of the *_u buffers (amortised O(1));
-    # when they are full, the rows still in use are compacted into a buffer twice as large
-    used, inverse = _first_occurrences(source.unique_index[rows])
+    # the rows' rare propagators (the *_u buffers): a source row already copied into this model since the source's
+    # buffers last moved is shared, not copied again (a library's rows are copied once, then only indexed); new
+    # ones go into free rows (amortised O(1)), and when the buffers are full the rows still in use are compacted
+    # into buffers twice as large
     names = ("prop_contact_u", "prop_fine_u", "prop_fine_contact_u")
+    token = source._alloc.setdefault("layout", object())   # replaced when the source's buffers move
     if model.prop_ride_u is not None or source.prop_ride_u is not None:
         # the suspension's ride propagators (#19) go with the others; a model or source without them has none in
         # use (rows without a spring never take them), and zeros stand in
@@ -1253,14 +1256,21 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
         if source.prop_ride_u is None:
             source = dataclasses.replace(source, prop_ride_u=np.zeros_like(source.prop_contact_u),
                                          prop_fine_ride_u=np.zeros_like(source.prop_contact_u))
-    k = used.size
+    n_source_u = source.prop_contact_u.shape[0]
+    shared = model._alloc.get("shared")     # (source's layout token, its u row -> this model's, -1: not here)
+    if shared is None or shared[0] is not token or shared[1].size != n_source_u:
+        shared = model._alloc["shared"] = (token, np.full(n_source_u, -1, dtype=np.intp))
+    here = shared[1]
+    src_u = source.unique_index[rows]
+    distinct = np.unique(src_u)
+    new_u = distinct[here[distinct] < 0]
     fill = model._alloc.get("fill", model.prop_contact_u.shape[0])
-    if fill + k > model.prop_contact_u.shape[0]:
+    if fill + new_u.size > model.prop_contact_u.shape[0]:
         model.unique_index[idx] = -1                      # these rows are being replaced
         kept = np.unique(model.unique_index[model.unique_index >= 0])
         remap = np.full(max(fill, 1), -1, dtype=np.intp)
         remap[kept] = np.arange(kept.size)
-        cap = max(2 * (kept.size + k), 64)
+        cap = max(2 * (kept.size + distinct.size), 64)
         for name in names:
             old = getattr(model, name)
             new = np.empty((cap,) + old.shape[1:])
@@ -1268,22 +1278,16 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
             setattr(model, name, new)
         keep = model.unique_index >= 0
         model.unique_index[keep] = remap[model.unique_index[keep]]
+        model._alloc["layout"] = object()                 # rows shared from this model's buffers are stale
+        np.copyto(here, remap[here], where=here >= 0)     # -1 for the shared rows no longer kept
+        new_u = distinct[here[distinct] < 0]
         fill = kept.size
+    k = new_u.size
     for name in names:
-        getattr(model, name)[fill:fill + k] = getattr(source, name)[used]
-    model.unique_index[idx] = fill + inverse.ravel()
+        getattr(model, name)[fill:fill + k] = getattr(source, name)[new_u]
+    here[new_u] = np.arange(fill, fill + k)
+    model.unique_index[idx] = here[src_u]
     model._alloc["fill"] = fill + k
-
-
-def _first_occurrences(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The distinct ``values`` (in order of first occurrence for a few, sorted for many) and the index of each
-    value in them: what ``np.unique(values, return_inverse=True)`` gives, at a dictionary's cost for a few."""
-    if values.size > 32:
-        used, inverse = np.unique(values, return_inverse=True)
-        return used, inverse.ravel()
-    first = {}
-    inverse = [first.setdefault(v, len(first)) for v in values.tolist()]
-    return np.fromiter(first, dtype=np.intp, count=len(first)), np.array(inverse, dtype=np.intp)
 
 
 def _set_param_rows(model: SimModel, idx: np.ndarray, source, rows: np.ndarray, names, labels: dict) -> None:

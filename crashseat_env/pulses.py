@@ -260,6 +260,16 @@ def stack_tables(pulses) -> tuple[np.ndarray, np.ndarray]:
     return table, np.array([p.table_dt_s for p in pulses], dtype=float)
 
 
+def triangle_tables(peak_g: np.ndarray, dv_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A batch of symmetric triangles (peaks ``peak_g`` in g and velocity changes ``dv_mps`` in m/s, positive
+    arrays (N,), not checked) in one array operation: their padded tables (N, 4), grid steps and durations (s),
+    bitwise those of ``stack_tables([triangle(peak_g=g, dv_mps=v) for ...])`` and each pulse's ``duration_s``."""
+    duration_s = dv_mps / (0.5 * G * peak_g)
+    table = np.zeros((peak_g.size, 4))
+    table[:, 1] = peak_g * G
+    return table, duration_s / 2.0, duration_s
+
+
 def pulse_accel(t_s: np.ndarray, table: np.ndarray, table_dt_s: np.ndarray, flat=None,
                 row_offset=None) -> np.ndarray:
     """Floor upward acceleration at per-system times ``t_s`` (N,), linear between samples, 0 outside.

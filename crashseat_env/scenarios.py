@@ -20,7 +20,7 @@ import numpy as np
 from . import dynamics as dyn
 from . import rng
 from .params import ABSORBER_NAMES, LEG_NAMES, make_params
-from .pulses import FT, G, Pulse, make_pulse, stack_tables
+from .pulses import FT, Pulse, make_pulse, stack_tables, triangle_tables
 
 #: Scenario keys: fixed by constructor argument, per episode through
 #: ``reset(options=...)``, or drawn when listed in ``randomize``.
@@ -99,9 +99,13 @@ def check_randomize(r) -> dict:
 
 
 def draw(specs: list, seeds: np.ndarray, episodes: np.ndarray, randomize: dict, sampling: str,
-         resolution: dict | None = None) -> None:
+         resolution: dict | None = None) -> dict | None:
     """Fill the randomised keys of ``specs`` (one per system, in place) from each system's own stream for
-    its ``episodes``; the keys of ``resolution`` are rounded to its grid (and kept within their range)."""
+    its ``episodes``; the keys of ``resolution`` are rounded to its grid (and kept within their range).
+
+    A drawn pulse is a triangle, set in its spec as a pulse dict (``make_pulse`` gives its :class:`Pulse`); the
+    drawn pulses' episode fields (:func:`episode_fields` without ``mr_lag_s``) are returned, built as arrays for
+    the whole batch, or None when no pulse is drawn."""
     drawn = {}
     for k, key in enumerate(RANDOMIZABLE):
         if key not in randomize:
@@ -114,22 +118,28 @@ def draw(specs: list, seeds: np.ndarray, episodes: np.ndarray, randomize: dict, 
         step = (resolution or {}).get(key, 0.0)
         if step > 0:
             vals = np.clip(np.round(vals / step) * step, lo, hi)
-        drawn[key] = vals.tolist()
+        drawn[key] = vals
     for key, target in (("occupant_mass_kg", "occupant"), ("equipment_kg", "equipment_kg"),
                         ("seat_mass_kg", "seat_mass_kg"), ("mr_lag_s", "mr_lag_s")):
         if key in drawn:
-            for spec, v in zip(specs, drawn[key]):
+            for spec, v in zip(specs, drawn[key].tolist()):
                 spec[target] = v
-    if "peak_g" in drawn or "dv_ftps" in drawn:
+    if "peak_g" not in drawn and "dv_ftps" not in drawn:
+        return None
+    if "peak_g" in drawn and "dv_ftps" in drawn:
+        peak_g, dv_ftps = drawn["peak_g"], drawn["dv_ftps"]
+    else:                           # the other one from each system's own pulse
         bases = [make_pulse(spec["pulse"]) for spec in specs]
-        peaks = drawn.get("peak_g") or [b.peak_g for b in bases]
-        dvs_ftps = drawn.get("dv_ftps") or [b.dv_mps / FT for b in bases]
-        for spec, peak, dv_ftps in zip(specs, peaks, dvs_ftps):
-            # triangle(peak_g=peak, dv_mps=dv) without its checks: both are positive by RANDOMIZE_LIMITS
-            dv = dv_ftps * FT
-            duration = dv / (0.5 * G * peak)
-            spec["pulse"] = Pulse(f"tri{peak:.0f}g{dv / FT:.0f}fps", "triangle", np.array([0.0, peak * G, 0.0]),
-                                  duration / 2.0, dv, peak, duration)
+        peak_g = drawn["peak_g"] if "peak_g" in drawn else np.array([b.peak_g for b in bases], dtype=float)
+        dv_ftps = drawn["dv_ftps"] if "dv_ftps" in drawn else np.array([b.dv_mps / FT for b in bases], dtype=float)
+    # triangle(peak_g=peak, dv_mps=dv) for the whole batch, without its checks: both positive by RANDOMIZE_LIMITS
+    dv_mps = dv_ftps * FT
+    table, table_dt_s, duration_s = triangle_tables(peak_g, dv_mps)
+    names = [f"tri{g:.0f}g{v:.0f}fps" for g, v in zip(peak_g.tolist(), (dv_mps / FT).tolist())]
+    for spec, name, g, v in zip(specs, names, peak_g.tolist(), dv_mps.tolist()):
+        spec["pulse"] = {"shape": "triangle", "peak_g": g, "dv_mps": v, "name": name}
+    return {"pulse_name": tuple(names), "pulse_table": table, "pulse_table_dt_s": table_dt_s,
+            "pulse_dv_mps": dv_mps, "pulse_peak_g": peak_g, "pulse_duration_s": duration_s}
 
 
 def params_for(specs: list, model_params: dict | None = None):
@@ -184,19 +194,22 @@ def structure_key(spec: dict) -> tuple:
     return (spec["occupant"], spec["equipment_kg"], spec["seat_mass_kg"], spec["absorber"], spec["leg"])
 
 
-def episode_fields(specs: list) -> dict:
-    """The per-episode parameters (:data:`~crashseat_env.dynamics.EPISODE_FIELDS`) of scenario specs, stacked."""
-    pulses = [make_pulse(s["pulse"]) for s in specs]
-    table, dts = stack_tables(pulses)
+def episode_fields(specs: list, pulses: dict | None = None) -> dict:
+    """The per-episode parameters (:data:`~crashseat_env.dynamics.EPISODE_FIELDS`) of scenario specs, stacked;
+    ``pulses``, the pulse fields :func:`draw` returned for these specs, saves making their pulses again."""
     lag = []
     for s in specs:
         try:
             lag.append(float(s["mr_lag_s"]))
         except (TypeError, ValueError):
             raise ValueError(f"mr_lag_s must be a number, got {s['mr_lag_s']!r}") from None
-    return {"pulse_name": tuple(p.name for p in pulses), "pulse_table": table, "pulse_table_dt_s": dts,
-            "pulse_dv_mps": np.array([p.dv_mps for p in pulses]), "pulse_peak_g": np.array([p.peak_g for p in pulses]),
-            "pulse_duration_s": np.array([p.duration_s for p in pulses]), "mr_lag_s": np.array(lag)}
+    if pulses is not None:
+        return {**pulses, "mr_lag_s": np.array(lag)}
+    made = [make_pulse(s["pulse"]) for s in specs]
+    table, dts = stack_tables(made)
+    return {"pulse_name": tuple(p.name for p in made), "pulse_table": table, "pulse_table_dt_s": dts,
+            "pulse_dv_mps": np.array([p.dv_mps for p in made]), "pulse_peak_g": np.array([p.peak_g for p in made]),
+            "pulse_duration_s": np.array([p.duration_s for p in made]), "mr_lag_s": np.array(lag)}
 
 
 class RowLibrary:
@@ -288,24 +301,29 @@ class ScenarioSampler:
         self.model_params = dict(model_params or {})    # make_params arguments shared by every system
         self.library = RowLibrary(dt, model_params=self.model_params)
         self._next = None            # the staged episodes' pulses and lags, one row per system
+        self._last_key = None
         self.staged_hits = 0         # autoresets served from the stage (for benchmarks and tests)
 
     def initial_params(self):
         return params_for([dict(s) for s in self.spec], self.model_params)
 
     def _ranges_key(self):
-        return (tuple(sorted(self.randomize.items())), self.sampling, tuple(sorted(self.resolution.items())))
+        key = (tuple(sorted(self.randomize.items())), self.sampling, tuple(sorted(self.resolution.items())))
+        if key != self._last_key:
+            self._last_key = key            # one object while the ranges stay: the staged keys then compare at once
+        return self._last_key
 
-    def _specs(self, idx, seeds, episodes, overrides: dict, randomize: dict) -> list:
+    def _specs(self, idx, seeds, episodes, overrides: dict, randomize: dict) -> tuple[list, dict | None]:
+        """The scenario specs of systems ``idx`` (their base, the ``overrides``, the ``randomize`` draws) and the
+        drawn pulses' fields (:func:`draw`; None when no pulse is drawn)."""
         specs = []
         for i in idx:
             s = dict(self.base[i])
             for k, vals in overrides.items():
                 s[k] = vals[i]
             specs.append(s)
-        if randomize:
-            draw(specs, seeds, episodes, randomize, self.sampling, self.resolution)
-        return specs
+        pulses = draw(specs, seeds, episodes, randomize, self.sampling, self.resolution) if randomize else None
+        return specs, pulses
 
     def stage(self, idx, seeds, episodes) -> None:
         """Draw, in one batch, the randomised scenarios of systems ``idx`` for ``episodes`` (their next), and
@@ -313,9 +331,9 @@ class ScenarioSampler:
         idx = np.asarray(idx, dtype=np.intp)
         if not self.randomize or idx.size == 0:
             return
-        specs = self._specs(idx, seeds, episodes, {}, self.randomize)
+        specs, pulses = self._specs(idx, seeds, episodes, {}, self.randomize)
         rows = self.library.rows(specs)
-        self._store_next(idx, episode_fields(specs))
+        self._store_next(idx, episode_fields(specs, pulses))
         key = self._ranges_key()
         gen = self.library.generation
         for j, i in enumerate(idx):
@@ -374,8 +392,8 @@ class ScenarioSampler:
         for j, st in staged.items():
             specs[j], rows[j], where[j] = st[3], st[4][1], (st[5], st[6])
         if fresh:
-            built = self._specs(idx[fresh], seeds[fresh], episodes[fresh], overrides, randomize)
-            fields = episode_fields(built)
+            built, pulses = self._specs(idx[fresh], seeds[fresh], episodes[fresh], overrides, randomize)
+            fields = episode_fields(built, pulses)
             for r, (j, s) in enumerate(zip(fresh, built)):
                 specs[j], where[j] = s, (fields, r)
             gen = self.library.generation
