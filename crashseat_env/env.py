@@ -217,7 +217,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self.render_mode = cfg.render_mode
         self.render_speed = float(cfg.render_speed)
         self.action_mode = cfg.action_space
-        self.observe_mode = observe = cfg.observe
+        self.observe_mode = cfg.observe
         self.max_episode_s = float(cfg.episode_s)
         self.sensor_noise_std = float(cfg.sensor_noise_std)
         self.sensor_delay_steps = int(cfg.sensor_delay_steps)

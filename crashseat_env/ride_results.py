@@ -27,7 +27,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from .evaluate import DEFAULT_EQUIPMENT, DEFAULT_OCCUPANTS, DEFAULT_PULSES, make_grid, run_policy
-from .policy import ScenarioView
+from .policy import CallablePolicy, ScenarioView
 from .ride_env import CrashSeatRideVectorEnv
 
 SCORED_SEED = 0
@@ -57,7 +57,10 @@ def resolve(spec):
     from .baselines.ride import RIDE_POLICY_NAMES, get_ride_policy
 
     if isinstance(spec, str) and (is_path_spec(spec) or is_user_spec(spec)):
+        user = is_user_spec(spec)
         spec = resolve_policy(spec)               # a model trained by train.py --task ride-crash, or file.py:name
+        if user and isinstance(spec, CallablePolicy):
+            spec.observe = "ride"                 # a user function given here reads the ride observation
     if not isinstance(spec, str):
         if getattr(spec, "observe", None) != "ride":
             raise ValueError(f"a ride controller must read the ride observation (observe='ride'), got "

@@ -1,0 +1,158 @@
+"""The ride task's yardsticks (baselines/ride.py) and its measurement (crashseat_env/ride_results.py)."""
+import json
+
+import numpy as np
+import pytest
+
+from crashseat_env import ride_results as rr
+from crashseat_env.baselines.feedback import tuned
+from crashseat_env.baselines.ride import (RIDE_POLICY_NAMES, RideCrashSwitched, RideSkyhook, crash_observation,
+                                          decode_ride, get_ride_policy, skyhook_command)
+from crashseat_env.cli import main
+from crashseat_env.params import make_params
+from crashseat_env.policy import ScenarioView
+from crashseat_env.ride_task import RIDE_OBS
+from crashseat_env.task import BASIC_OBS
+
+SCENARIOS = [{"occupant": o, "pulse": p} for o in ("5F", "95M") for p in ("paper", "far27")]
+
+
+def _obs(rng, n, **si):
+    """A random ride observation batch (scaled), with some values set in SI units."""
+    obs = rng.uniform(-1, 1, (n, len(RIDE_OBS)))
+    names = [name for name, _ in RIDE_OBS]
+    for key, value in si.items():
+        obs[:, names.index(key)] = np.asarray(value) / dict(RIDE_OBS)[key]
+    return obs
+
+
+def test_crash_observation_is_the_crash_tasks_basic_layout():
+    rng = np.random.default_rng(0)
+    obs = _obs(rng, 5, seat_pan_weight=700.0, descent_velocity=-12.8)
+    crash = crash_observation(obs, np.full(5, 0.05))
+    basic = dict(BASIC_OBS)
+    assert crash.shape == (5, len(BASIC_OBS))
+    np.testing.assert_array_equal(crash[:, :7], obs[:, :7])
+    np.testing.assert_allclose(crash[:, 7] * basic["time_since_impact"], 0.05)
+    np.testing.assert_allclose(crash[:, 8] * basic["seat_pan_weight"], 700.0)
+    np.testing.assert_allclose(crash[:, 9] * basic["impact_floor_velocity"], -12.8)
+
+
+def test_skyhook_pushes_against_the_seats_motion_only():
+    # seat moving down (about the descent) while stroking down: the device can push it up
+    o = {"seat_velocity": np.array([-12.9, -12.7, -12.9, -12.7]), "descent_velocity": np.full(4, -12.8),
+         "stroke_rate": np.array([0.01, 0.01, -0.01, -0.01])}
+    f = skyhook_command(o, 1000.0)
+    np.testing.assert_allclose(f, [100.0, 0.0, 0.0, 100.0], rtol=1e-9)
+    assert np.all(skyhook_command(o, 0.0) == 0.0)
+    with pytest.raises(ValueError, match="gain_Ns_per_m"):
+        RideSkyhook(-1.0)
+
+
+@pytest.mark.parametrize("name", RIDE_POLICY_NAMES)
+def test_ride_baselines_are_causal(name):
+    """The same observations give the same commands whatever the scenario behind them says."""
+    rng = np.random.default_rng(1)
+    obs_seq = [_obs(rng, 4, floor_acceleration=a, stroke=s)
+               for a, s in ((0.0, 0.0), (50.0, 0.01), (60.0, 0.02), (80.0, 0.05), (10.0, 0.1))]
+    outs = []
+    for params in (make_params(occupant=["5F"] * 4, pulse="paper"), make_params(occupant=["95M"] * 4, pulse="severe")):
+        policy = get_ride_policy(name)
+        policy.reset(ScenarioView(params, np.zeros(4), 1e-3))
+        outs.append([policy.act(o, ScenarioView(params, np.zeros(4), 1e-3)) for o in obs_seq])
+    np.testing.assert_array_equal(np.array(outs[0]), np.array(outs[1]))
+
+
+def test_switched_detector_latches_and_needs_consecutive_samples():
+    params = make_params(occupant=["50M"] * 3)
+    view = ScenarioView(params, np.zeros(3), 1e-3)
+    policy = RideCrashSwitched(tuned("vlea"), detect_floor_g=4.0, detect_samples=2, detect_stroke_m=None)
+    policy.reset(view)
+    rng = np.random.default_rng(2)
+    g = 9.80665
+    # system 0: one sample above 4 g (a spike, no detection); 1: two in a row; 2: never
+    floor = [(5 * g, 5 * g, 0.0), (0.0, 5 * g, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)]
+    forces = [policy.act(_obs(rng, 3, floor_acceleration=np.array(a), stroke=np.zeros(3), seat_pan_weight=700.0),
+                         view) for a in floor]
+    np.testing.assert_array_equal(np.isnan(policy.detected_s), [True, False, True])
+    assert policy.detected_s[1] == pytest.approx(1e-3)          # the second decision (t = 1 ms)
+    assert forces[-1][1] > 5000.0 and forces[-1][0] < 2000.0 and forces[-1][2] < 2000.0
+    with pytest.raises(ValueError, match="needs a detector"):
+        RideCrashSwitched(tuned("vlea"), detect_floor_g=None, detect_stroke_m=None)
+    with pytest.raises(ValueError, match="detect_samples"):
+        RideCrashSwitched(tuned("vlea"), detect_samples=0)
+    with pytest.raises(ValueError, match="causal"):
+        RideCrashSwitched(get_ride_policy("ride-skyhook"))
+
+
+def test_decode_ride_round_trips_si_units():
+    rng = np.random.default_rng(3)
+    obs = _obs(rng, 2, stroke=0.02, seat_pan_weight=650.0)
+    o = decode_ride(obs)
+    np.testing.assert_allclose(o["stroke"], 0.02)
+    np.testing.assert_allclose(o["seat_pan_weight"], 650.0)
+
+
+def test_run_ride_measures_response_and_false_alarms():
+    policy = rr.resolve("ride-crash-switched")
+    crash = rr.run_ride(policy, SCENARIOS, crash_probability=1.0, segment_s=1.2, seed=3,
+                        env_kwargs={"ride_settle_s": 0.2})
+    assert np.all(np.isfinite(crash["onset_s"]))
+    latency_ms = 1e3 * crash["response_s"]
+    assert np.all((latency_ms >= 0) & (latency_ms < 10.0)), latency_ms   # a 4 g detector on 27-48 g pulses
+    detector_ms = 1e3 * (crash["detected_s"] - crash["onset_s"])
+    assert np.all(detector_ms <= latency_ms + 1e-9)
+    assert not crash["false_alarm"].any()
+    flight = rr.run_ride(policy, SCENARIOS, crash_probability=0.0, segment_s=1.2, seed=4,
+                         env_kwargs={"ride_settle_s": 0.2})
+    assert not flight["false_alarm"].any() and np.all(np.isnan(flight["detected_s"]))
+    # a controller that commands 3 kN throughout: every flight step is a false alarm by the definition
+    from crashseat_env.policy import CallablePolicy
+
+    stiff = CallablePolicy(lambda obs: np.full(obs.shape[0], 3000.0), name="stiff")
+    stiff.observe = "ride"
+    stiff_flight = rr.run_ride(stiff, SCENARIOS, crash_probability=0.0, segment_s=1.2, seed=4,
+                               env_kwargs={"ride_settle_s": 0.2})
+    assert stiff_flight["false_alarm"].all()
+
+
+@pytest.mark.slow          # ~8 s: two controllers on the 24 crashes and three flights
+def test_measure_controller_and_table():
+    row = rr.measure_controller("ride-passive", flight_systems=3, flight_segment_s=1.5)
+    assert row["controller"] == "ride-passive" and row["false_alarms"] == 0
+    assert row["crash_end_stop_hits"] == 24 and row["missed_crashes"] == 24    # 0 N never responds
+    assert 0.0 < row["ride_aw_mps2"] < 0.2 and 0.0 < row["ride_seat_pct"] < 40.0
+    flea = rr.measure_controller("ride-flea", flight_systems=3, flight_segment_s=1.5)
+    assert flea["passive_absorber"] and flea["ride_seat_pct"] > 80.0          # the FLEA locks the suspension
+    data = {"controllers": [row, flea], "crash_only": {"soft-landing-feedback": {
+        "crash_lumbar_iarv_mean": 1.1, "crash_lumbar_iarv_worst": 1.5, "crash_end_stop_hits": 1}},
+        "flight_systems": 3, "flight_segment_s": 1.5, "response_force_N": 2000.0, "sweep": []}
+    table = rr.format_table(data)
+    assert "`ride-passive`" in table and "passive" in table
+    verdicts = rr.targets(data, "ride-flea")
+    assert verdicts[0][2] is False and verdicts[2][2] is True
+    json.loads(rr.to_json(data))
+
+
+def test_resolve_refuses_unknown_and_crash_only_specs():
+    with pytest.raises(ValueError, match="unknown ride controller"):
+        rr.resolve("bogus")
+    with pytest.raises(ValueError, match="only ride-switched and ride-crash-switched"):
+        rr.resolve("ride-passive+vlea")
+    with pytest.raises(ValueError, match="ride observation"):
+        rr.resolve(tuned("vlea"))
+    assert rr.resolve("ride-crash-switched+vlea").crash_policy.name == "vlea"
+
+
+def test_cli_ride_refuses_bad_input_before_running(capsys):
+    assert main(["ride", "--policy", "bogus"]) == 2
+    assert "unknown ride controller 'bogus'" in capsys.readouterr().err
+    assert main(["ride", "--flight-systems", "0"]) == 2
+    assert "--flight-systems" in capsys.readouterr().err
+
+
+def test_user_function_reads_the_ride_observation(tmp_path):
+    path = tmp_path / "soft.py"
+    path.write_text("import numpy as np\ndef zero(obs):\n    return np.zeros(obs.shape[0])\n")
+    policy = rr.resolve(f"{path}:zero")
+    assert policy.observe == "ride"
