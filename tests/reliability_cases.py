@@ -772,6 +772,44 @@ def _():
     for _ in range(6): env.step(np.zeros(1))
 
 
+# the ride-and-crash env (#19): its own fields, checked when the env is made
+
+@api("env", "ride env: segment longer than 10 s", "segment_s", "20")
+def _():
+    from crashseat_env.ride_env import CrashSeatRideEnv
+    return CrashSeatRideEnv(segment_s=20.0)
+
+@api("env", "ride env: crash probability above 1", "crash_probability", "1.5")
+def _():
+    from crashseat_env.ride_env import CrashSeatRideEnv
+    return CrashSeatRideEnv(crash_probability=1.5)
+
+@api("env", "ride env: crash window reversed", "crash_time_range_s", "(2.0, 1.0)")
+def _():
+    from crashseat_env.ride_env import CrashSeatRideEnv
+    return CrashSeatRideEnv(crash_time_range_s=(2.0, 1.0))
+
+@api("env", "ride env: crash window without a control step", "crash_time_range_s", "no control step")
+def _():
+    from crashseat_env.ride_env import CrashSeatRideEnv
+    return CrashSeatRideEnv(crash_time_range_s=(1.0004, 1.0008))
+
+@api("env", "ride env: unknown vibration key", "vibration", "bogus", unknown_name=True)
+def _():
+    from crashseat_env.ride_env import CrashSeatRideEnv
+    return CrashSeatRideEnv(vibration={"bogus": 1})
+
+@api("env", "ride env: negative suspension stiffness", "suspension_stiffness_N_per_m", "-5")
+def _():
+    from crashseat_env.ride_env import CrashSeatRideEnv
+    return CrashSeatRideEnv(suspension_stiffness_N_per_m=-5.0)
+
+@api("env", "ride env: the crash task's observation mode", "observe", "basic")
+def _():
+    from crashseat_env.ride_env import CrashSeatRideEnv
+    return CrashSeatRideEnv(observe="basic")
+
+
 # ------------------------------------------------------------ vector env
 
 @api("vector env", "zero systems", "num_envs", "0")
@@ -1078,6 +1116,9 @@ def _(TMP):
 _SMALL_EVAL = "--policy passive --occupants 50M --pulses paper --equipment 0 --no-oracle"
 
 # ------------------------------------------------------------------- CLI
+cli("CLI", "ride --policy bogus", "unknown ride controller", "bogus")
+cli("CLI", "ride --policy ride-passive+vlea", "crash part on a controller without one", "ride-passive+vlea")
+cli("CLI", "ride --flight-systems 0", "no flight segments", "--flight-systems")
 cli("CLI", "simulate --occupant 7F", "unknown occupant", "7F")
 cli("CLI", "simulate --occupant 150", "occupant mass out of range", "150")
 cli("CLI", "simulate --occupant nan", "NaN occupant mass", "nan")
