@@ -34,6 +34,7 @@ sequence whatever the batch.
 """
 from __future__ import annotations
 
+import copy
 import dataclasses
 import functools
 from dataclasses import dataclass, field
@@ -91,7 +92,8 @@ class SimModel:
     path), which rewrites the rows of the systems it is given in place: their parameters (the arrays of
     ``params``; a changed label or a wider pulse table gives the model a new, frozen ``params``), masses, loads, leg coefficients, propagators and ``row_constants``, and may widen the pulse
     tables (``pulse_flat``, ``pulse_row_offset``), grow the ``*_u`` buffers and reset ``any_lag``.  ``_hot``
-    caches the step's batch-last arrays and is kept in step by the same function.
+    caches the step's batch-last arrays; the same function marks the rows it rewrote ``stale`` there, and the
+    next :func:`step` refreshes them (:func:`_hot_arrays`).
     """
 
     params: SimParams
@@ -673,12 +675,16 @@ def _hot_arrays(model: SimModel) -> dict:
     ``A`` (NCOL, NX, N) is each system's active propagator, transposed so that the batch is the
     contiguous axis; a system resting on the end-stop at the start of a step carries its engaged
     propagator there (``contact``), with the stop's preload in its constant seat force ``fconst``.
-    Rows change only when a system's contact state changes (or in :func:`update_systems`).
+    Rows change only when a system's region (free, engaged, ride) changes, or after :func:`update_systems`
+    gave it new propagators: that marks it ``stale`` and the next step sets it with the others.
+    ``offsets`` (NCOL, NX, 1) are where each row's entries start in ``A``'s buffer (:func:`_hot_set_rows`).
     """
     hot = model._hot
     if not hot:
         n = model.n
         hot["A"] = np.ascontiguousarray(model.prop.transpose(2, 1, 0))
+        hot["offsets"] = (np.arange(NCOL * NX, dtype=np.intp) * n).reshape(NCOL, NX, 1)
+        hot["stale"] = np.zeros(n, dtype=bool)
         hot["bvs"] = hot["A"][COL_FSEAT, VS].copy()      # the stroke rate's response to the seat force
         hot["w_abs"] = -model.absorber_static_N
         hot["fconst"] = hot["w_abs"].copy()
@@ -701,14 +707,15 @@ def _hot_set_coefficients(model: SimModel, hot: dict, rows) -> None:
 
 def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndarray, ride=None) -> None:
     """Give systems ``rows`` their free (``contact`` False) or engaged propagator in ``hot``, or, where ``ride``
-    (the flight suspension's ride travel, #19), their ride propagator."""
+    (the flight suspension's ride travel, #19), their ride propagator; the rows are no longer ``stale``."""
     p = model.params
     P = model.prop[rows]
     if contact.any():
         P[contact] = model.prop_contact_u[model.unique_index[rows[contact]]]
     if ride is not None and ride.any():
         P[ride] = model.prop_ride_u[model.unique_index[rows[ride]]]
-    hot["A"][:, :, rows] = P.transpose(2, 1, 0)
+    # one 1-D scatter through the flat buffer (an index on A's last axis costs about twice as much, #15)
+    hot["A"].reshape(-1)[(hot["offsets"] + rows).ravel()] = P.transpose(2, 1, 0).ravel()
     hot["bvs"][rows] = P[:, VS, COL_FSEAT]
     w = -model.absorber_static_N[rows]
     hot["w_abs"][rows] = w
@@ -720,6 +727,7 @@ def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndar
         hot["fconst"][rows] = np.where(contact, w - p.end_stop_k[rows] * p.stroke_limit_m[rows], w)
     hot["contact"][rows] = contact
     hot["ride"][rows] = False if ride is None else ride
+    hot["stale"][rows] = False
 
 
 def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, StepOutputs]:
@@ -752,12 +760,12 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         rc_s = _row_constants(model)
         has_susp, travel = rc_s[_R_HAS_SUSP] > 0, rc_s[_R_TRAVEL]
         start_ride = has_susp & (stroke0 <= travel)
-        changed = (start_contact != hot["contact"]) | (start_ride != hot["ride"])
+        changed = (start_contact != hot["contact"]) | (start_ride != hot["ride"]) | hot["stale"]
         if changed.any():
             rows = np.nonzero(changed)[0]
             _hot_set_rows(model, hot, rows, start_contact[rows], start_ride[rows])
     else:
-        changed = start_contact != hot["contact"]
+        changed = (start_contact != hot["contact"]) | hot["stale"]
         if changed.any():
             rows = np.nonzero(changed)[0]
             _hot_set_rows(model, hot, rows, start_contact[rows])
@@ -1212,16 +1220,26 @@ def update_systems_from(model: SimModel, parts, episode=()) -> None:
                 values[i] = v
         relabelled[name] = tuple(values)
     if relabelled:                          # SimParams is frozen: the model gets a new one (same arrays)
-        model.params = dataclasses.replace(model.params, **relabelled)
+        model.params = _replace_fields(model.params, relabelled)
     if not touched:
         return
     idx = np.concatenate(touched)
     model.leg_geometry.refresh(idx)         # the touched rows' constants only
     model.any_lag = bool(np.any(model.is_mrea & (model.params.mr_lag_s > 0)))
     model.any_suspension = bool(np.any(model.params.suspension_stiffness_N_per_m > 0))
-    if model._hot:
-        _hot_set_rows(model, model._hot, idx, np.zeros(idx.size, dtype=bool))
+    if model._hot:                          # the next step gives these rows their new propagators
+        model._hot["stale"][idx] = True
         _hot_set_coefficients(model, model._hot, idx)
+
+
+def _replace_fields(p: SimParams, changes: dict) -> SimParams:
+    """``dataclasses.replace(p, **changes)`` without its ``__init__`` of every field (a sixth of the cost): a
+    shallow copy of ``p`` with ``changes`` set.  SimParams has no ``__post_init__`` and only fields in its
+    ``__dict__``, so the two are the same object."""
+    new = copy.copy(p)
+    for name, value in changes.items():
+        object.__setattr__(new, name, value)
+    return new
 
 
 def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndarray, labels: dict) -> None:

@@ -6,12 +6,14 @@ for each N it measures, in one run and side by side, the bare simulator step
 Gymnasium's ``SyncVectorEnv`` over N single envs, all on the same scenario
 mix (occupant presets x named pulses, MREA at a constant mid-range action,
 auto-reset on), and the native env with scenario randomisation on
-(``randomize=True``, as every training run uses it).  From a source checkout
+(``randomize=True``, as every training run uses it), both as it runs after 300 warm-up steps (its row
+library still filling) and once the library has stopped growing (:func:`fill_library`).  From a source checkout
 it also measures training throughput: ``train.py``'s default PPO run for a
 few rollouts, with the share of its wall time spent inside the env.  It
 writes its section of docs/BENCHMARKS.md and, with ``--json``,
-``{"results": [{"num_envs", "randomize", "native_steps_per_s", ...}],
-"training": {...}}`` (one row per N and ``randomize``).
+``{"results": [{"num_envs", "randomize", "native_steps_per_s", ...}], "training": {...}}`` (one row per N and
+``randomize``; the randomised rows also carry ``library_filled_steps_per_s``, ``library_rows``,
+``library_fill_steps`` and ``library_filled``).
 """
 from __future__ import annotations
 
@@ -53,7 +55,31 @@ def _rate(fn, n: int, min_time_s: float, max_steps: int) -> float:
             return n * steps / elapsed
 
 
-def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200) -> dict:
+#: The row library counts as filled once no row was built during the last this many steps and episode starts.
+FILL_QUIET_STEPS, FILL_QUIET_EPISODES = 300, 2000
+
+
+def fill_library(env, action, max_s: float, quiet_steps: int = FILL_QUIET_STEPS,
+                 quiet_episodes: int = FILL_QUIET_EPISODES) -> dict:
+    """Step the randomised ``env`` until its row library (``env._scenarios.library``) has stopped growing: no
+    row built during the last ``quiet_steps`` steps and the last ``quiet_episodes`` episode starts, or
+    ``max_s`` seconds (wall) have passed.  Returns the steps taken, the rows built and whether it stopped."""
+    library = env._scenarios.library
+    builds, steps, quiet, episodes0 = library.builds, 0, 0, int(env._episode.sum())
+    t0 = time.perf_counter()
+    while True:
+        env.step(action)
+        steps += 1
+        quiet += 1
+        if library.builds != builds:
+            builds, quiet, episodes0 = library.builds, 0, int(env._episode.sum())
+        if quiet >= quiet_steps and int(env._episode.sum()) - episodes0 >= quiet_episodes:
+            return {"steps": steps, "rows": builds, "filled": True}
+        if time.perf_counter() - t0 >= max_s:
+            return {"steps": steps, "rows": builds, "filled": False}
+
+
+def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200, fill_max_s: float = 60.0) -> dict:
     import gymnasium as gym
 
     mix = _mix(n)
@@ -83,9 +109,15 @@ def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200) -> dict:
     for _ in range(300):                     # past the first episodes, into the autoreset regime
         randomized.step(action)
     rnd = _rate(lambda: randomized.step(action), n, min_time_s, 10 ** 9)
+    # the steady state: the same env once its row library has stopped growing (the one-off fill is over)
+    fill = fill_library(randomized, action, fill_max_s)
+    filled = _rate(lambda: randomized.step(action), n, min_time_s, 10 ** 9)
     return {"num_envs": n, "randomize": False, "simulator_steps_per_s": sim, "native_steps_per_s": nat,
             "sync_steps_per_s": syn, "native_over_sync": nat / syn, "native_cost_over_simulator": sim / nat,
-            "sync_build_s": sync_build, "randomized_steps_per_s": rnd, "randomized_over_fixed": rnd / nat}
+            "sync_build_s": sync_build, "randomized_steps_per_s": rnd, "randomized_over_fixed": rnd / nat,
+            "randomized_filled_steps_per_s": filled, "randomized_filled_over_fixed": filled / nat,
+            "randomized_library_rows": fill["rows"], "randomized_fill_steps": fill["steps"],
+            "randomized_library_filled": fill["filled"]}
 
 
 def measure_training(total_timesteps: int = 10 * 64 * 128) -> dict | None:
@@ -169,19 +201,31 @@ def render_section(rows: list[dict], command: str, training: dict | None = None)
         "",
         "The same env with every episode's occupant mass, equipment and pulse drawn (the default ranges), after "
         "300 warm-up steps so that systems autoreset at their own times; each autoreset takes its parameters and "
-        "propagators from a batch staged ahead (`crashseat_env.scenarios`).",
+        "propagators from a batch staged ahead (`crashseat_env.scenarios`). **The first randomised column includes "
+        "the row library's one-off fill**: a scenario whose structure (1 kg occupant x 1 kg equipment grid) no "
+        "episode has drawn yet builds its propagators, which a training run does during its first few thousand "
+        "episodes only. The *library filled* columns measure the same env afterwards, once its library has "
+        f"stopped growing (no row built during the last {FILL_QUIET_STEPS} steps and {FILL_QUIET_EPISODES:,} "
+        "episode starts; *still growing*: the warm-up's time limit came first): the steady state of a long run.",
         "",
-        "| N | fixed scenarios, steps/s | randomised, steps/s | randomised / fixed |",
-        "|---|---|---|---|",
+        "| N | fixed scenarios, steps/s | randomised, steps/s | randomised / fixed | randomised, library filled, "
+        "steps/s | library filled / fixed | library rows built (further warm-up steps) |",
+        "|---|---|---|---|---|---|---|",
     ]
     for r in rows:
+        state = "" if r["randomized_library_filled"] else ", still growing"
         lines.append(f"| {r['num_envs']} | {r['native_steps_per_s']:,.0f} | {r['randomized_steps_per_s']:,.0f} | "
-                     f"{r['randomized_over_fixed']:.2f} |")
+                     f"{r['randomized_over_fixed']:.2f} | {r['randomized_filled_steps_per_s']:,.0f} | "
+                     f"{r['randomized_filled_over_fixed']:.2f} | {r['randomized_library_rows']:,} "
+                     f"({r['randomized_fill_steps']:,}{state}) |")
     checked = [r for r in rows if r["num_envs"] in RANDOMIZED_TARGET_SIZES]
     if checked:
-        verdicts = ", ".join(f"N = {r['num_envs']}: {r['randomized_over_fixed']:.2f} "
-                             f"({'met' if r['randomized_over_fixed'] >= RANDOMIZED_TARGET else 'MISSED'})"
-                             for r in checked)
+        verdicts = "; ".join(
+            f"N = {r['num_envs']}: " + ", ".join(
+                f"{name} {r[key]:.2f} ({'met' if r[key] >= RANDOMIZED_TARGET else 'MISSED'})"
+                for name, key in (("with the fill", "randomized_over_fixed"),
+                                  ("library filled", "randomized_filled_over_fixed")))
+            for r in checked)
         lines += ["", f"Target: randomised at least {RANDOMIZED_TARGET:g}x the fixed-scenario env. {verdicts}."]
     lines += ["", "### Training throughput", ""]
     if training is None:
@@ -213,6 +257,9 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true", help="a smoke run: writes no document unless --docs is given")
     ap.add_argument("--no-md", action="store_true", help="do not write the Markdown section")
     ap.add_argument("--no-training", action="store_true", help="skip the training-throughput measurement")
+    ap.add_argument("--fill-max-time", type=float, default=None,
+                    help="seconds (wall) at most of the randomised env's warm-up until its row library stops growing, "
+                         "per N (default 60; 5 with --quick)")
     args = ap.parse_args(argv)
     from crashseat_env.io import atomic_write_text, check_output_path, docs_folder
 
@@ -222,13 +269,17 @@ def main(argv=None) -> int:
         raise ValueError(f"--sizes must be positive, got {args.sizes}")
     rows = []
     for n in args.sizes:
-        r = measure(n, args.min_time)
+        r = measure(n, args.min_time, fill_max_s=args.fill_max_time if args.fill_max_time is not None
+                    else (5.0 if args.quick else 60.0))
         rows.append(r)
         print(f"N={n:5d}  simulator {r['simulator_steps_per_s']:12,.0f}  native {r['native_steps_per_s']:12,.0f}  "
               f"sync {r['sync_steps_per_s']:10,.0f}  native/sync {r['native_over_sync']:6.0f}x  "
               f"env/sim cost {r['native_cost_over_simulator']:.2f}", flush=True)
         print(f"N={n:5d}  randomised {r['randomized_steps_per_s']:12,.0f}  randomised/fixed "
-              f"{r['randomized_over_fixed']:.2f}", flush=True)
+              f"{r['randomized_over_fixed']:.2f}  library filled {r['randomized_filled_steps_per_s']:12,.0f}  "
+              f"filled/fixed {r['randomized_filled_over_fixed']:.2f}  ({r['randomized_library_rows']} rows after "
+              f"{r['randomized_fill_steps']} more steps{'' if r['randomized_library_filled'] else ', still growing'})",
+              flush=True)
     training = None if args.no_training or args.quick else measure_training()
     if training is not None:
         print(f"training: {training['steps_per_s']:,.0f} steps/s, env {100 * training['env_share']:.0f} % of "
@@ -238,7 +289,10 @@ def main(argv=None) -> int:
         for r in rows:
             flat.append({k: v for k, v in r.items() if not k.startswith("randomized_")})
             flat.append({"num_envs": r["num_envs"], "randomize": True,
-                         "native_steps_per_s": r["randomized_steps_per_s"]})
+                         "native_steps_per_s": r["randomized_steps_per_s"],
+                         "library_filled_steps_per_s": r["randomized_filled_steps_per_s"],
+                         "library_rows": r["randomized_library_rows"], "library_fill_steps": r["randomized_fill_steps"],
+                         "library_filled": r["randomized_library_filled"]})
         atomic_write_text(args.json, json.dumps({"results": flat, "training": training}, indent=2) + "\n")
     docs = None if args.no_md else docs_folder(args.docs, quick=args.quick)
     if docs is not None:

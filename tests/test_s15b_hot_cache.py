@@ -1,0 +1,101 @@
+"""The step's propagator cache after #15's second round: rows rewritten by a reset are marked stale and set by the
+next step together with the rows whose region changed, so that the cache always holds each system's propagator
+for the region it starts the step in; the bench's library-filled column."""
+import dataclasses
+
+import numpy as np
+
+from crashseat_env import dynamics as dyn
+from crashseat_env.bench import environment as bench_env
+from crashseat_env.env import CrashSeatVectorEnv
+from crashseat_env.ride_env import CrashSeatRideVectorEnv
+
+
+def _expected_hot(model, contact, ride):
+    """Each system's propagator (batch last), stroke-rate response and constant seat force for its region."""
+    u = model.unique_index
+    P = np.where(contact[:, None, None], model.prop_contact_u[u], model.prop)
+    if model.prop_ride_u is not None:
+        P = np.where(ride[:, None, None], model.prop_ride_u[u], P)
+    rc = dyn._row_constants(model)
+    if model.any_suspension:
+        force = np.where(ride, rc[dyn._R_RIDE + 4], np.where(contact, rc[dyn._R_ENGAGED + 4], rc[dyn._R_FREE + 4]))
+    else:
+        p, w = model.params, -model.absorber_static_N
+        force = np.where(contact, w - p.end_stop_k * p.stroke_limit_m, w)
+    return P.transpose(2, 1, 0), P[:, dyn.VS, dyn.COL_FSEAT], force
+
+
+def _check_cache(model):
+    hot = model._hot
+    fresh = ~hot["stale"]
+    A, bvs, force = _expected_hot(model, hot["contact"], hot["ride"])
+    assert hot["A"].flags.c_contiguous
+    assert hot["A"][:, :, fresh].tobytes() == A[:, :, fresh].tobytes()
+    assert hot["bvs"][fresh].tobytes() == bvs[fresh].tobytes()
+    assert hot["fconst"][fresh].tobytes() == force[fresh].tobytes()
+
+
+def _run(env, steps, n):
+    actions = np.where(np.arange(n) % 3 == 0, -1.0, 0.3)[:, None].astype(np.float32)   # some hit the end-stop
+    env.reset(seed=5)
+    stale_seen = ride_seen = 0
+    for k in range(steps):
+        env.step(actions * (1 if k % 50 < 40 else -1))
+        hot = env.model._hot
+        stale_seen += int(hot["stale"].sum())
+        ride_seen += int(hot["ride"].sum())
+        _check_cache(env.model)
+    return stale_seen, ride_seen
+
+
+def test_randomised_resets_leave_stale_rows_that_the_next_step_sets():
+    n = 24
+    env = CrashSeatVectorEnv(n, randomize=True)
+    assert _run(env, 400, n)[0] > 0                    # resets happened, and left their rows to the next step
+    # a stale row of the cache is set by the step, whatever region it starts in
+    model = env.model
+    model._hot["stale"][:] = True
+    model._hot["A"][:] = np.nan
+    state, _ = dyn.step(model, env._state, np.zeros(n))
+    assert not model._hot["stale"].any()
+    _check_cache(model)
+
+
+def test_ride_batch_cache_holds_the_region_propagators():
+    env = CrashSeatRideVectorEnv(8, segment_s=1.0, ride_settle_s=0.2, crash_probability=1.0)
+    stale_seen, ride_seen = _run(env, 600, 8)
+    assert stale_seen > 0 and ride_seen > 0             # systems reset, and steps started within the ride travel
+
+
+def test_replace_fields_equals_dataclasses_replace():
+    env = CrashSeatVectorEnv(4, randomize=True)
+    env.reset(seed=1)
+    p = env.model.params
+    changes = {"pulse_name": tuple(reversed(p.pulse_name)), "occupant_label": tuple("x" for _ in range(4))}
+    a, b = dataclasses.replace(p, **changes), dyn._replace_fields(p, changes)
+    assert type(a) is type(b) and a.__dict__.keys() == b.__dict__.keys()
+    assert all(a.__dict__[k] is b.__dict__[k] or a.__dict__[k] == b.__dict__[k] for k in a.__dict__)
+    assert p.pulse_name != b.pulse_name                 # the original is left as it was
+
+
+def test_fill_library_stops_once_no_row_is_built():
+    env = CrashSeatVectorEnv(16, randomize=True)
+    env.reset(seed=0)
+    action = np.zeros((16, 1), dtype=np.float32)
+    out = bench_env.fill_library(env, action, max_s=60.0, quiet_steps=20, quiet_episodes=5)
+    assert out["filled"] and out["steps"] >= 20 and out["rows"] == env._scenarios.library.builds
+    out = bench_env.fill_library(env, action, max_s=0.0)
+    assert not out["filled"] and out["steps"] == 1
+
+
+def test_bench_table_has_the_library_filled_column():
+    row = {"num_envs": 256, "simulator_steps_per_s": 1e6, "native_steps_per_s": 4e5, "sync_steps_per_s": 2e3,
+           "native_over_sync": 200.0, "native_cost_over_simulator": 1.2, "randomized_steps_per_s": 2e5,
+           "randomized_over_fixed": 0.5, "randomized_filled_steps_per_s": 3.4e5, "randomized_filled_over_fixed": 0.85,
+           "randomized_library_rows": 1386, "randomized_fill_steps": 5000, "randomized_library_filled": True}
+    text = bench_env.render_section([row, {**row, "num_envs": 64, "randomized_library_filled": False}], "crashseat bench")
+    assert "randomised, library filled, steps/s" in text and "includes the row library's one-off fill" in text
+    assert "| 256 | 400,000 | 200,000 | 0.50 | 340,000 | 0.85 | 1,386 (5,000) |" in text
+    assert "(5,000, still growing)" in text
+    assert "with the fill 0.50 (MISSED), library filled 0.85 (met)" in text
