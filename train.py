@@ -9,6 +9,13 @@ Read it top to bottom: 1 configuration, 2 run directory, 3 environment, 4 model,
     python train.py --algo sac --total-timesteps 200000 --num-envs 32
     python train.py --config my_run.toml             # any key of DEFAULT_CONFIG
     python train.py --resume runs/ppo-seed0          # continue an interrupted run to its budget (or a larger one)
+    python train.py --task ride-crash --config agents/configs/ride-crash.toml   # the ride-and-crash task (#19)
+
+``--task ride-crash`` trains on ``CrashSeatRide-v0`` (flight on the seat suspension, then maybe a crash; the
+12-value ``ride`` observation).  Its best model is kept by the mean deterministic return on validation segments
+(:func:`ride_validation`: the training objective itself, a few seconds per evaluation, no oracle solve), and
+its final table is :func:`crashseat_env.ride_results.measure_controller` on a reduced flight set beside the
+ride baselines (:func:`final_ride_evaluation`), not the crash task's grids.
 
 The config is one typed schema, :class:`crashseat_env.agents.config.TrainConfig`; the stack between the
 simulator and the network (relative action, action repeat, history, normalisation) is one object,
@@ -66,19 +73,22 @@ import stable_baselines3 as sb3  # noqa: E402
 import torch  # noqa: E402
 from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.utils import set_random_seed  # noqa: E402
+from gymnasium.vector import AutoresetMode  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 import crashseat_env  # noqa: E402
 from crashseat_env import evaluate as ev  # noqa: E402
+from crashseat_env import ride_results  # noqa: E402
 from crashseat_env.agents import evaluation_condition, imitation, load_sb3_policy  # noqa: E402
-from crashseat_env.agents.config import DEFAULT_CONFIG, TrainConfig  # noqa: E402
+from crashseat_env.agents.config import DEFAULT_CONFIG, TASKS, TrainConfig  # noqa: E402
 from crashseat_env.agents.hyperparams import ALGORITHMS, hyperparams  # noqa: E402
 from crashseat_env.agents.pipeline import ObsStats, copy_unit, read_unit  # noqa: E402
 from crashseat_env.agents.registry import resolve_policy  # noqa: E402
-from crashseat_env.agents.selection import SELECT_BY, selection_score, validation_grid  # noqa: E402
+from crashseat_env.agents.selection import SELECT_BY, VALIDATION_SEED, selection_score, validation_grid  # noqa: E402
 from crashseat_env.io import atomic_write_text  # noqa: E402
-from crashseat_env.task import REWARD_TERMS  # noqa: E402
+from crashseat_env.policy import ScenarioView  # noqa: E402
+from crashseat_env.ride_env import CrashSeatRideVectorEnv  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- 1. configuration
@@ -111,13 +121,14 @@ def cli_overrides(args) -> dict:
 
 def load_config(args) -> TrainConfig:
     """Defaults, then a TOML/JSON file, then command-line options; unknown keys and wrong values are errors."""
-    data = {}
+    data, cli = {}, cli_overrides(args)
     if args.config:
         data = read_config_file(args.config)
         if not isinstance(data, dict):
             raise ValueError(f"config file {args.config!r} must hold a table of config keys, got {data!r}")
-        TrainConfig.from_dict(data, where=str(args.config))      # the file's own keys, named in errors
-    return TrainConfig.from_dict({**data, **cli_overrides(args)})
+        task = {"task": cli["task"]} if "task" in cli else {}     # --task decides which keys the file may set
+        TrainConfig.from_dict({**data, **task}, where=str(args.config))      # the file's own keys, named in errors
+    return TrainConfig.from_dict({**data, **cli})
 
 
 # ----------------------------------------------------------------------------- 2. run directory
@@ -166,7 +177,8 @@ def make_env(c, stats: ObsStats | None = None, draws: dict | None = None):
     instead of episode 0 (``ValueError`` for a draw state of another number of systems), unless a model built
     or loaded on the env seeds it again, as SB3 does (:func:`setup` drops that seed)."""
     c = _config(c)
-    venv = crashseat_env.make_sb3_vec_env(c.num_envs, step_info=False, **c.env_kwargs())   # PPO reads no step info
+    venv = crashseat_env.make_sb3_vec_env(c.num_envs, step_info=False, task=c.task,      # PPO reads no step info
+                                          **c.env_kwargs())
     if draws is None:
         venv.seed(c.seed)
     else:
@@ -194,8 +206,13 @@ def make_model(c, venv, run: Path):
     kwargs["policy_kwargs"] = policy_kwargs
     if c.lr_schedule == "linear":
         kwargs["learning_rate"] = linear_schedule(float(kwargs["learning_rate"]))
-    return getattr(sb3, c.algo.upper())("MlpPolicy", venv, seed=c.seed, device=c.device, verbose=0,
-                                        tensorboard_log=_tensorboard_dir(run), **kwargs)
+    model = getattr(sb3, c.algo.upper())("MlpPolicy", venv, seed=c.seed, device=c.device, verbose=0,
+                                         tensorboard_log=_tensorboard_dir(run), **kwargs)
+    if c.initial_action_mean is not None:
+        # SB3 initialises the action layer's weights ~0.01, so its bias is the fresh policy's mean action
+        with torch.no_grad():
+            model.policy.action_net.bias.fill_(c.initial_action_mean)
+    return model
 
 
 def warm_start(model, venv, c: TrainConfig, run: Path) -> dict:
@@ -253,18 +270,50 @@ class Progress(BaseCallback):
 
 
 class InjuryLog(BaseCallback):
-    """Episode metrics to TensorBoard: peak lumbar / IARV, end-stop rate, stroke used, and each reward term."""
+    """Episode metrics to TensorBoard: peak lumbar / IARV, end-stop rate, stroke used, and each reward term;
+    ride-crash: the injury figures of the episodes with a crash, and the flight's weighted RMS a_w."""
 
     def _on_step(self):
         rows = [i for i in self.locals["infos"] if "episode" in i]
+        crashes = [i for i in rows if i.get("crash", True)]     # every crash-task episode is a crash
+        if crashes:
+            self.logger.record_mean("injury/peak_over_iarv", float(np.mean([i["lumbar_iarv_ratio"] for i in crashes])))
+            self.logger.record_mean("injury/end_stop_rate", float(np.mean([i["end_stop_hit"] for i in crashes])))
+            self.logger.record_mean("injury/stroke_used_m", float(np.mean([i["stroke_max_m"] for i in crashes])))
+        aw = [i["ride_aw_mps2"] for i in rows if np.isfinite(i.get("ride_aw_mps2", np.nan))]
+        if aw:
+            self.logger.record_mean("ride/aw_mps2", float(np.mean(aw)))
         if rows:
-            self.logger.record_mean("injury/peak_over_iarv", float(np.mean([i["lumbar_iarv_ratio"] for i in rows])))
-            self.logger.record_mean("injury/end_stop_rate", float(np.mean([i["end_stop_hit"] for i in rows])))
-            self.logger.record_mean("injury/stroke_used_m", float(np.mean([i["stroke_max_m"] for i in rows])))
-            for name in REWARD_TERMS:
+            for name in rows[0]["episode_reward_terms"]:        # the task's terms (REWARD_TERMS, + reward_ride)
                 self.logger.record_mean(f"reward/{name}", float(np.mean([i["episode_reward_terms"][name]
                                                                           for i in rows])))
         return True
+
+
+def ride_validation(policy, c: TrainConfig, seed: int = VALIDATION_SEED) -> dict:
+    """ride-crash model selection: ``policy`` played deterministically on ``validation_scenarios`` segments of
+    the training env (its ranges, crash probability, noise; one segment per system, drawn from a fixed seed that
+    does not follow the run's, so every evaluation and every run sees the same segments).  The score (lower is
+    better) is minus the mean episode return, the training objective itself: crash terms plus the ride term."""
+    n = c.validation_scenarios
+    env = CrashSeatRideVectorEnv(n, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **c.env_kwargs())
+    obs, _ = env.reset(seed=seed)
+    policy.reset(ScenarioView(env.model.params, env.time_s, env.dt))
+    ret, done = np.zeros(n), np.zeros(n, dtype=bool)
+    end = {key: np.zeros(n) for key in ("crash", "lumbar_iarv_ratio", "end_stop_hit", "ride_aw_mps2")}
+    while not done.all():
+        force = np.asarray(policy.act(obs, ScenarioView(env.model.params, env.time_s, env.dt))).reshape(n)
+        obs, reward, term, trunc, info = env.step(np.clip(force, 0.0, 15000.0)[:, None])
+        ret += np.where(done, 0.0, reward)
+        ended = (term | trunc) & ~done
+        if ended.any():         # the episode summary is in the info of each system's last step
+            end = {key: np.where(ended, info[key], value) for key, value in end.items()}
+        done |= ended
+    crash = end["crash"].astype(bool)
+    return {"mean_return": float(ret.mean()),
+            "crash_peak_over_iarv": float(end["lumbar_iarv_ratio"][crash].mean()) if crash.any() else float("nan"),
+            "end_stop_hits": int(end["end_stop_hit"][crash].astype(bool).sum()),
+            "ride_aw_mps2": float(np.nanmean(end["ride_aw_mps2"])), "score": -float(ret.mean())}
 
 
 class GridEvalAndCheckpoint(BaseCallback):
@@ -277,12 +326,17 @@ class GridEvalAndCheckpoint(BaseCallback):
     noise and the middle of its lag range (a robust run is kept for how it does under what it trained
     for); "nominal" evaluates without either.
     The best score is saved in the best model's manifest (and best_model.json), so a resumed run keeps it.
+    ride-crash: ``validation`` is :func:`ride_validation` (no grid, no oracle).
     """
 
     def __init__(self, c: TrainConfig, run: Path, started: float):
         super().__init__()
         self.c, self.run, self.started = c, run, started
-        self.grid = validation_grid(c.to_dict()) if c.select_by == "validation" else ev.make_grid()
+        self.ride = c.task == "ride-crash"
+        if self.ride:
+            self.grid = None
+        else:
+            self.grid = validation_grid(c.to_dict()) if c.select_by == "validation" else ev.make_grid()
         self.best = best_score(run)
         self.bound = None
         self.env_kwargs = evaluation_condition(c.to_dict())
@@ -291,7 +345,7 @@ class GridEvalAndCheckpoint(BaseCallback):
         t, c = self.model.num_timesteps, self.c
         self.next_eval = (t // c.eval_every + 1) * c.eval_every
         self.next_ckpt = (t // c.checkpoint_every + 1) * c.checkpoint_every
-        if c.select_by != "iarv":
+        if c.select_by != "iarv" and not self.ride:
             # its own line before training's progress bar (a fresh cache takes a minute or two to solve)
             tqdm.write(f"oracle bound of the {c.select_by} scenarios ({len(self.grid)}): solving or reading the cache")
             oracle = ev.run_policy(resolve_policy("oracle"), self.grid, env_kwargs=self.env_kwargs)["records"]
@@ -304,8 +358,11 @@ class GridEvalAndCheckpoint(BaseCallback):
             self.next_ckpt += c.checkpoint_every
         if t >= self.next_eval:
             policy = c.pipeline.policy(self.model, name="learned")
-            recs = ev.run_policy(policy, self.grid, env_kwargs=self.env_kwargs)["records"]
-            result = selection_score(c.select_by, recs, self.bound)
+            if self.ride:
+                result = ride_validation(policy, c)
+            else:
+                recs = ev.run_policy(policy, self.grid, env_kwargs=self.env_kwargs)["records"]
+                result = selection_score(c.select_by, recs, self.bound)
             for key, value in result.items():
                 if key != "score":
                     self.logger.record(f"eval/{key}", value)
@@ -476,6 +533,28 @@ def final_evaluation(model_path: Path, run: Path, grid_name: str = "default",
     return {"records": records, "summary": summary}
 
 
+def final_ride_evaluation(model_path: Path, run: Path, flight_systems: int,
+                          baselines=("ride-passive", "ride-crash-switched", "ride-crash-switched+pretrained"),
+                          crash_only=("soft-landing-feedback", "pretrained")) -> dict:
+    """ride-crash: the trained controller beside the ride baselines (crashseat_env.ride_results), on the 24 crashes
+    of the default grid (each at a random moment of a 3 s segment) and a REDUCED flight set of ``flight_systems``
+    10 s segments (docs/RESULTS.md: 1053), so that it takes a minute, not half an hour.  Written to
+    evaluation_ride.json."""
+    learned = load_sb3_policy(model_path)
+    learned.name = "learned"
+    print(f"ride-and-crash evaluation: {flight_systems} flight segments of {ride_results.FLIGHT_SEGMENT_S:g} s (a "
+          f"REDUCED set: docs/RESULTS.md uses {ride_results.FLIGHT_SYSTEMS}), 24 crashes at random moments of 3 s "
+          "segments")
+    rows = [ride_results.measure_controller(spec, flight_systems=flight_systems) for spec in (learned, *baselines)]
+    data = {"controllers": rows, "crash_only": ride_results.crash_only_reference(crash_only),
+            "flight_systems": flight_systems, "flight_segment_s": ride_results.FLIGHT_SEGMENT_S,
+            "response_force_N": ride_results.RESPONSE_FORCE_N, "reduced_flight_set": True}
+    print(ride_results.format_table(data))
+    print(f"(ride figures over {rows[0]['flight_s']:.0f} s of settled flight: the reduced set, not the RESULTS.md one)")
+    atomic_write_text(run / "evaluation_ride.json", ride_results.to_json(data) + "\n")
+    return data
+
+
 def export_pretrained(model_path: Path, run: Path, config, steps: int, wall: float, summary, argv,
                       name: str = "pretrained") -> None:
     """Copy ``model_path``'s unit to the shipped policy ``name`` with a summary of how it was made."""
@@ -502,6 +581,8 @@ def parse_args(argv=None):
                                      "are restored; the episodes in progress, PPO's partial rollout (SAC/TD3: "
                                      "the replay buffer) and the RNG state are not (train.py's docstring)")
     ap.add_argument("--force", action="store_true", help="start an existing run directory again (it is emptied)")
+    ap.add_argument("--task", choices=TASKS, help=f"crash (CrashSeat-v1) or ride-crash (CrashSeatRide-v0, #19); "
+                                                  f"default: {DEFAULT_CONFIG['task']}")
     ap.add_argument("--algo", choices=ALGORITHMS)
     ap.add_argument("--num-envs", dest="num_envs", type=int)
     ap.add_argument("--total-timesteps", dest="total_timesteps", type=int)
@@ -513,6 +594,9 @@ def parse_args(argv=None):
     ap.add_argument("--checkpoint-every", dest="checkpoint_every", type=int)
     ap.add_argument("--no-normalize-obs", dest="normalize_obs", action="store_const", const=False)
     ap.add_argument("--final-eval-grid", dest="final_eval_grid", choices=("default", "paper"))
+    ap.add_argument("--final-eval-flight-systems", dest="final_eval_flight_systems", type=int,
+                    help="ride-crash: 10 s flight segments in the final table (default "
+                         f"{DEFAULT_CONFIG['final_eval_flight_systems']}, a reduced set)")
     ap.add_argument("--out")
     ap.add_argument("--name")
     ap.add_argument("--device", choices=("cpu", "cuda", "auto"))
@@ -533,6 +617,8 @@ def main(argv=None, callbacks=()) -> int:
             config = resume_config(run, args)
         else:
             config = load_config(args)
+            if args.export_pretrained and config.task != "crash":
+                raise ValueError(f"--export-pretrained ships a crash-task policy; task {config.task!r} has none")
             run = prepare_run_dir(config, args.force)
         venv, model, earlier_s = setup(config, run, resume=bool(args.resume))
     except ValueError as exc:
@@ -544,7 +630,9 @@ def main(argv=None, callbacks=()) -> int:
     best = run / "best_model.zip"
     chosen = best if best.is_file() else run / "final_model.zip"
     summary = None
-    if not args.no_final_eval:
+    if not args.no_final_eval and config.task == "ride-crash":
+        final_ride_evaluation(chosen, run, config.final_eval_flight_systems)
+    elif not args.no_final_eval:
         summary = final_evaluation(chosen, run, config.final_eval_grid)["summary"]
     if args.export_pretrained:
         export_pretrained(chosen, run, config, model.num_timesteps, wall, summary, argv, args.export_pretrained)

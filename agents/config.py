@@ -5,6 +5,9 @@ its default, and its check.  ``TrainConfig.from_dict`` refuses unknown keys, and
 value of the wrong type or outside its range with a one-line ``ValueError`` naming the key and the value
 (train.py prints it and stops before anything runs).  A config also knows the env it trains on
 (:meth:`TrainConfig.env_kwargs`) and the control pipeline of its model (:attr:`TrainConfig.pipeline`).
+``task`` picks the env: ``crash`` (CrashSeat-v1, the default) or ``ride-crash`` (CrashSeatRide-v0, #19: its
+:class:`~crashseat_env.ride_task.RideConfig`, the ``ride`` observation, the ``ride`` reward weight and the
+ride keys ``segment_s``, ``crash_probability`` and ``ride_env``).
 """
 from __future__ import annotations
 
@@ -15,6 +18,7 @@ from dataclasses import asdict, dataclass, field, fields
 import stable_baselines3 as sb3
 
 from crashseat_env.config import EnvConfig
+from crashseat_env.ride_task import RideConfig, RideRewardWeights
 from crashseat_env.scenarios import DEFAULT_RANDOMIZATION, RANDOMIZE_SAMPLINGS
 from crashseat_env.task import RewardWeights
 
@@ -22,6 +26,14 @@ from .hyperparams import ALGORITHMS, hyperparams
 from .pipeline import ControlPipeline
 from .selection import SELECT_BY
 
+#: The tasks a run trains on: the crash task (CrashSeat-v1) or the ride-and-crash task (CrashSeatRide-v0, #19).
+TASKS = ("crash", "ride-crash")
+#: The observation each task's default ``observe`` follows.
+TASK_OBSERVE = {"crash": "basic", "ride-crash": "ride"}
+#: The RideConfig arguments a ride-crash run may set in its ``ride_env`` table (besides segment_s and
+#: crash_probability, which are config keys of their own).
+RIDE_ENV_KEYS = ("crash_time_range_s", "ride_settle_s", "vibration", "suspension_stiffness_N_per_m",
+                 "suspension_travel_m", "suspension_preload_fraction")
 #: The keys of the five training ranges (uniform per episode, or arcsine with ``range_sampling``).
 RANGE_KEYS = ("occupant_mass_kg", "dv_ftps", "peak_g", "equipment_kg", "mr_lag_s")
 #: torch.set_num_threads beyond this hangs or crashes; the networks are small (docs/TRAINING_STUDY.md).
@@ -101,6 +113,7 @@ def _unknown_arguments(what: str, given: dict, fn, ignore: set, algo: str) -> No
 class TrainConfig:
     """A train.py run.  The defaults are train.py's; agents/hyperparams.py has each algorithm's own."""
 
+    task: str = "crash"                 # crash (CrashSeat-v1) | ride-crash (CrashSeatRide-v0: flight, then maybe a crash)
     algo: str = "ppo"                   # ppo | sac | td3
     num_envs: int = 64                  # systems in the one batched simulator
     total_timesteps: int = 3_000_000    # decisions over all systems (x action_repeat = system-steps of 1 ms)
@@ -116,13 +129,16 @@ class TrainConfig:
     reward_weights: dict = field(default_factory=dict)   # any of crashseat_env.task.RewardWeights
     action_repeat: int = 1              # control steps each decision is held for (1 = decide every 1 ms)
     normalize_obs: bool = True          # VecNormalize on observations (statistics saved with the model)
-    observe: str = "basic"              # basic (what a seat senses) | stopping (+ stop deceleration) | full (+ body)
+    observe: str | None = None          # crash task: basic (what a seat senses, its default) | stopping
+    #                                     (+ stop deceleration) | full (+ body); ride-crash: ride (12 values)
     action_mapping: str = "absolute"    # absolute (action spans 0-15 kN) | relative (scales a reference force)
     history_lags: list = field(default_factory=lambda: [2, 5, 10, 20])  # also the observations this many
     #                                     decisions ago ([] = memoryless)
     net: list = field(default_factory=lambda: [64, 64])   # hidden layers of policy and value networks
     lr_schedule: str = "constant"       # constant | linear (learning rate decays linearly to 0 over the budget)
     log_std_schedule: list | None = None   # PPO: [start, end] log std of the action noise, linear over the budget
+    initial_action_mean: float | None = None   # PPO: the fresh policy's mean action (its action_net bias; None:
+    #                                     SB3's, ~0 = 7.5 kN); ride-crash wants -1 or below: 0 N, soft in flight
     algo_kwargs: dict = field(default_factory=dict)    # overrides of agents/hyperparams.py (e.g. gamma, use_sde)
     policy_kwargs: dict = field(default_factory=dict)  # extra policy arguments (e.g. log_std_init); not net_arch
     select_by: str = "validation"       # best model: validation (mean + worst peak/bound on crashes drawn from
@@ -139,16 +155,27 @@ class TrainConfig:
     out: str = "runs"                   # parent folder of run directories
     name: str | None = None             # run directory name (default: <algo>-seed<seed>)
     device: str = "cpu"                 # cpu | cuda | auto
+    # ride-crash only (crashseat_env.ride_task.RideConfig; None / empty: its defaults)
+    segment_s: float | None = None      # flight segment (episode) length, s (RideConfig: 3.0)
+    crash_probability: float | None = None   # chance a segment ends in a crash (RideConfig: 0.5)
+    ride_env: dict = field(default_factory=dict)   # other RideConfig arguments (RIDE_ENV_KEYS)
+    final_eval_flight_systems: int = 105     # flight segments of 10 s in the final ride table (docs: 1053)
     torch_threads: int = 1              # small MLPs train fastest on one thread (docs/TRAINING_STUDY.md)
 
     def __post_init__(self):
+        _choice("task", self.task, TASKS)
+        self._check_task_keys()
         _choice("algo", self.algo, ALGORITHMS)
         big = 10 ** 12
         for key, low, high in (("num_envs", 1, 100_000), ("total_timesteps", 1, big), ("seed", 0, MAX_SEED),
                                ("eval_every", 1, big), ("checkpoint_every", 1, big),
                                ("torch_threads", 1, MAX_TORCH_THREADS), ("imitation_scenarios", 0, 100_000),
-                               ("imitation_epochs", 1, 100_000), ("validation_scenarios", 1, 100_000)):
+                               ("imitation_epochs", 1, 100_000), ("validation_scenarios", 1, 100_000),
+                               ("final_eval_flight_systems", 1, 100_000)):
             _integer(key, getattr(self, key), low, high)
+        if self.imitation_scenarios and self.task != "crash":
+            raise ValueError(f"config imitation_scenarios clones the crash task's oracle; task {self.task!r} takes "
+                             f"none (set it to 0), got {self.imitation_scenarios!r}")
         if self.imitation_scenarios and (self.algo != "ppo" or self.action_repeat != 1):
             raise ValueError("config imitation_scenarios needs algo ppo and action_repeat 1 (it clones the oracle's "
                              f"1 ms commands into a PPO policy), got algo {self.algo!r}, action_repeat "
@@ -162,7 +189,9 @@ class TrainConfig:
             raise ValueError(f"config reward_weights must be a table of weights, got {self.reward_weights!r}")
         for key, v in self.reward_weights.items():
             _number(f"reward_weights.{key}", v, 0.0, MAX_REWARD_WEIGHT)
-        RewardWeights.from_dict(self.reward_weights)        # unknown weight names
+        if self.task == "crash" and "ride" in self.reward_weights:
+            raise ValueError("config reward_weights.ride weighs the ride-crash task's flight; set task = 'ride-crash'")
+        (RideRewardWeights if self.task == "ride-crash" else RewardWeights).from_dict(self.reward_weights)  # names
         for key in ("normalize_obs", "keep_checkpoints"):
             if not isinstance(getattr(self, key), bool):
                 raise ValueError(f"config {key} must be true or false, got {getattr(self, key)!r}")
@@ -187,7 +216,16 @@ class TrainConfig:
             if self.algo != "ppo" or self.algo_kwargs.get("use_sde"):
                 raise ValueError("config log_std_schedule applies to PPO without gSDE only")
             self.log_std_schedule = [float(s[0]), float(s[1])]
+        if self.initial_action_mean is not None:
+            _number("initial_action_mean", self.initial_action_mean, -3.0, 3.0)
+            if self.algo != "ppo":
+                raise ValueError(f"config initial_action_mean applies to PPO only, got algo {self.algo!r}")
+            self.initial_action_mean = float(self.initial_action_mean)
         _choice("select_by", self.select_by, SELECT_BY)
+        if self.task == "ride-crash" and self.select_by != "validation":
+            raise ValueError(f"config select_by must be 'validation' for task ride-crash (the mean return on "
+                             f"validation segments; the crash grids of iarv / oracle do not apply), got "
+                             f"{self.select_by!r}")
         _choice("range_sampling", self.range_sampling, RANDOMIZE_SAMPLINGS)
         if self.eval_condition not in ("training", "nominal"):
             raise ValueError(f"config eval_condition must be 'training' or 'nominal', got {self.eval_condition!r}")
@@ -204,6 +242,37 @@ class TrainConfig:
             self.env_config()                   # the env's own checks, on the env this run trains in
         except ValueError as exc:
             raise ValueError(f"config {exc}") from None
+
+    def _check_task_keys(self) -> None:
+        """The default observation follows the task; the ride keys belong to the ride task only."""
+        if self.observe is None:
+            self.observe = TASK_OBSERVE[self.task]
+        if self.task == "ride-crash":
+            if self.observe != "ride":
+                raise ValueError(f"config observe must be 'ride' for task ride-crash (basic / stopping / full are "
+                                 f"the crash task's observations), got {self.observe!r}")
+            if self.action_mapping != "absolute":
+                raise ValueError(f"config action_mapping must be 'absolute' for task ride-crash (relative scales a "
+                                 f"crash's reference force), got {self.action_mapping!r}")
+            self.ride_env = _table("ride_env", self.ride_env)
+            unknown = sorted(set(self.ride_env) - set(RIDE_ENV_KEYS))
+            if unknown:
+                raise ValueError(f"unknown config ride_env key(s) {unknown}; valid: {', '.join(RIDE_ENV_KEYS)}")
+            for key in ("segment_s", "crash_probability"):
+                v = getattr(self, key)
+                if v is not None and (not _is_number(v) or v < 0):
+                    raise ValueError(f"config {key} must be a non-negative number, got {v!r}")
+            if self.segment_s is not None:
+                self.segment_s = float(self.segment_s)
+            if self.crash_probability is not None:
+                self.crash_probability = float(self.crash_probability)
+            return
+        if self.observe == "ride":
+            raise ValueError("config observe 'ride' is the ride-crash task's observation; set task = 'ride-crash'")
+        for key in ("segment_s", "crash_probability", "ride_env"):
+            if getattr(self, key):
+                raise ValueError(f"config {key} applies to task ride-crash only, got {getattr(self, key)!r} with "
+                                 f"task {self.task!r}")
 
     def _check_sb3_arguments(self) -> None:
         """Every key of algo_kwargs must be an argument of the algorithm's constructor (policy_kwargs: of its
@@ -274,14 +343,22 @@ class TrainConfig:
                                normalize_obs=self.normalize_obs, clip_obs=10.0)
 
     def env_config(self) -> EnvConfig:
-        """The training env's :class:`~crashseat_env.config.EnvConfig` (validated)."""
-        return EnvConfig(**self.env_kwargs())
+        """The training env's :class:`~crashseat_env.config.EnvConfig` (validated): for task ride-crash a
+        :class:`~crashseat_env.ride_task.RideConfig`."""
+        return (RideConfig if self.task == "ride-crash" else EnvConfig)(**self.env_kwargs())
 
     def env_kwargs(self) -> dict:
         """The keyword arguments of the training env (``crashseat_env.make_sb3_vec_env``)."""
         return {"randomize": {k: tuple(getattr(self, k)) for k in RANGE_KEYS},
                 "randomize_sampling": self.range_sampling, "sensor_noise_std": self.sensor_noise_std,
-                "reward_weights": self.reward_weights or None, "observe": self.observe}
+                "reward_weights": self.reward_weights or None, "observe": self.observe, **self.ride_kwargs()}
+
+    def ride_kwargs(self) -> dict:
+        """The ride task's own env arguments this run sets (empty for the crash task)."""
+        if self.task != "ride-crash":
+            return {}
+        given = {"segment_s": self.segment_s, "crash_probability": self.crash_probability}
+        return {**{k: v for k, v in given.items() if v is not None}, **self.ride_env}
 
 
 #: The defaults as a plain table (the keys a config file may set).

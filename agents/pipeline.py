@@ -12,7 +12,8 @@ A saved model is a unit of up to three files beside each other:
 * ``<stem>.obs_stats.json``: its observation-normalisation statistics (:class:`ObsStats`), a plain JSON file,
   read without running any code (the old ``<stem>.vecnormalize.pkl`` is a pickle: see :func:`read_unit`);
 * ``<stem>.crashseat.json``: the pipeline's settings, whether it was trained with normalisation and the name
-  of its statistics file, and the SHA-256 of the other two.  It is written last, so it is the manifest of the
+  of its statistics file, the SHA-256 of the other two, and the task (``crash`` or ``ride-crash``, from the
+  observation mode) with its env id.  It is written last, so it is the manifest of the
   unit: :func:`read_unit` refuses a unit whose files do not match it (a save interrupted half-way, or files
   from two different saves).
 
@@ -31,11 +32,13 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.vec_env import VecNormalize
 
-from crashseat_env import ENV_ID
+from crashseat_env import ENV_ID, RIDE_ENV_ID
 from crashseat_env.io import atomic_write, atomic_write_bytes, atomic_write_text
 from crashseat_env.params import MR_MAX_FORCE_N
 from crashseat_env.policy import Policy
-from crashseat_env.task import OBS_BOUND, OBSERVE_MODES, action_to_force_N, force_to_action, observation_size
+from crashseat_env.ride_task import RIDE_OBS
+from crashseat_env.task import OBS_BOUND, OBSERVE_MODES, action_to_force_N, force_to_action
+from crashseat_env.task import observation_size as crash_observation_size
 
 from .wrappers import (ActionRepeat, History, ObsHistory, RelativeAction, check_history_lags, reference_force_N,
                        relative_force_N)
@@ -44,6 +47,20 @@ from .wrappers import (ActionRepeat, History, ObsHistory, RelativeAction, check_
 #: (a multiple of each crash's reference force, :class:`crashseat_env.agents.wrappers.RelativeAction`).
 ACTION_MAPPINGS = ("absolute", "relative")
 STATS_FORMAT = "crashseat-obs-stats/1"
+#: The observation modes a pipeline may read: the crash task's and the ride-and-crash task's ``ride``.
+PIPELINE_OBSERVE_MODES = OBSERVE_MODES + ("ride",)
+#: The registered env id of each task (a manifest's ``env_id``), and the task an observation mode belongs to.
+TASK_ENV_IDS = {"crash": ENV_ID, "ride-crash": RIDE_ENV_ID}
+
+
+def task_of(observe: str) -> str:
+    """The task whose env gives observation mode ``observe``: ``ride-crash`` for ``ride``, else ``crash``."""
+    return "ride-crash" if observe == "ride" else "crash"
+
+
+def observation_size(observe: str) -> int:
+    """The values of one observation of mode ``observe`` (12 for ``ride``, crashseat_env.ride_task.RIDE_OBS)."""
+    return len(RIDE_OBS) if observe == "ride" else crash_observation_size(observe)
 
 
 def settings_path(model_path) -> Path:
@@ -181,7 +198,7 @@ def convert_vecnormalize_pickle(pkl, out=None) -> Path:
 class ControlPipeline:
     """What a model sees and how its action becomes a force (see the module docstring for the order)."""
 
-    observe: str = "basic"              # basic | stopping | full (crashseat_env.task.OBSERVE_MODES)
+    observe: str = "basic"              # basic | stopping | full (crashseat_env.task.OBSERVE_MODES) | ride
     action_mapping: str = "absolute"    # absolute | relative
     action_repeat: int = 1              # control steps each decision is held for
     history_lags: tuple = ()            # also the observations this many decisions ago
@@ -189,11 +206,14 @@ class ControlPipeline:
     clip_obs: float = 10.0
 
     def __post_init__(self):
-        if self.observe not in OBSERVE_MODES:
-            raise ValueError(f"observe must be one of {', '.join(OBSERVE_MODES)}, got {self.observe!r}")
+        if self.observe not in PIPELINE_OBSERVE_MODES:
+            raise ValueError(f"observe must be one of {', '.join(PIPELINE_OBSERVE_MODES)}, got {self.observe!r}")
         if self.action_mapping not in ACTION_MAPPINGS:
             raise ValueError(f"action_mapping must be one of {', '.join(ACTION_MAPPINGS)}, "
                              f"got {self.action_mapping!r}")
+        if self.observe == "ride" and self.action_mapping != "absolute":
+            raise ValueError("action_mapping 'relative' reads the crash task's observation; observe 'ride' takes "
+                             "'absolute'")
         k = self.action_repeat
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= 1000:
             raise ValueError(f"action_repeat must be a positive integer up to 1000, got {k!r}")
@@ -209,9 +229,17 @@ class ControlPipeline:
 
     @classmethod
     def from_settings(cls, settings: dict, where: str = "model settings") -> "ControlPipeline":
-        """The pipeline of a sidecar's settings (keys missing in old sidecars take the defaults)."""
+        """The pipeline of a sidecar's settings (keys missing in old sidecars take the defaults; a ``task``
+        must agree with the observation mode)."""
         kw = {k: settings[k] for k in ("observe", "action_mapping", "action_repeat", "history_lags",
                                        "normalize_obs", "clip_obs") if k in settings}
+        task = settings.get("task")
+        if task is not None:
+            if task not in TASK_ENV_IDS:
+                raise ValueError(f"{where}: task must be one of {', '.join(TASK_ENV_IDS)}, got {task!r}")
+            kw.setdefault("observe", "ride" if task == "ride-crash" else "basic")
+            if task_of(kw["observe"]) != task:
+                raise ValueError(f"{where}: observe {kw['observe']!r} is not an observation of task {task!r}")
         if isinstance(kw.get("history_lags"), list):
             kw["history_lags"] = tuple(kw["history_lags"])
         try:
@@ -224,12 +252,21 @@ class ControlPipeline:
         return {**asdict(self), "history_lags": list(self.history_lags)}
 
     @property
+    def task(self) -> str:
+        """The task this pipeline's observation belongs to (``crash`` or ``ride-crash``)."""
+        return task_of(self.observe)
+
+    @property
     def obs_shape(self) -> tuple[int]:
         return (observation_size(self.observe) * (1 + len(self.history_lags)),)
 
     def wrap(self, venv, stats: ObsStats | None = None):
         """The training stack around an SB3 vec env (``crashseat_env.make_sb3_vec_env``); ``stats`` resumes
         the normalisation where a saved model left it."""
+        got = tuple(venv.observation_space.shape)
+        if got != (observation_size(self.observe),):
+            raise ValueError(f"observe {self.observe!r} reads {observation_size(self.observe)} values, but the env "
+                             f"gives observations of shape {got} (the task's env and observe must agree)")
         if self.action_mapping == "relative":
             venv = RelativeAction(venv)
         if self.action_repeat > 1:
@@ -270,7 +307,7 @@ class ControlPipeline:
 
 
 _MANIFEST_KEYS = ("observe", "action_mapping", "action_repeat", "history_lags", "normalize_obs", "clip_obs",
-                  "obs_stats", "sha256")
+                  "obs_stats", "sha256", "task", "env_id")
 
 
 def _write_manifest(model_path: Path, pipeline: ControlPipeline, stats: Path | None, extra: dict) -> None:
@@ -278,7 +315,7 @@ def _write_manifest(model_path: Path, pipeline: ControlPipeline, stats: Path | N
     if stats is not None:
         files[stats.name] = sha256(stats)
     manifest = {**pipeline.settings(), "obs_stats": stats.name if stats is not None else None, "sha256": files,
-                "env_id": ENV_ID, **extra}
+                "task": pipeline.task, "env_id": TASK_ENV_IDS[pipeline.task], **extra}
     atomic_write_text(settings_path(model_path), json.dumps(manifest) + "\n")
 
 
@@ -293,15 +330,19 @@ def _read_json(path: Path) -> dict:
 
 
 def check_env_version(manifest: dict, where: str, allow_other_env: bool = False) -> None:
-    """A model whose manifest names another version of the task than this package's (:data:`ENV_ID`) is refused:
-    what it saw or was scored on has changed since (the env's version history says how).  ``allow_other_env``
-    loads it anyway, for a deliberate comparison across versions.  A manifest without ``env_id`` (saved before
-    manifests recorded it) is not checked."""
+    """A model whose manifest names another version of the task than this package's (:data:`ENV_ID`; for a
+    ride-crash model, by its ``task`` or ``observe``, :data:`RIDE_ENV_ID`) is refused: what it saw or was scored
+    on has changed since (the env's version history says how).  ``allow_other_env`` loads it anyway, for a
+    deliberate comparison across versions.  A manifest without ``env_id`` (saved before manifests recorded it)
+    is not checked."""
     trained = manifest.get("env_id")
-    if trained is None or trained == ENV_ID or allow_other_env:
+    task = manifest.get("task") or task_of(manifest.get("observe", "basic"))
+    expected = TASK_ENV_IDS.get(task, ENV_ID)
+    if trained is None or trained == expected or allow_other_env:
         return
-    raise ValueError(f"{where} was trained on {trained}, but this is {ENV_ID} (see the version history in "
-                     "crashseat_env.env.CrashSeatVectorEnv): retrain it, or pass allow_other_env=True to compare "
+    history = "ride_env.CrashSeatRideVectorEnv" if task == "ride-crash" else "env.CrashSeatVectorEnv"
+    raise ValueError(f"{where} was trained on {trained}, but this is {expected} (see the version history in "
+                     f"crashseat_env.{history}): retrain it, or pass allow_other_env=True to compare "
                      "across versions on purpose")
 
 

@@ -18,10 +18,10 @@ import numpy as np
 import stable_baselines3 as sb3
 
 from crashseat_env.params import MR_MAX_FORCE_N
-from crashseat_env.task import OBSERVE_MODES
 
 from .hyperparams import ALGORITHMS
-from .pipeline import ACTION_MAPPINGS, ControlPipeline, SB3Policy, read_unit, settings_path, stats_path
+from .pipeline import (ACTION_MAPPINGS, PIPELINE_OBSERVE_MODES, ControlPipeline, SB3Policy, read_unit, settings_path,
+                       stats_path)
 
 #: The SB3 classes a model file is tried with, in order: those train.py trains, then two it does not.
 LOAD_ORDER = tuple(a.upper() for a in ALGORITHMS) + ("A2C", "DDPG")
@@ -37,7 +37,7 @@ def load_sb3_policy(path, observe: str | None = None, device: str = "cpu", stats
 
     The model's pipeline (observation mode, history, action repeat and mapping, whether it was trained with
     normalised observations) comes from its manifest ``<stem>.crashseat.json``; ``observe`` (basic | stopping
-    | full) overrides the mode for a model without one.  Its normalisation statistics are ``stats`` if given,
+    | full | ride) overrides the mode for a model without one.  Its normalisation statistics are ``stats`` if given,
     else the plain file its manifest names (``<stem>.obs_stats.json``): a model trained with normalisation whose
     statistics are missing is an error naming the file, and a file that does not match the manifest's hash is
     refused.  An old ``vecnormalize.pkl`` is read only with ``allow_pickle=True``, because reading it runs
@@ -62,8 +62,8 @@ def load_sb3_policy(path, observe: str | None = None, device: str = "cpu", stats
     if model is None:
         raise ValueError(f"could not load {str(path)!r} with any of {', '.join(LOAD_ORDER)}: {'; '.join(errors)}")
     if observe is not None:
-        if observe not in OBSERVE_MODES:
-            raise ValueError(f"observe must be one of {OBSERVE_MODES}, got {observe!r}")
+        if observe not in PIPELINE_OBSERVE_MODES:
+            raise ValueError(f"observe must be one of {PIPELINE_OBSERVE_MODES}, got {observe!r}")
         pipeline.observe = observe
     want = pipeline.obs_shape
     got = tuple(model.observation_space.shape)

@@ -58,6 +58,10 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
         if not isinstance(s, dict) or "occupant" not in s or "pulse" not in s:
             raise ValueError(f"scenario {i} must be a dict with 'occupant' and 'pulse' (and optionally "
                              f"'equipment_kg'), got {s!r}")
+    if getattr(policy, "observe", "basic") == "ride":
+        raise ValueError(f"policy {getattr(policy, 'name', 'policy')!r} reads the ride-and-crash task's observation "
+                         "(CrashSeatRide-v0); measure it with `crashseat ride --policy ...` "
+                         "(crashseat_env.ride_results)")
     n = len(scenarios)
     env = CrashSeatVectorEnv(
         n, occupant=[s["occupant"] for s in scenarios], pulse=[s["pulse"] for s in scenarios],

@@ -156,3 +156,10 @@ def test_user_function_reads_the_ride_observation(tmp_path):
     path.write_text("import numpy as np\ndef zero(obs):\n    return np.zeros(obs.shape[0])\n")
     policy = rr.resolve(f"{path}:zero")
     assert policy.observe == "ride"
+
+
+def test_the_crash_tasks_evaluation_refuses_a_ride_controller():
+    from crashseat_env.evaluate import make_grid, run_policy
+
+    with pytest.raises(ValueError, match="crashseat ride"):
+        run_policy(get_ride_policy("ride-passive"), make_grid(["50M"], ["paper"], [0.0]))

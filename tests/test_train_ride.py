@@ -1,0 +1,189 @@
+"""train.py --task ride-crash (#19): the config's task, the ride pipeline and model unit, a tiny run end to end."""
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+import train  # noqa: E402
+
+from crashseat_env.agents.config import TrainConfig  # noqa: E402
+from crashseat_env.agents.pipeline import ControlPipeline, read_unit  # noqa: E402
+from crashseat_env.config import EnvConfig  # noqa: E402
+from crashseat_env.ride_task import RideConfig  # noqa: E402
+
+#: A short segment keeps the tiny runs quick: 0.6 s = 600 steps, crash onsets from 0.5 s to the end.
+SHORT = {"task": "ride-crash", "segment_s": 0.6, "ride_env": {"crash_time_range_s": [0.5, 0.55]}}
+
+
+# ----------------------------------------------------------------------------- config
+@pytest.mark.parametrize("bad", ["ride", "Crash", "", None, 1])
+def test_task_must_be_a_known_task(bad):
+    with pytest.raises(ValueError, match="task"):
+        TrainConfig(task=bad)
+
+
+def test_the_crash_task_is_unchanged_by_default():
+    c = TrainConfig()
+    assert c.task == "crash" and c.observe == "basic"
+    assert type(c.env_config()) is EnvConfig
+    assert set(c.env_kwargs()) == {"randomize", "randomize_sampling", "sensor_noise_std", "reward_weights", "observe"}
+
+
+def test_ride_crash_env_config_is_a_ride_config_reading_ride():
+    c = TrainConfig(task="ride-crash", segment_s=1.5, crash_probability=0.8, reward_weights={"ride": 2.0, "peak": 3.0})
+    cfg = c.env_config()
+    assert isinstance(cfg, RideConfig) and cfg.observe == "ride" and c.observe == "ride"
+    assert cfg.segment_s == 1.5 and cfg.crash_probability == 0.8
+    assert cfg.weights.ride == 2.0 and cfg.weights.peak == 3.0
+    assert c.pipeline.obs_shape == (12 * 5,)          # 12 ride values, now and 4 lags
+    assert TrainConfig(task="ride-crash").env_config().segment_s == 3.0     # RideConfig's default
+
+
+@pytest.mark.parametrize("kwargs, words", [
+    ({"task": "ride-crash", "observe": "basic"}, "observe must be 'ride'"),
+    ({"task": "ride-crash", "observe": "full"}, "observe must be 'ride'"),
+    ({"observe": "ride"}, "task = 'ride-crash'"),
+    ({"segment_s": 1.0}, "segment_s applies to task ride-crash only"),
+    ({"crash_probability": 0.3}, "crash_probability applies"),
+    ({"reward_weights": {"ride": 1.0}}, "reward_weights.ride"),
+    ({"task": "ride-crash", "select_by": "iarv"}, "select_by must be 'validation'"),
+    ({"task": "ride-crash", "imitation_scenarios": 4}, "imitation_scenarios"),
+    ({"task": "ride-crash", "action_mapping": "relative"}, "action_mapping"),
+    ({"task": "ride-crash", "ride_env": {"segment": 1}}, "unknown config ride_env"),
+    ({"task": "ride-crash", "crash_probability": 1.5}, "crash_probability"),
+    ({"task": "ride-crash", "segment_s": 0.4}, "ride_settle_s"),          # RideConfig's own check
+])
+def test_bad_ride_settings_are_clear_errors(kwargs, words):
+    with pytest.raises(ValueError, match="config") as err:
+        TrainConfig(**kwargs)
+    assert words in str(err.value)
+
+
+def test_task_from_the_command_line_and_the_shipped_config(tmp_path):
+    c = train.load_config(train.parse_args(["--task", "ride-crash"]))
+    assert c.task == "ride-crash" and c.observe == "ride"
+    shipped = train.load_config(train.parse_args(["--config", str(ROOT / "agents" / "configs" / "ride-crash.toml")]))
+    assert shipped.task == "ride-crash" and isinstance(shipped.env_config(), RideConfig)
+    assert 0.995 <= shipped.algo_kwargs["gamma"] < 1.0 and shipped.normalize_obs
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('task = "ride-crash"\nsegment_s = 0.6\n[reward_weights]\nride = 4.0\n')
+    c = train.load_config(train.parse_args(["--config", str(cfg)]))
+    assert c.env_config().segment_s == 0.6 and c.env_config().weights.ride == 4.0
+    assert TrainConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c     # config.json round trip
+    with pytest.raises(SystemExit):
+        train.parse_args(["--task", "ride"])
+
+
+# ----------------------------------------------------------------------------- pipeline and model unit
+def test_ride_pipeline_wraps_the_ride_env_and_refuses_the_crash_env():
+    c = TrainConfig(**SHORT, num_envs=2)
+    venv = train.make_env(c)
+    assert venv.observation_space.shape == (60,)
+    assert venv.reset().shape == (2, 60)
+    import crashseat_env
+
+    with pytest.raises(ValueError, match="observe 'ride' reads 12 values"):
+        ControlPipeline(observe="ride").wrap(crashseat_env.make_sb3_vec_env(2))
+
+
+def test_a_saved_ride_model_records_its_task_and_loads_as_a_ride_policy(tmp_path):
+    import stable_baselines3 as sb3
+
+    from crashseat_env.agents.registry import resolve_policy
+
+    c = TrainConfig(**SHORT, num_envs=2)
+    venv = train.make_env(c)
+    model = sb3.PPO("MlpPolicy", venv, n_steps=8, batch_size=16, seed=0)
+    train.save_model(model, tmp_path / "m.zip", c)
+    manifest = json.loads((tmp_path / "m.crashseat.json").read_text())
+    assert manifest["task"] == "ride-crash" and manifest["env_id"] == "CrashSeatRide-v0"
+    assert manifest["observe"] == "ride"
+    pipeline, stats, _ = read_unit(tmp_path / "m.zip")
+    assert pipeline.observe == "ride" and stats.mean.shape == (60,)
+    policy = resolve_policy(str(tmp_path / "m.zip"))
+    assert policy.observe == "ride"
+    obs = np.zeros((3, 12))
+    from crashseat_env.policy import ScenarioView
+
+    env = train.CrashSeatRideVectorEnv(3, segment_s=0.6)
+    env.reset(seed=0)
+    force = policy.act(obs, ScenarioView(env.model.params, env.time_s, env.dt))
+    assert force.shape == (3,) and np.all((force >= 0) & (force <= 15000))
+    # a ride manifest naming the crash task's env id is another task's model: refused
+    manifest["env_id"] = "CrashSeat-v1"
+    (tmp_path / "m.crashseat.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="CrashSeatRide-v0"):
+        read_unit(tmp_path / "m.zip")
+    # a task that disagrees with its observation
+    manifest.update(env_id="CrashSeat-v1", task="crash")
+    (tmp_path / "m.crashseat.json").write_text(json.dumps(manifest))
+    with pytest.raises(ValueError, match="not an observation of task"):
+        read_unit(tmp_path / "m.zip")
+
+
+def test_crash_models_still_record_the_crash_task(tmp_path):
+    import stable_baselines3 as sb3
+
+    c = TrainConfig(num_envs=2)
+    model = sb3.PPO("MlpPolicy", train.make_env(c), n_steps=8, batch_size=16, seed=0)
+    train.save_model(model, tmp_path / "m.zip", c)
+    manifest = json.loads((tmp_path / "m.crashseat.json").read_text())
+    assert manifest["task"] == "crash" and manifest["env_id"] == "CrashSeat-v1" and manifest["observe"] == "basic"
+
+
+def test_initial_action_mean_sets_the_fresh_ppo_policy_mean(tmp_path):
+    c = TrainConfig(**SHORT, num_envs=2, initial_action_mean=-1.0)
+    model = train.make_model(c, train.make_env(c), tmp_path)
+    action, _ = model.predict(np.zeros((4, 60), dtype=np.float32), deterministic=True)
+    assert np.allclose(action, -1.0, atol=0.05)             # 0 N: soft in flight
+    assert TrainConfig().initial_action_mean is None
+    with pytest.raises(ValueError, match="initial_action_mean applies to PPO only"):
+        TrainConfig(algo="sac", initial_action_mean=-1.0)
+    with pytest.raises(ValueError, match="initial_action_mean"):
+        TrainConfig(initial_action_mean=5.0)
+
+
+# ----------------------------------------------------------------------------- end to end
+@pytest.mark.slow
+def test_tiny_ride_crash_run_saves_a_ride_model_that_ride_results_measures(tmp_path, capsys):
+    from crashseat_env import ride_results
+    from crashseat_env.agents.registry import resolve_policy
+
+    cfg = tmp_path / "ride.toml"
+    cfg.write_text('segment_s = 0.6\nvalidation_scenarios = 4\n[ride_env]\ncrash_time_range_s = [0.5, 0.55]\n')
+    rc = train.main(["--task", "ride-crash", "--config", str(cfg), "--total-timesteps", "2048", "--num-envs", "8",
+                     "--eval-every", "1024", "--checkpoint-every", "1024", "--out", str(tmp_path), "--name", "r",
+                     "--no-final-eval"])
+    assert rc == 0
+    out = capsys.readouterr()
+    assert "eval at 1,024 steps: mean_return" in out.err + out.out
+    run = tmp_path / "r"
+    assert json.loads((run / "config.json").read_text())["task"] == "ride-crash"
+    for name in ("final_model.zip", "best_model.zip", "checkpoint.zip"):
+        assert json.loads((run / name.replace(".zip", ".crashseat.json")).read_text())["task"] == "ride-crash"
+    assert json.loads((run / "best_model.json").read_text())["select_by"] == "validation"
+    policy = resolve_policy(str(run / "final_model.zip"))
+    assert policy.observe == "ride"
+    m = ride_results.measure_controller(str(run / "final_model.zip"), flight_systems=6)
+    assert np.isfinite(m["ride_aw_mps2"]) and len(m["crash_lumbar_iarv"]) == 24
+    # a resumed ride run continues to a larger budget
+    assert train.main(["--resume", str(run), "--total-timesteps", "3072", "--no-final-eval"]) == 0
+    assert json.loads((run / "training.json").read_text())["num_timesteps"] >= 3072
+
+
+@pytest.mark.slow
+def test_final_ride_table_says_it_is_the_reduced_set(tmp_path, capsys):
+    import stable_baselines3 as sb3
+
+    c = TrainConfig(**SHORT, num_envs=2)
+    model = sb3.PPO("MlpPolicy", train.make_env(c), n_steps=8, batch_size=16, seed=0)
+    train.save_model(model, tmp_path / "m.zip", c)
+    data = train.final_ride_evaluation(tmp_path / "m.zip", tmp_path, 6, baselines=("ride-passive",), crash_only=())
+    out = capsys.readouterr().out
+    assert "REDUCED" in out and "| `learned` |" in out and "| `ride-passive` |" in out
+    assert [r["controller"] for r in data["controllers"]] == ["learned", "ride-passive"]
+    assert json.loads((tmp_path / "evaluation_ride.json").read_text())["flight_systems"] == 6
