@@ -289,5 +289,18 @@ def section(data: dict) -> list[str]:
     return L + [""]
 
 
+def _strict(value):
+    """``value`` with every NaN or infinity as None (null), so the JSON is strict."""
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, dict):
+        return {k: _strict(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_strict(v) for v in value]
+    return value
+
+
 def to_json(data: dict) -> str:
-    return json.dumps(data, indent=2, allow_nan=True)
+    """The figures as strict JSON (a figure that does not exist, e.g. the latency of a controller that never
+    responds, is null)."""
+    return json.dumps(_strict(data), indent=2, allow_nan=False)

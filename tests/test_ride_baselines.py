@@ -131,7 +131,8 @@ def test_measure_controller_and_table():
     assert "`ride-passive`" in table and "passive" in table
     verdicts = rr.targets(data, "ride-flea")
     assert verdicts[0][2] is False and verdicts[2][2] is True
-    json.loads(rr.to_json(data))
+    text = rr.to_json(data)
+    assert "NaN" not in text and json.loads(text)["controllers"][0]["latency_ms_mean"] is None
 
 
 def test_resolve_refuses_unknown_and_crash_only_specs():
