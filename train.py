@@ -83,7 +83,7 @@ from crashseat_env import ride_results  # noqa: E402
 from crashseat_env.agents import evaluation_condition, imitation, load_sb3_policy  # noqa: E402
 from crashseat_env.agents.config import DEFAULT_CONFIG, TASKS, TrainConfig  # noqa: E402
 from crashseat_env.agents.hyperparams import ALGORITHMS, hyperparams  # noqa: E402
-from crashseat_env.agents.pipeline import ObsStats, copy_unit, read_unit  # noqa: E402
+from crashseat_env.agents.pipeline import ACTION_MAPPINGS, ObsStats, copy_unit, read_unit  # noqa: E402
 from crashseat_env.agents.registry import resolve_policy  # noqa: E402
 from crashseat_env.agents.selection import SELECT_BY, VALIDATION_SEED, selection_score, validation_grid  # noqa: E402
 from crashseat_env.io import atomic_write_text  # noqa: E402
@@ -592,6 +592,10 @@ def parse_args(argv=None):
     ap.add_argument("--select-by", dest="select_by", choices=SELECT_BY,
                     help=f"which evaluation keeps best_model.zip (default: {DEFAULT_CONFIG['select_by']})")
     ap.add_argument("--checkpoint-every", dest="checkpoint_every", type=int)
+    ap.add_argument("--action-mapping", dest="action_mapping", choices=ACTION_MAPPINGS,
+                    help="how the network's action in [-1, 1] becomes the force: absolute (0-15 kN, linear), "
+                         "relative (crash task: a multiple of a reference force) or cubic (15 kN * ((a + 1) / 2)^3, "
+                         f"fine near 0 N); default: {DEFAULT_CONFIG['action_mapping']}")
     ap.add_argument("--no-normalize-obs", dest="normalize_obs", action="store_const", const=False)
     ap.add_argument("--final-eval-grid", dest="final_eval_grid", choices=("default", "paper"))
     ap.add_argument("--final-eval-flight-systems", dest="final_eval_flight_systems", type=int,

@@ -132,6 +132,7 @@ class TrainConfig:
     observe: str | None = None          # crash task: basic (what a seat senses, its default) | stopping
     #                                     (+ stop deceleration) | full (+ body); ride-crash: ride (12 values)
     action_mapping: str = "absolute"    # absolute (action spans 0-15 kN) | relative (scales a reference force)
+    #                                     | cubic (15 kN * ((a + 1) / 2)^3: fine near 0 N, the ride band)
     history_lags: list = field(default_factory=lambda: [2, 5, 10, 20])  # also the observations this many
     #                                     decisions ago ([] = memoryless)
     net: list = field(default_factory=lambda: [64, 64])   # hidden layers of policy and value networks
@@ -176,6 +177,9 @@ class TrainConfig:
         if self.imitation_scenarios and self.task != "crash":
             raise ValueError(f"config imitation_scenarios clones the crash task's oracle; task {self.task!r} takes "
                              f"none (set it to 0), got {self.imitation_scenarios!r}")
+        if self.imitation_scenarios and self.action_mapping == "cubic":
+            raise ValueError("config imitation_scenarios clones the oracle's commands as absolute or relative actions; "
+                             "action_mapping 'cubic' takes none (set it to 0)")
         if self.imitation_scenarios and (self.algo != "ppo" or self.action_repeat != 1):
             raise ValueError("config imitation_scenarios needs algo ppo and action_repeat 1 (it clones the oracle's "
                              f"1 ms commands into a PPO policy), got algo {self.algo!r}, action_repeat "
@@ -251,9 +255,9 @@ class TrainConfig:
             if self.observe != "ride":
                 raise ValueError(f"config observe must be 'ride' for task ride-crash (basic / stopping / full are "
                                  f"the crash task's observations), got {self.observe!r}")
-            if self.action_mapping != "absolute":
-                raise ValueError(f"config action_mapping must be 'absolute' for task ride-crash (relative scales a "
-                                 f"crash's reference force), got {self.action_mapping!r}")
+            if self.action_mapping == "relative":
+                raise ValueError(f"config action_mapping must be 'absolute' or 'cubic' for task ride-crash (relative "
+                                 f"scales a crash's reference force), got {self.action_mapping!r}")
             self.ride_env = _table("ride_env", self.ride_env)
             unknown = sorted(set(self.ride_env) - set(RIDE_ENV_KEYS))
             if unknown:

@@ -1,7 +1,7 @@
 """The control pipeline of a trained model: everything between the simulator and the network.
 
 This module owns :class:`ControlPipeline`, the one definition of the stack a model is trained and evaluated
-through, in this order: relative action -> action repeat -> observation history -> observation normalisation.
+through, in this order: relative (or cubic) action -> action repeat -> observation history -> observation normalisation.
 The same object builds the training wrappers around the SB3 vec env (:meth:`ControlPipeline.wrap`) and the
 evaluation adapter, an :class:`SB3Policy` (:meth:`ControlPipeline.policy`), and it is saved with the model
 (:meth:`ControlPipeline.save`).
@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-from stable_baselines3.common.vec_env import VecNormalize
+from stable_baselines3.common.vec_env import VecEnvWrapper, VecNormalize
 
 from crashseat_env import ENV_ID, RIDE_ENV_ID
 from crashseat_env.io import atomic_write, atomic_write_bytes, atomic_write_text
@@ -43,14 +43,47 @@ from crashseat_env.task import observation_size as crash_observation_size
 from .wrappers import (ActionRepeat, History, ObsHistory, RelativeAction, check_history_lags, reference_force_N,
                        relative_force_N)
 
-#: How a model's action becomes a force: ``absolute`` (0-15 kN across the action range) or ``relative``
-#: (a multiple of each crash's reference force, :class:`crashseat_env.agents.wrappers.RelativeAction`).
-ACTION_MAPPINGS = ("absolute", "relative")
+#: How a model's action becomes a force: ``absolute`` (0-15 kN across the action range), ``relative``
+#: (a multiple of each crash's reference force, :class:`crashseat_env.agents.wrappers.RelativeAction`) or
+#: ``cubic`` (0-15 kN as the cube of the action, fine near 0 N: :func:`cubic_force_N`, :class:`CubicAction`).
+ACTION_MAPPINGS = ("absolute", "relative", "cubic")
 STATS_FORMAT = "crashseat-obs-stats/1"
 #: The observation modes a pipeline may read: the crash task's and the ride-and-crash task's ``ride``.
 PIPELINE_OBSERVE_MODES = OBSERVE_MODES + ("ride",)
 #: The registered env id of each task (a manifest's ``env_id``), and the task an observation mode belongs to.
 TASK_ENV_IDS = {"crash": ENV_ID, "ride-crash": RIDE_ENV_ID}
+
+
+def cubic_force_N(action) -> np.ndarray:
+    """The force of a ``cubic`` action: ``15 kN * ((a + 1) / 2) ** 3`` for ``a`` clipped to [-1, 1].
+
+    0 N at -1, ~15 N at -0.8, ~234 N at -0.5, ~1.9 kN at 0 and 15 kN at 1: the same exploration noise in
+    the action is a few newtons near 0 N (the ride band of the ride-crash task, 0-100 N) and kilonewtons near
+    the top (a crash), where the absolute mapping's is ~1.6 kN everywhere (log std -1.5)."""
+    a = np.clip(np.asarray(action, dtype=np.float64), -1.0, 1.0)
+    return MR_MAX_FORCE_N * ((a + 1.0) * 0.5) ** 3
+
+
+def force_to_cubic_action(force_N) -> np.ndarray:
+    """The inverse of :func:`cubic_force_N` (force clipped to [0, 15 kN])."""
+    f = np.clip(np.asarray(force_N, dtype=np.float64), 0.0, MR_MAX_FORCE_N)
+    return 2.0 * np.cbrt(f / MR_MAX_FORCE_N) - 1.0
+
+
+class CubicAction(VecEnvWrapper):
+    """The agent's action in [-1, 1] as the force :func:`cubic_force_N` (fine resolution near 0 N) instead of
+    spanning 0-15 kN linearly.  Wraps the bare SB3 vec env (normalised actions) of either task;
+    :class:`SB3Policy` applies the same mapping on evaluation."""
+
+    def reset(self):
+        return self.venv.reset()
+
+    def step_async(self, actions) -> None:
+        force = cubic_force_N(np.asarray(actions).reshape(self.num_envs, -1)[:, 0])
+        self.venv.step_async(force_to_action(force).astype(np.float32)[:, None])
+
+    def step_wait(self):
+        return self.venv.step_wait()
 
 
 def task_of(observe: str) -> str:
@@ -199,7 +232,7 @@ class ControlPipeline:
     """What a model sees and how its action becomes a force (see the module docstring for the order)."""
 
     observe: str = "basic"              # basic | stopping | full (crashseat_env.task.OBSERVE_MODES) | ride
-    action_mapping: str = "absolute"    # absolute | relative
+    action_mapping: str = "absolute"    # absolute | relative | cubic
     action_repeat: int = 1              # control steps each decision is held for
     history_lags: tuple = ()            # also the observations this many decisions ago
     normalize_obs: bool = False         # observations normalised by ObsStats (VecNormalize in training)
@@ -211,9 +244,9 @@ class ControlPipeline:
         if self.action_mapping not in ACTION_MAPPINGS:
             raise ValueError(f"action_mapping must be one of {', '.join(ACTION_MAPPINGS)}, "
                              f"got {self.action_mapping!r}")
-        if self.observe == "ride" and self.action_mapping != "absolute":
+        if self.observe == "ride" and self.action_mapping == "relative":
             raise ValueError("action_mapping 'relative' reads the crash task's observation; observe 'ride' takes "
-                             "'absolute'")
+                             "'absolute' or 'cubic'")
         k = self.action_repeat
         if isinstance(k, bool) or not isinstance(k, (int, np.integer)) or not 1 <= k <= 1000:
             raise ValueError(f"action_repeat must be a positive integer up to 1000, got {k!r}")
@@ -269,6 +302,8 @@ class ControlPipeline:
                              f"gives observations of shape {got} (the task's env and observe must agree)")
         if self.action_mapping == "relative":
             venv = RelativeAction(venv)
+        elif self.action_mapping == "cubic":
+            venv = CubicAction(venv)
         if self.action_repeat > 1:
             venv = ActionRepeat(venv, self.action_repeat)
         if self.history_lags:
@@ -453,6 +488,9 @@ class SB3Policy(Policy):
         low = float(np.asarray(model.action_space.low).ravel()[0])
         high = float(np.asarray(model.action_space.high).ravel()[0])
         self.normalized = (low, high) == (-1.0, 1.0)
+        if action_mapping == "cubic" and not self.normalized:
+            raise ValueError(f"action_mapping 'cubic' maps a normalised action in [-1, 1]; policy {name!r} has "
+                             f"action bounds [{low}, {high}]")
 
     def reset(self, scenario) -> None:
         self._held = None       # the next act() starts the episode: history and reference force too
@@ -496,6 +534,8 @@ class SB3Policy(Policy):
         a = np.asarray(action, dtype=np.float64).reshape(len(x), -1)[:, 0]
         if self.action_mapping == "relative":
             return relative_force_N(a, self._reference)
+        if self.action_mapping == "cubic":
+            return cubic_force_N(a)
         if self.normalized:
             return action_to_force_N(a)
         return np.clip(a, 0.0, MR_MAX_FORCE_N)

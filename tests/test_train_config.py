@@ -41,7 +41,7 @@ def _run(argv, capsys) -> tuple[int, str]:
     ('name = "/abs"\n', "name must be a plain folder name (no path), got '/abs'"),
     ("normalize_obs = 1\n", "normalize_obs must be true or false, got 1"),
     ('device = "tpu"\n', "device must be one of cpu, cuda, auto, got 'tpu'"),
-    ('action_mapping = "log"\n', "action_mapping must be one of absolute, relative, got 'log'"),
+    ('action_mapping = "log"\n', "action_mapping must be one of absolute, relative, cubic, got 'log'"),
     ("seed = -1\n", "seed must be a non-negative integer up to 4294967295, got -1"),
 ])
 def test_bad_config_values_are_one_line_errors_naming_key_and_value(text, fragment, tmp_path, capsys):

@@ -147,6 +147,91 @@ def test_initial_action_mean_sets_the_fresh_ppo_policy_mean(tmp_path):
         TrainConfig(initial_action_mean=5.0)
 
 
+# ----------------------------------------------------------------------------- the cubic action mapping
+def test_cubic_mapping_values_inverse_and_monotonicity():
+    from crashseat_env.agents.pipeline import ACTION_MAPPINGS, cubic_force_N, force_to_cubic_action
+
+    assert "cubic" in ACTION_MAPPINGS and TrainConfig().action_mapping == "absolute"     # the default is unchanged
+    a = np.array([-1.0, -0.8, -0.5, 0.0, 1.0])
+    assert np.allclose(cubic_force_N(a), [0.0, 15.0, 234.375, 1875.0, 15000.0])
+    assert np.allclose(cubic_force_N([-3.0, 2.0]), [0.0, 15000.0])                      # clipped to [-1, 1]
+    grid = np.linspace(-1.0, 1.0, 2001)
+    force = cubic_force_N(grid)
+    assert np.all(np.diff(force) > 0) and force[0] == 0.0 and force[-1] == 15000.0        # strictly increasing
+    assert np.allclose(force_to_cubic_action(force), grid)
+    # fine near 0 N: the ride band 0-100 N takes a sixth of the action range (absolute: 1/150 of it)
+    assert force_to_cubic_action(100.0) - (-1.0) > 0.3
+
+
+def test_cubic_training_env_sends_the_cubic_force_for_either_task():
+    from crashseat_env.agents.pipeline import CubicAction, cubic_force_N
+    from crashseat_env.task import action_to_force_N
+
+    for c in (TrainConfig(**SHORT, num_envs=3, action_mapping="cubic"), TrainConfig(num_envs=3, action_mapping="cubic")):
+        venv = train.make_env(c)
+        inner = venv
+        while not isinstance(inner, CubicAction):
+            inner = inner.venv
+        sent = []
+        bare = inner.venv
+        step_async = bare.step_async
+        bare.step_async = lambda actions: (sent.append(np.array(actions)), step_async(actions))[1]
+        venv.reset()
+        a = np.array([[-1.0], [-0.8], [0.0]], dtype=np.float32)
+        venv.step(a)
+        assert np.allclose(action_to_force_N(sent[0][:, 0]), cubic_force_N(a[:, 0]), atol=0.01)
+
+
+def test_a_saved_cubic_model_applies_the_mapping_when_loaded(tmp_path):
+    import torch
+
+    from crashseat_env.agents.registry import resolve_policy
+    from crashseat_env.policy import ScenarioView
+
+    c = TrainConfig(**SHORT, num_envs=2, action_mapping="cubic", initial_action_mean=-0.5)
+    model = train.make_model(c, train.make_env(c), tmp_path)
+    with torch.no_grad():
+        model.policy.action_net.weight.zero_()       # the deterministic action is the bias: -0.5
+    train.save_model(model, tmp_path / "m.zip", c)
+    manifest = json.loads((tmp_path / "m.crashseat.json").read_text())
+    assert manifest["action_mapping"] == "cubic" and manifest["task"] == "ride-crash"
+    pipeline, _, _ = read_unit(tmp_path / "m.zip")
+    assert pipeline.action_mapping == "cubic"
+    policy = resolve_policy(str(tmp_path / "m.zip"))
+    env = train.CrashSeatRideVectorEnv(3, segment_s=0.6)
+    obs, _ = env.reset(seed=0)
+    view = ScenarioView(env.model.params, env.time_s, env.dt)
+    policy.reset(view)
+    assert np.allclose(policy.act(obs, view), 234.375, atol=1e-3)          # absolute would be 3750 N
+    # the same during training (ride_validation's policy)
+    live = c.pipeline.policy(model)
+    live.reset(view)
+    assert np.allclose(live.act(obs, view), 234.375, atol=1e-3)
+
+
+@pytest.mark.parametrize("bad", ["log", "Cubic", "", None, 3])
+def test_a_bad_action_mapping_is_refused(bad, tmp_path):
+    with pytest.raises(ValueError, match="action_mapping must be one of absolute, relative, cubic"):
+        ControlPipeline(action_mapping=bad)
+    with pytest.raises(ValueError, match="action_mapping"):
+        TrainConfig(task="ride-crash", action_mapping=bad)
+    if isinstance(bad, str):
+        with pytest.raises(SystemExit):
+            train.parse_args(["--action-mapping", bad])
+        with pytest.raises(ValueError, match="action_mapping"):        # a manifest naming it
+            ControlPipeline.from_settings({"observe": "ride", "action_mapping": bad})
+
+
+def test_cubic_is_a_cli_flag_and_its_limits():
+    c = train.load_config(train.parse_args(["--task", "ride-crash", "--action-mapping", "cubic"]))
+    assert c.action_mapping == "cubic" and c.pipeline.action_mapping == "cubic"
+    assert TrainConfig(action_mapping="cubic").pipeline.action_mapping == "cubic"      # the crash task takes it
+    with pytest.raises(ValueError, match="action_mapping 'cubic' takes none"):
+        TrainConfig(action_mapping="cubic", imitation_scenarios=4)      # the clone's actions are absolute / relative
+    with pytest.raises(ValueError, match="'absolute' or 'cubic'"):
+        ControlPipeline(observe="ride", action_mapping="relative")
+
+
 # ----------------------------------------------------------------------------- end to end
 @pytest.mark.slow
 def test_tiny_ride_crash_run_saves_a_ride_model_that_ride_results_measures(tmp_path, capsys):
