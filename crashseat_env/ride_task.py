@@ -42,7 +42,7 @@ from . import ride, rng, task
 from .checks import finite_number
 from .config import EnvConfig
 from .params import SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M, SUSPENSION_TRAVEL_M, make_params
-from .pulses import G
+from .pulses import G, pulse_accel
 
 #: Stream id of the segment draws (whether and when the crash comes; registered in :mod:`crashseat_env.rng`).
 STREAM_FLIGHT = rng.STREAM_FLIGHT
@@ -188,21 +188,19 @@ def crash_draws(seeds, episodes, cfg: RideConfig) -> tuple[np.ndarray, np.ndarra
 def _crash_on_grid(table: np.ndarray, table_dt: np.ndarray, onset_step: np.ndarray, n_samples: int,
                    dt: float) -> np.ndarray:
     """The crash pulses (rows of ``table`` at ``table_dt``) sampled at ``(k - onset_step) * dt`` for
-    k = 0..n_samples-1, as :func:`crashseat_env.pulses.pulse_accel` evaluates them (0 before the onset and
-    without a crash, ``onset_step`` -1)."""
+    k = 0..n_samples-1 by :func:`crashseat_env.pulses.pulse_accel` itself, one call for every sample (0 before the
+    onset and without a crash, ``onset_step`` -1)."""
     n, k_tab = table.shape
     out = np.zeros((n, n_samples))
     rows = np.nonzero(onset_step >= 0)[0]
     if rows.size == 0:
         return out
+    tab = np.ascontiguousarray(table[rows])
     t_rel = (np.arange(n_samples)[None, :] - onset_step[rows, None]) * dt          # the crash task's t = k dt
-    pos = t_rel / table_dt[rows, None]
-    k_last = k_tab - 1
-    i0 = np.minimum(np.maximum(pos, 0.0), k_last - 1).astype(np.intp)
-    frac = pos - i0
-    tab = table[rows]
-    a = np.take_along_axis(tab, i0, axis=1) * (1.0 - frac) + np.take_along_axis(tab, i0 + 1, axis=1) * frac
-    out[rows] = np.where((pos >= 0) & (pos < k_last), a, 0.0)
+    # every sample as one "system" of pulse_accel: its row's table through the flat buffer and row offsets
+    offsets = np.repeat(np.arange(rows.size) * k_tab, n_samples)
+    out[rows] = pulse_accel(t_rel.ravel(), tab, np.repeat(table_dt[rows], n_samples), tab.ravel(),
+                            offsets).reshape(rows.size, n_samples)
     return out
 
 
