@@ -15,7 +15,9 @@ Read it top to bottom: 1 configuration, 2 run directory, 3 environment, 4 model,
 12-value ``ride`` observation).  Its best model is kept by the mean deterministic return on validation segments
 (:func:`ride_validation`: the training objective itself, a few seconds per evaluation, no oracle solve), and
 its final table is :func:`crashseat_env.ride_results.measure_controller` on a reduced flight set beside the
-ride baselines (:func:`final_ride_evaluation`), not the crash task's grids.
+ride baselines (:func:`final_ride_evaluation`), not the crash task's grids.  Its shipped config warm-starts the
+model by cloning a causal teacher in DAgger rounds (:func:`warm_start`, ``imitation_teacher``), and the clone
+itself is evaluated at step 0 as a candidate for the best model.
 
 The config is one typed schema, :class:`crashseat_env.agents.config.TrainConfig`; the stack between the
 simulator and the network (relative action, action repeat, history, normalisation) is one object,
@@ -216,24 +218,82 @@ def make_model(c, venv, run: Path):
 
 
 def warm_start(model, venv, c: TrainConfig, run: Path) -> dict:
-    """Clone the oracle into the fresh model (agents/imitation.py); sets the observation statistics from the
-    demonstrations first so the model sees them normalised as in training.  Summary in imitation.json."""
+    """Clone the oracle, or ``imitation_teacher`` in ``imitation_rounds`` DAgger rounds, into the fresh model
+    (agents/imitation.py); sets the observation statistics from the first round's demonstrations so the model
+    sees them normalised as in training.  Summary in imitation.json."""
+    if c.imitation_teacher:
+        return _clone_teacher(model, venv, c, run)
     t0 = time.time()
     demos = imitation.oracle_demonstrations(c.env_kwargs(), c.imitation_scenarios, seed=c.seed + 1_000_003,
                                             gamma=float(model.gamma), history_lags=c.history_lags,
                                             action_mapping=c.action_mapping)
-    x = demos["obs"]
-    if isinstance(venv, VecNormalize):
-        venv.obs_rms.mean = x.mean(axis=0).astype(np.float64)
-        venv.obs_rms.var = x.var(axis=0).astype(np.float64)
-        venv.obs_rms.count = float(len(x))
-        x = venv.normalize_obs(x).astype(np.float32)
+    x = _set_obs_stats(venv, demos["obs"])
     fit = imitation.pretrain(model, x, demos["actions"], demos["returns"], c.imitation_epochs, seed=c.seed)
     summary = {**fit, "scenarios": demos["scenarios"],
                "oracle_mean_peak_over_iarv": demos["oracle_mean_peak_over_iarv"], "wall_s": time.time() - t0}
     atomic_write_text(run / "imitation.json", json.dumps(summary, indent=2) + "\n")
     print(f"imitation: {fit['samples']} oracle steps from {demos['scenarios']} scenarios, action MSE "
           f"{fit['action_mse']:.4f}, {summary['wall_s']:.0f} s")
+    return summary
+
+
+def _set_obs_stats(venv, x: np.ndarray) -> np.ndarray:
+    """Set a ``VecNormalize``'s statistics to those of ``x`` and return ``x`` normalised (unchanged without one)."""
+    if not isinstance(venv, VecNormalize):
+        return x
+    venv.obs_rms.mean = x.mean(axis=0).astype(np.float64)
+    venv.obs_rms.var = x.var(axis=0).astype(np.float64)
+    venv.obs_rms.count = float(len(x))
+    return venv.normalize_obs(x).astype(np.float32)
+
+
+def _teacher(c: TrainConfig):
+    """The run's imitation teacher as a policy: causal, reading the observation the run's policy reads."""
+    spec = c.imitation_teacher
+    if c.task == "ride-crash":
+        from crashseat_env.ride_results import resolve
+        teacher = resolve(spec)
+    else:
+        teacher = resolve_policy(spec)
+    if getattr(teacher, "uses_scenario", False):
+        raise ValueError(f"config imitation_teacher {spec!r} reads the scenario (not causal); DAgger labels the "
+                         "clone's own states, which only a causal controller can (the oracle: imitation_teacher \"\")")
+    if getattr(teacher, "observe", "basic") != c.observe:
+        raise ValueError(f"config imitation_teacher {spec!r} reads the {getattr(teacher, 'observe', 'basic')!r} "
+                         f"observation; this run's policy reads {c.observe!r}")
+    if getattr(teacher, "absorber", "mrea") != "mrea":
+        raise ValueError(f"config imitation_teacher {spec!r} drives a {teacher.absorber!r} absorber, not the MREA")
+    return teacher
+
+
+def _clone_teacher(model, venv, c: TrainConfig, run: Path) -> dict:
+    t0 = time.time()
+    teacher = _teacher(c)
+    data, rounds, stats = [], [], None
+    for r in range(c.imitation_rounds):
+        student = None if r == 0 else c.pipeline.policy(model, stats, name="clone")
+        demos = imitation.teacher_demonstrations(
+            teacher, c.env_kwargs(), c.imitation_scenarios, seed=c.seed + 1_000_003 + r, gamma=float(model.gamma),
+            task=c.task, history_lags=c.history_lags, action_mapping=c.action_mapping, student=student,
+            flight_stride=imitation.FLIGHT_STRIDE)
+        if r == 0 and isinstance(venv, VecNormalize):
+            # the statistics of every step the teacher flew, not of the thinned samples (agents/imitation.py)
+            venv.obs_rms.mean, venv.obs_rms.var = demos["obs_mean"].copy(), demos["obs_var"].copy()
+            venv.obs_rms.count = demos["obs_count"]
+            stats = ObsStats.of(venv)
+        data.append(demos)
+        joined = {k: np.concatenate([d[k] for d in data]) for k in ("obs", "actions", "returns", "phase")}
+        x = joined["obs"] if stats is None else stats.normalize(joined["obs"])
+        fit = imitation.pretrain(model, x, joined["actions"], joined["returns"], c.imitation_epochs,
+                                 seed=c.seed + r, weights=imitation.phase_weights(joined["phase"]))
+        rounds.append({**fit, "round": r, "flown_by": "teacher" if r == 0 else "clone",
+                       "mean_return": demos["mean_return"], "teacher_phase_share": float(demos["phase"].mean()),
+                       "wall_s": time.time() - t0})
+        print(f"imitation round {r} ({rounds[-1]['flown_by']} flew, mean return {demos['mean_return']:.3f}): "
+              f"{fit['samples']} samples, action MSE {fit['action_mse']:.4f}, {time.time() - t0:.0f} s")
+    summary = {"teacher": c.imitation_teacher, "scenarios_per_round": c.imitation_scenarios,
+               "rounds": rounds, "wall_s": time.time() - t0}
+    atomic_write_text(run / "imitation.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 
@@ -350,6 +410,8 @@ class GridEvalAndCheckpoint(BaseCallback):
             tqdm.write(f"oracle bound of the {c.select_by} scenarios ({len(self.grid)}): solving or reading the cache")
             oracle = ev.run_policy(resolve_policy("oracle"), self.grid, env_kwargs=self.env_kwargs)["records"]
             self.bound = np.array([r["peak_lumbar_N"] for r in oracle])
+        if t == 0 and c.imitation_scenarios:
+            self._evaluate(t)       # the warm-started clone itself is a candidate for the best model
 
     def _on_step(self):
         t, c = self.model.num_timesteps, self.c
@@ -357,24 +419,28 @@ class GridEvalAndCheckpoint(BaseCallback):
             save_checkpoint(self.model, self.run, c, time.time() - self.started)
             self.next_ckpt += c.checkpoint_every
         if t >= self.next_eval:
-            policy = c.pipeline.policy(self.model, name="learned")
-            if self.ride:
-                result = ride_validation(policy, c)
-            else:
-                recs = ev.run_policy(policy, self.grid, env_kwargs=self.env_kwargs)["records"]
-                result = selection_score(c.select_by, recs, self.bound)
-            for key, value in result.items():
-                if key != "score":
-                    self.logger.record(f"eval/{key}", value)
-            headline = ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in result.items())
-            tqdm.write(f"eval at {t:,} steps: {headline}" + ("  (best so far)" if result["score"] < self.best else ""))
-            if result["score"] < self.best:
-                self.best = result["score"]
-                selection = {"score": self.best, "num_timesteps": int(t), "select_by": c.select_by}
-                save_model(self.model, self.run / "best_model.zip", c, {"selection": selection})
-                atomic_write_text(self.run / "best_model.json", json.dumps(selection) + "\n")
+            self._evaluate(t)
             self.next_eval += c.eval_every
         return True
+
+    def _evaluate(self, t: int) -> None:
+        c = self.c
+        policy = c.pipeline.policy(self.model, name="learned")
+        if self.ride:
+            result = ride_validation(policy, c)
+        else:
+            recs = ev.run_policy(policy, self.grid, env_kwargs=self.env_kwargs)["records"]
+            result = selection_score(c.select_by, recs, self.bound)
+        for key, value in result.items():
+            if key != "score":
+                self.logger.record(f"eval/{key}", value)
+        headline = ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in result.items())
+        tqdm.write(f"eval at {t:,} steps: {headline}" + ("  (best so far)" if result["score"] < self.best else ""))
+        if result["score"] < self.best:
+            self.best = result["score"]
+            selection = {"score": self.best, "num_timesteps": int(t), "select_by": c.select_by}
+            save_model(self.model, self.run / "best_model.zip", c, {"selection": selection})
+            atomic_write_text(self.run / "best_model.json", json.dumps(selection) + "\n")
 
 
 class LogStdSchedule(BaseCallback):
@@ -555,18 +621,27 @@ def final_ride_evaluation(model_path: Path, run: Path, flight_systems: int,
     return data
 
 
+def _selection(model_path: Path, run: Path) -> dict | None:
+    """How the run's best model was kept (best_model.json), if ``model_path`` is it."""
+    kept = run / "best_model.json"
+    return json.loads(kept.read_text()) if model_path.name == "best_model.zip" and kept.is_file() else None
+
+
 def export_pretrained(model_path: Path, run: Path, config, steps: int, wall: float, summary, argv,
                       name: str = "pretrained") -> None:
     """Copy ``model_path``'s unit to the shipped policy ``name`` with a summary of how it was made."""
     dest = Path(__file__).resolve().parent / "agents" / "pretrained"
-    if name == "pretrained-robust":
-        dest = dest / "robust"
+    if name in ("pretrained-robust", "pretrained-ride"):
+        dest = dest / name.removeprefix("pretrained-")
     dest.mkdir(parents=True, exist_ok=True)
     copy_unit(model_path, dest / "model.zip")
     meta = {"command": "python train.py " + " ".join(argv if argv is not None else sys.argv[1:]),
             "model": model_path.name, "num_timesteps": int(steps), "wall_s": wall,
             "config": _config(config).to_dict(), "machine": f"{platform.platform()}, {os.cpu_count()} CPUs",
-            "env_id": crashseat_env.ENV_ID, "final_evaluation_summary": summary}
+            "env_id": crashseat_env.RIDE_ENV_ID if _config(config).task == "ride-crash" else crashseat_env.ENV_ID,
+            "final_evaluation_summary": summary, "selection": _selection(model_path, run)}
+    if (run / "imitation.json").is_file():      # the warm start's own wall time is not in wall_s
+        meta["imitation"] = json.loads((run / "imitation.json").read_text())
     atomic_write_text(dest / "training_summary.json", json.dumps(meta, indent=2) + "\n")
     print(f"exported {model_path} to {dest}")
 
@@ -605,9 +680,11 @@ def parse_args(argv=None):
     ap.add_argument("--name")
     ap.add_argument("--device", choices=("cpu", "cuda", "auto"))
     ap.add_argument("--no-final-eval", action="store_true", help="skip the final evaluation table")
-    ap.add_argument("--export-pretrained", nargs="?", const="pretrained", choices=("pretrained", "pretrained-robust"),
+    ap.add_argument("--export-pretrained", nargs="?", const="pretrained",
+                    choices=("pretrained", "pretrained-robust", "pretrained-ride"),
                     help="copy the best model into agents/pretrained/ (or pretrained/robust/ for "
-                         "pretrained-robust): how the shipped policies are made")
+                         "pretrained-robust, pretrained/ride/ for pretrained-ride, a ride-crash run): how the "
+                         "shipped policies are made")
     return ap.parse_args(argv)
 
 
@@ -621,8 +698,13 @@ def main(argv=None, callbacks=()) -> int:
             config = resume_config(run, args)
         else:
             config = load_config(args)
-            if args.export_pretrained and config.task != "crash":
-                raise ValueError(f"--export-pretrained ships a crash-task policy; task {config.task!r} has none")
+            want = "ride-crash" if args.export_pretrained == "pretrained-ride" else "crash"
+            if args.export_pretrained and config.task != want:
+                raise ValueError(f"--export-pretrained {args.export_pretrained} ships a policy of task {want!r}; "
+                                 f"this run's task is {config.task!r}" + (" (use --export-pretrained pretrained-ride)"
+                                                                          if config.task == "ride-crash" else ""))
+            if config.imitation_scenarios and config.imitation_teacher:
+                _teacher(config)        # a teacher it cannot clone is refused before the run folder is made
             run = prepare_run_dir(config, args.force)
         venv, model, earlier_s = setup(config, run, resume=bool(args.resume))
     except ValueError as exc:
@@ -635,7 +717,8 @@ def main(argv=None, callbacks=()) -> int:
     chosen = best if best.is_file() else run / "final_model.zip"
     summary = None
     if not args.no_final_eval and config.task == "ride-crash":
-        final_ride_evaluation(chosen, run, config.final_eval_flight_systems)
+        data = final_ride_evaluation(chosen, run, config.final_eval_flight_systems)
+        summary = json.loads(ride_results.to_json({"controllers": data["controllers"][:1]}))["controllers"][0]
     elif not args.no_final_eval:
         summary = final_evaluation(chosen, run, config.final_eval_grid)["summary"]
     if args.export_pretrained:

@@ -2,7 +2,7 @@
 
 The package owns the run config's schema (``config``), the control pipeline every model is trained and
 evaluated through and the saved unit of model, statistics and manifest (``pipeline``), model loading as a
-policy (``policy``), the training wrappers, hyperparameters, model selection, the oracle warm start, the
+policy (``policy``), the training wrappers, hyperparameters, model selection, the cloning warm start, the
 policy registry and the shipped models (``pretrained/``).  ``python -m crashseat_env.agents convert-pickle``
 converts a model's old ``vecnormalize.pkl`` into the plain statistics file (``__main__``).
 """
@@ -15,6 +15,10 @@ PRETRAINED = PRETRAINED_DIR / "model.zip"
 #: Shipped controllers by name: ``pretrained`` (nominal training) and ``pretrained-robust`` (trained with
 #: sensor noise and MR lag, see agents/pretrained/README.md).
 PRETRAINED_MODELS = {"pretrained": PRETRAINED, "pretrained-robust": PRETRAINED_DIR / "robust" / "model.zip"}
+#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v0, #19): ``pretrained-ride`` (cloned from
+#: ``ride-crash-switched+pretrained``, then PPO; agents/pretrained/README.md).  They read the ride observation,
+#: so ``crashseat ride`` measures them, not ``crashseat evaluate``.
+RIDE_PRETRAINED_MODELS = {"pretrained-ride": PRETRAINED_DIR / "ride" / "model.zip"}
 
 
 def evaluation_condition(config: dict) -> dict | None:
@@ -33,9 +37,10 @@ def evaluation_condition(config: dict) -> dict | None:
 
 def load_pretrained(name: str = "pretrained") -> SB3Policy:
     """A shipped controller (agents/pretrained/..., produced by train.py; see its README)."""
-    if name not in PRETRAINED_MODELS:
-        raise ValueError(f"unknown pretrained policy {name!r}; valid: {', '.join(PRETRAINED_MODELS)}")
-    path = PRETRAINED_MODELS[name]
+    shipped = {**PRETRAINED_MODELS, **RIDE_PRETRAINED_MODELS}
+    if name not in shipped:
+        raise ValueError(f"unknown pretrained policy {name!r}; valid: {', '.join(shipped)}")
+    path = shipped[name]
     if not path.is_file():
         raise ValueError(f"the pretrained policy {str(path)!r} is not installed")
     policy = load_sb3_policy(path)
@@ -44,4 +49,4 @@ def load_pretrained(name: str = "pretrained") -> SB3Policy:
 
 
 __all__ = ["SB3Policy", "load_sb3_policy", "load_pretrained", "evaluation_condition", "PRETRAINED",
-           "PRETRAINED_MODELS"]
+           "PRETRAINED_MODELS", "RIDE_PRETRAINED_MODELS"]

@@ -147,8 +147,13 @@ class TrainConfig:
     #                                     | oracle (mean of peak/bound + hit on the default grid)
     validation_scenarios: int = 48      # size of the validation set of select_by validation (agents/selection.py)
     eval_condition: str = "training"    # grid evaluations: training (its sensor noise, mean MR lag) | nominal
-    imitation_scenarios: int = 0        # > 0: clone the oracle on this many training scenarios before RL (PPO)
-    imitation_epochs: int = 30          # passes over those demonstrations
+    imitation_scenarios: int = 0        # > 0: clone the teacher on this many training scenarios (per round) before
+    #                                     RL (PPO); ride-crash: segments, and an imitation_teacher is needed
+    imitation_epochs: int = 30          # passes over those demonstrations (after each round)
+    imitation_teacher: str = ""         # "": the oracle (crash task) | a causal controller reading the task's
+    #                                     observation, e.g. ride-crash-switched+pretrained (agents/imitation.py)
+    imitation_rounds: int = 1           # with a teacher: DAgger rounds (1: the teacher flies; later: the clone
+    #                                     flies, the teacher labels)
     eval_every: int = 100_000           # timesteps between the evaluations that keep the best model (select_by)
     checkpoint_every: int = 100_000
     keep_checkpoints: bool = False      # also keep every checkpoint as checkpoints/step<N>.zip
@@ -171,17 +176,32 @@ class TrainConfig:
         for key, low, high in (("num_envs", 1, 100_000), ("total_timesteps", 1, big), ("seed", 0, MAX_SEED),
                                ("eval_every", 1, big), ("checkpoint_every", 1, big),
                                ("torch_threads", 1, MAX_TORCH_THREADS), ("imitation_scenarios", 0, 100_000),
-                               ("imitation_epochs", 1, 100_000), ("validation_scenarios", 1, 100_000),
+                               ("imitation_epochs", 1, 100_000), ("imitation_rounds", 1, 1000),
+                               ("validation_scenarios", 1, 100_000),
                                ("final_eval_flight_systems", 1, 100_000)):
             _integer(key, getattr(self, key), low, high)
-        if self.imitation_scenarios and self.task != "crash":
-            raise ValueError(f"config imitation_scenarios clones the crash task's oracle; task {self.task!r} takes "
-                             f"none (set it to 0), got {self.imitation_scenarios!r}")
-        if self.imitation_scenarios and self.action_mapping == "cubic":
+        if not isinstance(self.imitation_teacher, str):
+            raise ValueError(f"config imitation_teacher must be a policy name (or \"\" for the oracle), got "
+                             f"{self.imitation_teacher!r}")
+        self.imitation_teacher = self.imitation_teacher.strip()
+        if self.imitation_teacher == "oracle":
+            self.imitation_teacher = ""
+        teacher = self.imitation_teacher
+        if self.imitation_scenarios and not teacher and self.task != "crash":
+            raise ValueError(f"config imitation_scenarios without imitation_teacher clones the crash task's oracle; "
+                             f"task {self.task!r} needs an imitation_teacher (e.g. ride-crash-switched+pretrained), "
+                             f"got imitation_scenarios {self.imitation_scenarios!r}")
+        if self.imitation_scenarios and not teacher and self.action_mapping == "cubic":
             raise ValueError("config imitation_scenarios clones the oracle's commands as absolute or relative actions; "
-                             "action_mapping 'cubic' takes none (set it to 0)")
+                             "action_mapping 'cubic' takes none (set it to 0) or an imitation_teacher")
+        if self.imitation_scenarios and teacher and self.action_mapping == "relative":
+            raise ValueError(f"config imitation_teacher {teacher!r} is cloned as absolute or cubic actions; "
+                             "action_mapping 'relative' takes the oracle only (imitation_teacher \"\")")
+        if self.imitation_rounds > 1 and not teacher:
+            raise ValueError(f"config imitation_rounds > 1 (DAgger) needs an imitation_teacher that labels the clone's "
+                             f"states; the oracle plans once per crash, got imitation_rounds {self.imitation_rounds!r}")
         if self.imitation_scenarios and (self.algo != "ppo" or self.action_repeat != 1):
-            raise ValueError("config imitation_scenarios needs algo ppo and action_repeat 1 (it clones the oracle's "
+            raise ValueError("config imitation_scenarios needs algo ppo and action_repeat 1 (it clones the teacher's "
                              f"1 ms commands into a PPO policy), got algo {self.algo!r}, action_repeat "
                              f"{self.action_repeat!r}")
         for key in RANGE_KEYS:

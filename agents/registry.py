@@ -12,7 +12,7 @@ import os
 
 from crashseat_env import baselines
 
-from . import PRETRAINED_MODELS, load_pretrained, load_sb3_policy
+from . import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_pretrained, load_sb3_policy
 
 
 def is_path_spec(spec: str) -> bool:
@@ -27,7 +27,7 @@ def resolve_policy(spec: str, **load_kwargs):
     ``allow_other_env`` of :func:`~crashseat_env.agents.policy.load_sb3_policy`) apply to a model path only."""
     if not isinstance(spec, str) or not spec.strip():
         raise ValueError(f"a policy spec must be a non-empty name or path, got {spec!r}")
-    if spec in PRETRAINED_MODELS:
+    if spec in PRETRAINED_MODELS or spec in RIDE_PRETRAINED_MODELS:
         return load_pretrained(spec)
     if spec in baselines.POLICY_NAMES:
         return baselines.get_policy(spec)

@@ -42,7 +42,9 @@ RESPONSE_FORCE_N = 2000.0
 #: The controllers of the RESULTS section: the ride yardsticks, then the switched one with the shipped learned
 #: crash controller as its crash part.
 RIDE_CONTROLLERS = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched", "ride-crash-switched",
-                    "ride-crash-switched+pretrained")
+                    "ride-crash-switched+pretrained", "pretrained-ride")
+#: The shipped learned ride-and-crash controller (agents/pretrained/ride/), whose targets RESULTS states.
+LEARNED_RIDE_POLICY = "pretrained-ride"
 #: The crash task's controllers the ride controllers' crash metrics are compared with (on the same crashes).
 CRASH_ONLY = ("soft-landing-feedback", "pretrained", "oracle")
 TARGET_RIDE_GAIN = 0.10
@@ -53,10 +55,11 @@ def resolve(spec):
     """A ride controller from a name of :data:`crashseat_env.baselines.ride.RIDE_POLICY_NAMES`, optionally with
     ``+CRASH`` naming the switched controllers' crash part (any crash-task policy spec), or a policy object
     with ``observe == "ride"``."""
+    from .agents import RIDE_PRETRAINED_MODELS
     from .agents.registry import is_path_spec, is_user_spec, resolve_policy
     from .baselines.ride import RIDE_POLICY_NAMES, get_ride_policy
 
-    if isinstance(spec, str) and (is_path_spec(spec) or is_user_spec(spec)):
+    if isinstance(spec, str) and (is_path_spec(spec) or is_user_spec(spec) or spec in RIDE_PRETRAINED_MODELS):
         user = is_user_spec(spec)
         spec = resolve_policy(spec)               # a model trained by train.py --task ride-crash, or file.py:name
         if user and isinstance(spec, CallablePolicy):
@@ -69,8 +72,9 @@ def resolve(spec):
     name, _, crash = spec.partition("+")
     if name not in RIDE_POLICY_NAMES:
         raise ValueError(f"unknown ride controller {spec!r}; valid: {', '.join(RIDE_POLICY_NAMES)}, optionally "
-                         "with +CRASH (a crash-task policy for the switched ones' crash part), or a model trained "
-                         "by train.py --task ride-crash")
+                         "with +CRASH (a crash-task policy for the switched ones' crash part), a shipped ride "
+                         f"controller ({', '.join(RIDE_PRETRAINED_MODELS)}), or a model trained by train.py "
+                         "--task ride-crash")
     if crash and name not in ("ride-switched", "ride-crash-switched"):
         raise ValueError(f"only ride-switched and ride-crash-switched take a crash part (+{crash}), got {spec!r}")
     policy = get_ride_policy(name, resolve_policy(crash) if crash else None)
@@ -198,8 +202,12 @@ def measure(controllers=RIDE_CONTROLLERS, *, flight_systems: int = FLIGHT_SYSTEM
     """Every controller's figures, the crash-only reference and the skyhook sweep (JSON-ready)."""
     from tqdm.auto import tqdm
 
+    from .agents import RIDE_PRETRAINED_MODELS
+
     rows = []
-    for spec in tqdm(list(controllers), desc="ride controllers", disable=not progress):
+    controllers = [c for c in controllers if not (isinstance(c, str) and c in RIDE_PRETRAINED_MODELS
+                                                  and not RIDE_PRETRAINED_MODELS[c].is_file())]
+    for spec in tqdm(controllers, desc="ride controllers", disable=not progress):
         rows.append(measure_controller(spec, flight_systems=flight_systems))
     return {"controllers": rows, "crash_only": crash_only_reference(),
             "sweep": skyhook_sweep() if sweep else [],
@@ -279,14 +287,41 @@ def section(data: dict) -> list[str]:
               "| skyhook gain (N s/m) | a_w (m/s^2) | SEAT % |", "|---:|---:|---:|"]
         L += [f"| {r['gain_Ns_per_m']:g} | {r['ride_aw_mps2']:.4f} | {r['ride_seat_pct']:.1f} |" for r in data["sweep"]]
         L.append("")
-    L += [f"Targets (the issue's are for a controller trained by `train.py --task ride-crash`; none is trained yet, so "
-          f"they are stated here for the best switched controller, against `ride-passive` and `{best_name}`):", "",
+    names = {r["controller"] for r in data["controllers"]}
+    L += _learned_note(data)
+    L += [f"Targets (the issue's, for the controller trained by `train.py --task ride-crash`, `{LEARNED_RIDE_POLICY}`, "
+          f"and for the switched controllers, against `ride-passive` and `{best_name}`):", "",
           "| controller | target | measured | met |", "|---|---|---|---|"]
-    for spec in ("ride-crash-switched+pretrained", "ride-crash-switched"):
-        if spec in {r["controller"] for r in data["controllers"]}:
+    for spec in (LEARNED_RIDE_POLICY, "ride-crash-switched+pretrained", "ride-crash-switched"):
+        if spec in names:
             for t, m, ok in targets(data, spec):
                 L.append(f"| `{spec}` | {t} | {m} | {'yes' if ok else '**no**'} |")
     return L + [""]
+
+
+def _learned_note(data: dict) -> list[str]:
+    """How the shipped learned controller was made (its training_summary.json), or that it is not installed."""
+    from .agents import RIDE_PRETRAINED_MODELS
+
+    path = RIDE_PRETRAINED_MODELS[LEARNED_RIDE_POLICY]
+    if LEARNED_RIDE_POLICY not in {r["controller"] for r in data["controllers"]}:
+        return [f"`{LEARNED_RIDE_POLICY}` is not measured here: it is not installed ({path}).", ""]
+    meta_path = path.with_name("training_summary.json")
+    if not meta_path.is_file():
+        return []
+    meta = json.loads(meta_path.read_text())
+    config = meta.get("config", {})
+    selection = meta.get("selection") or {}
+    step = selection.get("num_timesteps")
+    kept = ("" if step is None else f" The model kept (by the validation return on {config.get('validation_scenarios')} "
+            f"segments drawn from the training ranges) is the one after {step:,} PPO steps"
+            + (": the clone itself, before any PPO update." if step == 0 else "."))
+    cloned = meta.get("imitation") or {}
+    return [f"`{LEARNED_RIDE_POLICY}` was trained by `{meta.get('command')}` on {meta.get('machine')}: "
+            f"{meta.get('num_timesteps'):,} PPO steps in {meta.get('wall_s', 0):.0f} s, after cloning "
+            f"`{config.get('imitation_teacher')}` in {config.get('imitation_rounds')} DAgger rounds of "
+            f"{config.get('imitation_scenarios')} segments (agents/imitation.py"
+            + (f"; {cloned['wall_s']:.0f} s" if "wall_s" in cloned else "") + f").{kept}", ""]
 
 
 def _strict(value):

@@ -1241,6 +1241,14 @@ cli("train.py", "train.py --config $TMP/bad_history.toml --out $TMP/runs", "hist
     "history_lags", "[0, 5]")
 cli("train.py", "train.py --config $TMP/bad_imitation.toml --out $TMP/runs", "oracle warm start with SAC",
     "imitation_scenarios needs algo ppo", "sac")
+cli("train.py", "train.py --config $TMP/bad_teacher.toml --out $TMP/runs --no-final-eval", "imitation teacher that "
+    "reads the scenario", "not causal", "constant-ideal")
+cli("train.py", "train.py --config $TMP/bad_ride_teacher.toml --out $TMP/runs --no-final-eval", "crash-task teacher "
+    "for the ride task", "unknown ride controller", "mpc")
+cli("train.py", "train.py --config $TMP/bad_dagger.toml --out $TMP/runs", "DAgger rounds without a teacher",
+    "imitation_rounds", "3")
+cli("train.py", "train.py --export-pretrained pretrained-ride", "ride export from a crash run",
+    "ships a policy of task 'ride-crash'", "crash")
 cli("train.py", "train.py --config $TMP/bad_eval_condition.toml --out $TMP/runs", "unknown evaluation condition",
     "eval_condition", "noisy")
 cli("train.py", "train.py --config $TMP/bad_select_by.toml --out $TMP/runs", "unknown model selection",
