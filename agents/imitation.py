@@ -78,17 +78,23 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
         alive &= ~(term | trunc)
         if history is not None:
             history.push(obs)
-    rews = np.array(rews)
-    ret = np.zeros_like(rews)
-    acc = np.zeros(n_scenarios)
-    for t in range(len(rews) - 1, -1, -1):
-        acc = rews[t] + gamma * acc
-        ret[t] = acc
+    ret = returns_to_go(rews, gamma)
     mask = np.array(alives)
     return {"obs": np.array(xs)[mask].astype(np.float32), "actions": np.array(acts)[mask].astype(np.float32),
             "returns": ret[mask].astype(np.float32), "scenarios": n_scenarios,
             "oracle_mean_peak_over_iarv": float(np.mean(
                 np.array([r["peak_lumbar_N"] for r in oracle.results]) / params.iarv_N))}
+
+
+def returns_to_go(rewards, gamma: float) -> np.ndarray:
+    """The discounted return from each step on, (T, N), of per-step rewards (T, N) (0 after an episode ends)."""
+    rewards = np.asarray(rewards, dtype=np.float64)
+    ret = np.zeros_like(rewards)
+    acc = np.zeros(rewards.shape[1:])
+    for t in range(len(rewards) - 1, -1, -1):
+        acc = rewards[t] + gamma * acc
+        ret[t] = acc
+    return ret
 
 
 def command_to_action(force_N, action_mapping: str = "absolute") -> np.ndarray:
@@ -164,12 +170,7 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
         alive &= ~(term | trunc)
         if history is not None:
             history.push(obs)
-    rews = np.array(rews)
-    ret = np.zeros_like(rews)
-    acc = np.zeros(n_systems)
-    for t in range(len(rews) - 1, -1, -1):
-        acc = rews[t] + gamma * acc
-        ret[t] = acc
+    ret = returns_to_go(rews, gamma)
     phases = np.array(phases)
     step = np.arange(len(rews))[:, None]
     keep = np.array(alives) & (phases | (step % int(flight_stride) == 0))
