@@ -413,8 +413,9 @@ def build_parser() -> argparse.ArgumentParser:
                                      "protection, false alarms and latency of ride controllers")
     rd.add_argument("--policy", action="append",
                     help="a ride controller (repeatable): ride-passive, ride-flea, ride-skyhook, ride-switched, "
-                         "ride-crash-switched (optionally +CRASH, e.g. ride-crash-switched+pretrained), a model .zip "
-                         "trained by train.py --task ride-crash, or file.py:name; default: the RESULTS set")
+                         "ride-crash-switched (optionally +CRASH, e.g. ride-crash-switched+pretrained), the shipped "
+                         "learned pretrained-ride, a model .zip trained by train.py --task ride-crash, or "
+                         "file.py:name; default: the RESULTS set")
     rd.add_argument("--flight-systems", type=int, default=1053,
                     help="flight segments of 10 s without a crash for the ride figures and false alarms "
                          "(default 1053: about 10^4 flight seconds)")
