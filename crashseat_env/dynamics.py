@@ -118,7 +118,9 @@ class SimModel:
     param_rows: np.ndarray | None = field(default=None, repr=False, compare=False)  # (F, N): params' numbers
     # (R, N): per-system constants the step reads batch last (the _R_* rows), made with the rows and copied with them
     row_constants: np.ndarray | None = field(default=None, repr=False, compare=False)
-    _alloc: dict = field(default_factory=dict, repr=False, compare=False)   # fill of the *_u buffers
+    # the *_u buffers' bookkeeping (_copy_rows): "fill" (rows in use), "layout" (a token replaced when they move)
+    # and "shared" (which rows of a source's buffers are already copied here)
+    _alloc: dict = field(default_factory=dict, repr=False, compare=False)
     _hot: dict = field(default_factory=dict, repr=False, compare=False)     # batch-last step arrays
     # the flight suspension (#19): any system with a spring; the ride propagators (U, NX, NCOL), dt and
     # dt / FINE_SUBSTEPS (the spring in the linear part), indexed like prop_contact_u; None when none was built
