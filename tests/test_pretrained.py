@@ -35,6 +35,7 @@ def test_evaluate_cli_accepts_pretrained(tmp_path):
 #: The shipped models' commands (N) on fixed observations, recorded before the control pipeline and the plain
 #: statistics files replaced the hand-built evaluation stack and the pickles (#14, #16): loading must not change
 #: a single bit of what they do.  Three systems, six decisions (the history lags reach back into them).
+#: ``pretrained-robust``'s were recorded again when it was retrained on CrashSeat-v1 (a new model).
 PINNED_ACTIONS = {
     "pretrained": [
         ["0x1.669ddd0680000p+13", "0x1.2e0692b000000p+7", "0x0.0p+0"],
@@ -44,12 +45,12 @@ PINNED_ACTIONS = {
         ["0x1.4c1b7d78b0000p+13", "0x0.0p+0", "0x0.0p+0"],
         ["0x1.5cfbb3e5d0000p+13", "0x1.3483918800000p+10", "0x0.0p+0"]],
     "pretrained-robust": [
-        ["0x1.cc5686a1e0000p+13", "0x0.0p+0", "0x0.0p+0"],
-        ["0x1.bb11556040000p+13", "0x0.0p+0", "0x0.0p+0"],
-        ["0x1.669e0d8c60000p+13", "0x0.0p+0", "0x0.0p+0"],
-        ["0x1.9d7b4c2100000p+13", "0x0.0p+0", "0x0.0p+0"],
-        ["0x1.11dfc87c50000p+13", "0x0.0p+0", "0x0.0p+0"],
-        ["0x1.d4c0000000000p+13", "0x0.0p+0", "0x0.0p+0"]],
+        ["0x1.89cfb7da40000p+13", "0x1.e657400800000p+9", "0x0.0p+0"],
+        ["0x1.8d5bdff360000p+12", "0x1.79e2480000000p+1", "0x0.0p+0"],
+        ["0x1.7534fa99c0000p+12", "0x1.977ed90000000p+9", "0x0.0p+0"],
+        ["0x1.2e70c3e610000p+13", "0x1.06bc7d4d80000p+11", "0x0.0p+0"],
+        ["0x1.ad1f1cb4e8000p+12", "0x0.0p+0", "0x0.0p+0"],
+        ["0x1.5cf07b6e40000p+13", "0x1.50069ec580000p+11", "0x0.0p+0"]],
 }
 
 
