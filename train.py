@@ -227,7 +227,9 @@ def warm_start(model, venv, c: TrainConfig, run: Path) -> dict:
     demos = imitation.oracle_demonstrations(c.env_kwargs(), c.imitation_scenarios, seed=c.seed + 1_000_003,
                                             gamma=float(model.gamma), history_lags=c.history_lags,
                                             action_mapping=c.action_mapping)
-    x = _set_obs_stats(venv, demos["obs"])
+    x = demos["obs"]
+    stats = _set_obs_stats(venv, x.mean(axis=0), x.var(axis=0), len(x))
+    x = x if stats is None else stats.normalize(x)
     fit = imitation.pretrain(model, x, demos["actions"], demos["returns"], c.imitation_epochs, seed=c.seed)
     summary = {**fit, "scenarios": demos["scenarios"],
                "oracle_mean_peak_over_iarv": demos["oracle_mean_peak_over_iarv"], "wall_s": time.time() - t0}
@@ -237,14 +239,14 @@ def warm_start(model, venv, c: TrainConfig, run: Path) -> dict:
     return summary
 
 
-def _set_obs_stats(venv, x: np.ndarray) -> np.ndarray:
-    """Set a ``VecNormalize``'s statistics to those of ``x`` and return ``x`` normalised (unchanged without one)."""
+def _set_obs_stats(venv, mean, var, count: float) -> ObsStats | None:
+    """Set a ``VecNormalize``'s statistics (the warm start's demonstrations') and return them (None without one)."""
     if not isinstance(venv, VecNormalize):
-        return x
-    venv.obs_rms.mean = x.mean(axis=0).astype(np.float64)
-    venv.obs_rms.var = x.var(axis=0).astype(np.float64)
-    venv.obs_rms.count = float(len(x))
-    return venv.normalize_obs(x).astype(np.float32)
+        return None
+    stats = ObsStats(np.array(mean, dtype=np.float64), np.array(var, dtype=np.float64), float(count),
+                     float(venv.clip_obs), float(venv.epsilon))
+    stats.apply(venv)
+    return stats
 
 
 def _teacher(c: TrainConfig):
@@ -276,11 +278,8 @@ def _clone_teacher(model, venv, c: TrainConfig, run: Path) -> dict:
             teacher, c.env_kwargs(), c.imitation_scenarios, seed=c.seed + 1_000_003 + r, gamma=float(model.gamma),
             task=c.task, history_lags=c.history_lags, action_mapping=c.action_mapping, student=student,
             flight_stride=imitation.FLIGHT_STRIDE)
-        if r == 0 and isinstance(venv, VecNormalize):
-            # the statistics of every step the teacher flew, not of the thinned samples (agents/imitation.py)
-            venv.obs_rms.mean, venv.obs_rms.var = demos["obs_mean"].copy(), demos["obs_var"].copy()
-            venv.obs_rms.count = demos["obs_count"]
-            stats = ObsStats.of(venv)
+        if r == 0:      # the statistics of every step the teacher flew, not of the thinned samples
+            stats = _set_obs_stats(venv, demos["obs_mean"], demos["obs_var"], demos["obs_count"])
         data.append(demos)
         joined = {k: np.concatenate([d[k] for d in data]) for k in ("obs", "actions", "returns", "phase")}
         x = joined["obs"] if stats is None else stats.normalize(joined["obs"])
