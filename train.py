@@ -86,6 +86,7 @@ from crashseat_env.agents import evaluation_condition, imitation, load_sb3_polic
 from crashseat_env.agents.config import DEFAULT_CONFIG, TASKS, TrainConfig  # noqa: E402
 from crashseat_env.agents.hyperparams import ALGORITHMS, hyperparams  # noqa: E402
 from crashseat_env.agents.pipeline import ACTION_MAPPINGS, ObsStats, copy_unit, read_unit  # noqa: E402
+from crashseat_env.agents.prefetch import MIN_BACKGROUND_TIMESTEPS, Prefetch, oracle_peaks, policy_results  # noqa: E402
 from crashseat_env.agents.registry import resolve_policy  # noqa: E402
 from crashseat_env.agents.selection import SELECT_BY, VALIDATION_SEED, selection_score, validation_grid  # noqa: E402
 from crashseat_env.io import atomic_write_text  # noqa: E402
@@ -388,27 +389,30 @@ class GridEvalAndCheckpoint(BaseCallback):
     ride-crash: ``validation`` is :func:`ride_validation` (no grid, no oracle).
     """
 
-    def __init__(self, c: TrainConfig, run: Path, started: float):
+    def __init__(self, c: TrainConfig, run: Path, started: float, prefetch: Prefetch | None = None):
         super().__init__()
         self.c, self.run, self.started = c, run, started
         self.ride = c.task == "ride-crash"
-        if self.ride:
-            self.grid = None
-        else:
-            self.grid = validation_grid(c.to_dict()) if c.select_by == "validation" else ev.make_grid()
+        self.grid = selection_grid(c)
         self.best = best_score(run)
         self.bound = None
         self.env_kwargs = evaluation_condition(c.to_dict())
+        self.prefetch = Prefetch(0) if prefetch is None else prefetch
+        self.pending = []       # (timesteps, records, saved unit) of evaluations made before the bound was solved
 
     def _on_training_start(self):
         t, c = self.model.num_timesteps, self.c
         self.next_eval = (t // c.eval_every + 1) * c.eval_every
         self.next_ckpt = (t // c.checkpoint_every + 1) * c.checkpoint_every
-        if c.select_by != "iarv" and not self.ride:
+        if self.grid is not None and c.select_by != "iarv" and self.bound is None:
+            if not self.prefetch.submitted(BOUND_JOB):
+                self.prefetch.submit(BOUND_JOB, oracle_peaks, self.grid, self.env_kwargs)
             # its own line before training's progress bar (a fresh cache takes a minute or two to solve)
-            tqdm.write(f"oracle bound of the {c.select_by} scenarios ({len(self.grid)}): solving or reading the cache")
-            oracle = ev.run_policy(resolve_policy("oracle"), self.grid, env_kwargs=self.env_kwargs)["records"]
-            self.bound = np.array([r["peak_lumbar_N"] for r in oracle])
+            where = " in a background process, while training" if self.prefetch.background else ""
+            tqdm.write(f"oracle bound of the {c.select_by} scenarios ({len(self.grid)}): reading the cache or "
+                       f"solving{where}")
+            if not self.prefetch.background:
+                self.bound = self.prefetch.result(BOUND_JOB)
         if t == 0 and c.imitation_scenarios:
             self._evaluate(t)       # the warm-started clone itself is a candidate for the best model
 
@@ -417,28 +421,60 @@ class GridEvalAndCheckpoint(BaseCallback):
         if t >= self.next_ckpt:
             save_checkpoint(self.model, self.run, c, time.time() - self.started)
             self.next_ckpt += c.checkpoint_every
+        if self.pending and self.prefetch.ready(BOUND_JOB):
+            self._score_pending()
         if t >= self.next_eval:
             self._evaluate(t)
             self.next_eval += c.eval_every
         return True
 
+    def _on_training_end(self):
+        if self.pending:
+            tqdm.write(f"waiting for the oracle bound to score {len(self.pending)} evaluation(s)")
+            self._score_pending()
+
     def _evaluate(self, t: int) -> None:
         c = self.c
         policy = c.pipeline.policy(self.model, name="learned")
         if self.ride:
-            result = ride_validation(policy, c)
-        else:
-            recs = ev.run_policy(policy, self.grid, env_kwargs=self.env_kwargs)["records"]
-            result = selection_score(c.select_by, recs, self.bound)
+            self._keep(t, ride_validation(policy, c))
+            return
+        recs = ev.run_policy(policy, self.grid, env_kwargs=self.env_kwargs)["records"]
+        if c.select_by != "iarv" and self.bound is None:
+            if not self.prefetch.ready(BOUND_JOB):
+                # scored once the background solve ends; the model as it is now is kept until then
+                unit = self.run / "pending" / f"step{int(t)}.zip"
+                unit.parent.mkdir(exist_ok=True)
+                save_model(self.model, unit, c)
+                self.pending.append((int(t), recs, unit))
+                return
+            self._score_pending()
+        self._keep(t, selection_score(c.select_by, recs, self.bound))
+
+    def _score_pending(self) -> None:
+        """Score the evaluations made before the oracle bound was solved, in their order, with the bound."""
+        self.bound = self.prefetch.result(BOUND_JOB)
+        for t, recs, unit in self.pending:
+            self._keep(t, selection_score(self.c.select_by, recs, self.bound), unit, late=True)
+        self.pending = []
+        shutil.rmtree(self.run / "pending", ignore_errors=True)
+
+    def _keep(self, t: int, result: dict, unit: Path | None = None, late: bool = False) -> None:
+        """Log evaluation ``result`` of step ``t`` and keep the model as the best if it scores lowest so far:
+        the live model, or the ``unit`` saved at step ``t`` (an evaluation scored after the fact, ``late``)."""
         for key, value in result.items():
             if key != "score":
                 self.logger.record(f"eval/{key}", value)
         headline = ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in result.items())
-        tqdm.write(f"eval at {t:,} steps: {headline}" + ("  (best so far)" if result["score"] < self.best else ""))
+        tqdm.write(f"eval at {t:,} steps: {headline}" + ("  (best so far)" if result["score"] < self.best else "")
+                   + ("  (scored when the oracle bound arrived)" if late else ""))
         if result["score"] < self.best:
             self.best = result["score"]
-            selection = {"score": self.best, "num_timesteps": int(t), "select_by": c.select_by}
-            save_model(self.model, self.run / "best_model.zip", c, {"selection": selection})
+            selection = {"score": self.best, "num_timesteps": int(t), "select_by": self.c.select_by}
+            if unit is None:
+                save_model(self.model, self.run / "best_model.zip", self.c, {"selection": selection})
+            else:
+                copy_unit(unit, self.run / "best_model.zip", {"selection": selection})
             atomic_write_text(self.run / "best_model.json", json.dumps(selection) + "\n")
 
 
@@ -462,11 +498,11 @@ class LogStdSchedule(BaseCallback):
         return True
 
 
-def make_callbacks(c, run: Path, total: int, started: float | None = None) -> list:
+def make_callbacks(c, run: Path, total: int, started: float | None = None, prefetch: Prefetch | None = None) -> list:
     c = _config(c)
     # the evaluation callback first: its oracle solves (a fresh cache) run before the progress bar starts timing
-    callbacks = [GridEvalAndCheckpoint(c, run, time.time() if started is None else started), Progress(total),
-                 InjuryLog()]
+    callbacks = [GridEvalAndCheckpoint(c, run, time.time() if started is None else started, prefetch),
+                 Progress(total), InjuryLog()]
     if c.log_std_schedule is not None:
         callbacks.append(LogStdSchedule(c.log_std_schedule, total))
     return callbacks
@@ -552,16 +588,19 @@ def setup(c: TrainConfig, run: Path, resume: bool):
     return venv, model, 0.0
 
 
-def learn(model, c: TrainConfig, run: Path, earlier_s: float, callbacks=()) -> float | None:
+def learn(model, c: TrainConfig, run: Path, earlier_s: float, callbacks=(), prefetch: Prefetch | None = None
+          ) -> float | None:
     """Train to the budget; the training time of all segments, or None after Ctrl-C (a checkpoint is saved).
-    ``callbacks``: SB3 callbacks run after train.py's own."""
+    ``callbacks``: SB3 callbacks run after train.py's own; ``prefetch``: where the selection bound is solved
+    (:func:`submit_evaluations`)."""
     t0 = time.time()
     started = t0 - earlier_s
     remaining = max(0, c.total_timesteps - model.num_timesteps)
     try:
-        model.learn(remaining, callback=make_callbacks(c, run, c.total_timesteps, started) + list(callbacks),
+        model.learn(remaining, callback=make_callbacks(c, run, c.total_timesteps, started, prefetch) + list(callbacks),
                     reset_num_timesteps=False, tb_log_name="run")
     except KeyboardInterrupt:
+        shutil.rmtree(run / "pending", ignore_errors=True)     # evaluations not scored yet are dropped
         save_checkpoint(model, run, c, time.time() - started)
         print(f"\ninterrupted at {model.num_timesteps} steps; checkpoint saved. Continue with: "
               f"python train.py --resume {run}")
@@ -576,17 +615,48 @@ def learn(model, c: TrainConfig, run: Path, earlier_s: float, callbacks=()) -> f
 
 
 # ----------------------------------------------------------------------------- 8. final evaluation
-def final_evaluation(model_path: Path, run: Path, grid_name: str = "default",
-                     baselines=("passive", "skyhook-paper", "skyhook-tuned", "soft-landing",
-                                "soft-landing-feedback", "vlea", "mpc")) -> dict:
-    grid = ev.make_grid() if grid_name == "default" else ev.make_grid(pulses=["paper"], equipment=[0.0])
+#: The controllers of the final table beside the learned one (and the oracle, its bound).
+FINAL_BASELINES = ("passive", "skyhook-paper", "skyhook-tuned", "soft-landing", "soft-landing-feedback", "vlea", "mpc")
+#: The Prefetch key of the selection bound (the final table's rows are ("final", controller name)).
+BOUND_JOB = "selection bound"
+
+
+def final_grid(grid_name: str) -> list[dict]:
+    return ev.make_grid() if grid_name == "default" else ev.make_grid(pulses=["paper"], equipment=[0.0])
+
+
+def selection_grid(c: TrainConfig) -> list[dict] | None:
+    """The crash scenarios that keep a run's best model (None for the ride-crash task, which has none)."""
+    if c.task == "ride-crash":
+        return None
+    return validation_grid(c.to_dict()) if c.select_by == "validation" else ev.make_grid()
+
+
+def submit_evaluations(prefetch: Prefetch, c: TrainConfig, final: bool) -> None:
+    """Submit a crash-task run's policy-independent evaluations: its selection bound (not for select_by iarv)
+    and, with ``final``, the final table's baseline and oracle rows (agents/prefetch.py)."""
+    if c.task == "ride-crash":
+        return
+    if c.select_by != "iarv":
+        prefetch.submit(BOUND_JOB, oracle_peaks, selection_grid(c), evaluation_condition(c.to_dict()))
+    if final:
+        for name in (*FINAL_BASELINES, "oracle"):
+            prefetch.submit(("final", name), policy_results, name, final_grid(c.final_eval_grid))
+
+
+def final_evaluation(model_path: Path, run: Path, grid_name: str = "default", baselines=FINAL_BASELINES,
+                     prefetch: Prefetch | None = None) -> dict:
+    """The learned model beside ``baselines`` and the oracle on the final grid: the table printed, evaluation.json
+    and plots/.  Rows submitted to ``prefetch`` (:func:`submit_evaluations`) are taken from it."""
+    grid = final_grid(grid_name)
     learned = load_sb3_policy(model_path)
     learned.name = "learned"
     results = {"learned": ev.run_policy(learned, grid, record=True)}
-    for name in baselines:
-        results[name] = ev.run_policy(resolve_policy(name), grid, record=True)
-    oracle = ev.run_policy(resolve_policy("oracle"), grid, record=True)
-    results["oracle"] = oracle
+    for name in (*baselines, "oracle"):
+        key = ("final", name)
+        results[name] = prefetch.result(key) if prefetch is not None and prefetch.submitted(key) \
+            else policy_results(name, grid)
+    oracle = results["oracle"]
     bound = {(r["occupant"], r["pulse"], r["equipment_kg"]): r["peak_lumbar_N"] for r in oracle["records"]}
     records = [r for res in results.values() for r in res["records"]]
     ev.attach_bound(records, bound)
@@ -675,6 +745,9 @@ def parse_args(argv=None):
     ap.add_argument("--final-eval-flight-systems", dest="final_eval_flight_systems", type=int,
                     help="ride-crash: 10 s flight segments in the final table (default "
                          f"{DEFAULT_CONFIG['final_eval_flight_systems']}, a reduced set)")
+    ap.add_argument("--background-workers", dest="background_workers", type=int,
+                    help="processes that solve the oracle bounds and the final table's baselines while the policy "
+                         f"trains (0: in this process; default {DEFAULT_CONFIG['background_workers']})")
     ap.add_argument("--out")
     ap.add_argument("--name")
     ap.add_argument("--device", choices=("cpu", "cuda", "auto"))
@@ -685,6 +758,14 @@ def parse_args(argv=None):
                          "pretrained-robust, pretrained/ride/ for pretrained-ride, a ride-crash run): how the "
                          "shipped policies are made")
     return ap.parse_args(argv)
+
+
+def _checkpoint_timesteps(run: Path) -> int:
+    """The timesteps of a run's last checkpoint (0 without checkpoint.json)."""
+    try:
+        return int(json.loads((run / "checkpoint.json").read_text())["num_timesteps"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0
 
 
 def main(argv=None, callbacks=()) -> int:
@@ -705,21 +786,30 @@ def main(argv=None, callbacks=()) -> int:
             if config.imitation_scenarios and config.imitation_teacher:
                 _teacher(config)        # a teacher it cannot clone is refused before the run folder is made
             run = prepare_run_dir(config, args.force)
-        venv, model, earlier_s = setup(config, run, resume=bool(args.resume))
     except ValueError as exc:
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
-    wall = learn(model, config, run, earlier_s, callbacks)
-    if wall is None:
-        return 130
-    best = run / "best_model.zip"
-    chosen = best if best.is_file() else run / "final_model.zip"
-    summary = None
-    if not args.no_final_eval and config.task == "ride-crash":
-        data = final_ride_evaluation(chosen, run, config.final_eval_flight_systems)
-        summary = json.loads(ride_results.to_json({"controllers": data["controllers"][:1]}))["controllers"][0]
-    elif not args.no_final_eval:
-        summary = final_evaluation(chosen, run, config.final_eval_grid)["summary"]
+    # the policy-independent evaluations start first, in a worker process beside the training (agents/prefetch.py)
+    to_go = config.total_timesteps - _checkpoint_timesteps(run) if args.resume else config.total_timesteps
+    workers = config.background_workers if to_go >= MIN_BACKGROUND_TIMESTEPS else 0
+    with Prefetch(workers, log=run / "background.log") as prefetch:
+        submit_evaluations(prefetch, config, final=not args.no_final_eval)
+        try:
+            venv, model, earlier_s = setup(config, run, resume=bool(args.resume))
+        except ValueError as exc:
+            print(f"train.py: error: {exc}", file=sys.stderr)
+            return 2
+        wall = learn(model, config, run, earlier_s, callbacks, prefetch)
+        if wall is None:
+            return 130
+        best = run / "best_model.zip"
+        chosen = best if best.is_file() else run / "final_model.zip"
+        summary = None
+        if not args.no_final_eval and config.task == "ride-crash":
+            data = final_ride_evaluation(chosen, run, config.final_eval_flight_systems)
+            summary = json.loads(ride_results.to_json({"controllers": data["controllers"][:1]}))["controllers"][0]
+        elif not args.no_final_eval:
+            summary = final_evaluation(chosen, run, config.final_eval_grid, prefetch=prefetch)["summary"]
     if args.export_pretrained:
         export_pretrained(chosen, run, config, model.num_timesteps, wall, summary, argv, args.export_pretrained)
     return 0

@@ -36,6 +36,8 @@ RIDE_ENV_KEYS = ("crash_time_range_s", "ride_settle_s", "vibration", "suspension
                  "suspension_travel_m", "suspension_preload_fraction")
 #: The keys of the five training ranges (uniform per episode, or arcsine with ``range_sampling``).
 RANGE_KEYS = ("occupant_mass_kg", "dv_ftps", "peak_g", "equipment_kg", "mr_lag_s")
+#: Keys that change how a run is computed, not what it computes: a resumed run may set them anew.
+RUNTIME_KEYS = ("background_workers",)
 #: torch.set_num_threads beyond this hangs or crashes; the networks are small (docs/TRAINING_STUDY.md).
 MAX_TORCH_THREADS = 256
 #: The largest seed: NumPy's global seed (set by SB3) is a 32-bit number.
@@ -167,6 +169,8 @@ class TrainConfig:
     ride_env: dict = field(default_factory=dict)   # other RideConfig arguments (RIDE_ENV_KEYS)
     final_eval_flight_systems: int = 105     # flight segments of 10 s in the final ride table (docs: 1053)
     torch_threads: int = 1              # small MLPs train fastest on one thread (docs/TRAINING_STUDY.md)
+    background_workers: int = 1         # processes that solve the oracle bounds and the final table's baselines
+    #                                     while the policy trains (0: in the main process; agents/prefetch.py)
 
     def __post_init__(self):
         _choice("task", self.task, TASKS)
@@ -178,7 +182,7 @@ class TrainConfig:
                                ("torch_threads", 1, MAX_TORCH_THREADS), ("imitation_scenarios", 0, 100_000),
                                ("imitation_epochs", 1, 100_000), ("imitation_rounds", 1, 1000),
                                ("validation_scenarios", 1, 100_000),
-                               ("final_eval_flight_systems", 1, 100_000)):
+                               ("final_eval_flight_systems", 1, 100_000), ("background_workers", 0, 8)):
             _integer(key, getattr(self, key), low, high)
         if not isinstance(self.imitation_teacher, str):
             raise ValueError(f"config imitation_teacher must be a policy name (or \"\" for the oracle), got "
@@ -338,9 +342,10 @@ class TrainConfig:
 
     def resumed(self, overrides: dict, where: str = "--resume") -> "TrainConfig":
         """This (saved) run's config for a resumed segment, given the keys set again on the command line: a
-        larger or equal ``total_timesteps`` is taken (the run trains on to it); any other key whose value
-        differs from the run's (``algo``, ``seed``, ``num_envs``, ... or a smaller budget) is a ``ValueError``
-        naming the flag, both values and ``where``: a resumed run keeps its configuration."""
+        larger or equal ``total_timesteps`` is taken (the run trains on to it), and so is a key of
+        :data:`RUNTIME_KEYS`; any other key whose value differs from the run's (``algo``, ``seed``, ``num_envs``,
+        ... or a smaller budget) is a ``ValueError`` naming the flag, both values and ``where``: a resumed run
+        keeps its configuration."""
         unknown = sorted(set(overrides) - {f.name for f in fields(TrainConfig)})
         if unknown:
             raise ValueError(f"unknown config key(s) {unknown} in {where}")
@@ -349,6 +354,8 @@ class TrainConfig:
             old = getattr(config, key)
             if key == "total_timesteps" and _is_number(value) and value >= old:
                 config.total_timesteps = _integer("total_timesteps", value, 1, 10 ** 12)
+            elif key in RUNTIME_KEYS:
+                config = TrainConfig.from_dict({**config.to_dict(), key: value})
             elif value != old:
                 flag = "--" + key.replace("_", "-")
                 raise ValueError(f"{where}: {flag} {value!r} conflicts with the run's {key} {old!r}; a resumed run "
