@@ -34,6 +34,9 @@ TASK_OBSERVE = {"crash": "basic", "ride-crash": "ride"}
 #: crash_probability, which are config keys of their own).
 RIDE_ENV_KEYS = ("crash_time_range_s", "ride_settle_s", "vibration", "suspension_stiffness_N_per_m",
                  "suspension_travel_m", "suspension_preload_fraction")
+#: Each task's default reward weights for training (the rest as the task's own defaults): the crash task pays
+#: peak lumbar / IARV 3 per unit instead of 1, so that mild crashes weigh more (docs/TRAINING_STUDY.md, peak3).
+TASK_REWARD_WEIGHTS = {"crash": {"peak": 3.0}, "ride-crash": {}}
 #: The keys of the five training ranges (uniform per episode, or arcsine with ``range_sampling``).
 RANGE_KEYS = ("occupant_mass_kg", "dv_ftps", "peak_g", "equipment_kg", "mr_lag_s")
 #: Keys that change how a run is computed, not what it computes: a resumed run may set them anew.
@@ -117,8 +120,8 @@ class TrainConfig:
 
     task: str = "crash"                 # crash (CrashSeat-v1) | ride-crash (CrashSeatRide-v0: flight, then maybe a crash)
     algo: str = "ppo"                   # ppo | sac | td3
-    num_envs: int = 64                  # systems in the one batched simulator
-    total_timesteps: int = 3_000_000    # decisions over all systems (x action_repeat = system-steps of 1 ms)
+    num_envs: int = 256                 # systems in the one batched simulator (rollouts of 256 x 128 steps)
+    total_timesteps: int = 6_000_000    # decisions over all systems (x action_repeat = system-steps of 1 ms)
     seed: int = 0
     # training ranges (per episode): the env's randomize=True ranges, scenarios.DEFAULT_RANDOMIZATION
     occupant_mass_kg: list = field(default_factory=lambda: list(DEFAULT_RANDOMIZATION["occupant_mass_kg"]))
@@ -128,7 +131,7 @@ class TrainConfig:
     range_sampling: str = "uniform"     # uniform | arcsine (draws the ends of every range more often)
     mr_lag_s: list = field(default_factory=lambda: [0.0, 0.0])   # e.g. [0.0, 0.02] for robustness training
     sensor_noise_std: float = 0.0       # scaled observation units
-    reward_weights: dict = field(default_factory=dict)   # any of crashseat_env.task.RewardWeights
+    reward_weights: dict | None = None  # any of crashseat_env.task.RewardWeights (None: TASK_REWARD_WEIGHTS)
     action_repeat: int = 1              # control steps each decision is held for (1 = decide every 1 ms)
     normalize_obs: bool = True          # VecNormalize on observations (statistics saved with the model)
     observe: str | None = None          # crash task: basic (what a seat senses, its default) | stopping
@@ -156,8 +159,8 @@ class TrainConfig:
     #                                     observation, e.g. ride-crash-switched+pretrained (agents/imitation.py)
     imitation_rounds: int = 1           # with a teacher: DAgger rounds (1: the teacher flies; later: the clone
     #                                     flies, the teacher labels)
-    eval_every: int = 100_000           # timesteps between the evaluations that keep the best model (select_by)
-    checkpoint_every: int = 100_000
+    eval_every: int = 250_000           # timesteps between the evaluations that keep the best model (select_by)
+    checkpoint_every: int = 250_000
     keep_checkpoints: bool = False      # also keep every checkpoint as checkpoints/step<N>.zip
     final_eval_grid: str = "default"    # default (presets x 4 pulses x equipment 0/20) | paper (presets, paper)
     out: str = "runs"                   # parent folder of run directories
@@ -213,6 +216,8 @@ class TrainConfig:
         if not _is_number(self.sensor_noise_std) or self.sensor_noise_std < 0:
             raise ValueError(f"config sensor_noise_std must be a non-negative number, got {self.sensor_noise_std!r}")
         self.sensor_noise_std = float(self.sensor_noise_std)
+        if self.reward_weights is None:
+            self.reward_weights = dict(TASK_REWARD_WEIGHTS[self.task])
         if not isinstance(self.reward_weights, dict):
             raise ValueError(f"config reward_weights must be a table of weights, got {self.reward_weights!r}")
         for key, v in self.reward_weights.items():
@@ -392,5 +397,6 @@ class TrainConfig:
         return {**{k: v for k, v in given.items() if v is not None}, **self.ride_env}
 
 
-#: The defaults as a plain table (the keys a config file may set).
-DEFAULT_CONFIG = TrainConfig().to_dict()
+#: The defaults as a plain table (the keys a config file may set; ``reward_weights`` None: the run's task
+#: decides, TASK_REWARD_WEIGHTS).
+DEFAULT_CONFIG = {**TrainConfig().to_dict(), "reward_weights": None}

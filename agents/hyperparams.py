@@ -12,7 +12,7 @@ from __future__ import annotations
 ALGORITHMS = ("ppo", "sac", "td3")
 
 DEFAULTS = {
-    "ppo": {"n_steps": 128, "batch_size": 2048, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.999,
+    "ppo": {"n_steps": 128, "batch_size": 8192, "n_epochs": 5, "learning_rate": 3e-4, "gamma": 0.999,
             "gae_lambda": 0.98, "clip_range": 0.2, "ent_coef": 0.0, "policy_kwargs": {"log_std_init": -1.5}},
     "sac": {"buffer_size": 300_000, "batch_size": 1024, "learning_rate": 3e-4, "gamma": 0.995,
             "learning_starts": 5_000, "train_freq": 1, "gradient_steps": 4},

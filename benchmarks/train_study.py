@@ -357,7 +357,10 @@ seeds when the default grid selected) gave 1.046/1.180, 1.043/1.102 and
 1.059/1.133 over seeds 0-2 (average of mean plus worst 2.187 against 2.220),
 and lower validation scores too (2.322, 2.176, 2.240 against 2.270, 2.284,
 2.298); agents/configs/pretrained.toml ships the run with the lowest
-validation score of those six, peak 3 seed 1.
+validation score of those six, peak 3 seed 1.  That recipe (256 systems,
+batch 8192, peak 3, validation selection) became train.py's default, for 6M
+steps: on v1, seeds 0-2 of it at 6M scored 1.049/1.148, 1.066/1.181 and
+1.050/1.120 over both grids (the old 3M, 64-system default, seed 0: 1.061/1.207).
 Tried and not kept: a reward paid per crash over its full-stroke
 load (``peak_rel``), cloning the oracle before PPO (``imitation_scenarios``),
 a scheduled or lower initial action noise, relative actions
@@ -377,7 +380,7 @@ wall time, and so did TD3 (1.384 mean peak/bound against SAC's 1.244)."""
 INTRO = ("Every entry is `train.py` with the overrides shown: the study's entries are named recipes of the sweep "
          "specs `benchmarks/sweeps/study-*.toml` (run by `crashseat sweep`; the list at the end gives each one's "
          "keys). Entries with '3M', '10M' or '20M' in their name "
-         "train for that many steps (3M is the train.py default, 10M the shipped policies' recipe); all others have "
+         "train for that many steps (3M was the train.py default, 6M is, 10M the shipped policies' recipe); all others have "
          "equal experience (1M simulated system-steps of 1 ms). Each row of the first tables is scored on the 40 "
          "scenarios of docs/RESULTS.md (default grid and "
          "held-out set) against the oracle bound. 'best' is the model kept by the periodic evaluation during "

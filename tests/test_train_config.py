@@ -71,7 +71,11 @@ def test_a_seed_numpy_cannot_take_is_refused(tmp_path, capsys):
 
 def test_the_schema_is_the_defaults_and_round_trips():
     c = TrainConfig()
-    assert c.to_dict() == DEFAULT_CONFIG == train.DEFAULT_CONFIG
+    assert c.to_dict() == {**DEFAULT_CONFIG, "reward_weights": {"peak": 3.0}}
+    assert DEFAULT_CONFIG is train.DEFAULT_CONFIG and DEFAULT_CONFIG["reward_weights"] is None
+    # the task decides the default reward weights, the ride task its own
+    assert TrainConfig.from_dict({"task": "ride-crash"}).reward_weights == {}
+    assert TrainConfig.from_dict({"reward_weights": {"iarv": 2.0}}).reward_weights == {"iarv": 2.0}
     assert TrainConfig.from_dict(json.loads(json.dumps(DEFAULT_CONFIG))) == c
     assert train.validate_config({**DEFAULT_CONFIG, "history_lags": [5, 2], "dv_ftps": [30, 40]})["history_lags"] \
         == [2, 5]
@@ -102,7 +106,7 @@ def saved_run(tmp_path):
     (["--seed", "3"], "--seed 3 conflicts with the run's seed 0"),
     (["--algo", "sac"], "--algo 'sac' conflicts with the run's algo 'ppo'"),
     (["--total-timesteps", "1024"], "--total-timesteps 1024 conflicts with the run's total_timesteps 4096"),
-    (["--num-envs", "4"], "--num-envs 4 conflicts with the run's num_envs 64"),
+    (["--num-envs", "4"], "--num-envs 4 conflicts with the run's num_envs 256"),
     (["--force"], "takes no --force"),
 ])
 def test_resume_refuses_options_that_conflict_with_the_run(saved_run, extra, fragment, capsys):

@@ -120,10 +120,10 @@ def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200, fill_max
             "randomized_library_filled": fill["filled"]}
 
 
-def measure_training(total_timesteps: int = 10 * 64 * 128) -> dict | None:
-    """train.py's default run (its DEFAULT_CONFIG: PPO, 64 systems, history, normalisation) for
-    ``total_timesteps``: steps per second and the share of the wall time spent stepping the env.  None outside
-    a source checkout (train.py is not installed)."""
+def measure_training(rollouts: int = 10) -> dict | None:
+    """train.py's default run (its DEFAULT_CONFIG: PPO, 256 systems, history, normalisation) for ``rollouts``
+    PPO rollouts: steps per second and the share of the wall time spent stepping the env.  None outside a
+    source checkout (train.py is not installed)."""
     import importlib.util
 
     from crashseat_env.io import source_checkout
@@ -131,12 +131,15 @@ def measure_training(total_timesteps: int = 10 * 64 * 128) -> dict | None:
     root = source_checkout()
     if root is None or not (root / "train.py").is_file():
         return None
+    from crashseat_env.agents.hyperparams import hyperparams
+
     spec = importlib.util.spec_from_file_location("_crashseat_train", root / "train.py")
     train = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(train)
     import torch
 
     config = train.validate_config(json.loads(json.dumps(train.DEFAULT_CONFIG)))
+    total_timesteps = rollouts * config["num_envs"] * hyperparams(config["algo"])["n_steps"]
     torch.set_num_threads(config["torch_threads"])
     venv = train.make_env(config)
     from crashseat_env.sb3 import CrashSeatSB3VecEnv
@@ -155,8 +158,6 @@ def measure_training(total_timesteps: int = 10 * 64 * 128) -> dict | None:
 
     base.step_wait = timed_step_wait
     import stable_baselines3 as sb3
-
-    from crashseat_env.agents.hyperparams import hyperparams
 
     kwargs = {**hyperparams(config["algo"]), **config["algo_kwargs"]}
     policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **config["policy_kwargs"],
