@@ -1216,6 +1216,8 @@ cli("train.py", "train.py --algo a2c", "unknown algorithm (argparse)", "invalid 
 cli("train.py", "train.py --total-timesteps 0 --out $TMP/runs", "zero budget", "total_timesteps", "0")
 cli("train.py", "train.py --num-envs -3 --out $TMP/runs", "negative number of envs", "num_envs", "-3")
 cli("train.py", "train.py --bogus 1", "unknown option (argparse)", "unrecognized", "--bogus")
+cli("train.py", "train.py --background-workers -1 --out $TMP/runs", "negative number of background workers",
+    "background_workers", "-1")
 cli("train.py", "train.py --name ../../escape --out $TMP/runs", "run name escaping --out",
     "plain folder name", "../../escape")
 cli("train.py", "train.py --name $TMP/elsewhere --out $TMP/runs", "absolute run name (a folder outside --out)",
