@@ -22,7 +22,9 @@ itself is evaluated at step 0 as a candidate for the best model.
 The config is one typed schema, :class:`crashseat_env.agents.config.TrainConfig`; the stack between the
 simulator and the network (relative action, action repeat, history, normalisation) is one object,
 :class:`crashseat_env.agents.pipeline.ControlPipeline`, which builds the training env here, the evaluation
-policy everywhere, and is saved with every model.
+policy everywhere, and is saved with every model.  What a run evaluates that does not depend on its policy (the
+oracle bound of its selection crashes, the final table's baseline and oracle rows) is submitted first and solved
+in a worker process while the policy trains (``background_workers``, :mod:`crashseat_env.agents.prefetch`).
 
 Resuming (``--resume RUN``) continues the run from its last checkpoint unit (checkpoint.zip, its statistics and,
 written last, its manifest).  What is restored: the SB3 model as SB3 saves it (network weights, optimiser
@@ -376,12 +378,26 @@ def ride_validation(policy, c: TrainConfig, seed: int = VALIDATION_SEED) -> dict
             "ride_aw_mps2": float(np.nanmean(end["ride_aw_mps2"])), "score": -float(ret.mean())}
 
 
+#: The Prefetch key of the selection bound (the final table's rows are ("final", controller name)).
+BOUND_JOB = "selection bound"
+
+
+def selection_grid(c: TrainConfig) -> list[dict] | None:
+    """The crash scenarios that keep a run's best model (None for the ride-crash task, which has none)."""
+    if c.task == "ride-crash":
+        return None
+    return validation_grid(c.to_dict()) if c.select_by == "validation" else ev.make_grid()
+
+
 class GridEvalAndCheckpoint(BaseCallback):
     """Every ``eval_every`` steps: evaluate, keep the best model by ``select_by``; checkpoint too.
 
     ``iarv`` and ``oracle`` evaluate on the default grid, ``validation`` on scenarios drawn from the
     run's training ranges (agents/selection.py has the scores).  The bound of ``oracle`` and
-    ``validation`` is the oracle's peak, solved once per run (cached on disk).
+    ``validation`` is the oracle's peak, solved once per run (cached on disk), in ``prefetch``'s worker
+    process when it has one: the evaluations made before it arrives are saved as units in ``pending/`` and
+    scored, in order, when it does (at the latest when training ends), so the best model is the one an
+    in-process solve would have kept.
     With ``eval_condition`` "training" a run trained with sensor noise or MR lag is evaluated with its
     noise and the middle of its lag range (a robust run is kept for how it does under what it trained
     for); "nominal" evaluates without either.
@@ -617,19 +633,10 @@ def learn(model, c: TrainConfig, run: Path, earlier_s: float, callbacks=(), pref
 # ----------------------------------------------------------------------------- 8. final evaluation
 #: The controllers of the final table beside the learned one (and the oracle, its bound).
 FINAL_BASELINES = ("passive", "skyhook-paper", "skyhook-tuned", "soft-landing", "soft-landing-feedback", "vlea", "mpc")
-#: The Prefetch key of the selection bound (the final table's rows are ("final", controller name)).
-BOUND_JOB = "selection bound"
 
 
 def final_grid(grid_name: str) -> list[dict]:
     return ev.make_grid() if grid_name == "default" else ev.make_grid(pulses=["paper"], equipment=[0.0])
-
-
-def selection_grid(c: TrainConfig) -> list[dict] | None:
-    """The crash scenarios that keep a run's best model (None for the ride-crash task, which has none)."""
-    if c.task == "ride-crash":
-        return None
-    return validation_grid(c.to_dict()) if c.select_by == "validation" else ev.make_grid()
 
 
 def submit_evaluations(prefetch: Prefetch, c: TrainConfig, final: bool) -> None:
