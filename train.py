@@ -86,7 +86,7 @@ from crashseat_env import evaluate as ev  # noqa: E402
 from crashseat_env import ride_results  # noqa: E402
 from crashseat_env.agents import evaluation_condition, imitation, load_sb3_policy  # noqa: E402
 from crashseat_env.agents.config import DEFAULT_CONFIG, TASKS, TrainConfig  # noqa: E402
-from crashseat_env.agents.hyperparams import ALGORITHMS, hyperparams  # noqa: E402
+from crashseat_env.agents.hyperparams import ALGORITHMS, algo_arguments  # noqa: E402
 from crashseat_env.agents.pipeline import ACTION_MAPPINGS, ObsStats, copy_unit, read_unit  # noqa: E402
 from crashseat_env.agents.prefetch import MIN_BACKGROUND_TIMESTEPS, Prefetch, oracle_peaks, policy_results  # noqa: E402
 from crashseat_env.agents.registry import resolve_policy  # noqa: E402
@@ -205,7 +205,7 @@ def draw_state(venv) -> dict | None:
 # ----------------------------------------------------------------------------- 4. model
 def make_model(c, venv, run: Path):
     c = _config(c)
-    kwargs = {**hyperparams(c.algo), **c.algo_kwargs}
+    kwargs = algo_arguments(c.algo, c.num_envs, c.algo_kwargs)
     policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **c.policy_kwargs}
     policy_kwargs["net_arch"] = {"pi": list(c.net), "vf": list(c.net)} if c.algo == "ppo" else list(c.net)
     kwargs["policy_kwargs"] = policy_kwargs

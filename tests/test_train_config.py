@@ -132,3 +132,14 @@ def test_resume_refuses_a_checkpoint_that_does_not_match_its_manifest(saved_run,
         "obs_stats": "checkpoint.obs_stats.json", "sha256": {"checkpoint.zip": "0" * 64}}))
     rc, err = _run(["--resume", str(saved_run)], capsys)
     assert rc == 2 and "does not match its manifest" in err and "Traceback" not in err
+
+
+def test_ppo_batch_is_a_quarter_of_the_rollout_unless_set():
+    from crashseat_env.agents.hyperparams import algo_arguments
+
+    assert algo_arguments("ppo", 256, {})["batch_size"] == 8192        # train.py's default run
+    assert algo_arguments("ppo", 64, {})["batch_size"] == 2048         # the study's 64-system runs
+    assert algo_arguments("ppo", 64, {"n_steps": 256})["batch_size"] == 4096
+    assert algo_arguments("ppo", 256, {"batch_size": 1024})["batch_size"] == 1024
+    assert algo_arguments("ppo", 1, {})["batch_size"] == 32
+    assert algo_arguments("sac", 256, {})["batch_size"] == 1024      # SAC and TD3 keep their own

@@ -131,7 +131,7 @@ def measure_training(rollouts: int = 10) -> dict | None:
     root = source_checkout()
     if root is None or not (root / "train.py").is_file():
         return None
-    from crashseat_env.agents.hyperparams import hyperparams
+    from crashseat_env.agents.hyperparams import algo_arguments
 
     spec = importlib.util.spec_from_file_location("_crashseat_train", root / "train.py")
     train = importlib.util.module_from_spec(spec)
@@ -139,7 +139,8 @@ def measure_training(rollouts: int = 10) -> dict | None:
     import torch
 
     config = train.validate_config(json.loads(json.dumps(train.DEFAULT_CONFIG)))
-    total_timesteps = rollouts * config["num_envs"] * hyperparams(config["algo"])["n_steps"]
+    kwargs = algo_arguments(config["algo"], config["num_envs"], config["algo_kwargs"])
+    total_timesteps = rollouts * config["num_envs"] * kwargs["n_steps"]
     torch.set_num_threads(config["torch_threads"])
     venv = train.make_env(config)
     from crashseat_env.sb3 import CrashSeatSB3VecEnv
@@ -159,7 +160,6 @@ def measure_training(rollouts: int = 10) -> dict | None:
     base.step_wait = timed_step_wait
     import stable_baselines3 as sb3
 
-    kwargs = {**hyperparams(config["algo"]), **config["algo_kwargs"]}
     policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **config["policy_kwargs"],
                      "net_arch": {"pi": list(config["net"]), "vf": list(config["net"])}}
     model = getattr(sb3, config["algo"].upper())("MlpPolicy", venv, seed=0, device="cpu", verbose=0,
