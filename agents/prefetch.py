@@ -30,6 +30,8 @@ from .registry import resolve_policy
 #: Runs with fewer timesteps to go start no worker: its start-up (a few seconds of imports) would outlast the
 #: training it overlaps.
 MIN_BACKGROUND_TIMESTEPS = 100_000
+#: A worker's thread limits (threadpoolctl), held for the worker's life.
+_LIMITS = None
 
 
 def oracle_peaks(grid: list[dict], env_kwargs: dict | None = None) -> np.ndarray:
@@ -47,7 +49,7 @@ def _limit_threads() -> None:
     from threadpoolctl import threadpool_limits
 
     global _LIMITS
-    _LIMITS = threadpool_limits(1)          # kept: the limits hold while the object lives
+    _LIMITS = threadpool_limits(1)
 
 
 def _run_logged(log: str | None, fn, args):
