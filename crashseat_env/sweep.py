@@ -45,7 +45,10 @@ The spec (TOML)::
     observe = {choice = ["basic", "stopping"]}
 
 Keys of a table-valued config key (``algo_kwargs``, ``policy_kwargs``, ``reward_weights``) are set one by one
-as ``"table.key"`` and merged into the base's table.  Ray (``pip install ".[sweep]"``) is imported only when a
+as ``"table.key"`` and merged into the base's table.  A key set twice is an error naming both places, never a
+silent choice: quoted ``"table.key"`` beside the nested ``table = {key = ...}`` (or inside a whole table's value),
+a [grid] key that an entry sets too (the grid would replace the entry's value), and two entries (or grid points)
+that run the same train.py config.  Ray (``pip install ".[sweep]"``) is imported only when a
 sweep runs; train.py is not installed with the package, so it is found in the source checkout (or ``--train``).
 """
 from __future__ import annotations
@@ -97,16 +100,37 @@ def _plain_name(name, where: str) -> str:
     return name
 
 
-def _flatten(table: dict, what: str, where: str, leaf) -> dict:
+def _written_keys(key: str, values) -> set:
+    """The "table.key" config keys that setting ``key`` to any of ``values`` writes: a whole table
+    (``algo_kwargs = {...}``, merged into the base's) writes each of its keys; any other key itself."""
+    top, _, sub = key.partition(".")
+    if sub or top not in TABLE_KEYS:
+        return {key}
+    return {f"{top}.{k}" for v in values if isinstance(v, dict) for k in v}
+
+
+def _flatten(table: dict, what: str, where: str, leaf, values=lambda v: [v]) -> dict:
     """``{"algo_kwargs": {"gamma": v}}`` (TOML's dotted keys) as ``{"algo_kwargs.gamma": v}``; ``leaf(value)``
-    says whether a table is itself a value (a distribution) rather than a table of keys."""
-    out = {}
+    says whether a table is itself a value (a distribution) rather than a table of keys; ``values(value)`` lists
+    the values a key may take (a grid's list, a choice's options).  A key given twice (quoted ``"table.key"`` and
+    nested, or inside a whole table's value too) is an error: only one of them would run."""
+    out, spelled = {}, {}
     for key, value in table.items():
         if key in TABLE_KEYS and isinstance(value, dict) and not leaf(value):
-            for sub, v in value.items():
-                out[f"{key}.{sub}"] = v
+            items = [(f"{key}.{sub}", v, f"{sub} inside the table {key} ({key}.{sub} = ..., {key} = "
+                                         f"{{{sub} = ...}} or {what[:-1]}.{key}])") for sub, v in value.items()]
         else:
-            out[key] = value
+            items = [(key, value, f'"{key}"' if "." in key else key)]
+        for flat, v, spelling in items:
+            if flat in out:
+                raise ValueError(f"{where}: {what} key {flat!r} is given twice, as {spelled[flat]} and as "
+                                 f"{spelling}; only one would run: keep one")
+            out[flat], spelled[flat] = v, spelling
+    for key, value in out.items():
+        if "." not in key and key in TABLE_KEYS:         # a whole table as the value: its keys are set too
+            for flat in sorted(_written_keys(key, values(value)) & set(out)):
+                raise ValueError(f"{where}: {what} key {flat!r} is given twice, as {spelled[flat]} and inside "
+                                 f"a value of the whole table {key}; only one would run: keep one")
     for key in out:
         top, _, sub = key.partition(".")
         if sub and top not in TABLE_KEYS:
@@ -140,13 +164,13 @@ def _check(config: dict, where: str) -> dict:
         raise ValueError(f"{where}: {exc}") from None
 
 
-def _label(overrides: dict) -> str:
-    """An entry's name: its overrides (``base`` for none), numbers to 4 significant figures."""
+def _label(overrides: dict, none: str = "base") -> str:
+    """An entry's name: its overrides (``none`` for none), numbers to 4 significant figures."""
     def show(v):
         if isinstance(v, float):
             return f"{v:.4g}"
         return v if isinstance(v, str) else json.dumps(v, separators=(",", ":"))
-    return " ".join(f"{k}={show(v)}" for k, v in overrides.items()) if overrides else "base"
+    return " ".join(f"{k}={show(v)}" for k, v in overrides.items()) if overrides else none
 
 
 def _is_distribution(v) -> bool:
@@ -205,7 +229,8 @@ def _search(search, base: dict, seeds: list, grid: dict, where: str) -> dict:
     if not isinstance(space, dict) or not space:
         raise ValueError(f"{where}: [search] needs a [search.space] table of parameters, e.g. "
                          "\"algo_kwargs.learning_rate\" = {loguniform = [1e-4, 1e-3]}")
-    space = _flatten(space, "[search.space]", where, _is_distribution)
+    space = _flatten(space, "[search.space]", where, _is_distribution,
+                     lambda d: d["choice"] if _is_distribution(d) and isinstance(d.get("choice"), list) else [])
     if "select_by" in space:
         raise ValueError(f"{where}: [search.space] may not vary select_by (the search selects on the validation score)")
     for key, dist in space.items():
@@ -253,8 +278,17 @@ def _named_entries(table, base: dict, where: str) -> list[dict]:
         if not isinstance(description, str):
             raise ValueError(f"{w}: description must be a string, got {description!r}")
         overrides = _flatten(recipe, f"[entries.{name}]", where, lambda v: False)
-        _check(apply_overrides(base, overrides), w)
-        out.append({"label": name, "overrides": overrides, "description": description})
+        config = _check(apply_overrides(base, overrides), w)
+        for other in out:                   # two entries that run the same train.py config
+            if other["config"] == config:
+                same = ("the same overrides" if other["overrides"] == overrides else
+                        f"overrides that differ only by [base]'s values: {_label(other['overrides'], 'none')} and "
+                        f"{_label(overrides, 'none')}")
+                raise ValueError(f"{where}: entries {other['label']!r} and {name!r} run the same train.py config "
+                                 f"({same}); both would train identical trials: remove one or make them differ")
+        out.append({"label": name, "overrides": overrides, "description": description, "config": config})
+    for entry in out:
+        del entry["config"]
     return out
 
 
@@ -291,24 +325,36 @@ def load_spec(data, where: str = "spec") -> dict:
     grid = data.get("grid", {})
     if not isinstance(grid, dict):
         raise ValueError(f"{where}: [grid] must be a table of key = [values], got {grid!r}")
-    grid = _flatten(grid, "[grid]", where, lambda v: False)
+    grid = _flatten(grid, "[grid]", where, lambda v: False, lambda v: v if isinstance(v, list) else [])
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise ValueError(f"{where}: [grid] {key} must be a non-empty list of values, got {values!r}")
         for v in values:
             _check(apply_overrides(base, {key: v}), f"{where} [grid] {key} value {v!r}")
-    entries = []
+    for recipe in named:                    # a grid key replaces an entry's value of it, which would never run
+        written = set().union(*(_written_keys(k, [v]) for k, v in recipe["overrides"].items()))
+        for key, values in grid.items():
+            for flat in sorted(_written_keys(key, values) & written):
+                raise ValueError(f"{where}: key {flat!r} is set by entry {recipe['label']!r} and by [grid]"
+                                 f"{'' if flat == key else f' (inside its whole table {key})'}; the grid's "
+                                 "values would replace the entry's, which would never run: set it in one place")
+    entries, configs = [], {}
     for recipe in named:
         for combo in itertools.product(*grid.values()):
             point = dict(zip(grid, combo))
             overrides = {**recipe["overrides"], **point}
             label = " ".join(x for x in (recipe["label"], _label(point) if point else "") if x) or "base"
-            _check(apply_overrides(base, overrides), f"{where} entry {label}")
+            config = json.dumps(_check(apply_overrides(base, overrides), f"{where} entry {label}"), sort_keys=True)
             entries.append({"label": label, "overrides": overrides, "description": recipe["description"]})
+            configs.setdefault(config, []).append(label)
     labels = [e["label"] for e in entries]
     if len(set(labels)) != len(labels):
         repeated = sorted({label for label in labels if labels.count(label) > 1})
         raise ValueError(f"{where}: [grid] has repeated values (entries {repeated})")
+    for same in configs.values():           # e.g. a grid's whole-table value holding only [base]'s values
+        if len(same) > 1:
+            raise ValueError(f"{where}: entries {same[0]!r} and {same[1]!r} run the same train.py config; both "
+                             "would train identical trials: remove one of the [grid] values or make them differ")
     if "search" in data and data.get("entries"):
         raise ValueError(f"{where}: a [search] takes no [entries] (put the keys it holds fixed in [base])")
     search = None if "search" not in data else _search(data["search"], base, seeds, grid, where)
