@@ -37,6 +37,7 @@ import numpy as np  # noqa: E402
 from crashseat_env import dynamics as dyn  # noqa: E402
 from crashseat_env import evaluate as ev  # noqa: E402
 from crashseat_env import make_sb3_vec_env  # noqa: E402
+from crashseat_env import sweep  # noqa: E402
 from crashseat_env.agents import load_sb3_policy  # noqa: E402
 from crashseat_env.agents.config import TrainConfig  # noqa: E402
 from crashseat_env.baselines import get_policy  # noqa: E402
@@ -1210,6 +1211,43 @@ cli("CLI", "fly", "unknown subcommand (argparse)", "invalid choice", "fly")
 cli("CLI", "", "no subcommand (argparse)", "required")
 cli("CLI", "simulate --bogus 1", "unknown flag (argparse)", "unrecognized", "--bogus")
 cli("CLI", "evaluate --polcy passive", "misspelt flag (argparse)", "unrecognized", "--polcy")
+
+# `crashseat sweep SPEC.toml` reads its spec with sweep.read_spec before Ray starts: a key set in two places
+@api("CLI", "sweep spec: a [grid] key that entry 'fast' sets too (the entry's value would never run)",
+     "algo_kwargs.learning_rate", "entry 'fast'", "[grid]")
+def _(TMP):
+    (TMP / "sweep_entry_grid.toml").write_text('name = "s"\nseeds = [0]\n[entries.fast]\nalgo_kwargs.learning_rate'
+                                               ' = 1e-3\n[grid]\n"algo_kwargs.learning_rate" = [1e-4, 3e-4]\n')
+    return sweep.read_spec(TMP / "sweep_entry_grid.toml")
+
+@api("CLI", "sweep spec: a [grid] key given quoted and as [grid.algo_kwargs] (one would be dropped)",
+     "algo_kwargs.learning_rate", "given twice", '"algo_kwargs.learning_rate"', "[grid.algo_kwargs]")
+def _(TMP):
+    (TMP / "sweep_grid_twice.toml").write_text('name = "s"\nseeds = [0]\n[grid]\n"algo_kwargs.learning_rate" = '
+                                               '[1e-4]\n[grid.algo_kwargs]\nlearning_rate = [3e-4, 1e-3]\n')
+    return sweep.read_spec(TMP / "sweep_grid_twice.toml")
+
+@api("CLI", "sweep spec: an entry key given quoted and nested (one would be dropped)",
+     "algo_kwargs.gamma", "given twice", "[entries.a]")
+def _(TMP):
+    (TMP / "sweep_entry_twice.toml").write_text('name = "s"\nseeds = [0]\n[entries.a]\n"algo_kwargs.gamma" = 0.9\n'
+                                                'algo_kwargs = {gamma = 0.99}\n')
+    return sweep.read_spec(TMP / "sweep_entry_twice.toml")
+
+@api("CLI", "sweep spec: a [search.space] key given quoted and nested (one would be dropped)",
+     "algo_kwargs.gamma", "given twice", "[search.space]")
+def _(TMP):
+    (TMP / "sweep_space_twice.toml").write_text('name = "s"\nseeds = [0]\n[search.space]\n"algo_kwargs.gamma" = '
+                                                '{uniform = [0.9, 0.95]}\n'
+                                                'algo_kwargs.gamma = {uniform = [0.99, 0.999]}\n')
+    return sweep.read_spec(TMP / "sweep_space_twice.toml")
+
+@api("CLI", "sweep spec: two entries with identical overrides (identical trials)", "entries 'a' and 'b'",
+     "same train.py config")
+def _(TMP):
+    (TMP / "sweep_same_entries.toml").write_text('name = "s"\nseeds = [0]\n[entries.a]\nnum_envs = 8\n'
+                                                 '[entries.b]\nnum_envs = 8\n')
+    return sweep.read_spec(TMP / "sweep_same_entries.toml")
 
 # -------------------------------------------------------------- train.py (run as `python train.py ...`)
 cli("train.py", "train.py --algo a2c", "unknown algorithm (argparse)", "invalid choice", "a2c")
