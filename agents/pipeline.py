@@ -15,7 +15,13 @@ A saved model is a unit of up to three files beside each other:
   of its statistics file, the SHA-256 of the other two, and the task (``crash`` or ``ride-crash``, from the
   observation mode) with its env id.  It is written last, so it is the manifest of the
   unit: :func:`read_unit` refuses a unit whose files do not match it (a save interrupted half-way, or files
-  from two different saves).
+  from two different saves).  Its ``settings_sha256`` holds the SHA-256 of each setting that decides what the
+  model does (:data:`DIGESTED_KEYS`: the pipeline's settings, the statistics file's name, the files' digests,
+  the task and env id), so that an edited setting (``history_lags`` changed by hand, say) is refused too,
+  naming the setting (:func:`check_settings_digest`).  Bookkeeping fields (``selection``, a checkpoint's
+  ``num_timesteps``, ``wall_s`` and ``draws``) are not digested.  A manifest saved before the digest existed
+  loads with a one-line note and is not checked; ``python -m crashseat_env.agents seal MODEL``
+  (:func:`seal_manifest`) adds the digest once.  The shipped models (``agents/pretrained/``) must carry it.
 
 Converting old statistics once: ``python -m crashseat_env.agents convert-pickle PKL [OUT]``
 (:func:`convert_vecnormalize_pickle`), which unpickles ``PKL``: run it only on files you trust.
@@ -26,6 +32,7 @@ import hashlib
 import json
 import math
 import pickle
+import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -220,6 +227,7 @@ def convert_vecnormalize_pickle(pkl, out=None) -> Path:
     side = settings_path(model)
     if model.is_file() and side.is_file() and out.resolve() == stats_path(model).resolve():
         settings = _read_json(side)
+        check_settings_digest(settings, side, model)      # an edited manifest is not re-sealed
         pipeline = ControlPipeline.from_settings(settings, where=str(side))
         pipeline.normalize_obs, pipeline.clip_obs = True, stats.clip_obs
         _write_manifest(model, pipeline, out, {k: v for k, v in settings.items() if k not in _MANIFEST_KEYS})
@@ -341,8 +349,49 @@ class ControlPipeline:
         _write_manifest(path, self, stats, extra or {})
 
 
-_MANIFEST_KEYS = ("observe", "action_mapping", "action_repeat", "history_lags", "normalize_obs", "clip_obs",
-                  "obs_stats", "sha256", "task", "env_id")
+#: The manifest keys that decide what a unit's model does: each is digested in the manifest's ``settings_sha256``.
+DIGESTED_KEYS = ("observe", "action_mapping", "action_repeat", "history_lags", "normalize_obs", "clip_obs",
+                 "obs_stats", "sha256", "task", "env_id")
+_MANIFEST_KEYS = DIGESTED_KEYS + ("settings_sha256",)
+#: Where the shipped models live: their manifests must carry ``settings_sha256``.
+SHIPPED_FOLDER = Path(__file__).resolve().parent / "pretrained"
+
+
+def settings_digests(manifest: dict) -> dict:
+    """The SHA-256 of the canonical JSON of each of a manifest's :data:`DIGESTED_KEYS` it holds."""
+    return {key: hashlib.sha256(json.dumps(manifest[key], sort_keys=True, separators=(",", ":")).encode()).hexdigest()
+            for key in DIGESTED_KEYS if key in manifest}
+
+
+def _is_shipped(model_path: Path) -> bool:
+    return SHIPPED_FOLDER in Path(model_path).resolve().parents
+
+
+def check_settings_digest(manifest: dict, side: Path, model_path: Path) -> None:
+    """Refuse a manifest whose settings differ from its ``settings_sha256`` (``ValueError`` naming the file and
+    each setting edited, added or removed since the save).  A manifest without the digest (saved before it
+    existed) loads with a one-line note saying how to add it, except a shipped model's, which is refused."""
+    stored = manifest.get("settings_sha256")
+    if stored is None:
+        if not manifest:
+            return              # no manifest at all: the old loading rules (module docstring)
+        if _is_shipped(model_path):
+            raise ValueError(f"shipped model settings {str(side)!r} carry no settings_sha256; refusing to load them "
+                             "(reinstall the package)")
+        print(f"note: model settings {str(side)!r} carry no settings_sha256 (saved before manifests digested their "
+              f"settings), so their settings are not checked; add it once with: python -m crashseat_env.agents "
+              f"seal {model_path}", file=sys.stderr)
+        return
+    if not isinstance(stored, dict):
+        raise ValueError(f"model settings {str(side)!r}: settings_sha256 must be a table of digests, got {stored!r}")
+    now = settings_digests(manifest)
+    changed = [f"{key} {'removed' if key not in now else 'added' if key not in stored else 'edited'}"
+               for key in DIGESTED_KEYS + tuple(sorted(set(stored) - set(DIGESTED_KEYS)))
+               if stored.get(key) != now.get(key)]
+    if changed:
+        raise ValueError(f"model settings {str(side)!r} do not match their settings_sha256: {', '.join(changed)} "
+                         "since the unit was saved; refusing to load the unit (restore the manifest, or save the "
+                         "model again)")
 
 
 def _write_manifest(model_path: Path, pipeline: ControlPipeline, stats: Path | None, extra: dict) -> None:
@@ -351,7 +400,41 @@ def _write_manifest(model_path: Path, pipeline: ControlPipeline, stats: Path | N
         files[stats.name] = sha256(stats)
     manifest = {**pipeline.settings(), "obs_stats": stats.name if stats is not None else None, "sha256": files,
                 "task": pipeline.task, "env_id": TASK_ENV_IDS[pipeline.task], **extra}
+    manifest["settings_sha256"] = settings_digests(manifest)
     atomic_write_text(settings_path(model_path), json.dumps(manifest) + "\n")
+
+
+def seal_manifest(model_path) -> Path:
+    """Add ``settings_sha256`` to the manifest of a model saved before manifests carried it, after checking that
+    its files match the manifest's hashes; the model and statistics files are not touched.  A manifest that
+    already carries a digest must match it (an edited one is refused, not re-sealed).  Returns the manifest."""
+    model_path = Path(model_path)
+    side = settings_path(model_path)
+    if not side.is_file():
+        raise ValueError(f"model {str(model_path)!r} has no manifest {str(side)!r} to seal")
+    manifest = _read_json(side)
+    if "settings_sha256" in manifest:
+        check_settings_digest(manifest, side, model_path)
+    ControlPipeline.from_settings(manifest, where=f"model settings {str(side)!r}")
+    _check_files(model_path, manifest, side)
+    if model_path.name not in (manifest.get("sha256") or {}):
+        raise ValueError(f"model settings {str(side)!r} hold no SHA-256 of {model_path.name!r}; save the model again")
+    manifest["settings_sha256"] = settings_digests(manifest)
+    atomic_write_text(side, json.dumps(manifest) + "\n")
+    return side
+
+
+def _check_files(model_path: Path, manifest: dict, side: Path, stats=None) -> None:
+    """Every file the manifest hashes must match it (the statistics, when replaced by ``stats`` or missing, are
+    dealt with by :func:`read_unit`)."""
+    for name, digest in (manifest.get("sha256") or {}).items():
+        f = model_path.parent / name
+        if name == manifest.get("obs_stats") and (stats is not None or not f.is_file()):
+            continue        # replaced by ``stats``, or missing: said by read_unit
+        if not f.is_file() or sha256(f) != digest:
+            raise ValueError(f"{str(f)!r} does not match its manifest {str(side)!r} ("
+                             f"{'missing' if not f.is_file() else 'SHA-256 differs'}): an interrupted save, or files "
+                             "of different saves; refusing to load the unit")
 
 
 def _read_json(path: Path) -> dict:
@@ -390,21 +473,16 @@ def read_unit(model_path, stats=None, allow_pickle: bool = False,
     (a ``ValueError`` names the missing file); else, for a model saved before manifests, ``<stem>.obs_stats.json``
     beside it, else none.  An old ``vecnormalize.pkl`` beside such a model is read only with ``allow_pickle``
     (it runs pickle): without it, it is an error saying how to convert it once.  Files the manifest hashes must
-    match it.
+    match it, and its settings their ``settings_sha256`` (:func:`check_settings_digest`: a manifest without one
+    loads with a note, a shipped one is refused).
     """
     model_path = Path(model_path)
     side = settings_path(model_path)
     manifest = _read_json(side) if side.is_file() else {}
     check_env_version(manifest, f"model {str(model_path)!r}", allow_other_env)
     pipeline = ControlPipeline.from_settings(manifest, where=f"model settings {str(side)!r}")
-    for name, digest in (manifest.get("sha256") or {}).items():
-        f = model_path.parent / name
-        if name == manifest.get("obs_stats") and (stats is not None or not f.is_file()):
-            continue        # replaced by ``stats``, or missing: said below
-        if not f.is_file() or sha256(f) != digest:
-            raise ValueError(f"{str(f)!r} does not match its manifest {str(side)!r} ("
-                             f"{'missing' if not f.is_file() else 'SHA-256 differs'}): an interrupted save, or files "
-                             "of different saves; refusing to load the unit")
+    _check_files(model_path, manifest, side, stats)
+    check_settings_digest(manifest, side, model_path)
     if stats is not None:
         stats = Path(stats)
         if stats.suffix == ".pkl":

@@ -45,6 +45,7 @@ def test_stats_names_the_statistics_of_a_model(tmp_path):
     shutil.copy(src.with_name("model.obs_stats.json"), stats)
     manifest = json.loads(settings_path(src).read_text())
     manifest.pop("sha256")
+    manifest.pop("settings_sha256")             # a hand-made manifest, as one saved before digests
     manifest["obs_stats"] = None
     settings_path(tmp_path / "m.zip").write_text(json.dumps(manifest))
     out_a, out_b = tmp_path / "a.json", tmp_path / "b.json"

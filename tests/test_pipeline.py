@@ -192,7 +192,7 @@ def test_a_model_of_another_task_version_is_refused_unless_asked(tmp_path):
 
     from crashseat_env import ENV_ID
     from crashseat_env.agents import PRETRAINED_MODELS
-    from crashseat_env.agents.pipeline import settings_path
+    from crashseat_env.agents.pipeline import settings_digests, settings_path
     from crashseat_env.agents.policy import load_sb3_policy
 
     src = PRETRAINED_MODELS["pretrained"]
@@ -202,11 +202,13 @@ def test_a_model_of_another_task_version_is_refused_unless_asked(tmp_path):
     side = settings_path(model)
     manifest = json.loads(side.read_text())
     manifest["env_id"] = "CrashSeat-v0"
+    manifest["settings_sha256"] = settings_digests(manifest)     # as a model saved on CrashSeat-v0
     side.write_text(json.dumps(manifest))
     with pytest.raises(ValueError, match=f"trained on CrashSeat-v0, but this is {ENV_ID}"):
         load_sb3_policy(model)
     assert load_sb3_policy(model, allow_other_env=True) is not None
     manifest["env_id"] = ENV_ID
+    manifest["settings_sha256"] = settings_digests(manifest)
     side.write_text(json.dumps(manifest))
     assert load_sb3_policy(model) is not None
 
