@@ -27,11 +27,14 @@ oracle bound of its selection crashes, the final table's baseline and oracle row
 in a worker process while the policy trains (``background_workers``, :mod:`crashseat_env.agents.prefetch`).
 
 Resuming (``--resume RUN``) continues the run from its last checkpoint unit (checkpoint.zip, its statistics and,
-written last, its manifest).  What is restored: the SB3 model as SB3 saves it (network weights, optimiser
-state, PPO's log std, SAC's entropy coefficient, ``num_timesteps``, the update count, the episode-info buffer
-and the schedules, which follow ``num_timesteps`` over the budget), the observation normalisation's running
-statistics (mean, variance, count, from the unit's obs_stats.json, not a pickle), the best model's score (its
-manifest), the evaluation and checkpoint schedule, the training wall time, the TensorBoard curve (it goes on
+written last, its manifest; when a kill interrupted its save, from the previous complete unit, which a save keeps
+as checkpoint.prev.zip until the new manifest is written: agents/checkpoints.py).  A run folder is locked while
+a run uses it (RUN/.lock, agents/runlock.py): a second train.py on it is refused, naming the holder's pid.
+What is restored: the SB3 model as SB3 saves it (network weights, optimiser state, PPO's log std, SAC's
+entropy coefficient, ``num_timesteps``, the update count, the episode-info buffer and the schedules, which
+follow ``num_timesteps`` over the budget), the observation normalisation's running statistics (mean,
+variance, count, from the unit's obs_stats.json, not a pickle), the best model's score (its manifest), the
+evaluation and checkpoint schedule, the training wall time, the TensorBoard curve (it goes on
 in the same ``tb/run_N`` folder) and the training env's scenario draws: the manifest records every system's
 seed and current episode ``e`` (``draws``, ``CrashSeatVectorEnv.draw_state``), and the resumed env's first
 reset starts episode ``e + 1`` of each system's seed, so the resumed run trains on the scenarios (and sensor
@@ -85,11 +88,13 @@ import crashseat_env  # noqa: E402
 from crashseat_env import evaluate as ev  # noqa: E402
 from crashseat_env import ride_results  # noqa: E402
 from crashseat_env.agents import evaluation_condition, imitation, load_sb3_policy  # noqa: E402
+from crashseat_env.agents.checkpoints import latest_checkpoint, save_checkpoint_unit  # noqa: E402
 from crashseat_env.agents.config import DEFAULT_CONFIG, TASKS, TrainConfig  # noqa: E402
 from crashseat_env.agents.hyperparams import ALGORITHMS, algo_arguments  # noqa: E402
 from crashseat_env.agents.pipeline import ACTION_MAPPINGS, ObsStats, copy_unit, read_unit  # noqa: E402
 from crashseat_env.agents.prefetch import MIN_BACKGROUND_TIMESTEPS, Prefetch, oracle_peaks, policy_results  # noqa: E402
 from crashseat_env.agents.registry import resolve_policy  # noqa: E402
+from crashseat_env.agents.runlock import LOCK_NAME, RunLock, empty_run_dir  # noqa: E402
 from crashseat_env.agents.selection import SELECT_BY, VALIDATION_SEED, selection_score, validation_grid  # noqa: E402
 from crashseat_env.io import atomic_write_text  # noqa: E402
 from crashseat_env.policy import ScenarioView  # noqa: E402
@@ -137,22 +142,30 @@ def load_config(args) -> TrainConfig:
 
 
 # ----------------------------------------------------------------------------- 2. run directory
-def prepare_run_dir(c: TrainConfig, force: bool) -> Path:
+def prepare_run_dir(c: TrainConfig, force: bool, lock: RunLock | None = None) -> Path:
     """The run's folder, ``out/name``.  The name is a plain folder name (it cannot reach outside ``out``); an
     existing run folder is an error, or with ``force`` is emptied first, so that nothing of an earlier run
-    (its best model, its score) survives into the new one; a non-empty folder that is not a run is refused."""
+    (its best model, its score) survives into the new one; a non-empty folder that is not a run is refused.
+    ``lock`` (agents/runlock.py) is taken before anything in the folder changes: a folder another run holds
+    is refused, naming its pid."""
     run = Path(c.out) / c.run_name
-    if run.exists() and any(run.iterdir()):
+    if lock is not None and (run / LOCK_NAME).is_file():
+        lock.acquire()          # a folder in use is refused first, whatever else it holds
+    if run.exists() and any(p.name != LOCK_NAME for p in run.iterdir()):
         if not force:
             raise ValueError(f"run directory {str(run)!r} already exists; use --force to start it again or "
                              "--resume to continue")
         if not (run / "config.json").is_file():
             raise ValueError(f"run directory {str(run)!r} is not empty and holds no train.py run (no config.json); "
                              "refusing to clear it")
-        shutil.rmtree(run)
+        if lock is not None:
+            lock.acquire()
+        empty_run_dir(run)      # all but the lock
     run.mkdir(parents=True, exist_ok=True)
     if not os.access(run, os.W_OK):
         raise ValueError(f"run directory {str(run)!r} is not writable")
+    if lock is not None:
+        lock.acquire()
     return run
 
 
@@ -558,10 +571,7 @@ def save_checkpoint(model, run: Path, c, wall_s: float = 0.0) -> None:
     progress = {"num_timesteps": int(model.num_timesteps), "wall_s": float(wall_s)}
     draws = draw_state(model.get_env())
     extra = {**progress, "draws": draws} if draws is not None else progress
-    save_model(model, run / "checkpoint.zip", c, extra)
-    if c.keep_checkpoints:
-        (run / "checkpoints").mkdir(exist_ok=True)
-        save_model(model, run / "checkpoints" / f"step{int(model.num_timesteps)}.zip", c, extra)
+    save_checkpoint_unit(c.pipeline, model, run, extra, keep=c.keep_checkpoints)     # kill-safe: agents/checkpoints.py
     atomic_write_text(run / "checkpoint.json", json.dumps(progress) + "\n")
 
 
@@ -571,8 +581,7 @@ def setup(c: TrainConfig, run: Path, resume: bool):
     env continues the checkpoint's scenario draws (module docstring: what a resumed run still does differently).
     Returns them and the training time of earlier segments."""
     if resume:      # the checkpoint's unit and its draw state are checked before anything is written
-        ckpt = run / "checkpoint.zip"
-        _, stats, manifest = read_unit(ckpt)
+        ckpt, (_, stats, manifest) = latest_checkpoint(run)      # checkpoint.zip, or the last complete unit
         draws = manifest.get("draws")
         try:
             venv = make_env(c, stats, draws)
@@ -779,10 +788,12 @@ def main(argv=None, callbacks=()) -> int:
     """One run.  ``callbacks``: extra SB3 callbacks for the learning (``crashseat sweep`` reports each evaluation
     to Ray Tune through one)."""
     args = parse_args(argv)
+    lock = None             # one run per folder (agents/runlock.py), held until the run ends
     try:
         if args.resume:
             run = Path(args.resume)
             config = resume_config(run, args)
+            lock = RunLock(run).acquire()
         else:
             config = load_config(args)
             want = "ride-crash" if args.export_pretrained == "pretrained-ride" else "crash"
@@ -792,14 +803,17 @@ def main(argv=None, callbacks=()) -> int:
                                                                           if config.task == "ride-crash" else ""))
             if config.imitation_scenarios and config.imitation_teacher:
                 _teacher(config)        # a teacher it cannot clone is refused before the run folder is made
-            run = prepare_run_dir(config, args.force)
+            lock = RunLock(Path(config.out) / config.run_name)
+            run = prepare_run_dir(config, args.force, lock)
     except ValueError as exc:
+        if lock is not None:
+            lock.release()
         print(f"train.py: error: {exc}", file=sys.stderr)
         return 2
     # the policy-independent evaluations start first, in a worker process beside the training (agents/prefetch.py)
     to_go = config.total_timesteps - _checkpoint_timesteps(run) if args.resume else config.total_timesteps
     workers = config.background_workers if to_go >= MIN_BACKGROUND_TIMESTEPS else 0
-    with Prefetch(workers, log=run / "background.log") as prefetch:
+    with lock, Prefetch(workers, log=run / "background.log") as prefetch:
         submit_evaluations(prefetch, config, final=not args.no_final_eval)
         try:
             venv, model, earlier_s = setup(config, run, resume=bool(args.resume))
