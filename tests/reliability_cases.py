@@ -1114,6 +1114,11 @@ def _(TMP):
     path.with_name("model.obs_stats.json").unlink()
     return load_sb3_policy(path)
 
+@api("evaluate", "model whose manifest's history_lags was edited by hand (its settings_sha256 was not)",
+     "settings_sha256", "history_lags edited")
+def _(TMP):
+    return load_sb3_policy(_shipped_copy(TMP, "editedlags", lambda m: m.update(history_lags=[1, 2, 3, 4])))
+
 _SMALL_EVAL = "--policy passive --occupants 50M --pulses paper --equipment 0 --no-oracle"
 
 # ------------------------------------------------------------------- CLI
@@ -1317,6 +1322,27 @@ def _():
      "--total-timesteps", "1024", "conflicts", "4096")
 def _():
     return TrainConfig(total_timesteps=4096).resumed({"total_timesteps": 1024})
+
+@api("train.py", "--resume on a run whose only checkpoint is torn (a kill landed the new checkpoint.zip, not its "
+     "manifest, and no earlier unit is kept)", "no complete checkpoint", "checkpoint.zip", "SHA-256 differs")
+def _(TMP):
+    import json
+
+    from crashseat_env.agents.checkpoints import latest_checkpoint
+    run = TMP / "torn_run"
+    run.mkdir(exist_ok=True)
+    (run / "checkpoint.crashseat.json").write_text(json.dumps({"sha256": {"checkpoint.zip": "0" * 64}}))
+    (run / "checkpoint.zip").write_bytes(b"a zip saved after its manifest")
+    return latest_checkpoint(run)
+
+@api("train.py", "--force, --resume or a plain start on a run folder another train.py is using (it holds "
+     "RUN/.lock; the second train.py takes the same lock first)", "is in use by another run", "pid")
+def _(TMP):
+    from crashseat_env.agents.runlock import RunLock
+    run = TMP / "busy_run"
+    run.mkdir(exist_ok=True)
+    with RunLock(run).acquire():
+        return RunLock(run).acquire()
 
 
 # ------------------------------------------------------------- the command ---

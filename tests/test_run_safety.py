@@ -131,12 +131,13 @@ def test_a_run_saved_before_checkpoint_prev_resumes_from_its_checkpoint(tiny, tm
 
 @pytest.mark.slow
 def test_resume_after_a_torn_save_falls_back_and_finishes(tmp_path, capsys):
-    """End to end (~20 s): Ctrl-C saves twice, a torn third save is faked, --resume continues from the previous unit."""
+    """End to end: a checkpoint at 1024 steps, Ctrl-C saves at 1280, that save is torn (the zip replaced, its
+    manifest not), and --resume continues from the previous unit, saying so."""
     from stable_baselines3.common.callbacks import BaseCallback
 
     class Stop(BaseCallback):
         def _on_step(self):
-            if self.model.num_timesteps >= 1024:
+            if self.model.num_timesteps >= 1280:       # after the periodic checkpoint at 1024
                 raise KeyboardInterrupt
             return True
 
