@@ -563,7 +563,8 @@ def save_model(model, path: Path, c, extra: dict | None = None) -> None:
 
 
 def save_checkpoint(model, run: Path, c, wall_s: float = 0.0) -> None:
-    """checkpoint.zip (and checkpoints/step<N>.zip with keep_checkpoints); ``wall_s``: training time so far,
+    """checkpoint.zip, the previous one kept as checkpoint.prev.zip until the new manifest is written (and
+    checkpoints/step<N>.zip with keep_checkpoints: agents/checkpoints.py); ``wall_s``: training time so far,
     over every segment of a resumed run.  The unit's manifest (written last) also holds the training env's
     scenario draws, ``draws`` (:func:`draw_state`), which ``--resume`` continues; checkpoint.json repeats the
     progress without them."""
