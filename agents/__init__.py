@@ -3,8 +3,10 @@
 The package owns the run config's schema (``config``), the control pipeline every model is trained and
 evaluated through and the saved unit of model, statistics and manifest (``pipeline``), model loading as a
 policy (``policy``), the training wrappers, hyperparameters, model selection, the cloning warm start, the
-policy registry and the shipped models (``pretrained/``).  ``python -m crashseat_env.agents convert-pickle``
-converts a model's old ``vecnormalize.pkl`` into the plain statistics file (``__main__``).
+policy registry, the shipped models (``pretrained/``), and a run folder's safety: kill-safe checkpoints
+(``checkpoints``) and one run per folder (``runlock``).  ``python -m crashseat_env.agents convert-pickle``
+converts a model's old ``vecnormalize.pkl`` into the plain statistics file, and ``... seal`` adds the settings
+digest to an older manifest (``__main__``).
 """
 from pathlib import Path
 

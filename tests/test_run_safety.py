@@ -25,7 +25,7 @@ sys.path.insert(0, str(ROOT))
 import train  # noqa: E402
 
 import crashseat_env.io as io  # noqa: E402
-from crashseat_env.agents import PRETRAINED_MODELS, load_sb3_policy  # noqa: E402
+from crashseat_env.agents import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_sb3_policy  # noqa: E402
 from crashseat_env.agents.checkpoints import latest_checkpoint  # noqa: E402
 from crashseat_env.agents.config import TrainConfig  # noqa: E402
 from crashseat_env.agents.pipeline import read_unit, seal_manifest, settings_path  # noqa: E402
@@ -245,9 +245,9 @@ def test_a_setting_added_to_a_manifest_is_refused(tmp_path):
         read_unit(model)
 
 
-@pytest.mark.parametrize("name", sorted(PRETRAINED_MODELS))
+@pytest.mark.parametrize("name", sorted({**PRETRAINED_MODELS, **RIDE_PRETRAINED_MODELS}))
 def test_the_shipped_manifests_carry_the_digest_and_match_it(name):
-    manifest = read_unit(PRETRAINED_MODELS[name])[2]
+    manifest = read_unit({**PRETRAINED_MODELS, **RIDE_PRETRAINED_MODELS}[name])[2]
     assert set(manifest["settings_sha256"]) >= {"observe", "history_lags", "sha256", "obs_stats"}
 
 
