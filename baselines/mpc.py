@@ -424,12 +424,13 @@ class MPC(Policy):
                                   rep(st.foot_x_m), 0)
         cmd_all = np.zeros((m.n, h))
         cmd_all[rows] = prof.reshape(ns * k, h)
-        peak = np.zeros(m.n)
-        stroke = np.zeros(m.n)
-        for j in range(h):
-            plan_state, out = dyn.step(m, plan_state, cmd_all[:, j])
-            np.maximum(peak, out.lumbar_step_max_N, out=peak)
-            np.maximum(stroke, out.stroke_m, out=stroke)
+        try:
+            peak, stroke, out = _shoot(m, plan_state, cmd_all, retire=False)
+        except dyn.NonFiniteStateError:
+            # a candidate that bottoms the seat hard can take its forecast outside what the model holds while the
+            # plant, which never follows it, stays finite: shoot again, retiring such candidates (they are
+            # penalised for the stroke they have used) instead of letting one of them abort the decision
+            peak, stroke, out = _shoot(m, plan_state, cmd_all, retire=True)
         rate = np.maximum(out.stroke_rate_mps, 0.0)
         ms = m.absorber_static_N / G
         decel = np.maximum(cmd_all[:, -1] / ms - G, 0.5 * G)
@@ -444,6 +445,33 @@ class MPC(Policy):
         self._best_target[sel] = tgt[np.arange(ns), best]
         self._plan_age[sel] = 0
         self.last_cost = cost
+
+
+#: A candidate whose forecast strokes this far beyond the stroke limit (into the end-stop) is retired when a
+#: plan has to be shot again (:func:`_shoot`): it is already penalised, and is held at rest from then on.
+RETIRE_BEYOND_LIMIT_M = 0.01
+
+
+def _shoot(m: dyn.SimModel, plan_state: dyn.SimState, cmd_all: np.ndarray, retire: bool):
+    """Step the planning batch through its horizon under ``cmd_all`` (N, H); the peak lumbar load, peak stroke and
+    last outputs of every row.  With ``retire``, a row that strokes :data:`RETIRE_BEYOND_LIMIT_M` past the limit
+    is put back at rest (its peaks so far kept), so that no candidate can take the batch non-finite."""
+    peak = np.zeros(m.n)
+    stroke = np.zeros(m.n)
+    gone = np.zeros(m.n, dtype=bool)
+    for j in range(cmd_all.shape[1]):
+        plan_state, out = dyn.step(m, plan_state, cmd_all[:, j])
+        np.maximum(peak, np.where(gone, 0.0, out.lumbar_step_max_N), out=peak)
+        np.maximum(stroke, np.where(gone, 0.0, out.stroke_m), out=stroke)
+        if retire:
+            gone |= out.stroke_m > m.params.stroke_limit_m + RETIRE_BEYOND_LIMIT_M
+            if gone.any():
+                x = plan_state.x.copy()
+                x[gone] = 0.0
+                rest = np.where(gone, 0.0, plan_state.leg_force_N)
+                plan_state = dataclasses.replace(plan_state, x=x, leg_force_N=rest,
+                                                 leg_residual_prev_N=np.where(gone, 0.0, plan_state.leg_residual_prev_N))
+    return peak, stroke, out
 
 
 def _write_pulse(model: dyn.SimModel, table: np.ndarray) -> None:

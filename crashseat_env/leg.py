@@ -32,6 +32,11 @@ _EPS = 1e-9
 #: The knee's included angle is held within these limits (rad) in the kinematics, so the Jacobians stay
 #: bounded when an extreme crash drives the chain toward full extension or full folding.
 KNEE_ANGLE_LIMITS = (np.radians(15.0), np.radians(178.0))
+#: The leg's kinematics saturate where the knee's included angle opens to this value (rad), on either side of
+#: the 1 g posture: past over centre (the hip far below the ankle) or with the pelvis far above its 1 g place.
+#: Beyond it the chain is held at that posture (docs/MODEL.md section 4, "Saturation"): its elastic force keeps
+#: its value there and its Jacobians theirs, so the force stays bounded short of the straight-leg singularity.
+KNEE_SATURATION_RAD = float(KNEE_ANGLE_LIMITS[1])
 
 
 @dataclass(frozen=True)
@@ -66,6 +71,7 @@ class LegGeometry:
             self._inv_2ll[r] = 1.0 / (2 * lt * ls)
             self._inv_2lt[r] = 1.0 / (2 * lt)
             self._ll[r] = lt * ls
+            self._rsat_sq[r] = lt * lt + ls * ls - 2 * lt * ls * _COS_KNEE_SAT
             object.__setattr__(self, "_all_exact_held",
                                bool(np.all(self.exact >= 0.5) and not np.any(self.sliding > 0.5)))
             return
@@ -75,6 +81,8 @@ class LegGeometry:
         object.__setattr__(self, "_inv_2ll", 1.0 / (2 * lt * ls))
         object.__setattr__(self, "_inv_2lt", 1.0 / (2 * lt))
         object.__setattr__(self, "_ll", lt * ls)
+        # the hip-to-ankle distance squared at which the chain saturates (KNEE_SATURATION_RAD)
+        object.__setattr__(self, "_rsat_sq", lt * lt + ls * ls - 2 * lt * ls * _COS_KNEE_SAT)
         # every system exact with the foot held: the step's fast path (:func:`held_force`) applies
         object.__setattr__(self, "_all_exact_held", bool(np.all(self.exact >= 0.5) and not np.any(self.sliding > 0.5)))
 
@@ -90,6 +98,20 @@ class LegKinematics:
 
 
 _COS_KNEE_MIN, _COS_KNEE_MAX = float(np.cos(KNEE_ANGLE_LIMITS[0])), float(np.cos(KNEE_ANGLE_LIMITS[1]))
+_COS_KNEE_SAT = float(np.cos(KNEE_SATURATION_RAD))
+
+
+def saturation_height(g: LegGeometry, foot_x):
+    """The largest hip-above-ankle height magnitude |h| (m) the chain takes with the ankle ``foot_x`` ahead of
+    the hip: where the knee opens to :data:`KNEE_SATURATION_RAD` (0 when the foot is already farther away)."""
+    return np.sqrt(np.maximum(g._rsat_sq - foot_x * foot_x, 0.0))
+
+
+def saturated_height(g: LegGeometry, delta, foot_x):
+    """The hip-above-ankle height ``h0 - delta`` held within +-:func:`saturation_height` (the posture the
+    kinematics are evaluated at)."""
+    hl = saturation_height(g, foot_x)
+    return np.maximum(np.minimum(g.height0_m - delta, hl), -hl)
 
 
 def geometry(params) -> LegGeometry:
@@ -123,8 +145,8 @@ def geometry(params) -> LegGeometry:
 
 
 def _exact(g: LegGeometry, delta, foot_x) -> LegKinematics:
-    """Flexion angles and their derivatives in delta and X, exact two-link."""
-    h = g.height0_m - delta
+    """Flexion angles and their derivatives in delta and X, exact two-link, at the saturated posture."""
+    h = saturated_height(g, delta, foot_x)
     d = foot_x
     r2 = d * d + h * h
     r = np.sqrt(r2)
@@ -152,8 +174,11 @@ def kinematics(g: LegGeometry, delta, foot_x=None) -> LegKinematics:
     lin = g.exact < 0.5
     if np.any(lin):
         zero = np.zeros_like(delta)
-        kin = LegKinematics(np.where(lin, g.j_hip0 * delta, kin.theta_hip),
-                            np.where(lin, g.j_knee0 * delta, kin.theta_knee),
+        # held where the exact chain (foot at its 1 g place) saturates past over centre (its extension law,
+        # exp(2 |theta|), stays mild on the other side, where its rebounds go farther than the exact chain's limit)
+        d_lin = np.minimum(delta, g.height0_m + saturation_height(g, g.horiz_m))
+        kin = LegKinematics(np.where(lin, g.j_hip0 * d_lin, kin.theta_hip),
+                            np.where(lin, g.j_knee0 * d_lin, kin.theta_knee),
                             np.where(lin, g.j_hip0, kin.j_hip), np.where(lin, g.j_knee0, kin.j_knee),
                             np.where(lin, zero, kin.k_hip), np.where(lin, zero, kin.k_knee))
     return kin
@@ -204,9 +229,17 @@ def held_force(g: LegGeometry, delta, delta_dot, foot_x):
     ``sin(phi)`` taken as ``sqrt(1 - cos(phi)**2)`` and one ``expm1`` for the knee's two
     branches (equal to :func:`response` to round-off).
     """
-    h = g.height0_m - delta
     d = foot_x
     r2 = d * d
+    hl = g._rsat_sq - r2                             # the saturation: |h| <= saturation_height(g, d)
+    np.maximum(hl, 0.0, out=hl)
+    np.sqrt(hl, out=hl)
+    h_free = g.height0_m - delta
+    h = np.minimum(h_free, hl)
+    np.negative(hl, out=hl)
+    np.maximum(h, hl, out=h)
+    # the joints do not move while the chain is held at the saturation: their dampers then carry nothing
+    delta_dot = delta_dot * (h == h_free)
     r2 += h * h
     r = np.sqrt(r2)
     cphi = g._sum_sq - r2
@@ -283,6 +316,15 @@ def response(g: LegGeometry, delta, delta_dot, foot_x=None, energy: bool = True)
     """
     kin = kinematics(g, delta, foot_x)
     tau_h, tau_k = hip_torque(kin.theta_hip), knee_torque(kin.theta_knee)
+    # the compression beyond the saturation (0 within it; the small-angle leg saturates with the exact chain
+    # whose foot is at its 1 g place), over which the joints are held still
+    x = g.horiz_m if foot_x is None else foot_x
+    lin = g.exact < 0.5
+    h_free = g.height0_m - delta
+    excess = np.where(lin, np.maximum(h_free, -saturation_height(g, g.horiz_m)), saturated_height(g, delta, x)) - h_free
+    held = excess != 0.0
+    if np.any(held):
+        delta_dot = np.where(held, 0.0, delta_dot)
     slide = g.sliding > 0.5
     if np.any(slide):
         num = kin.k_hip * tau_h + kin.k_knee * tau_k + (g.c_hip * kin.k_hip * kin.j_hip +
@@ -297,6 +339,9 @@ def response(g: LegGeometry, delta, delta_dot, foot_x=None, energy: bool = True)
     if not energy:
         return LegResponse(force, xdot, None, None)
     stored = g.scale * (hip_energy(kin.theta_hip) + knee_energy(kin.theta_knee))
+    # past the saturation the elastic force is held, so the energy grows linearly with the excess compression
+    if np.any(held):
+        stored = stored + np.where(held, g.scale * (kin.j_hip * tau_h + kin.j_knee * tau_k) * excess, 0.0)
     power = g.scale * (g.c_hip * rate_h ** 2 + g.c_knee * rate_k ** 2)
     return LegResponse(force, xdot, stored, power)
 
