@@ -293,7 +293,7 @@ _UNIT_INTERVAL = {"equipment_thorax_fraction", "thigh_pelvis_fraction", "suspens
 _SWITCHES = {"leg_coupled", "leg_exact", "leg_sliding"}
 #: Upper bounds beyond which a value is plainly a mistake or far outside a survivable crash (docs/MODEL.md
 #: section 6).  They refuse the inputs that used to blow up at step 37 (80 g with 150 ft/s, 300 g with 100 ft/s);
-#: some extreme corners inside them still go non-finite past the end-stop and are reported then.
+#: every corner inside them simulates finitely (the leg saturates short of full extension, docs/MODEL.md section 4).
 UPPER_BOUNDS = {"equipment_kg": 100.0, "seat_mass_kg": 200.0, "flea_load_N": 1e7, "mr_max_force_N": 1e6,
                 "pulse_peak_g": 100.0, "pulse_dv_mps": 100.0 * 0.3048,
                 # a suspension far stiffer than a cushion (f_n of 17 Hz for 100 kg), or a ride travel of a metre,
