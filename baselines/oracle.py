@@ -53,13 +53,14 @@ import json
 import math
 import os
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from crashseat_env import dynamics as dyn
-from crashseat_env.io import atomic_write_text
+from crashseat_env.io import atomic_write_text, sha256_json
 from crashseat_env.params import SimParams
 from crashseat_env.rollout import DEFAULT_HORIZON_S, full_stroke_constant_force, rollout
 
@@ -72,6 +73,11 @@ METHOD_VERSION = 1
 #: tables, the pulses, the injury summary, the rollout loop, and this module).
 PHYSICS_MODULES = ("crashseat_env.dynamics", "crashseat_env.leg", "crashseat_env.params", "crashseat_env.pulses",
                    "crashseat_env.injury", "crashseat_env.rollout", "crashseat_env.baselines.oracle")
+
+#: How far below the bound a causal controller may score (a fraction of the oracle's peak) before the score is
+#: refused as broken: the bound is a local optimum, and refining its schedule class moved single scenarios by at
+#: most 0.6 percentage points (docs/MODEL.md, section 11); 1 % leaves room for that and nothing more.
+BOUND_TOLERANCE = 0.01
 
 CACHE_ENV_VAR = "CRASHSEAT_CACHE_DIR"
 METHOD = "piecewise-linear schedule; SLP trust region on the epigraph (minimax) form, batched forward differences"
@@ -229,23 +235,88 @@ def _atomic_write_json(path: Path, doc: dict) -> None:
     atomic_write_text(path, json.dumps(doc, indent=1) + "\n")
 
 
+class OracleCacheWarning(UserWarning):
+    """A cached oracle solve failed its check and is recomputed."""
+
+
+def content_digest(doc: dict) -> str:
+    """SHA-256 of a cache entry's contents (everything but the digest itself and ``from_cache``)."""
+    return sha256_json({k: v for k, v in doc.items() if k not in ("content_sha256", "from_cache")})
+
+
 def _load_cached(path: Path, key: str, settings: OracleSettings):
-    """The cached result if the file exists, parses, and carries exactly ``key``; else None."""
+    """``(doc, None)`` for an entry that exists, parses, carries exactly ``key`` and its own content digest;
+    ``(None, None)`` when there is no entry for ``key`` (a plain miss); ``(None, reason)`` for a bad entry."""
     try:
         doc = json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
+    except FileNotFoundError:
+        return None, None
+    except (OSError, ValueError) as exc:
+        return None, f"unreadable ({type(exc).__name__})"
     if not isinstance(doc, dict) or doc.get("key") != key:
-        return None
+        return None, None       # another scenario's, settings' or physics' entry: a miss, not a fault
+    if doc.get("content_sha256") != content_digest(doc):
+        return None, "its contents do not match their digest"
     try:
         forces = np.asarray(doc["schedule"]["forces_N"], dtype=np.float64)
         span = float(doc["schedule"]["span_s"])
+        for name in ("peak_lumbar_N", "stroke_max_m", "constant_ideal_force_N", "constant_ideal_peak_lumbar_N"):
+            float(doc[name])
     except (KeyError, TypeError, ValueError):
-        return None
+        return None, "fields are missing or not numbers"
     if forces.shape != (settings.knots,) or not np.isfinite(forces).all() or span != settings.span_s:
-        return None
+        return None, "its schedule does not fit the settings"
     doc["from_cache"] = True
-    return doc
+    return doc, None
+
+
+#: Relative agreement a re-simulated cache entry must show with its stored outcome (the same code on the same
+#: numbers; the slack covers only a batch of another size), and how close constant-ideal's stroke must come to
+#: the limit when it avoids the end-stop (it is the constant that just uses the stroke).
+VERIFY_RTOL = 1e-6
+CONSTANT_IDEAL_STROKE_SLACK_M = 1e-4
+
+
+def verify_cached(params: SimParams, docs: list[dict], settings: OracleSettings, dt: float) -> list[str | None]:
+    """Check cached solves against the simulator, all in one batch: the stored schedule re-simulated gives the
+    stored peak, stroke and end-stop outcome; the stored constant-ideal force gives the stored constant-ideal
+    peak and just uses the stroke (or is the MR limit, where even that hits); and a feasible scenario's peak is
+    no higher than constant-ideal's.  Returns, per entry, None or the reason it fails."""
+    n = params.n
+    if n == 0:
+        return []
+    forces = np.array([d["schedule"]["forces_N"] for d in docs], dtype=np.float64)
+    ci_force = np.array([float(d["constant_ideal_force_N"]) for d in docs])
+    both = params.select(np.concatenate([np.arange(n), np.arange(n)]))
+    rows = np.concatenate([forces, np.repeat(ci_force[:, None], settings.knots, axis=1)])
+    with np.errstate(all="ignore"):
+        out = _simulate(dyn.build_model(both, dt), rows, settings.span_s, settings.horizon_s)
+    reasons = []
+    for i, d in enumerate(docs):
+        j = n + i
+        limit = float(params.stroke_limit_m[i])
+
+        def close(a, b):
+            return math.isfinite(a) and abs(a - b) <= VERIFY_RTOL * max(abs(b), 1.0)
+        ci_peak, ci_stroke, ci_hit = float(out["peak"][j]), float(out["stroke"][j]), bool(out["hit"][j])
+        if not (close(float(out["peak"][i]), float(d["peak_lumbar_N"]))
+                and close(float(out["stroke"][i]), float(d["stroke_max_m"]))
+                and bool(out["hit"][i]) == bool(d["end_stop_hit"])):
+            reasons.append(f"its schedule re-simulates to a peak of {float(out['peak'][i]):.1f} N, not the stored "
+                           f"{float(d['peak_lumbar_N']):.1f} N")
+        elif not close(ci_peak, float(d["constant_ideal_peak_lumbar_N"])):
+            reasons.append(f"its constant-ideal force re-simulates to a peak of {ci_peak:.1f} N, not the stored "
+                           f"{float(d['constant_ideal_peak_lumbar_N']):.1f} N")
+        elif not ci_hit and ci_force[i] > 1e-6 and ci_stroke < limit - CONSTANT_IDEAL_STROKE_SLACK_M:
+            reasons.append(f"its constant-ideal force {ci_force[i]:.1f} N leaves {1000 * (limit - ci_stroke):.2f} mm "
+                           "of stroke unused: it is not the force that just uses the stroke")
+        elif ci_hit and not close(ci_force[i], float(params.mr_max_force_N[i])):
+            reasons.append(f"its constant-ideal force {ci_force[i]:.1f} N hits the end-stop below the MR limit")
+        elif not ci_hit and float(d["peak_lumbar_N"]) > ci_peak * (1 + VERIFY_RTOL):
+            reasons.append(f"its peak {float(d['peak_lumbar_N']):.1f} N is above constant-ideal's {ci_peak:.1f} N")
+        else:
+            reasons.append(None)
+    return reasons
 
 
 # ------------------------------------------------------------------ optimiser --
@@ -592,15 +663,26 @@ def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: Oracle
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     out: list = [None] * params.n
     keys, paths, todo = {}, {}, {}
+    bad = {}
     for i in range(params.n):
         row = params.select([i])
         keys[i] = cache_key(row, settings, dt)
         paths[i] = cache_path(cache_dir, row, settings, dt)
-        hit = _load_cached(paths[i], keys[i], settings)
+        hit, reason = _load_cached(paths[i], keys[i], settings)
+        if reason is not None:
+            bad[i] = reason
         if hit is None:
             todo.setdefault(keys[i], []).append(i)
         else:
             out[i] = hit
+    hits = [i for i in range(params.n) if out[i] is not None]
+    for i, reason in zip(hits, verify_cached(params.select(hits), [out[i] for i in hits], settings, dt)):
+        if reason is not None:
+            bad[i], out[i] = reason, None
+            todo.setdefault(keys[i], []).append(i)
+    for i, reason in bad.items():
+        warnings.warn(f"oracle cache entry {str(paths[i])!r} failed its check ({reason}); recomputing it",
+                      OracleCacheWarning, stacklevel=2)
     first = [ids[0] for ids in todo.values()]
     for lo in range(0, len(first), chunk):
         part = first[lo:lo + chunk]
@@ -608,6 +690,7 @@ def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: Oracle
         for i, res in zip(part, solved):
             res["key"] = keys[i]
             res["physics_fingerprint"] = physics_fingerprint()
+            res["content_sha256"] = content_digest(res)
             _atomic_write_json(paths[i], res)
             for j in todo[keys[i]]:
                 out[j] = dict(res)

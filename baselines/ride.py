@@ -157,7 +157,7 @@ class RideCrashSwitched(Policy):
         self._above = np.zeros(0, dtype=np.int64)
 
     def reset(self, scenario) -> None:
-        n = scenario.params.n
+        n = scenario.n
         self.detected_s = np.full(n, np.nan)
         self._steps = np.zeros(n, dtype=np.int64)
         self._above = np.zeros(n, dtype=np.int64)

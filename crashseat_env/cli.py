@@ -229,11 +229,11 @@ def _evaluate(args) -> int:
     pulses = _split(args.pulses, "--pulses")
     equipment = _floats(args.equipment, "--equipment")
     plot_case = _plot_case(args.plot_case, pulses, equipment)
+    grid = ev.make_grid(occupants, pulses, equipment)       # its size is checked first
     # validate the grid (names, masses, pulses) before any policy runs
     make_params(occupant=occupants, pulse=[pulses[0]] * len(occupants))
     make_params(pulse=pulses, occupant=[occupants[0]] * len(pulses))
     make_params(equipment_kg=equipment, occupant=[occupants[0]] * len(equipment))
-    grid = ev.make_grid(occupants, pulses, equipment)
     specs = args.policy or list(DEFAULT_EVAL_POLICIES)
     from .agents.registry import is_path_spec
 
@@ -250,7 +250,7 @@ def _evaluate(args) -> int:
         if not (np.isfinite(args.lag) and 0.0 <= args.lag <= 1.0):
             raise ValueError(f"--lag must be an MR time constant between 0 and 1 s, got {args.lag:g}")
         env_kwargs["mr_lag_s"] = args.lag
-    policies = [resolve_policy(s, **load) for s in specs]
+    policies = unique_policy_names(specs, [resolve_policy(s, **load) for s in specs])
     results = {}
     for pol in policies:
         results[pol.name] = ev.run_policy(pol, grid, record=args.plots is not None, env_kwargs=env_kwargs or None)
@@ -266,14 +266,25 @@ def _evaluate(args) -> int:
                 print("note: the oracle bound is not available in this version; ratios to it are left blank")
         if oracle is not None:
             bound = {(r["occupant"], r["pulse"], r["equipment_kg"]): r["peak_lumbar_N"] for r in oracle["records"]}
-    ev.attach_bound(records, bound)
+    from .baselines.oracle import BOUND_TOLERANCE
+
+    ev.attach_bound(records, bound, tolerance=BOUND_TOLERANCE)
     summary = ev.summarise(records)
     print(ev.format_table(records, summary))
+    ident = None
+    if args.json or args.csv:
+        from .provenance import identity
+
+        keys = dict.fromkeys((r["occupant"], r["pulse"], r["equipment_kg"]) for r in records)
+        ident = identity("evaluate", specs, scenarios=grid, env_kwargs=env_kwargs,
+                         bounds={"grid": [bound[k] for k in keys if k in bound]} if bound else None)
+        for pol, entry in zip(policies, ident["policies"]):
+            entry["name"] = pol.name
     if args.json:
-        atomic_write_text(args.json, ev.to_json(records, summary))
+        atomic_write_text(args.json, ev.to_json(records, summary, ident))
         print(f"wrote {args.json}")
     if args.csv:
-        atomic_write_text(args.csv, ev.to_csv(records))
+        atomic_write_text(args.csv, ev.to_csv(records, ident))
         print(f"wrote {args.csv}")
     if args.plots:
         case = None
@@ -284,6 +295,28 @@ def _evaluate(args) -> int:
                             dpi=args.dpi):
             print(f"wrote {path}")
     return 0
+
+
+def unique_policy_names(specs, policies):
+    """Policies whose row names are distinct: a spec given twice is an error; two specs that load under one name
+    (two model.zip files in different folders) are renamed to their specs, with a note."""
+    seen = {}
+    for spec in specs:
+        if spec in seen:
+            raise ValueError(f"--policy {spec!r} is given twice")
+        seen[spec] = True
+    names = [p.name for p in policies]
+    for shared in dict.fromkeys(names):
+        sharing = [i for i, name in enumerate(names) if name == shared]
+        if len(sharing) > 1:
+            print(f"note: policies {', '.join(specs[i] for i in sharing)} share the name {shared!r}; their rows "
+                  "are named by their specs")
+            for i in sharing:
+                policies[i].name = specs[i]
+    names = [p.name for p in policies]
+    if len(set(names)) != len(names):
+        raise ValueError(f"policies {', '.join(specs)} give rows of one name ({', '.join(names)}); pass each once")
+    return policies
 
 
 def _score(args) -> int:
@@ -313,8 +346,9 @@ def _ride(args) -> int:
 
     if args.json:
         check_output_path(args.json)
-    if isinstance(args.flight_systems, int) and args.flight_systems < 1:
-        raise ValueError(f"--flight-systems must be a positive integer, got {args.flight_systems}")
+    if isinstance(args.flight_systems, int) and not 1 <= args.flight_systems <= rr.MAX_FLIGHT_SYSTEMS:
+        raise ValueError(f"--flight-systems must be an integer from 1 to {rr.MAX_FLIGHT_SYSTEMS} (10^5 flight "
+                         f"seconds, about 6.5 GB), got {args.flight_systems}")
     specs = args.policy or list(rr.RIDE_CONTROLLERS)
     for spec in specs:
         rr.resolve(spec)                      # an unknown controller fails before any run
@@ -418,7 +452,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "file.py:name; default: the RESULTS set")
     rd.add_argument("--flight-systems", type=int, default=1053,
                     help="flight segments of 10 s without a crash for the ride figures and false alarms "
-                         "(default 1053: about 10^4 flight seconds)")
+                         "(default 1053: about 10^4 flight seconds; at most 10000)")
     rd.add_argument("--json", help="write every figure as JSON")
     rd.set_defaults(func=_ride)
     vp = sub.add_parser("validate", help="regenerate docs/VALIDATION.md and its figures")
@@ -456,8 +490,8 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--no-oracle", action="store_true", help="skip the oracle bound (no ratio to it)")
     ep.set_defaults(func=_evaluate)
     sp2 = sub.add_parser("soak", help="soak test: a million randomised episodes (docs/RELIABILITY.md)")
-    sp2.add_argument("--episodes", type=int, default=1_000_000)
-    sp2.add_argument("--num-envs", type=int, default=4096)
+    sp2.add_argument("--episodes", type=int, default=1_000_000, help="episodes to play (at most 10^9)")
+    sp2.add_argument("--num-envs", type=int, default=4096, help="systems in the batch (at most 2^20)")
     sp2.add_argument("--json", help="write the figures as JSON")
     sp2.add_argument("--docs", help=DOCS_HELP.format(doc="RELIABILITY.md's soak section"))
     sp2.set_defaults(func=_soak)
@@ -477,7 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
     wp.add_argument("--out", default="sweeps", help="parent folder of the sweep's folder (default: sweeps)")
     wp.add_argument("--address", help="join this running Ray cluster ('auto', or the head's host:port) instead "
                                       "of starting a local Ray on this machine's cores")
-    wp.add_argument("--max-concurrent", type=int, help="at most this many trials at once (default: one per CPU)")
+    wp.add_argument("--max-concurrent", type=int, help="at most this many trials at once (default: one per CPU; "
+                                                                  "at most 1024)")
     wp.add_argument("--resume", action="store_true", help="continue the interrupted sweep; finished trials are "
                                                           "not run again")
     wp.add_argument("--train", help="train.py to run (default: the one of the source checkout)")

@@ -205,6 +205,9 @@ class CrashSeatVectorEnv(VectorEnv):
         cfg = self.CONFIG.from_kwargs(config, **kwargs)
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if num_envs > MAX_NUM_ENVS:
+            raise ValueError(f"num_envs must be at most {MAX_NUM_ENVS} (about 9 kB of memory a system on the crash "
+                             f"task, more with a longer episode), got {num_envs!r}")
         n = int(num_envs)
         self.num_envs = n
         try:
@@ -417,10 +420,7 @@ class CrashSeatVectorEnv(VectorEnv):
         return info
 
     def _action_to_force(self, actions) -> np.ndarray:
-        try:
-            a = np.asarray(actions, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"actions must be numeric, got {actions!r}") from None
+        a = real_array(actions, "actions")
         n = self.num_envs
         if a.shape not in ((n, 1), (n,)):
             raise ValueError(f"actions must have shape ({n}, 1), got {a.shape}")
@@ -643,6 +643,7 @@ class CrashSeatEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0):
             raise ValueError(f"seed must be a non-negative integer, got {seed!r}")
+        seed = None if seed is None else int(seed)     # NumPy integers too (Gymnasium's own seeding takes int)
         super().reset(seed=seed)
         options = dict(options or {})
         if "reset_mask" in options:
@@ -654,10 +655,7 @@ class CrashSeatEnv(gym.Env):
     def step(self, action):
         if self._done:
             raise RuntimeError("the episode has ended: call reset() before step()")
-        try:
-            a = np.asarray(action, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise ValueError(f"action must be numeric, got {action!r}") from None
+        a = real_array(action, "action")
         if a.size != 1:
             raise ValueError(f"action must have shape (1,), got {np.shape(action)}")
         obs, rew, term, trunc, info = self._vec.step(a.reshape(1, 1))
@@ -678,6 +676,30 @@ class CrashSeatEnv(gym.Env):
         """The frame of the one system (``rgb_array``), or ``None`` (``human``, or no render mode)."""
         frames = self._vec.render()
         return frames[0] if frames is not None else None
+
+
+#: The most systems one vector env holds: 2**20, about 9 GB on the crash task (8.7 kB a system, measured with
+#: 65,536 systems); a ride segment of 10 s needs about 0.64 MB a system.
+MAX_NUM_ENVS = 2 ** 20
+
+
+def real_array(values, label: str) -> np.ndarray:
+    """``values`` as a float64 array, or a ``ValueError`` naming ``label`` for anything but real numbers
+    (complex values are refused, not silently cut to their real part)."""
+    try:
+        raw = np.asarray(values)
+    except (TypeError, ValueError):
+        raise ValueError(f"{label} must be numeric, got {values!r:.200}") from None
+    if raw.dtype.kind == "c":
+        raise ValueError(f"{label} must be real numbers, got complex values ({raw.reshape(-1)[:1]!r:.80})")
+    if raw.dtype.kind in "biuf":
+        return raw.astype(np.float64, copy=False)
+    try:        # an object array of numbers; never text
+        if raw.dtype.kind == "O" and not any(isinstance(v, (str, bytes, complex)) for v in raw.reshape(-1)):
+            return raw.astype(np.float64)
+    except (TypeError, ValueError):
+        pass
+    raise ValueError(f"{label} must be real numbers, got {values!r:.200}")
 
 
 #: every argument name of the two envs besides ``num_envs`` and ``autoreset_mode``: the fields of EnvConfig

@@ -20,7 +20,7 @@ from gymnasium.vector import AutoresetMode
 from .env import CrashSeatVectorEnv
 from .injury import LBF, faa_lumbar_limit_N
 from .params import MR_MAX_FORCE_N
-from .policy import ScenarioView
+from .policy import call_policy, call_reset, policy_name, policy_view, readonly_params
 from .task import SUMMARY_FIELDS
 
 DEFAULT_OCCUPANTS = ("5F", "50M", "95M")
@@ -29,12 +29,20 @@ DEFAULT_EQUIPMENT = (0.0, 20.0)
 HISTORY_KEYS = ("lumbar_N", "stroke_m", "ea_force_N")
 
 
+#: The most scenarios one evaluation plays (one batch of systems: about 20 kB each with time histories).
+MAX_GRID_SCENARIOS = 100_000
+
+
 def make_grid(occupants=DEFAULT_OCCUPANTS, pulses=DEFAULT_PULSES, equipment=DEFAULT_EQUIPMENT) -> list[dict]:
     """Every (occupant, pulse, equipment) combination, in that nesting order."""
     occupants, pulses, equipment = list(occupants), list(pulses), list(equipment)
     for name, vals in (("occupants", occupants), ("pulses", pulses), ("equipment", equipment)):
         if not vals:
             raise ValueError(f"the evaluation grid needs at least one entry in {name}")
+    size = len(occupants) * len(pulses) * len(equipment)
+    if size > MAX_GRID_SCENARIOS:
+        raise ValueError(f"the evaluation grid has {size} scenarios ({len(occupants)} occupants x {len(pulses)} "
+                         f"pulses x {len(equipment)} equipment masses), more than {MAX_GRID_SCENARIOS}")
     try:
         equipment = [float(e) for e in equipment]
     except (TypeError, ValueError):
@@ -70,20 +78,17 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
         **{"observe": getattr(policy, "observe", "basic"), **(env_kwargs or {})})
     obs, _ = env.reset(seed=0)
     params = env.model.params
-    policy.reset(ScenarioView(params, env.time_s, env.dt))
+    # a scenario-aware policy reads a read-only copy of the parameters; every other policy only the clock
+    shown = readonly_params(params) if getattr(policy, "uses_scenario", False) else None
+    call_reset(policy, policy_view(policy, shown, env.time_s, env.dt))
     done = np.zeros(n, dtype=bool)
     summary = {k: np.zeros(n) for k in SUMMARY_FIELDS}
     hist = {k: [] for k in HISTORY_KEYS + ("t_s",)}
-    name = getattr(policy, "name", "policy")
+    name = policy_name(policy)
+    causal = not getattr(policy, "uses_scenario", False)
     largest, outside = 0.0, None
     while not done.all():
-        force = np.asarray(policy.act(obs, ScenarioView(params, env.time_s, env.dt)), dtype=np.float64)
-        if force.shape != (n,):
-            force = force.reshape(-1) if force.size == n else force
-            if force.shape != (n,):
-                raise ValueError(f"policy {name!r} returned shape {np.shape(force)}, expected ({n},)")
-        if not np.isfinite(force).all():
-            raise ValueError(f"policy {name!r} returned a non-finite force for system {int(np.argmax(~np.isfinite(force)))}")
+        force = call_policy(policy, obs, policy_view(policy, shown, env.time_s, env.dt), n)
         live = force[~done]
         if live.size:
             largest = max(largest, float(np.abs(live).max()))
@@ -102,7 +107,7 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
     _warn_units(name, largest, outside)
     records = []
     for i, s in enumerate(scenarios):
-        rec = {"policy": name, "occupant": params.occupant_label[i], "occupant_mass_kg": float(params.occupant_mass_kg[i]),
+        rec = {"policy": name, "causal": causal, "occupant": params.occupant_label[i], "occupant_mass_kg": float(params.occupant_mass_kg[i]),
                "pulse": params.pulse_name[i], "equipment_kg": float(params.equipment_kg[i])}
         for k in SUMMARY_FIELDS:
             v = summary[k][i]
@@ -129,12 +134,46 @@ def _warn_units(name: str, largest: float, outside: float | None) -> None:
                       "newtons (0-15000), not the env's normalised action in [-1, 1]", stacklevel=3)
 
 
-def attach_bound(records: list[dict], bound: dict) -> None:
-    """Add ``oracle_peak_lumbar_N`` and ``oracle_ratio`` (peak over the bound) from ``bound[(occ, pulse, eq)]``."""
+class BoundViolation(ValueError):
+    """A causal policy scored below the oracle bound by more than the oracle's stated tolerance."""
+
+
+def attach_bound(records: list[dict], bound: dict, tolerance: float | None = None) -> None:
+    """Add ``oracle_peak_lumbar_N`` and ``oracle_ratio`` (peak over the bound) from ``bound[(occ, pulse, eq)]``;
+    with ``tolerance``, then :func:`check_bound`."""
     for r in records:
         b = bound.get((r["occupant"], r["pulse"], r["equipment_kg"]))
         r["oracle_peak_lumbar_N"] = float("nan") if b is None else float(b)
         r["oracle_ratio"] = r["peak_lumbar_N"] / b if b else float("nan")
+    if tolerance is not None:
+        check_bound(records, tolerance)
+
+
+def check_bound(records: list[dict], tolerance: float) -> None:
+    """Refuse a causal policy's record that beats the oracle by more than ``tolerance`` (a fraction of its peak)
+    while staying off the end-stop, as the oracle does: the bound is a local optimum, good to that tolerance, and
+    a causal controller below it means a broken bound or a controller that reached what it must not.  A record
+    that hits the end-stop may sit below the bound (it used the stroke the oracle keeps); a non-causal policy
+    (``causal`` False) is marked, not refused."""
+    for r in records:
+        ratio = r.get("oracle_ratio", float("nan"))
+        if r.get("causal", True) and not r["end_stop_hit"] and ratio < 1.0 - tolerance:
+            raise BoundViolation(
+                f"policy {r['policy']!r} scored {ratio:.3f} of the oracle bound on {r['occupant']}, {r['pulse']}, "
+                f"{r['equipment_kg']:g} kg without an end-stop hit, below the bound's tolerance "
+                f"({1.0 - tolerance:.3f}): a causal controller cannot beat the oracle; refusing to report it "
+                "(a tampered simulator or bound, or a controller that reads what it must not)")
+
+
+NON_CAUSAL_MARK = "\u2020"
+NON_CAUSAL_NOTE = (f"{NON_CAUSAL_MARK} non-causal: reads the scenario (uses_scenario), the future pulse and the occupant, "
+                   "which no real controller knows")
+BELOW_BOUND_NOTE = ("a peak/oracle ratio below 1 comes only with an end-stop hit (marked <): that row used the stroke "
+                    "the oracle keeps, so it is not better than the bound")
+
+
+def _label(r: dict) -> str:
+    return r["policy"] + ("" if r.get("causal", True) else NON_CAUSAL_MARK)
 
 
 def summarise(records: list[dict]) -> list[dict]:
@@ -145,7 +184,7 @@ def summarise(records: list[dict]) -> list[dict]:
         ratio = np.array([r["lumbar_iarv_ratio"] for r in rows])
         bound = np.array([r.get("oracle_ratio", float("nan")) for r in rows])
         has_bound = np.isfinite(bound)
-        out.append({"policy": name, "scenarios": len(rows),
+        out.append({"policy": name, "causal": all(r.get("causal", True) for r in rows), "scenarios": len(rows),
                     "under_iarv": int(sum((r["lumbar_iarv_ratio"] < 1) and not r["end_stop_hit"] for r in rows)),
                     "end_stop_hits": int(sum(r["end_stop_hit"] for r in rows)),
                     "mean_iarv_ratio": float(ratio.mean()), "worst_iarv_ratio": float(ratio.max()),
@@ -162,13 +201,15 @@ def format_table(records: list[dict], summary: list[dict]) -> str:
     for r in sorted(records, key=key):
         orc = r.get("oracle_ratio", float("nan"))
         faa = r.get("lumbar_faa_ratio")
-        lines.append(f"{r['policy']:>24} {r['occupant']:>8} {r['pulse']:>7} {r['equipment_kg']:>5.0f} "
+        below = "<" if r["end_stop_hit"] and orc < 1.0 else " "
+        lines.append(f"{_label(r):>24} {r['occupant']:>8} {r['pulse']:>7} {r['equipment_kg']:>5.0f} "
                      f"{r['peak_lumbar_N']:>7.0f} {r['peak_lumbar_lbf']:>6.0f} {r['iarv_N']:>6.0f} "
                      f"{r['lumbar_iarv_ratio']:>6.3f} {('-' if faa is None else f'{faa:.3f}'):>6} "
-                     f"{('-' if math.isnan(orc) else f'{orc:.3f}'):>7} "
+                     f"{('-' if math.isnan(orc) else f'{orc:.3f}'):>6}{below}"
                      f"{1000 * r['stroke_max_m']:>9.1f} {('HIT' if r['end_stop_hit'] else 'no'):>8} "
                      f"{r['dri_seat']:>7.1f} {r['dri_pelvis']:>7.1f}")
-    return "\n".join(lines + ["", format_summary(summary)])
+    below = any(r.get("oracle_ratio", 1.0) < 1.0 and r["end_stop_hit"] for r in records)
+    return "\n".join(lines + ["", format_summary(summary)] + ([BELOW_BOUND_NOTE] if below else []))
 
 
 def format_summary(summary: list[dict]) -> str:
@@ -178,25 +219,58 @@ def format_summary(summary: list[dict]) -> str:
     for s in summary:
         mo = "-" if math.isnan(s["mean_oracle_ratio"]) else f"{s['mean_oracle_ratio']:.3f}"
         wo = "-" if math.isnan(s["worst_oracle_ratio"]) else f"{s['worst_oracle_ratio']:.3f}"
-        lines.append(f"{s['policy']:>24} {s['under_iarv']:>10d} of {s['scenarios']:<5d} {s['end_stop_hits']:>5d} "
+        lines.append(f"{_label(s):>24} {s['under_iarv']:>10d} of {s['scenarios']:<5d} {s['end_stop_hits']:>5d} "
                      f"{s['mean_iarv_ratio']:>9.3f} {s['worst_iarv_ratio']:>10.3f} {mo:>11} {wo:>12}")
-    return "\n".join(lines)
+    return "\n".join(lines + ([NON_CAUSAL_NOTE] if any(not s.get("causal", True) for s in summary) else []))
 
 
-def to_json(records: list[dict], summary: list[dict]) -> str:
+def to_json(records: list[dict], summary: list[dict], identity: dict | None = None) -> str:
+    """The evaluation as JSON: ``identity`` (:func:`crashseat_env.provenance.identity`), ``results`` (one record
+    per policy and scenario) and ``summary`` (one row per policy)."""
     def clean(v):
         return None if isinstance(v, float) and math.isnan(v) else v
-    return json.dumps({"results": [{k: clean(v) for k, v in r.items()} for r in records],
-                       "summary": [{k: clean(v) for k, v in s.items()} for s in summary]}, indent=2) + "\n"
+    doc = {"identity": identity} if identity is not None else {}
+    doc.update({"results": [{k: clean(v) for k, v in r.items()} for r in records],
+                "summary": [{k: clean(v) for k, v in s.items()} for s in summary]})
+    return json.dumps(doc, indent=2) + "\n"
 
 
-def to_csv(records: list[dict]) -> str:
+def identity_columns(identity: dict) -> dict:
+    """The identity as flat CSV columns (each row carries them, so a row cut from the file still says where it
+    came from); ``policy_sha256`` is per policy, filled by :func:`to_csv`."""
+    git = identity.get("git") or {}
+    return {"package_version": identity["package_version"], "source_sha256": identity["source_sha256"],
+            "git_commit": git.get("commit", "") + ("+dirty" if git.get("dirty") else ""),
+            "physics_fingerprint": identity["physics_fingerprint"], "env_id": identity["env_id"],
+            "oracle_settings_sha256": _digest(identity["oracle"]["settings"]),
+            "bound_sha256": _digest(identity["oracle"].get("bound_sha256")),
+            "scenarios_sha256": identity.get("scenarios_sha256", ""), "date_utc": identity["date_utc"]}
+
+
+def _digest(data) -> str:
+    from .io import sha256_json
+
+    return "" if data is None else sha256_json(data)
+
+
+def to_csv(records: list[dict], identity: dict | None = None) -> str:
+    """One row per record; with ``identity``, its columns (:func:`identity_columns`) and each row's
+    ``policy_sha256`` (the digest of the files that define that row's policy) after the record's."""
     buf = io.StringIO()
-    fields = list(records[0].keys())
+    extra = identity_columns(identity) if identity is not None else {}
+    digests = {}
+    if identity is not None:
+        for pol in identity["policies"]:
+            digests[pol.get("name", pol["spec"])] = _digest(pol["files"]) if pol["files"] else ""
+        extra = {"policy_sha256": "", **extra}
+    fields = list(records[0].keys()) + list(extra)
     w = csv.DictWriter(buf, fieldnames=fields)
     w.writeheader()
     for r in records:
-        w.writerow(r)
+        row = {**r, **extra}
+        if identity is not None:
+            row["policy_sha256"] = digests.get(r["policy"], "")
+        w.writerow(row)
     return buf.getvalue()
 
 

@@ -3,8 +3,9 @@
 This module owns the output-path checks (raised early, as ``ValueError``
 naming the path), the atomic writes (a temporary file in the same folder,
 then a rename, so an interrupted command leaves the previous file or none)
-and the replacement of one generated section of a Markdown document.  It
-imports nothing of the package.
+and the replacement of one generated section of a Markdown document; and
+the file and JSON digests the manifests, caches and score identities use.
+It imports nothing of the package.
 """
 from __future__ import annotations
 
@@ -179,3 +180,22 @@ def docs_folder(given=None, quick: bool = False) -> Path | None:
         return None
     root = source_checkout()
     return None if root is None else root / "docs"
+
+
+def sha256_file(path) -> str:
+    """SHA-256 of a file's bytes."""
+    import hashlib
+
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def sha256_json(data) -> str:
+    """SHA-256 of ``data`` as canonical JSON (sorted keys, no spaces)."""
+    import hashlib
+    import json
+
+    return hashlib.sha256(json.dumps(data, sort_keys=True, separators=(",", ":"), default=str).encode()).hexdigest()

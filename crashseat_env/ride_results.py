@@ -27,7 +27,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from .evaluate import DEFAULT_EQUIPMENT, DEFAULT_OCCUPANTS, DEFAULT_PULSES, make_grid, run_policy
-from .policy import CallablePolicy, ScenarioView
+from .policy import CallablePolicy, call_policy, call_reset, policy_view, readonly_params
 from .ride_env import CrashSeatRideVectorEnv
 
 SCORED_SEED = 0
@@ -38,6 +38,9 @@ SWEEP_GAINS_NS_PER_M = (0.0, 100.0, 300.0, 1000.0, 1633.0, 3000.0)
 SWEEP_SYSTEMS = 105
 FLIGHT_SEGMENT_S = 10.0
 FLIGHT_SYSTEMS = 1053          # x 9.5 s of settled flight = 10,003 s
+#: The most flight segments one measurement runs: 10^5 flight seconds, about 6.5 GB of memory (0.64 MB a 10 s
+#: segment) and some 15 minutes on 2 cores.
+MAX_FLIGHT_SYSTEMS = 10_000
 RESPONSE_FORCE_N = 2000.0
 #: The controllers of the RESULTS section: the ride yardsticks, then the switched one with the shipped learned
 #: crash controller as its crash part.
@@ -97,7 +100,8 @@ def run_ride(policy, scenarios: list[dict], *, crash_probability: float, segment
     obs, _ = env.reset(seed=seed)
     onset = env.crash_onset_s
     params = env.model.params
-    policy.reset(ScenarioView(params, env.time_s, env.dt))
+    shown = readonly_params(params) if getattr(policy, "uses_scenario", False) else None
+    call_reset(policy, policy_view(policy, shown, env.time_s, env.dt))
     done = np.zeros(n, dtype=bool)
     summary = {}
     response = np.full(n, np.nan)
@@ -105,10 +109,7 @@ def run_ride(policy, scenarios: list[dict], *, crash_probability: float, segment
     passive = getattr(policy, "absorber", "mrea") == "passive"
     while not done.all():
         t = env.time_s
-        force = np.asarray(policy.act(obs, ScenarioView(params, t, env.dt)), dtype=np.float64).reshape(n)
-        if not np.isfinite(force).all():
-            raise ValueError(f"ride controller {policy.name!r} returned a non-finite force for system "
-                             f"{int(np.argmax(~np.isfinite(force)))}")
+        force = call_policy(policy, obs, policy_view(policy, shown, t, env.dt), n)
         big = (force >= RESPONSE_FORCE_N) & ~done & (not passive)
         after = t >= onset - 1e-12
         response = np.where(big & after & np.isnan(response), t - onset, response)

@@ -4,7 +4,10 @@ This module owns the measurement of a controller on the named, versioned suites 
 :mod:`crashseat_env.suites`, beside the ``oracle`` bound (which knows the whole future pulse and the occupant,
 what no causal controller can), the causal sensor-feedback laws of the field (the best of them named), the
 model-predictive yardstick where it is installed, and the report's ``passive`` and ``skyhook-paper``; its table
-and its JSON, which carry the suite version, the env id and the package version.  ``crashseat results``
+and its JSON, which carry the identity of what was measured (:mod:`crashseat_env.provenance`: the policy's
+digest, the code, physics, oracle and suite digests, the date and the machine).  A causal score more than the
+oracle's stated tolerance below the bound is refused (:func:`crashseat_env.evaluate.check_bound`); a policy
+that reads the scenario is marked non-causal.  ``crashseat results``
 (docs/RESULTS.md) is built on :func:`measure`.
 """
 from __future__ import annotations
@@ -33,18 +36,19 @@ def measure(policy_spec, policies=(), env_kwargs=None, suites=None) -> dict:
     from . import evaluate as ev
     from . import suites as sv
     from .agents.registry import resolve_policy
+    from .baselines.oracle import BOUND_TOLERANCE
 
     out = {}
     names = tuple(dict.fromkeys((policy_spec,) + tuple(policies) + REFERENCE_POLICIES + yardsticks()))
     for sname in (suites or sv.SUITE_NAMES):
         grid = sv.suite(sname)
-        oracle = ev.run_policy(resolve_policy("oracle"), grid, env_kwargs=env_kwargs)["records"]
         recs = []
-        for name in names:
+        for name in names:          # the scored policy first: a failing one stops before the oracle's solves
             rows = ev.run_policy(resolve_policy(name), grid, env_kwargs=env_kwargs)["records"]
             for r in rows:
                 r["policy"] = name
             recs += rows
+        oracle = ev.run_policy(resolve_policy("oracle"), grid, env_kwargs=env_kwargs)["records"]
         for o in oracle:                  # the bound against itself
             o["policy"] = "oracle"
             o["oracle_peak_lumbar_N"] = o["peak_lumbar_N"]
@@ -54,6 +58,7 @@ def measure(policy_spec, policies=(), env_kwargs=None, suites=None) -> dict:
             r["oracle_peak_lumbar_N"] = o["peak_lumbar_N"]
             r["oracle_ratio"] = r["peak_lumbar_N"] / o["peak_lumbar_N"]
             r["oracle_under_iarv"] = o["lumbar_iarv_ratio"] < 1 and not o["end_stop_hit"]
+        ev.check_bound(recs, BOUND_TOLERANCE)
         out[sname] = {"records": recs + oracle, "summary": ev.summarise(recs)}
     return out
 
@@ -62,7 +67,7 @@ def metrics(records: list[dict]) -> dict:
     """Mean and worst peak over the oracle and over the IARV, and end-stop hits, of a policy's records."""
     ratio = np.array([r.get("oracle_ratio", math.nan) for r in records], dtype=float)
     iarv = np.array([r["lumbar_iarv_ratio"] for r in records], dtype=float)
-    return {"scenarios": len(records),
+    return {"scenarios": len(records), "causal": all(r.get("causal", True) for r in records),
             "mean_peak_over_oracle": float(ratio.mean()) if records else math.nan,
             "worst_peak_over_oracle": float(ratio.max()) if records else math.nan,
             "mean_peak_over_iarv": float(iarv.mean()) if records else math.nan,
@@ -90,6 +95,7 @@ def score(policy_spec, conditions=("nominal", "robust"), suites=None) -> dict:
     from . import ENV_ID, __version__
     from . import suites as sv
     from .agents.registry import resolve_policy
+    from .provenance import identity
 
     suites = tuple(suites or sv.SUITE_NAMES)
     for s in suites:
@@ -97,10 +103,14 @@ def score(policy_spec, conditions=("nominal", "robust"), suites=None) -> dict:
     resolve_policy(policy_spec)           # so is an unknown policy (the oracle's solves come first otherwise)
     env_conditions = {c: sv.condition(c) for c in conditions}
     payload = {"command": "score", "policy": str(policy_spec), "package_version": __version__, "env_id": ENV_ID,
-               "suite_version": sv.SUITE_VERSION, "suites": list(suites), "conditions": {}}
+               "suite_version": sv.suite_version(), "suites": list(suites), "conditions": {}}
+    bounds = {}
     for cname, env_kwargs in env_conditions.items():
         data = measure(policy_spec, env_kwargs=env_kwargs or None, suites=suites)
         payload["conditions"][cname] = condition_block(data, policy_spec, env_kwargs)
+        for sname, d in data.items():
+            bounds[f"{cname}/{sname}"] = [r["peak_lumbar_N"] for r in d["records"] if r["policy"] == "oracle"]
+    payload["identity"] = identity("score", [policy_spec], bounds=bounds)
     return payload
 
 
@@ -117,6 +127,8 @@ def condition_block(data: dict, policy_spec, env_kwargs: dict) -> dict:
 
 def format_score(payload: dict) -> str:
     """The score as a text table: one block per condition, one row per (policy, suite)."""
+    from .evaluate import NON_CAUSAL_MARK, NON_CAUSAL_NOTE
+
     lines = [f"crashseat score of {payload['policy']}: suites v{payload['suite_version']} "
              f"({', '.join(payload['suites'])}), {payload['env_id']}, crashseat-env {payload['package_version']}"]
     w = max([28] + [len(p) + 2 for c in payload["conditions"].values() for p in c["all_suites"]])
@@ -127,7 +139,7 @@ def format_score(payload: dict) -> str:
         lines += ["", f"condition {cname} ({kw}); * the best sensor-feedback law: {c['best_sensor_feedback']}",
                   head, "-" * len(head)]
         for p, m in c["all_suites"].items():
-            label = ("* " if p == c["best_sensor_feedback"] else "") + p
+            label = ("* " if p == c["best_sensor_feedback"] else "") + p + ("" if m["causal"] else NON_CAUSAL_MARK)
             rows = [(sname, row[p]) for sname, row in c["suites"].items()]
             if len(rows) > 1:
                 rows.append(("all", m))
@@ -136,6 +148,16 @@ def format_score(payload: dict) -> str:
                              f"{r['worst_peak_over_oracle']:>12.3f} {r['mean_peak_over_iarv']:>9.3f} "
                              f"{r['end_stop_hits']:>4d}")
                 label = ""
+    ident = payload.get("identity")
+    if ident:
+        git = ident.get("git")
+        code = f"commit {git['commit'][:12]}{' (dirty)' if git['dirty'] else ''}" if git else \
+            f"source {ident['source_sha256'][:12]}"
+        lines += ["", NON_CAUSAL_NOTE,
+                  f"measured {ident['date_utc']} on {code}, physics {ident['physics_fingerprint'][:12]}, "
+                  f"suites {ident['suite_sha256'][:12]}; the policy's files: "
+                  + (", ".join(f"{k} {v[:12]}" for pol in ident["policies"] for k, v in pol["files"].items())
+                     or "none (defined by the package source)")]
     return "\n".join(lines)
 
 

@@ -84,6 +84,8 @@ THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 #: there through it); passed on to the workers with the thread settings and ``CRASHSEAT_CACHE_DIR``.
 TRIAL_SETUP_VAR = "CRASHSEAT_SWEEP_TRIAL_SETUP"
 TUNE_FOLDER = "tune"
+#: The most trials one sweep runs at once (a cluster's worth; a machine runs one per core).
+MAX_CONCURRENT = 1024
 RUN_FOLDER = "run"
 SUMMARY = "summary.json"
 #: Written into a trial's folder when Tune ends it (completed or stopped early): what tells "stopped" (by the
@@ -750,8 +752,8 @@ def run_sweep(spec, out="sweeps", address=None, max_concurrent=None, resume=Fals
     t_command = time.time()
     plan = read_spec(spec)
     train_path = find_train(train)
-    if max_concurrent is not None and (not _integer(max_concurrent) or max_concurrent < 1):
-        raise ValueError(f"--max-concurrent must be a positive integer, got {max_concurrent!r}")
+    if max_concurrent is not None and (not _integer(max_concurrent) or not 1 <= max_concurrent <= MAX_CONCURRENT):
+        raise ValueError(f"--max-concurrent must be an integer from 1 to {MAX_CONCURRENT}, got {max_concurrent!r}")
     sweep_dir = Path(out).resolve() / plan["name"]
     tune_dir = sweep_dir / TUNE_FOLDER
     saved = sweep_dir / "spec.json"

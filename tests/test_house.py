@@ -118,7 +118,7 @@ LAYERS = (
     ("suites",),
     ("baselines",),
     ("agents",),
-    ("score",),
+    ("score", "provenance"),
     ("validate", "bench", "reproduce", "results", "ride_results", "sweep"),
     ("cli",),
     ("__main__",),

@@ -21,6 +21,8 @@ import numpy as np
 from crashseat_env.dynamics import NonFiniteStateError
 from crashseat_env.env import CrashSeatVectorEnv
 
+#: The most episodes one soak plays (10^9: about a thousand times the default million).
+MAX_SOAK_EPISODES = 10 ** 9
 RANDOMIZE = {"occupant_mass_kg": (40.0, 130.0), "dv_ftps": (20.0, 55.0), "peak_g": (20.0, 60.0),
              "equipment_kg": (0.0, 30.0), "seat_mass_kg": (10.0, 45.0), "mr_lag_s": (0.0, 0.03)}
 
@@ -120,8 +122,13 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     from crashseat_env.io import atomic_write_text, check_output_path, docs_folder
 
+    from crashseat_env.env import MAX_NUM_ENVS
+
     if args.episodes < 1 or args.num_envs < 1:
         raise ValueError(f"--episodes and --num-envs must be positive, got {args.episodes}, {args.num_envs}")
+    if args.episodes > MAX_SOAK_EPISODES or args.num_envs > MAX_NUM_ENVS:
+        raise ValueError(f"--episodes must be at most {MAX_SOAK_EPISODES} and --num-envs at most {MAX_NUM_ENVS}, "
+                         f"got {args.episodes}, {args.num_envs}")
     if args.json:
         check_output_path(args.json)
     r = soak(args.episodes, args.num_envs, args.seed)
