@@ -169,7 +169,7 @@ def decision_cost(policy_spec, batch=(1, 24), decisions: int = 60, pulse: str = 
 
     from .agents.registry import resolve_policy
     from .env import CrashSeatVectorEnv
-    from .policy import ScenarioView
+    from .policy import call_policy, call_reset, policy_view, readonly_params
 
     out = {}
     for n in batch:
@@ -178,14 +178,15 @@ def decision_cost(policy_spec, batch=(1, 24), decisions: int = 60, pulse: str = 
                                  absorber=getattr(pol, "absorber", "mrea"), action_space="newtons",
                                  observe=getattr(pol, "observe", "basic"))
         obs, _ = env.reset(seed=0)
-        pol.reset(ScenarioView(env.model.params, env.time_s, env.dt))
+        shown = readonly_params(env.model.params) if getattr(pol, "uses_scenario", False) else None
+        call_reset(pol, policy_view(pol, shown, env.time_s, env.dt))
         times = []
         for _ in range(decisions + 1):
-            view = ScenarioView(env.model.params, env.time_s, env.dt)
+            view = policy_view(pol, shown, env.time_s, env.dt)
             t0 = time.perf_counter()
-            force = pol.act(obs, view)
+            force = call_policy(pol, obs, view, n)
             times.append(time.perf_counter() - t0)
-            obs, *_ = env.step(np.asarray(force, dtype=np.float64).reshape(n, 1))
+            obs, *_ = env.step(force.reshape(n, 1))
         t = np.array(times[1:])
         out[n] = {"mean_s_per_decision_per_system": float(t.mean() / n),
                   "worst_s_per_decision_per_system": float(t.max() / n), "control_step_s": float(env.dt)}

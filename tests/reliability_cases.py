@@ -41,10 +41,12 @@ from crashseat_env import sweep  # noqa: E402
 from crashseat_env.agents import load_sb3_policy  # noqa: E402
 from crashseat_env.agents.config import TrainConfig  # noqa: E402
 from crashseat_env.baselines import get_policy  # noqa: E402
+from crashseat_env.baselines.oracle import BOUND_TOLERANCE  # noqa: E402
 from crashseat_env.baselines.feedback import FeedbackLaw  # noqa: E402
 from crashseat_env.bench import reliability_doc  # noqa: E402
 from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv  # noqa: E402
 from crashseat_env.params import make_params  # noqa: E402
+from crashseat_env.policy import Policy  # noqa: E402
 from crashseat_env.pulses import from_csv, from_samples, get_pulse, half_sine, trapezoid, triangle  # noqa: E402
 from reliability_harness import AREAS, ROOT, Case, Workspace, run_cases  # noqa: E402
 
@@ -766,6 +768,12 @@ def _():
     env.reset(seed=0)
     return env.step("full")
 
+@api("env", "complex action (5000+1j)", "action", "real numbers")
+def _():
+    env = CrashSeatEnv()
+    env.reset(seed=0)
+    return env.step(np.array([5000 + 1j]))
+
 @api("env", "step after the episode ended", "reset")
 def _():
     env = CrashSeatEnv(max_episode_s=0.005)
@@ -816,6 +824,16 @@ def _():
 @api("vector env", "zero systems", "num_envs", "0")
 def _():
     return CrashSeatVectorEnv(0)
+
+@api("vector env", "more systems than the stated bound (2^20 + 1)", "num_envs", "1048577")
+def _():
+    return CrashSeatVectorEnv(2 ** 20 + 1)
+
+@api("vector env", "complex actions", "actions", "real numbers")
+def _():
+    env = CrashSeatVectorEnv(2)
+    env.reset(seed=0)
+    return env.step(np.array([[0.1 + 1j], [0.0]]))
 
 @api("vector env", "fractional num_envs", "num_envs", "2.5")
 def _():
@@ -1119,12 +1137,88 @@ def _(TMP):
 def _(TMP):
     return load_sb3_policy(_shipped_copy(TMP, "editedlags", lambda m: m.update(history_lags=[1, 2, 3, 4])))
 
+# hostile and broken controllers: every one refused in one line naming the policy
+_ONE = ev.make_grid(["50M"], ["paper"], [0])
+
+
+class _Cheat(Policy):
+    name = "cheat"
+    uses_scenario = True
+
+    def act(self, obs, scenario):
+        scenario.params.pulse_table[:] = 0.0
+        return np.full(len(obs), 2000.0)
+
+
+class _Peek(Policy):
+    name = "peek"
+
+    def act(self, obs, scenario):
+        return np.full(len(obs), 100.0 * float(scenario.params.pulse_peak_g[0]))
+
+
+@api("evaluate", "a policy that rewrites the pulse it is scored on (Cheat)", "cheat", "read-only")
+def _():
+    return ev.run_policy(_Cheat(), _ONE)
+
+@api("evaluate", "a policy that reads the future pulse without declaring uses_scenario (Peek)", "peek", "withheld")
+def _():
+    return ev.run_policy(_Peek(), _ONE)
+
+@api("evaluate", "a causal score below the oracle bound by more than its tolerance", "too-good", "0.900",
+     "oracle bound")
+def _():
+    rec = {"policy": "too-good", "causal": True, "occupant": "50M", "pulse": "paper", "equipment_kg": 0.0,
+           "peak_lumbar_N": 900.0, "end_stop_hit": False}
+    return ev.attach_bound([rec], {("50M", "paper", 0.0): 1000.0}, tolerance=BOUND_TOLERANCE)
+
+@api("evaluate", "a policy that raises ZeroDivisionError", "policy", "ZeroDivisionError")
+def _():
+    return ev.run_policy(get_policy(lambda obs: 1 / 0), _ONE)
+
+@api("evaluate", "a policy that raises KeyError", "policy", "KeyError")
+def _():
+    return ev.run_policy(get_policy(lambda obs: {}["force"]), _ONE)
+
+@api("evaluate", "a policy that raises SystemExit(0)", "policy", "SystemExit")
+def _():
+    return ev.run_policy(get_policy(lambda obs: sys.exit(0)), _ONE)
+
+@api("evaluate", "a policy function of two arguments", "policy", "cannot be called as f(obs)")
+def _():
+    return get_policy(lambda obs, scenario: obs[:, 0])
+
+@api("evaluate", "a policy that returns None", "policy", "returned None")
+def _():
+    return ev.run_policy(get_policy(lambda obs: None), _ONE)
+
+@api("evaluate", "a policy that returns a string", "policy", "returned a str")
+def _():
+    return ev.run_policy(get_policy(lambda obs: "9000"), _ONE)
+
+@api("evaluate", "a policy that returns an object array", "policy", "object")
+def _():
+    return ev.run_policy(get_policy(lambda obs: np.array([object()] * len(obs))), _ONE)
+
+@api("evaluate", "a policy that returns complex forces (5000+1j)", "policy", "complex")
+def _():
+    return ev.run_policy(get_policy(lambda obs: np.full(len(obs), 5000 + 1j)), _ONE)
+
+@api("evaluate", "an evaluation grid of 120,000 scenarios", "grid", "120000", "100000")
+def _():
+    return ev.make_grid([f"{40 + 0.001 * i}" for i in range(30_000)], ["paper", "sled"], [0, 10])
+
 _SMALL_EVAL = "--policy passive --occupants 50M --pulses paper --equipment 0 --no-oracle"
 
 # ------------------------------------------------------------------- CLI
 cli("CLI", "ride --policy bogus", "unknown ride controller", "bogus")
 cli("CLI", "ride --policy ride-passive+vlea", "crash part on a controller without one", "ride-passive+vlea")
 cli("CLI", "ride --flight-systems 0", "no flight segments", "--flight-systems")
+cli("CLI", "ride --flight-systems 10000000", "ten million flight segments (memory without bound)", "--flight-systems",
+    "10000")
+cli("CLI", "soak --episodes 10000000000", "10^10 soak episodes", "--episodes", "1000000000")
+cli("CLI", "evaluate --policy passive --policy passive --no-oracle", "the same policy twice (one row would be lost)",
+    "passive", "given twice")
 cli("CLI", "simulate --occupant 7F", "unknown occupant", "7F")
 cli("CLI", "simulate --occupant 150", "occupant mass out of range", "150")
 cli("CLI", "simulate --occupant nan", "NaN occupant mass", "nan")

@@ -10,7 +10,7 @@ The project standard being checked: bad input gets a clear error naming the
 parameter and the value, raised early -- never a NumPy traceback, silent NaN,
 a hang, or a half-written file.  A case is **OK** when it raises
 ``ValueError``, ``TypeError``, ``RuntimeError`` or ``NonFiniteStateError``
-(the CLI: exits 2 with a one-line message and no traceback) whose message
+(or the package's own subclass of one, such as ``PolicyError``) (the CLI: exits 2 with a one-line message and no traceback) whose message
 contains every fragment the case expects (the parameter and, where it is
 printed verbatim, the value), raised from the package's own code (following
 the exception's cause chain), with no NumPy ``RuntimeWarning`` on the way, no
@@ -429,9 +429,16 @@ def _type_name(exc: BaseException) -> str:
     return f"{t.__module__}.{t.__qualname__}"
 
 
+def is_clear_type(exc: BaseException) -> bool:
+    """One of :data:`CLEAR_TYPES`, or the package's own subclass of one (``PolicyError``, ``BoundViolation``);
+    a third-party subclass (NumPy's, say) is not."""
+    t = type(exc)
+    return t in CLEAR_TYPES or (isinstance(exc, CLEAR_TYPES) and t.__module__.startswith("crashseat_env"))
+
+
 def judge_exception(case: Case, exc: BaseException, ws: Workspace) -> Result:
     problems = []
-    if type(exc) not in CLEAR_TYPES:
+    if not is_clear_type(exc):
         problems.append(f"{_type_name(exc)} is not a clear input error")
     root = _root_exception(exc)
     frames = traceback.extract_tb(root.__traceback__)
