@@ -104,30 +104,25 @@ def _failure(policy, what: str, exc: BaseException) -> PolicyError:
     return PolicyError(f"policy {policy_name(policy)!r} raised {type(exc).__name__} in {what}: {text[:300]}{hint}")
 
 
-def call_reset(policy, view: ScenarioView) -> None:
-    """``policy.reset(view)``, any failure (SystemExit included) as one :class:`PolicyError` line."""
+def _guarded(policy, what: str, method, *args):
+    """``method(*args)``; anything it raises but Ctrl-C (SystemExit included) becomes one :class:`PolicyError`."""
     try:
-        policy.reset(view)
-    except KeyboardInterrupt:
-        raise
-    except PolicyError:
+        return method(*args)
+    except (KeyboardInterrupt, PolicyError):
         raise
     except BaseException as exc:  # noqa: BLE001 - a user's controller: anything it raises is reported
-        raise _failure(policy, "reset", exc) from None
+        raise _failure(policy, what, exc) from None
+
+
+def call_reset(policy, view: ScenarioView) -> None:
+    """``policy.reset(view)``, any failure as one :class:`PolicyError` line."""
+    _guarded(policy, "reset", policy.reset, view)
 
 
 def call_policy(policy, obs: np.ndarray, view: ScenarioView, n: int) -> np.ndarray:
     """``policy.act(obs, view)`` checked: N finite real forces (float64, shape (N,)) or one
     :class:`PolicyError` line naming the policy and what it raised or returned."""
-    try:
-        out = policy.act(obs, view)
-    except KeyboardInterrupt:
-        raise
-    except PolicyError:
-        raise
-    except BaseException as exc:  # noqa: BLE001 - a user's controller: anything it raises is reported
-        raise _failure(policy, "act", exc) from None
-    return check_forces(policy, out, n)
+    return check_forces(policy, _guarded(policy, "act", policy.act, obs, view), n)
 
 
 def check_forces(policy, out, n: int) -> np.ndarray:
