@@ -378,7 +378,7 @@ def ride_validation(policy, c: TrainConfig, seed: int = VALIDATION_SEED) -> dict
     end = {key: np.zeros(n) for key in ("crash", "lumbar_iarv_ratio", "end_stop_hit", "ride_aw_mps2")}
     while not done.all():
         force = np.asarray(policy.act(obs, ScenarioView(env.model.params, env.time_s, env.dt))).reshape(n)
-        obs, reward, term, trunc, info = env.step(np.clip(force, 0.0, 15000.0)[:, None])
+        obs, reward, term, trunc, info = env.step(np.clip(force, 0.0, env.model.params.mr_max_force_N)[:, None])
         ret += np.where(done, 0.0, reward)
         ended = (term | trunc) & ~done
         if ended.any():         # the episode summary is in the info of each system's last step

@@ -75,7 +75,8 @@ def load_sb3_policy(path, observe: str | None = None, device: str = "cpu", stats
     low = float(np.asarray(model.action_space.low).ravel()[0])
     high = float(np.asarray(model.action_space.high).ravel()[0])
     if (low, high) not in ((-1.0, 1.0), (0.0, MR_MAX_FORCE_N)):
-        raise ValueError(f"model {str(path)!r} has action bounds [{low}, {high}]; expected [-1, 1] or [0, 15000]")
+        raise ValueError(f"model {str(path)!r} has action bounds [{low}, {high}]; "
+                         f"expected [-1, 1] or [0, {MR_MAX_FORCE_N:g}]")
     if obs_stats is not None and tuple(obs_stats.mean.shape) != want:
         raise ValueError(f"normalisation statistics of {str(path)!r} have shape {tuple(obs_stats.mean.shape)}, "
                          f"expected {want}")

@@ -52,7 +52,7 @@ def _simulate(args) -> int:
     if args.absorber == "passive" and args.force is not None:
         raise ValueError("--force is the constant MREA command; use it with --absorber mrea")
     if args.absorber == "mrea" and args.force is None:
-        raise ValueError("--absorber mrea needs --force N (the constant command in newtons, 0-15000)")
+        raise ValueError(f"--absorber mrea needs --force N (the constant command in newtons, 0-{MR_MAX_FORCE_N:g})")
     force = 0.0 if args.force is None else float(args.force)
     if not np.isfinite(force) or not 0.0 <= force <= MR_MAX_FORCE_N:
         raise ValueError(f"--force must be a finite command between 0 and {MR_MAX_FORCE_N:g} N, got {args.force!r}")

@@ -49,9 +49,10 @@ class CrashSeatVectorEnv(VectorEnv):
     ## Action space
     ``Box(-1, 1, (1,), float32)`` per system, mapped affinely to a force
     command in [0, 15 kN] (``action_space="normalized"``, default), or
-    ``Box(0, 15000, (1,), float32)`` in newtons (``action_space="newtons"``).
-    Values outside the box are clipped; NaN or inf raise ``ValueError``.  The
-    command sets the MR yield force, clipped to [0, 15 kN] (``mr_max_force_N``).
+    ``Box(0, MR_MAX_FORCE_N, (1,), float32)`` (15 kN) in newtons
+    (``action_space="newtons"``).  Values outside the box are clipped; NaN or
+    inf raise ``ValueError``.  The command sets the MR yield force, clipped to
+    [0, 15 kN] (``mr_max_force_N``).
     The device delivers it semi-actively: the yield force only opposes the
     stroke, may lag (``mr_lag_s``), and is joined by the off-state viscous
     force (300 N s/m x stroke rate); the delivered force, yield plus viscous
@@ -72,7 +73,7 @@ class CrashSeatVectorEnv(VectorEnv):
     3    seat_acceleration       seat absolute acceleration (m/s^2)  50 g
     4    floor_velocity          floor velocity (m/s)                15 m/s
     5    floor_acceleration      floor acceleration (m/s^2)          50 g
-    6    damper_force            delivered MREA force (N)            15000 N
+    6    damper_force            delivered MREA force (N)            15 kN
     7    time_since_impact       time since impact (s)               0.25 s
     8    seat_pan_weight         seat-pan weight at 1 g (N)          1500 N
     9    impact_floor_velocity   floor velocity latched at impact    15 m/s

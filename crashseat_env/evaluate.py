@@ -131,7 +131,7 @@ def _warn_units(name: str, largest: float, outside: float | None) -> None:
                       "commands are in newtons and are clipped to that range", stacklevel=3)
     elif 0.0 < largest <= 1.0:
         warnings.warn(f"policy {name!r} never commanded more than {largest:g} N: the policy interface takes "
-                      "newtons (0-15000), not the env's normalised action in [-1, 1]", stacklevel=3)
+                      f"newtons (0-{MR_MAX_FORCE_N:g}), not the env's normalised action in [-1, 1]", stacklevel=3)
 
 
 class BoundViolation(ValueError):

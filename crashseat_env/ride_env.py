@@ -32,8 +32,8 @@ class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
 
     ## Action space
     As the crash task's: ``Box(-1, 1, (1,))`` mapped to an MR force command in [0, 15 kN] (``"normalized"``)
-    or ``Box(0, 15000, (1,))`` in newtons.  The device opposes the stroke in both directions (it damps the
-    suspension's extension as well as its compression).
+    or ``Box(0, MR_MAX_FORCE_N, (1,))`` (15 kN) in newtons.  The device opposes the stroke in both directions
+    (it damps the suspension's extension as well as its compression).
 
     ## Observation space
     ``Box(-10, 10, (12,), float32)`` (``observe="ride"``), each value in SI units over its scale
@@ -48,7 +48,7 @@ class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
     3    seat_acceleration        seat absolute acceleration (m/s^2)         50 g
     4    floor_velocity           floor velocity (m/s)                       15 m/s
     5    floor_acceleration       floor acceleration (m/s^2)                 50 g
-    6    damper_force             delivered MREA force (N)                   15000 N
+    6    damper_force             delivered MREA force (N)                   15 kN
     7    seat_pan_weight          seat-pan weight at 1 g (N)                 1500 N
     8    descent_velocity         floor velocity at the segment's start      15 m/s
     9    seat_acceleration_ride   index 3 at ride scale                      1 g

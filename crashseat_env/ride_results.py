@@ -114,7 +114,7 @@ def run_ride(policy, scenarios: list[dict], *, crash_probability: float, segment
         after = t >= onset - 1e-12
         response = np.where(big & after & np.isnan(response), t - onset, response)
         false_alarm |= big & ~after
-        obs, _, term, trunc, info = env.step(np.clip(force, 0.0, 15000.0)[:, None])
+        obs, _, term, trunc, info = env.step(np.clip(force, 0.0, env.model.params.mr_max_force_N)[:, None])
         ended = (term | trunc) & ~done
         if ended.any():
             for k in env.SUMMARY_FIELDS:

@@ -41,7 +41,7 @@ from . import dynamics as dyn
 from . import ride, rng, task
 from .checks import finite_number
 from .config import EnvConfig
-from .params import SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M, SUSPENSION_TRAVEL_M, make_params
+from .params import MR_MAX_FORCE_N, SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M, SUSPENSION_TRAVEL_M, make_params
 from .pulses import G, pulse_accel
 
 #: Stream id of the segment draws (whether and when the crash comes; registered in :mod:`crashseat_env.rng`).
@@ -60,7 +60,7 @@ VIBRATION_KEYS = ("n_blades", "rotor_rpm", "harmonic_g", "broadband_g_rms", "bro
 #: the descent rate (its index 9, here latched at the segment's start, before any crash).
 RIDE_OBS = (
     ("stroke", 0.381), ("stroke_rate", 10.0), ("seat_velocity", 15.0), ("seat_acceleration", 50.0 * G),
-    ("floor_velocity", 15.0), ("floor_acceleration", 50.0 * G), ("damper_force", 15000.0),
+    ("floor_velocity", 15.0), ("floor_acceleration", 50.0 * G), ("damper_force", MR_MAX_FORCE_N),
     ("seat_pan_weight", 1500.0), ("descent_velocity", 15.0),
     ("seat_acceleration_ride", G), ("floor_acceleration_ride", G), ("stroke_ride", SUSPENSION_TRAVEL_M),
 )

@@ -15,7 +15,7 @@ idx   quantity                    scale     unit
 3     seat absolute acceleration  490.3     m/s^2 (50 g)
 4     floor absolute velocity     15        m/s
 5     floor absolute acceleration 490.3     m/s^2
-6     delivered damper force      15000     N
+6     delivered damper force      15 kN     N (the device limit, ``MR_MAX_FORCE_N``)
 7     time since impact           0.25      s
 8     seat-pan weight (at 1 g)    1500      N (measured before impact)
 9     floor velocity at impact    15        m/s (z up; latched at t = 0)
@@ -52,7 +52,7 @@ from .pulses import G
 OBS_BOUND = 10.0
 BASIC_OBS = (
     ("stroke", STROKE_LIMIT_M), ("stroke_rate", 10.0), ("seat_velocity", 15.0), ("seat_acceleration", 50 * G),
-    ("floor_velocity", 15.0), ("floor_acceleration", 50 * G), ("damper_force", 15000.0),
+    ("floor_velocity", 15.0), ("floor_acceleration", 50 * G), ("damper_force", MR_MAX_FORCE_N),
     ("time_since_impact", 0.25), ("seat_pan_weight", 1500.0), ("impact_floor_velocity", 15.0),
 )
 FULL_EXTRA_OBS = tuple([(f"y_{i}", 0.1) for i in range(dyn.NDOF)] + [(f"v_{i}", 10.0) for i in range(dyn.NDOF)]

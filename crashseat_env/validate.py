@@ -17,7 +17,7 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import leg as leg_mod
-from .params import LEG_NAMES, PRESET_NAMES, SimParams, make_params
+from .params import LEG_NAMES, MR_MAX_FORCE_N, PRESET_NAMES, SimParams, make_params
 from .pulses import G, from_samples, half_sine, trapezoid
 from .reference import solve_reference
 from .rollout import full_stroke_constant_force, rollout
@@ -177,7 +177,7 @@ def energy_cases():
     p = make_params(occupant=list(PRESET_NAMES) + ["95M", "5F", 40.0, 40.0],
                     pulse=["paper", "paper", "paper", "severe", "sled", "severe", "severe"],
                     absorber=["passive"] * 4 + ["mrea"] * 3, equipment_kg=[0.0] * 5 + [50.0, 50.0])
-    return p, [0.0, 0.0, 0.0, 0.0, 6000.0, 0.0, 15000.0]
+    return p, [0.0, 0.0, 0.0, 0.0, 6000.0, 0.0, float(p.mr_max_force_N[6])]
 
 
 def device_limit_check() -> dict:
@@ -188,7 +188,7 @@ def device_limit_check() -> dict:
     eqp = [e for _ in PRESET_NAMES for _ in ("paper", "sled", "severe", "far27") for e in (0.0, 20.0)]
     p = make_params(occupant=occ, pulse=pul, equipment_kg=eqp, absorber="mrea")
     out = {"mr_max_force_N": float(p.mr_max_force_N.max()), "cases": p.n}
-    for cmd in (15000.0, 1e6):
+    for cmd in (out["mr_max_force_N"], 1e6):
         r = rollout(p, force_N=cmd)
         out[f"max_delivered_N_at_{cmd:.0f}"] = float(r.summary.ea_force_max_N.max())
     return out
@@ -356,7 +356,7 @@ def solver_accuracy(quick: bool = False) -> dict:
                                      trapezoid(peak_g=30.0, duration_s=0.07, name="trap30g")]
     absorbers = [("passive", 0.0, {})] if quick else [("passive", 0.0, {}), ("mrea", 6000.0, {}),
                                                       ("mrea", 9000.0, {"mr_lag_s": 0.015}),
-                                                      ("mrea", 15000.0, {})]   # at the device limit
+                                                      ("mrea", MR_MAX_FORCE_N, {})]   # at the device limit
     occupants = ["50M"] if quick else list(PRESET_NAMES)
     for pulse in pulses:
         for absorber, force, extra in absorbers:
@@ -376,7 +376,7 @@ def solver_accuracy(quick: bool = False) -> dict:
 
 #: The suspension's Radau cases (#19): occupant, pulse, absorber, command (N), stiffness (N/m).
 SUSPENSION_RADAU_CASES = (("50M", "paper", "passive", 0.0, 16e3), ("50M", "paper", "mrea", 8000.0, 16e3),
-                          ("5F", "sled", "mrea", 6000.0, 16e3), ("95M", "severe", "mrea", 15000.0, 60e3))
+                          ("5F", "sled", "mrea", 6000.0, 16e3), ("95M", "severe", "mrea", MR_MAX_FORCE_N, 60e3))
 
 
 def suspension_check(quick: bool = False) -> dict:
@@ -652,13 +652,14 @@ def render_markdown(r: dict) -> str:
                 f"{'HIT' if s['passive_end_stop_hit'] else 'no'} | {s['passive_seat_acc_peak_g']:.0f} | {cf} | {cb} |")
     add("")
     dl = r["device_limit"]
+    at_limit = dl[f"max_delivered_N_at_{dl['mr_max_force_N']:.0f}"]     # the key is the command's value
     add("## The MREA's force limit")
     add("")
     add(f"The delivered force, yield plus viscous, is held within `mr_max_force_N` = {dl['mr_max_force_N']:.0f} N. "
         f"Largest delivered force over {dl['cases']} crashes (every preset, the four shipped pulses, 0 and 20 kg "
-        f"of equipment): {dl['max_delivered_N_at_15000']:.1f} N at a 15 kN command, "
+        f"of equipment): {at_limit:.1f} N at a 15 kN command, "
         f"{dl['max_delivered_N_at_1000000']:.1f} N at a 1 MN command "
-        f"({'within' if max(dl['max_delivered_N_at_15000'], dl['max_delivered_N_at_1000000']) <= dl['mr_max_force_N'] * (1 + 1e-12) else 'OVER'} the limit).")
+        f"({'within' if max(at_limit, dl['max_delivered_N_at_1000000']) <= dl['mr_max_force_N'] * (1 + 1e-12) else 'OVER'} the limit).")
     add("")
     add("## Solver accuracy against SciPy Radau (rtol 1e-9), default step 1 ms")
     add("")
