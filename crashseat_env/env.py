@@ -73,7 +73,7 @@ class CrashSeatVectorEnv(VectorEnv):
     3    seat_acceleration       seat absolute acceleration (m/s^2)  50 g
     4    floor_velocity          floor velocity (m/s)                15 m/s
     5    floor_acceleration      floor acceleration (m/s^2)          50 g
-    6    damper_force            delivered MREA force (N)            15 kN
+    6    damper_force            delivered MREA force (N)            15000 N
     7    time_since_impact       time since impact (s)               0.25 s
     8    seat_pan_weight         seat-pan weight at 1 g (N)          1500 N
     9    impact_floor_velocity   floor velocity latched at impact    15 m/s

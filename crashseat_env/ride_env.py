@@ -48,7 +48,7 @@ class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
     3    seat_acceleration        seat absolute acceleration (m/s^2)         50 g
     4    floor_velocity           floor velocity (m/s)                       15 m/s
     5    floor_acceleration       floor acceleration (m/s^2)                 50 g
-    6    damper_force             delivered MREA force (N)                   15 kN
+    6    damper_force             delivered MREA force (N)                   15000 N
     7    seat_pan_weight          seat-pan weight at 1 g (N)                 1500 N
     8    descent_velocity         floor velocity at the segment's start      15 m/s
     9    seat_acceleration_ride   index 3 at ride scale                      1 g

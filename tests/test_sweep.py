@@ -174,7 +174,7 @@ def test_an_existing_sweep_needs_resume_and_resume_needs_the_same_spec(tmp_path,
     spec.write_text('name = "s"\nseeds = [0, 1]\n' + TINY_BASE)
     with pytest.raises(ValueError, match="differs from the spec the sweep .* started with"):
         sweep.run_sweep(spec, out=tmp_path / "out", resume=True, train=TRAIN)
-    with pytest.raises(ValueError, match="--max-concurrent must be a positive integer"):
+    with pytest.raises(ValueError, match="--max-concurrent must be an integer from 1 to 1024, got 0"):
         sweep.run_sweep(spec, out=tmp_path / "other", max_concurrent=0, train=TRAIN)
     spec.write_text('name = "s"\nseeds = [0]\n' + TINY_BASE)
     (folder / "summary.json").write_text(json.dumps({"segments": [], "max_concurrent": 1}))
