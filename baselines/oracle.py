@@ -43,7 +43,11 @@ Method (documented in docs/MODEL.md, section 11):
 Results are cached on disk, one JSON file per scenario (see :func:`cache_path`), keyed by a SHA-256
 of the scenario's numeric parameters and pulse table, the optimiser settings, ``dt`` and
 ``horizon_s``, and a fingerprint of the physics source; an entry whose stored key does not match
-is recomputed, and files are written atomically.
+is recomputed, and files are written atomically.  On a miss there, :func:`solve_cached` reads the package's
+shipped entries (:data:`SHIPPED_DIR`: the bounds of the named suites under both conditions, made by
+``python -m crashseat_env.baselines.ship_bounds``) by the same checks -- key, content digest, re-simulation -- and
+never writes to them; a scenario whose shipped entry was made for other physics or settings is solved into the
+user's cache with a one-line note.
 """
 from __future__ import annotations
 
@@ -80,6 +84,8 @@ PHYSICS_MODULES = ("crashseat_env.dynamics", "crashseat_env.leg", "crashseat_env
 BOUND_TOLERANCE = 0.01
 
 CACHE_ENV_VAR = "CRASHSEAT_CACHE_DIR"
+#: The package's shipped cache entries, read-only (package data; see baselines/ship_bounds.py).
+SHIPPED_DIR = Path(__file__).resolve().parent / "oracle_bounds"
 METHOD = "piecewise-linear schedule; SLP trust region on the epigraph (minimax) form, batched forward differences"
 
 
@@ -654,21 +660,27 @@ def solve(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSetting
 
 
 def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSettings | None = None,
-                 cache_dir=None, progress: bool = False, chunk: int = 64) -> list[dict]:
+                 cache_dir=None, progress: bool = False, chunk: int = 64, shipped_dir=SHIPPED_DIR) -> list[dict]:
     """:func:`solve_batch` through the on-disk cache: every system of ``params`` is loaded from its file
-    when the stored key matches (``from_cache = True``); the others are solved together (identical
-    scenarios once) and written, one chunk at a time."""
+    when the stored key matches (``from_cache = True``), from ``cache_dir`` or, on a plain miss there, from
+    the read-only ``shipped_dir`` (``None``: none), and verified either way; the others are solved together
+    (identical scenarios once) and written to ``cache_dir``, one chunk at a time."""
     settings = settings or OracleSettings()
     params = _as_mrea(params)
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     out: list = [None] * params.n
     keys, paths, todo = {}, {}, {}
-    bad = {}
+    bad, where, unshipped = {}, {}, []
     for i in range(params.n):
         row = params.select([i])
         keys[i] = cache_key(row, settings, dt)
-        paths[i] = cache_path(cache_dir, row, settings, dt)
+        paths[i] = where[i] = cache_path(cache_dir, row, settings, dt)
         hit, reason = _load_cached(paths[i], keys[i], settings)
+        if hit is None and reason is None and shipped_dir is not None:   # a plain miss: the shipped entry, if any
+            where[i] = Path(shipped_dir) / paths[i].name
+            hit, reason = _load_cached(where[i], keys[i], settings)
+            if hit is None and reason is None:
+                unshipped.append(i)
         if reason is not None:
             bad[i] = reason
         if hit is None:
@@ -681,8 +693,13 @@ def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: Oracle
             bad[i], out[i] = reason, None
             todo.setdefault(keys[i], []).append(i)
     for i, reason in bad.items():
-        warnings.warn(f"oracle cache entry {str(paths[i])!r} failed its check ({reason}); recomputing it",
+        what = "oracle cache entry" if where[i] == paths[i] else "shipped oracle bound"
+        warnings.warn(f"{what} {str(where[i])!r} failed its check ({reason}); recomputing it into the cache",
                       OracleCacheWarning, stacklevel=2)
+    if unshipped:
+        from .ship_bounds import note_unshipped
+
+        note_unshipped(shipped_dir, params.select(unshipped), settings, dt)
     first = [ids[0] for ids in todo.values()]
     for lo in range(0, len(first), chunk):
         part = first[lo:lo + chunk]
@@ -700,7 +717,8 @@ def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: Oracle
 class Oracle(Policy):
     """The lower bound: per scenario, the optimised force schedule of :func:`solve` (cached on disk).
 
-    ``reset`` loads every system's schedule from ``cache_dir`` (default :func:`default_cache_dir`)
+    ``reset`` loads every system's schedule from ``cache_dir`` (default :func:`default_cache_dir`) or
+    the package's shipped bounds (``shipped_dir``, default :data:`SHIPPED_DIR`; ``None``: none),
     or computes the missing ones together (a tqdm progress bar with ``progress``); ``act`` returns
     each system's schedule at ``scenario.t_s``.  ``knots``, ``max_rounds`` and any other
     :class:`OracleSettings` field may be given as keywords.  After ``reset``, ``results`` holds one
@@ -712,7 +730,8 @@ class Oracle(Policy):
     uses_scenario = True
 
     def __init__(self, cache_dir=None, knots: int | None = None, max_rounds: int | None = None,
-                 progress: bool = True, settings: OracleSettings | None = None, **setting_overrides):
+                 progress: bool = True, settings: OracleSettings | None = None, shipped_dir=SHIPPED_DIR,
+                 **setting_overrides):
         kw = dict(setting_overrides)
         if knots is not None:
             kw["knots"] = knots
@@ -721,13 +740,14 @@ class Oracle(Policy):
         self.settings = dataclasses.replace(settings or OracleSettings(), **kw)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.progress = bool(progress)
+        self.shipped_dir = Path(shipped_dir) if shipped_dir is not None else None
         self.results: list[dict] = []
         self._forces = None
         self.solve_calls = 0
 
     def reset(self, scenario: ScenarioView) -> None:
         self.results = solve_cached(scenario.params, dt=scenario.dt, settings=self.settings,
-                                    cache_dir=self.cache_dir, progress=self.progress)
+                                    cache_dir=self.cache_dir, progress=self.progress, shipped_dir=self.shipped_dir)
         self.solve_calls += sum(not r["from_cache"] for r in self.results)
         self._forces = np.array([r["schedule"]["forces_N"] for r in self.results], dtype=np.float64)
 

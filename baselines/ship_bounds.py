@@ -1,0 +1,242 @@
+"""The oracle bounds the package ships: ``python -m crashseat_env.baselines.ship_bounds``.
+
+This module owns the package data in ``baselines/oracle_bounds/`` (installed as
+``crashseat_env/baselines/oracle_bounds/``): the oracle's cache entries -- the very documents of the user's
+cache, :mod:`crashseat_env.baselines.oracle`, as compact JSON -- of every scenario of the named suites of
+:mod:`crashseat_env.suites` (``default`` and ``held-out``) under both conditions (``nominal``; ``robust``, whose
+MR lag is part of the scenario the oracle solves, so its bounds are the lag-aware ones), solved with the default
+:class:`~crashseat_env.baselines.oracle.OracleSettings` on the systems :func:`crashseat_env.evaluate.run_policy`
+builds, as ``crashseat score`` and ``crashseat evaluate`` play them; and :data:`INDEX`, which names the physics
+fingerprint, the oracle settings, ``dt``, the suites' digest and every entry.
+
+:func:`~crashseat_env.baselines.oracle.solve_cached` reads an entry on a plain miss in the user's cache, by the
+same key (scenario, settings, ``dt`` and physics fingerprint), content digest and re-simulation as a cached
+one, and never writes to this folder, so a fresh install evaluates and scores the suites without solving a
+bound.  A physics, method or default-settings change makes the entries misses: those scenarios are solved into
+the user's cache with a one-line note (:func:`note_unshipped`), and ``tests/test_shipped_bounds.py`` fails
+(:func:`stale`) until this command makes the entries again.  ``--check`` says whether they match, solving
+nothing.
+"""
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from crashseat_env.io import atomic_write_text, sha256_json
+
+from . import oracle as orc
+from .base import Policy
+
+#: The index of the shipped entries, beside them.
+INDEX = "index.json"
+#: The command that makes the shipped entries (named by the note, ``--check`` and the tests).
+COMMAND = "python -m crashseat_env.baselines.ship_bounds"
+
+
+def scenario_digest(row) -> str:
+    """SHA-256 of one system's numbers (:func:`~crashseat_env.baselines.oracle.scenario_description`), without the
+    settings and the physics: which shipped scenario a row is, whatever its entry was made with."""
+    return sha256_json(orc.scenario_description(row))
+
+
+def play_dt() -> float:
+    """The control step ``crashseat score`` and ``crashseat evaluate`` play (run_policy's default)."""
+    from crashseat_env.evaluate import run_policy
+
+    return float(inspect.signature(run_policy).parameters["dt"].default)
+
+
+class _Rows(Policy):
+    """Keeps the systems run_policy hands a scenario-aware policy (what the oracle solves); commands nothing."""
+
+    name = "ship-bounds-rows"
+    absorber = "mrea"
+    uses_scenario = True
+
+    def reset(self, scenario) -> None:
+        self.rows, self.dt = scenario.params, float(scenario.dt)
+
+    def act(self, obs, scenario):
+        return np.zeros(obs.shape[0])
+
+
+class _Solver(orc.Oracle):
+    """The registry's oracle solving into its own folder only (no shipped entries read), keeping its systems."""
+
+    def reset(self, scenario) -> None:
+        self.rows, self.dt = scenario.params, float(scenario.dt)
+        super().reset(scenario)
+
+
+def _labels(sname: str, cname: str, records: list[dict]) -> list[str]:
+    return [f"{sname}/{cname} {r['occupant']}, {r['pulse']}, {r['equipment_kg']:g} kg" for r in records]
+
+
+def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict:
+    """Solve every named suite under every condition and replace the entries in ``out_dir`` with them; returns
+    the index written."""
+    from crashseat_env import suites as sv
+    from crashseat_env.evaluate import run_policy
+
+    settings = orc.OracleSettings()
+    out_dir = Path(out_dir)
+    t_all = time.perf_counter()
+    entries = {}
+    with tempfile.TemporaryDirectory(prefix="crashseat-bounds-") as tmp:
+        for cname in sv.CONDITIONS:
+            for sname in sv.SUITE_NAMES:
+                t0 = time.perf_counter()
+                pol = _Solver(cache_dir=tmp, progress=progress, settings=settings, shipped_dir=None)
+                records = run_policy(pol, sv.suite(sname), env_kwargs=sv.condition(cname) or None)["records"]
+                for i, (rec, res) in enumerate(zip(records, pol.results)):
+                    row = pol.rows.select([i])
+                    name = orc.cache_path(tmp, row, settings, pol.dt).name
+                    if name in entries:
+                        raise RuntimeError(f"{_labels(sname, cname, [rec])[0]} is the same scenario as "
+                                           f"{entries[name]['suite']}/{entries[name]['condition']}: the index "
+                                           "keeps one suite and condition an entry")
+                    entries[name] = {"suite": sname, "condition": cname, "occupant": rec["occupant"],
+                                     "pulse": rec["pulse"], "equipment_kg": rec["equipment_kg"],
+                                     "scenario_sha256": scenario_digest(row), "peak_lumbar_N": res["peak_lumbar_N"],
+                                     "feasible": res["feasible"]}
+                log(f"ship_bounds: {sname} / {cname}: {len(records)} scenarios, "
+                    f"{sum(not r['from_cache'] for r in pol.results)} solved, {time.perf_counter() - t0:.1f} s")
+        out_dir.mkdir(parents=True, exist_ok=True)
+        for old in out_dir.glob("oracle_*.json"):
+            if old.name not in entries:
+                old.unlink()
+        for name in sorted(entries):
+            # compact JSON: the same document (and content digest) as the user's cache file, without the indent
+            doc = json.loads((Path(tmp) / name).read_text())
+            atomic_write_text(out_dir / name, json.dumps(doc, separators=(",", ":")) + "\n")
+    index = {"about": "oracle bounds of the named suites (crashseat_env.suites), read by oracle.solve_cached on a "
+                      "miss in the user's cache; made by " + COMMAND,
+             "physics_fingerprint": orc.physics_fingerprint(), "settings": settings.as_dict(),
+             "method_version": orc.METHOD_VERSION, "dt": play_dt(), "suite_sha256": sv.suite_digest(),
+             "suite_version": sv.suite_version(), "entries": entries}
+    atomic_write_text(out_dir / INDEX, json.dumps(index, indent=1, sort_keys=True) + "\n")
+    log(f"ship_bounds: {len(entries)} entries in {out_dir} ({time.perf_counter() - t_all:.0f} s)")
+    return index
+
+
+def stale(shipped_dir=orc.SHIPPED_DIR) -> list[str]:
+    """Why the entries in ``shipped_dir`` do not serve the named suites under both conditions with this physics
+    and the default oracle settings (one reason a line; empty when they do).  Every scenario's entry is looked
+    up, checked and re-simulated as :func:`~crashseat_env.baselines.oracle.solve_cached` would; nothing is
+    solved."""
+    from crashseat_env import suites as sv
+    from crashseat_env.evaluate import run_policy
+
+    shipped_dir = Path(shipped_dir)
+    settings = orc.OracleSettings()
+    try:
+        index = json.loads((shipped_dir / INDEX).read_text())
+        listed = set(index["entries"])
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        return [f"no readable {INDEX} in {str(shipped_dir)!r} ({type(exc).__name__})"]
+    why = []
+    if index.get("physics_fingerprint") != orc.physics_fingerprint():
+        why.append(f"made for physics {str(index.get('physics_fingerprint'))[:12]}, "
+                   f"this is {orc.physics_fingerprint()[:12]}")
+    if index.get("settings") != settings.as_dict():
+        why.append("made with other oracle settings than the defaults")
+    if index.get("method_version") != orc.METHOD_VERSION or index.get("dt") != play_dt():
+        why.append("made with another oracle method version or dt")
+    if index.get("suite_sha256") != sv.suite_digest():
+        why.append("made for other suite contents")
+    missing, used, total = [], set(), 0
+    for cname in sv.CONDITIONS:
+        for sname in sv.SUITE_NAMES:
+            rows = _Rows()
+            records = run_policy(rows, sv.suite(sname), env_kwargs=sv.condition(cname) or None)["records"]
+            params = orc._as_mrea(rows.rows)
+            labels = _labels(sname, cname, records)
+            found, docs = [], []
+            for i in range(params.n):
+                row = params.select([i])
+                path = orc.cache_path(shipped_dir, row, settings, rows.dt)
+                used.add(path.name)
+                doc, reason = orc._load_cached(path, orc.cache_key(row, settings, rows.dt), settings)
+                if reason is not None:
+                    why.append(f"{path.name} ({labels[i]}): {reason}")
+                elif doc is None:
+                    missing.append(labels[i])
+                else:
+                    found.append(i)
+                    docs.append(doc)
+            for i, reason in zip(found, orc.verify_cached(params.select(found), docs, settings, rows.dt)):
+                if reason is not None:
+                    why.append(f"{labels[i]}: {reason}")
+            total += params.n
+    if missing:
+        why.append(f"{len(missing)} of {total} scenarios have no entry for this physics, settings and dt "
+                   f"(the first: {missing[0]})")
+    files = {p.name for p in shipped_dir.glob("oracle_*.json")}
+    if files - used or listed != used:
+        why.append(f"{len(files - used)} files and {len(listed ^ used)} index entries that no scenario uses or "
+                   "that the index misses")
+    return why
+
+
+def note_unshipped(shipped_dir, params, settings, dt) -> None:
+    """Say, in one line on stderr, that scenarios of ``params`` (about to be solved) are shipped scenarios whose
+    entries do not serve this physics; silent for scenarios the package does not ship and for settings or a
+    ``dt`` other than the ones it ships (the defaults, the played step)."""
+    try:
+        if settings != orc.OracleSettings() or float(dt) != play_dt():
+            return
+        index = json.loads((Path(shipped_dir) / INDEX).read_text())
+        known = {e["scenario_sha256"] for e in index["entries"].values()}
+        n = sum(scenario_digest(params.select([i])) in known for i in range(params.n))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return
+    if not n:
+        return
+    why, fingerprint = [], orc.physics_fingerprint()
+    if index.get("physics_fingerprint") != fingerprint:
+        why.append(f"physics {str(index.get('physics_fingerprint'))[:12]} (this is {fingerprint[:12]})")
+    shipped = index.get("settings") if isinstance(index.get("settings"), dict) else {}
+    changed = [k for k, v in settings.as_dict().items() if shipped.get(k) != v]
+    if changed:
+        why.append("other oracle settings (" + ", ".join(changed) + ")")
+    if index.get("dt") != float(dt):
+        why.append(f"dt {index.get('dt')} s (this is {float(dt):g} s)")
+    if index.get("method_version") != orc.METHOD_VERSION:
+        why.append(f"method version {index.get('method_version')} (this is {orc.METHOD_VERSION})")
+    reason = ("were made for " + ", ".join(why)) if why else "are missing"
+    print(f"note: the shipped oracle bounds of {n} of these scenario{'s' if n != 1 else ''} {reason}; solving "
+          f"{'them' if n != 1 else 'it'} into the cache ({COMMAND} makes the shipped ones again)", file=sys.stderr)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog=COMMAND, description="Solve the oracle bounds of the named suites (default "
+                                 "and held-out, conditions nominal and robust) into the package data, or --check "
+                                 "that the shipped ones match this physics and the oracle settings.")
+    ap.add_argument("--out", default=str(orc.SHIPPED_DIR),
+                    help="folder of the entries (default: the package's, %(default)s)")
+    ap.add_argument("--check", action="store_true", help="solve nothing: exit 1, with the reasons, when the "
+                    "entries do not match this physics, the oracle settings and the suites")
+    ap.add_argument("--progress", action="store_true", help="the oracle's progress bars")
+    args = ap.parse_args(argv)
+    if args.check:
+        why = stale(args.out)
+        for line in why:
+            print(f"stale: {line}", file=sys.stderr)
+        if why:
+            print(f"{COMMAND} makes them again", file=sys.stderr)
+        else:
+            print(f"the oracle bounds in {args.out} match this physics ({orc.physics_fingerprint()[:12]})")
+        return 1 if why else 0
+    generate(args.out, progress=args.progress)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
