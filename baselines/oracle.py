@@ -46,8 +46,8 @@ of the scenario's numeric parameters and pulse table, the optimiser settings, ``
 is recomputed, and files are written atomically.  On a miss there, :func:`solve_cached` reads the package's
 shipped entries (:data:`SHIPPED_DIR`: the bounds of the named suites under both conditions, made by
 ``python -m crashseat_env.baselines.ship_bounds``) by the same checks -- key, content digest, re-simulation -- and
-never writes to them; a scenario whose shipped entry was made for other physics or settings is solved into the
-user's cache with a one-line note.
+never writes to them; a shipped scenario whose entry does not serve this physics, method or default settings is
+solved into the user's cache with a one-line note (:func:`note_unshipped`).
 """
 from __future__ import annotations
 
@@ -56,6 +56,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass
@@ -84,8 +85,10 @@ PHYSICS_MODULES = ("crashseat_env.dynamics", "crashseat_env.leg", "crashseat_env
 BOUND_TOLERANCE = 0.01
 
 CACHE_ENV_VAR = "CRASHSEAT_CACHE_DIR"
-#: The package's shipped cache entries, read-only (package data; see baselines/ship_bounds.py).
+#: The package's shipped cache entries, read-only (package data, made by :data:`SHIPPED_COMMAND`), and their index.
 SHIPPED_DIR = Path(__file__).resolve().parent / "oracle_bounds"
+SHIPPED_INDEX = "index.json"
+SHIPPED_COMMAND = "python -m crashseat_env.baselines.ship_bounds"
 METHOD = "piecewise-linear schedule; SLP trust region on the epigraph (minimax) form, batched forward differences"
 
 
@@ -218,6 +221,12 @@ def scenario_description(row: SimParams) -> dict:
         else:
             out[f.name] = float(v[0]).hex()
     return out
+
+
+def scenario_digest(row: SimParams) -> str:
+    """SHA-256 of :func:`scenario_description` alone (no settings, dt or physics): which scenario a row is,
+    whatever its cache entry was made with (the shipped index names its scenarios so)."""
+    return sha256_json(scenario_description(row))
 
 
 def scenario_id(row: SimParams, settings: OracleSettings, dt: float) -> str:
@@ -659,6 +668,48 @@ def solve(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSetting
     return solve_batch(params, dt=dt, settings=settings, progress=progress, **overrides)[0]
 
 
+def played_dt() -> float:
+    """The control step ``crashseat score`` and ``crashseat evaluate`` play (run_policy's default), the one
+    the shipped bounds are solved at."""
+    import inspect
+
+    from crashseat_env.evaluate import run_policy
+
+    return float(inspect.signature(run_policy).parameters["dt"].default)
+
+
+def note_unshipped(shipped_dir, params: SimParams, settings: OracleSettings, dt: float) -> None:
+    """Say, in one line on stderr, that scenarios of ``params`` (plain misses there, about to be solved) are
+    scenarios ``shipped_dir`` ships whose entries do not serve this physics, method or settings; silent for
+    scenarios it does not ship, and for settings or a ``dt`` other than the ones it ships (the defaults, the
+    played step): a caller who chose those expects a solve."""
+    try:
+        if settings != OracleSettings() or float(dt) != played_dt():
+            return
+        index = json.loads((Path(shipped_dir) / SHIPPED_INDEX).read_text())
+        known = {e["scenario_sha256"] for e in index["entries"].values()}
+        n = sum(scenario_digest(params.select([i])) in known for i in range(params.n))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return
+    if not n:
+        return
+    why, fingerprint = [], physics_fingerprint()
+    if index.get("physics_fingerprint") != fingerprint:
+        why.append(f"physics {str(index.get('physics_fingerprint'))[:12]} (this is {fingerprint[:12]})")
+    shipped = index.get("settings") if isinstance(index.get("settings"), dict) else {}
+    changed = [k for k, v in settings.as_dict().items() if shipped.get(k) != v]
+    if changed:
+        why.append("other oracle settings (" + ", ".join(changed) + ")")
+    if index.get("dt") != float(dt):
+        why.append(f"dt {index.get('dt')} s (this is {float(dt):g} s)")
+    if index.get("method_version") != METHOD_VERSION:
+        why.append(f"method version {index.get('method_version')} (this is {METHOD_VERSION})")
+    reason = ("were made for " + ", ".join(why)) if why else "are missing"
+    print(f"note: the shipped oracle bounds of {n} of these scenario{'s' if n != 1 else ''} {reason}; solving "
+          f"{'them' if n != 1 else 'it'} into the cache ({SHIPPED_COMMAND} makes the shipped ones again)",
+          file=sys.stderr)
+
+
 def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSettings | None = None,
                  cache_dir=None, progress: bool = False, chunk: int = 64, shipped_dir=SHIPPED_DIR) -> list[dict]:
     """:func:`solve_batch` through the on-disk cache: every system of ``params`` is loaded from its file
@@ -697,8 +748,6 @@ def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: Oracle
         warnings.warn(f"{what} {str(where[i])!r} failed its check ({reason}); recomputing it into the cache",
                       OracleCacheWarning, stacklevel=2)
     if unshipped:
-        from .ship_bounds import note_unshipped
-
         note_unshipped(shipped_dir, params.select(unshipped), settings, dt)
     first = [ids[0] for ids in todo.values()]
     for lo in range(0, len(first), chunk):

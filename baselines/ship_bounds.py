@@ -13,14 +13,13 @@ fingerprint, the oracle settings, ``dt``, the suites' digest and every entry.
 same key (scenario, settings, ``dt`` and physics fingerprint), content digest and re-simulation as a cached
 one, and never writes to this folder, so a fresh install evaluates and scores the suites without solving a
 bound.  A physics, method or default-settings change makes the entries misses: those scenarios are solved into
-the user's cache with a one-line note (:func:`note_unshipped`), and ``tests/test_shipped_bounds.py`` fails
-(:func:`stale`) until this command makes the entries again.  ``--check`` says whether they match, solving
-nothing.
+the user's cache with a one-line note (:func:`~crashseat_env.baselines.oracle.note_unshipped`), and
+``tests/test_shipped_bounds.py`` fails (:func:`stale`) until this command makes the entries again.  ``--check``
+says whether they match, solving nothing.
 """
 from __future__ import annotations
 
 import argparse
-import inspect
 import json
 import sys
 import tempfile
@@ -34,23 +33,10 @@ from crashseat_env.io import atomic_write_text, sha256_json
 from . import oracle as orc
 from .base import Policy
 
-#: The index of the shipped entries, beside them.
-INDEX = "index.json"
-#: The command that makes the shipped entries (named by the note, ``--check`` and the tests).
-COMMAND = "python -m crashseat_env.baselines.ship_bounds"
-
-
-def scenario_digest(row) -> str:
-    """SHA-256 of one system's numbers (:func:`~crashseat_env.baselines.oracle.scenario_description`), without the
-    settings and the physics: which shipped scenario a row is, whatever its entry was made with."""
-    return sha256_json(orc.scenario_description(row))
-
-
-def play_dt() -> float:
-    """The control step ``crashseat score`` and ``crashseat evaluate`` play (run_policy's default)."""
-    from crashseat_env.evaluate import run_policy
-
-    return float(inspect.signature(run_policy).parameters["dt"].default)
+#: The index of the shipped entries, beside them, and the command that makes them (named by the note, ``--check``
+#: and the tests).
+INDEX = orc.SHIPPED_INDEX
+COMMAND = orc.SHIPPED_COMMAND
 
 
 class _Rows(Policy):
@@ -104,8 +90,8 @@ def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict
                                            "keeps one suite and condition an entry")
                     entries[name] = {"suite": sname, "condition": cname, "occupant": rec["occupant"],
                                      "pulse": rec["pulse"], "equipment_kg": rec["equipment_kg"],
-                                     "scenario_sha256": scenario_digest(row), "peak_lumbar_N": res["peak_lumbar_N"],
-                                     "feasible": res["feasible"]}
+                                     "scenario_sha256": orc.scenario_digest(row),
+                                     "peak_lumbar_N": res["peak_lumbar_N"], "feasible": res["feasible"]}
                 log(f"ship_bounds: {sname} / {cname}: {len(records)} scenarios, "
                     f"{sum(not r['from_cache'] for r in pol.results)} solved, {time.perf_counter() - t0:.1f} s")
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -119,7 +105,7 @@ def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict
     index = {"about": "oracle bounds of the named suites (crashseat_env.suites), read by oracle.solve_cached on a "
                       "miss in the user's cache; made by " + COMMAND,
              "physics_fingerprint": orc.physics_fingerprint(), "settings": settings.as_dict(),
-             "method_version": orc.METHOD_VERSION, "dt": play_dt(), "suite_sha256": sv.suite_digest(),
+             "method_version": orc.METHOD_VERSION, "dt": orc.played_dt(), "suite_sha256": sv.suite_digest(),
              "suite_version": sv.suite_version(), "entries": entries}
     atomic_write_text(out_dir / INDEX, json.dumps(index, indent=1, sort_keys=True) + "\n")
     log(f"ship_bounds: {len(entries)} entries in {out_dir} ({time.perf_counter() - t_all:.0f} s)")
@@ -147,7 +133,7 @@ def stale(shipped_dir=orc.SHIPPED_DIR) -> list[str]:
                    f"this is {orc.physics_fingerprint()[:12]}")
     if index.get("settings") != settings.as_dict():
         why.append("made with other oracle settings than the defaults")
-    if index.get("method_version") != orc.METHOD_VERSION or index.get("dt") != play_dt():
+    if index.get("method_version") != orc.METHOD_VERSION or index.get("dt") != orc.played_dt():
         why.append("made with another oracle method version or dt")
     if index.get("suite_sha256") != sv.suite_digest():
         why.append("made for other suite contents")
@@ -183,36 +169,6 @@ def stale(shipped_dir=orc.SHIPPED_DIR) -> list[str]:
         why.append(f"{len(files - used)} files and {len(listed ^ used)} index entries that no scenario uses or "
                    "that the index misses")
     return why
-
-
-def note_unshipped(shipped_dir, params, settings, dt) -> None:
-    """Say, in one line on stderr, that scenarios of ``params`` (about to be solved) are shipped scenarios whose
-    entries do not serve this physics; silent for scenarios the package does not ship and for settings or a
-    ``dt`` other than the ones it ships (the defaults, the played step)."""
-    try:
-        if settings != orc.OracleSettings() or float(dt) != play_dt():
-            return
-        index = json.loads((Path(shipped_dir) / INDEX).read_text())
-        known = {e["scenario_sha256"] for e in index["entries"].values()}
-        n = sum(scenario_digest(params.select([i])) in known for i in range(params.n))
-    except (OSError, ValueError, KeyError, TypeError, AttributeError):
-        return
-    if not n:
-        return
-    why, fingerprint = [], orc.physics_fingerprint()
-    if index.get("physics_fingerprint") != fingerprint:
-        why.append(f"physics {str(index.get('physics_fingerprint'))[:12]} (this is {fingerprint[:12]})")
-    shipped = index.get("settings") if isinstance(index.get("settings"), dict) else {}
-    changed = [k for k, v in settings.as_dict().items() if shipped.get(k) != v]
-    if changed:
-        why.append("other oracle settings (" + ", ".join(changed) + ")")
-    if index.get("dt") != float(dt):
-        why.append(f"dt {index.get('dt')} s (this is {float(dt):g} s)")
-    if index.get("method_version") != orc.METHOD_VERSION:
-        why.append(f"method version {index.get('method_version')} (this is {orc.METHOD_VERSION})")
-    reason = ("were made for " + ", ".join(why)) if why else "are missing"
-    print(f"note: the shipped oracle bounds of {n} of these scenario{'s' if n != 1 else ''} {reason}; solving "
-          f"{'them' if n != 1 else 'it'} into the cache ({COMMAND} makes the shipped ones again)", file=sys.stderr)
 
 
 def main(argv=None) -> int:
