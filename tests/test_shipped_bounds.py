@@ -127,7 +127,8 @@ def test_a_tampered_shipped_bound_is_recomputed_into_the_user_cache(shipped_copy
     with pytest.warns(orc.OracleCacheWarning, match="re-simulates to a peak"):
         again = orc.solve_cached(one, dt=dt, cache_dir=tmp_path / "cache", shipped_dir=shipped_copy)[0]
     assert not again["from_cache"]
-    assert again["peak_lumbar_N"] == pytest.approx(good["peak_lumbar_N"], rel=1e-9)
+    # the same optimum (the shipped one may come from another machine's floating point, hence not bitwise)
+    assert again["peak_lumbar_N"] == pytest.approx(good["peak_lumbar_N"], rel=1e-6)
     assert path.read_bytes() == tampered                             # the shipped folder is never written
     assert (tmp_path / "cache" / path.name).is_file()
     with warnings.catch_warnings():
