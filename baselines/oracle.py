@@ -43,7 +43,11 @@ Method (documented in docs/MODEL.md, section 11):
 Results are cached on disk, one JSON file per scenario (see :func:`cache_path`), keyed by a SHA-256
 of the scenario's numeric parameters and pulse table, the optimiser settings, ``dt`` and
 ``horizon_s``, and a fingerprint of the physics source; an entry whose stored key does not match
-is recomputed, and files are written atomically.
+is recomputed, and files are written atomically.  On a miss there, :func:`solve_cached` reads the package's
+shipped entries (:data:`SHIPPED_DIR`: the bounds of the named suites under both conditions, made by
+``python -m crashseat_env.baselines.ship_bounds``) by the same checks -- key, content digest, re-simulation -- and
+never writes to them; a shipped scenario whose entry does not serve this physics, method or default settings is
+solved into the user's cache with a one-line note (:func:`note_unshipped`).
 """
 from __future__ import annotations
 
@@ -52,6 +56,7 @@ import hashlib
 import json
 import math
 import os
+import sys
 import time
 import warnings
 from dataclasses import dataclass
@@ -80,6 +85,10 @@ PHYSICS_MODULES = ("crashseat_env.dynamics", "crashseat_env.leg", "crashseat_env
 BOUND_TOLERANCE = 0.01
 
 CACHE_ENV_VAR = "CRASHSEAT_CACHE_DIR"
+#: The package's shipped cache entries, read-only (package data, made by :data:`SHIPPED_COMMAND`), and their index.
+SHIPPED_DIR = Path(__file__).resolve().parent / "oracle_bounds"
+SHIPPED_INDEX = "index.json"
+SHIPPED_COMMAND = "python -m crashseat_env.baselines.ship_bounds"
 METHOD = "piecewise-linear schedule; SLP trust region on the epigraph (minimax) form, batched forward differences"
 
 
@@ -212,6 +221,12 @@ def scenario_description(row: SimParams) -> dict:
         else:
             out[f.name] = float(v[0]).hex()
     return out
+
+
+def scenario_digest(row: SimParams) -> str:
+    """SHA-256 of :func:`scenario_description` alone (no settings, dt or physics): which scenario a row is,
+    whatever its cache entry was made with (the shipped index names its scenarios so)."""
+    return sha256_json(scenario_description(row))
 
 
 def scenario_id(row: SimParams, settings: OracleSettings, dt: float) -> str:
@@ -653,22 +668,70 @@ def solve(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSetting
     return solve_batch(params, dt=dt, settings=settings, progress=progress, **overrides)[0]
 
 
+def played_dt() -> float:
+    """The control step ``crashseat score`` and ``crashseat evaluate`` play (run_policy's default), the one
+    the shipped bounds are solved at."""
+    import inspect
+
+    from crashseat_env.evaluate import run_policy
+
+    return float(inspect.signature(run_policy).parameters["dt"].default)
+
+
+def note_unshipped(shipped_dir, params: SimParams, settings: OracleSettings, dt: float) -> None:
+    """Say, in one line on stderr, that scenarios of ``params`` (plain misses there, about to be solved) are
+    scenarios ``shipped_dir`` ships whose entries do not serve this physics, method or settings; silent for
+    scenarios it does not ship, and for settings or a ``dt`` other than the ones it ships (the defaults, the
+    played step): a caller who chose those expects a solve."""
+    try:
+        if settings != OracleSettings() or float(dt) != played_dt():
+            return
+        index = json.loads((Path(shipped_dir) / SHIPPED_INDEX).read_text())
+        known = {e["scenario_sha256"] for e in index["entries"].values()}
+        n = sum(scenario_digest(params.select([i])) in known for i in range(params.n))
+    except (OSError, ValueError, KeyError, TypeError, AttributeError):
+        return
+    if not n:
+        return
+    why, fingerprint = [], physics_fingerprint()
+    if index.get("physics_fingerprint") != fingerprint:
+        why.append(f"physics {str(index.get('physics_fingerprint'))[:12]} (this is {fingerprint[:12]})")
+    shipped = index.get("settings") if isinstance(index.get("settings"), dict) else {}
+    changed = [k for k, v in settings.as_dict().items() if shipped.get(k) != v]
+    if changed:
+        why.append("other oracle settings (" + ", ".join(changed) + ")")
+    if index.get("dt") != float(dt):
+        why.append(f"dt {index.get('dt')} s (this is {float(dt):g} s)")
+    if index.get("method_version") != METHOD_VERSION:
+        why.append(f"method version {index.get('method_version')} (this is {METHOD_VERSION})")
+    reason = ("were made for " + ", ".join(why)) if why else "are missing"
+    print(f"note: the shipped oracle bounds of {n} of these scenario{'s' if n != 1 else ''} {reason}; solving "
+          f"{'them' if n != 1 else 'it'} into the cache ({SHIPPED_COMMAND} makes the shipped ones again)",
+          file=sys.stderr)
+
+
 def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSettings | None = None,
-                 cache_dir=None, progress: bool = False, chunk: int = 64) -> list[dict]:
+                 cache_dir=None, progress: bool = False, chunk: int = 64, shipped_dir=SHIPPED_DIR) -> list[dict]:
     """:func:`solve_batch` through the on-disk cache: every system of ``params`` is loaded from its file
-    when the stored key matches (``from_cache = True``); the others are solved together (identical
-    scenarios once) and written, one chunk at a time."""
+    when the stored key matches (``from_cache = True``), from ``cache_dir`` or, on a plain miss there, from
+    the read-only ``shipped_dir`` (``None``: none), and verified either way; the others are solved together
+    (identical scenarios once) and written to ``cache_dir``, one chunk at a time."""
     settings = settings or OracleSettings()
     params = _as_mrea(params)
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     out: list = [None] * params.n
     keys, paths, todo = {}, {}, {}
-    bad = {}
+    bad, where, unshipped = {}, {}, []
     for i in range(params.n):
         row = params.select([i])
         keys[i] = cache_key(row, settings, dt)
-        paths[i] = cache_path(cache_dir, row, settings, dt)
+        paths[i] = where[i] = cache_path(cache_dir, row, settings, dt)
         hit, reason = _load_cached(paths[i], keys[i], settings)
+        if hit is None and reason is None and shipped_dir is not None:   # a plain miss: the shipped entry, if any
+            where[i] = Path(shipped_dir) / paths[i].name
+            hit, reason = _load_cached(where[i], keys[i], settings)
+            if hit is None and reason is None:
+                unshipped.append(i)
         if reason is not None:
             bad[i] = reason
         if hit is None:
@@ -681,8 +744,11 @@ def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: Oracle
             bad[i], out[i] = reason, None
             todo.setdefault(keys[i], []).append(i)
     for i, reason in bad.items():
-        warnings.warn(f"oracle cache entry {str(paths[i])!r} failed its check ({reason}); recomputing it",
+        what = "oracle cache entry" if where[i] == paths[i] else "shipped oracle bound"
+        warnings.warn(f"{what} {str(where[i])!r} failed its check ({reason}); recomputing it into the cache",
                       OracleCacheWarning, stacklevel=2)
+    if unshipped:
+        note_unshipped(shipped_dir, params.select(unshipped), settings, dt)
     first = [ids[0] for ids in todo.values()]
     for lo in range(0, len(first), chunk):
         part = first[lo:lo + chunk]
@@ -700,7 +766,8 @@ def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: Oracle
 class Oracle(Policy):
     """The lower bound: per scenario, the optimised force schedule of :func:`solve` (cached on disk).
 
-    ``reset`` loads every system's schedule from ``cache_dir`` (default :func:`default_cache_dir`)
+    ``reset`` loads every system's schedule from ``cache_dir`` (default :func:`default_cache_dir`) or
+    the package's shipped bounds (``shipped_dir``, default :data:`SHIPPED_DIR`; ``None``: none),
     or computes the missing ones together (a tqdm progress bar with ``progress``); ``act`` returns
     each system's schedule at ``scenario.t_s``.  ``knots``, ``max_rounds`` and any other
     :class:`OracleSettings` field may be given as keywords.  After ``reset``, ``results`` holds one
@@ -712,7 +779,8 @@ class Oracle(Policy):
     uses_scenario = True
 
     def __init__(self, cache_dir=None, knots: int | None = None, max_rounds: int | None = None,
-                 progress: bool = True, settings: OracleSettings | None = None, **setting_overrides):
+                 progress: bool = True, settings: OracleSettings | None = None, shipped_dir=SHIPPED_DIR,
+                 **setting_overrides):
         kw = dict(setting_overrides)
         if knots is not None:
             kw["knots"] = knots
@@ -721,13 +789,14 @@ class Oracle(Policy):
         self.settings = dataclasses.replace(settings or OracleSettings(), **kw)
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.progress = bool(progress)
+        self.shipped_dir = Path(shipped_dir) if shipped_dir is not None else None
         self.results: list[dict] = []
         self._forces = None
         self.solve_calls = 0
 
     def reset(self, scenario: ScenarioView) -> None:
         self.results = solve_cached(scenario.params, dt=scenario.dt, settings=self.settings,
-                                    cache_dir=self.cache_dir, progress=self.progress)
+                                    cache_dir=self.cache_dir, progress=self.progress, shipped_dir=self.shipped_dir)
         self.solve_calls += sum(not r["from_cache"] for r in self.results)
         self._forces = np.array([r["schedule"]["forces_N"] for r in self.results], dtype=np.float64)
 
