@@ -34,9 +34,6 @@ TASK_OBSERVE = {"crash": "basic", "ride-crash": "ride"}
 #: crash_probability, which are config keys of their own).
 RIDE_ENV_KEYS = ("crash_time_range_s", "ride_settle_s", "vibration", "suspension_stiffness_N_per_m",
                  "suspension_travel_m", "suspension_preload_fraction")
-#: Each task's default reward weights for training (the rest as the task's own defaults): the crash task pays
-#: peak lumbar / IARV 3 per unit instead of 1, so that mild crashes weigh more (docs/TRAINING_STUDY.md, peak3).
-TASK_REWARD_WEIGHTS = {"crash": {"peak": 3.0}, "ride-crash": {}}
 #: The keys of the five training ranges (uniform per episode, or arcsine with ``range_sampling``).
 RANGE_KEYS = ("occupant_mass_kg", "dv_ftps", "peak_g", "equipment_kg", "mr_lag_s")
 #: Keys that change how a run is computed, not what it computes: a resumed run may set them anew.
@@ -131,7 +128,7 @@ class TrainConfig:
     range_sampling: str = "uniform"     # uniform | arcsine (draws the ends of every range more often)
     mr_lag_s: list = field(default_factory=lambda: [0.0, 0.0])   # e.g. [0.0, 0.02] for robustness training
     sensor_noise_std: float = 0.0       # scaled observation units
-    reward_weights: dict | None = None  # any of crashseat_env.task.RewardWeights (None: TASK_REWARD_WEIGHTS)
+    reward_weights: dict | None = None  # any of crashseat_env.task.RewardWeights (None: the task's defaults)
     action_repeat: int = 1              # control steps each decision is held for (1 = decide every 1 ms)
     normalize_obs: bool = True          # VecNormalize on observations (statistics saved with the model)
     observe: str | None = None          # crash task: basic (what a seat senses, its default) | stopping
@@ -216,15 +213,16 @@ class TrainConfig:
         if not _is_number(self.sensor_noise_std) or self.sensor_noise_std < 0:
             raise ValueError(f"config sensor_noise_std must be a non-negative number, got {self.sensor_noise_std!r}")
         self.sensor_noise_std = float(self.sensor_noise_std)
-        if self.reward_weights is None:
-            self.reward_weights = dict(TASK_REWARD_WEIGHTS[self.task])
+        weights_type = RideRewardWeights if self.task == "ride-crash" else RewardWeights
+        if self.reward_weights is None:     # the task's own defaults, the env's, written out for the record
+            self.reward_weights = asdict(weights_type())
         if not isinstance(self.reward_weights, dict):
             raise ValueError(f"config reward_weights must be a table of weights, got {self.reward_weights!r}")
         for key, v in self.reward_weights.items():
             _number(f"reward_weights.{key}", v, 0.0, MAX_REWARD_WEIGHT)
         if self.task == "crash" and "ride" in self.reward_weights:
             raise ValueError("config reward_weights.ride weighs the ride-crash task's flight; set task = 'ride-crash'")
-        (RideRewardWeights if self.task == "ride-crash" else RewardWeights).from_dict(self.reward_weights)  # names
+        weights_type.from_dict(self.reward_weights)  # names
         for key in ("normalize_obs", "keep_checkpoints"):
             if not isinstance(getattr(self, key), bool):
                 raise ValueError(f"config {key} must be true or false, got {getattr(self, key)!r}")
@@ -398,5 +396,5 @@ class TrainConfig:
 
 
 #: The defaults as a plain table (the keys a config file may set; ``reward_weights`` None: the run's task
-#: decides, TASK_REWARD_WEIGHTS).
+#: decides: its env's default weights).
 DEFAULT_CONFIG = {**TrainConfig().to_dict(), "reward_weights": None}

@@ -90,9 +90,13 @@ class CrashSeatVectorEnv(VectorEnv):
     the rise of the running peak lumbar load over IARV (``peak``), the rise
     of its exceedance of IARV plus a one-off penalty when it first exceeds
     (``iarv``, ``iarv_event``), and a one-off end-stop penalty plus the impact
-    energy (``end_stop_event``, ``end_stop_energy`` per kJ).  An episode
-    under IARV with no end-stop hit scores in (-1, 0]; every other scores
-    below -1 (default weights).  Weights: ``reward_weights={...}``.
+    energy (``end_stop_event``, ``end_stop_energy`` per kJ).  With the
+    default weights (``peak`` 3, the training default) an episode under IARV
+    with no end-stop hit scores in (-3, 0], 3 per unit rise of the peak over
+    IARV; every other pays at least 1 more than its peak's rise costs, and
+    one over IARV always scores below every safe one (a low-energy end-stop
+    hit need not: see :func:`crashseat_env.task.reward`).
+    Weights: ``reward_weights={...}``.
 
     ## Starting state
     1 g static equilibrium at the moment of impact, the floor moving down at
@@ -174,6 +178,11 @@ class CrashSeatVectorEnv(VectorEnv):
     seed, the first reset draws one from the operating system.
 
     ## Version history
+    * v1 (2026-12-24 change): the default reward weight ``peak`` is 3 (was
+      1), the weight ``train.py`` and the shipped models use, so
+      ``gym.make("CrashSeat-v1")`` optimises the shipped models' reward;
+      ``reward_weights={"peak": 1.0}`` restores the old one.  Physics, spaces
+      and episodes unchanged.
     * v1 (2026-12-17 change): randomised occupant, equipment and seat masses
       are drawn on a 1 kg grid (``randomize_resolution``; ``{key: 0}``
       restores continuous draws).  Fixed scenarios are unchanged.

@@ -74,8 +74,10 @@ RIDE_SUMMARY_FIELDS = ("crash", "crash_time_s", "flight_s", "ride_aw_mps2", "rid
 # ------------------------------------------------------------------------------------------ configuration
 @dataclass(frozen=True)
 class RideRewardWeights(task.RewardWeights):
-    """The crash task's weights plus ``ride``: per (m/s^2)^2 s of W_k-weighted seat acceleration in flight."""
+    """The crash task's weights plus ``ride``: per (m/s^2)^2 s of W_k-weighted seat acceleration in flight; its
+    ``peak`` stays 1, the weight the ride task was built and trained with."""
 
+    peak: float = 1.0
     ride: float = 1.0
 
 

@@ -147,7 +147,8 @@ def add_sensor_noise(model: dyn.SimModel, obs: np.ndarray, std: float, seeds: np
 class RewardWeights:
     """Weights of the reward terms (see :func:`reward`).  All non-negative."""
 
-    peak: float = 1.0              # per unit rise of the running peak lumbar load over IARV
+    peak: float = 3.0              # per unit rise of the running peak lumbar load over IARV (3: mild crashes
+    #                                weigh more; the training default too, docs/TRAINING_STUDY.md, peak3)
     peak_rel: float = 0.0          # per unit rise of the running peak lumbar load over the full-stroke load
     iarv: float = 10.0             # per unit rise of the running exceedance max(0, peak/IARV - 1)
     iarv_event: float = 1.0        # once, when the peak first exceeds IARV
@@ -236,8 +237,13 @@ def reward(w: RewardWeights, model: dyn.SimModel, ts: TaskState, out: dyn.StepOu
     ``reward_end_stop`` to ``-end_stop_event`` on a hit minus
     ``end_stop_energy`` per kJ of impact energy (seat + body above the foot).
     An episode under IARV with no hit therefore scores in (-peak, 0], and
-    any other scores below -min(iarv_event, end_stop_event) - (peak reached):
-    with the default weights a safe controller always ranks above an unsafe one.
+    any other scores below -min(iarv_event, end_stop_event) - (peak reached).
+    An episode over IARV always ranks below every safe one (its peak's rise
+    alone costs at least ``peak * (1 - static/IARV)``).  An end-stop hit ranks
+    below every safe episode only while ``peak * (1 - static/IARV)`` stays
+    below ``end_stop_event``: true for ``peak`` 1, not for the default 3 (the
+    training default), under which a low-energy hit on a mild crash can
+    outscore a safe episode with a high peak; the scores count hits apart.
     ``peak_rel`` (default 0) pays every scenario in proportion to its own
     achievable load, as the ratio-to-oracle measure does, instead of in units
     of IARV, which weights mild crashes little; with it the ranking above

@@ -9,6 +9,7 @@ import crashseat_env  # noqa: F401  (registers CrashSeat-v1)
 from crashseat_env.env import CrashSeatVectorEnv
 from crashseat_env.params import DEFAULT_SEAT_MASS_KG, OCCUPANT_PRESETS
 from crashseat_env.pulses import G
+from crashseat_env.task import RewardWeights
 
 from envtools import SUMMARY_KEYS, TERM_KEYS, run_constant
 
@@ -19,7 +20,7 @@ def _expected_episode_return(info, occupant="50M", seat=DEFAULT_SEAT_MASS_KG, eq
     head, thorax, abdomen, pelvis, thigh, _calf_foot = OCCUPANT_PRESETS[occupant]
     static_lumbar = (head + thorax + abdomen + equipment) * G
     peak, iarv = info["peak_lumbar_N"], info["iarv_N"]
-    r = -1.0 * (peak - static_lumbar) / iarv
+    r = -RewardWeights().peak * (peak - static_lumbar) / iarv
     if peak > iarv:
         r += -10.0 * (peak / iarv - 1.0) - 1.0
     if info["end_stop_hit"]:
@@ -86,9 +87,15 @@ def test_reward_ranks_safe_controller_above_unsafe_ones():
     assert full["peak_lumbar_N"] > full["iarv_N"] and not full["end_stop_hit"]
     assert returns[0.3] > returns[-1.0]
     assert returns[0.3] > returns[1.0]
-    # the documented bands: a safe episode in (-1, 0], every other one below -1
-    assert -1.0 < returns[0.3] <= 0.0
-    assert returns[-1.0] < -1.0 and returns[1.0] < -1.0
+    # the documented bands (default peak weight 3): a safe episode in (-3, 0], 3 per unit rise of its peak over
+    # IARV; every other pays at least 1 more than its own peak's rise costs
+    w = RewardWeights().peak
+    assert w == 3.0
+    assert -w < returns[0.3] <= 0.0
+    static = sum(OCCUPANT_PRESETS["50M"][:3]) * G / 6205.0
+    for a in (-1.0, 1.0):
+        peak_cost = w * (summaries[a]["lumbar_iarv_ratio"] - static)
+        assert returns[a] <= -peak_cost - 1.0
 
 
 def test_reward_terms_sum_to_reward_every_step():
@@ -115,7 +122,7 @@ def test_reward_terms_sum_to_reward_every_step():
 
 
 def test_reward_weights_scale_terms():
-    _, base = run_constant(0.0, occupant="50M", max_episode_s=0.08)
+    _, base = run_constant(0.0, occupant="50M", max_episode_s=0.08, reward_weights={"peak": 1.0})
     _, double = run_constant(0.0, occupant="50M", max_episode_s=0.08,
                              reward_weights={"peak": 2.0, "iarv": 20.0, "iarv_event": 2.0, "end_stop_event": 2.0,
                                              "end_stop_energy": 2.0})

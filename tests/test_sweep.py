@@ -203,7 +203,7 @@ def test_rows_and_table_from_run_folders(tmp_path):
     assert [r["status"] for r in rows] == ["finished", "finished", "finished", "error"]
     assert rows[1]["validation_score"] == 2.4 and rows[1]["mean_peak_over_bound"] == pytest.approx(1.24)
     assert rows[1]["worst_peak_over_bound"] == 1.5 and rows[1]["hits"] == 1 and rows[1]["train_s"] == 20.0
-    assert rows[1]["config"]["reward_weights"] == {"peak": 1.0} and rows[1]["seed"] == 1
+    assert rows[1]["config"]["reward_weights"]["peak"] == 1.0 and rows[1]["seed"] == 1
     assert rows[2]["overrides"] == {"reward_weights.peak": 3.0}
     sweep.write_summary(tmp_path, {"name": "s", "max_concurrent": 2, "trials": 4, "segments": [
         {"command": "crashseat sweep s.toml", "wall_s": None, "cpus": 2.0, "machine": "M"},

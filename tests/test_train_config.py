@@ -71,10 +71,11 @@ def test_a_seed_numpy_cannot_take_is_refused(tmp_path, capsys):
 
 def test_the_schema_is_the_defaults_and_round_trips():
     c = TrainConfig()
-    assert c.to_dict() == {**DEFAULT_CONFIG, "reward_weights": {"peak": 3.0}}
+    assert c.to_dict() == {**DEFAULT_CONFIG, "reward_weights": c.reward_weights}
+    assert c.reward_weights["peak"] == 3.0
     assert DEFAULT_CONFIG is train.DEFAULT_CONFIG and DEFAULT_CONFIG["reward_weights"] is None
     # the task decides the default reward weights, the ride task its own
-    assert TrainConfig.from_dict({"task": "ride-crash"}).reward_weights == {}
+    assert TrainConfig.from_dict({"task": "ride-crash"}).reward_weights["peak"] == 1.0
     assert TrainConfig.from_dict({"reward_weights": {"iarv": 2.0}}).reward_weights == {"iarv": 2.0}
     assert TrainConfig.from_dict(json.loads(json.dumps(DEFAULT_CONFIG))) == c
     assert train.validate_config({**DEFAULT_CONFIG, "history_lags": [5, 2], "dv_ftps": [30, 40]})["history_lags"] \
@@ -143,3 +144,19 @@ def test_ppo_batch_is_a_quarter_of_the_rollout_unless_set():
     assert algo_arguments("ppo", 256, {"batch_size": 1024})["batch_size"] == 1024
     assert algo_arguments("ppo", 1, {})["batch_size"] == 32
     assert algo_arguments("sac", 256, {})["batch_size"] == 1024      # SAC and TD3 keep their own
+
+
+@pytest.mark.parametrize("task", ["crash", "ride-crash"])
+def test_training_by_default_pays_the_reward_the_env_pays_by_default(task):
+    """gym.make of the task's env and train.py with no reward_weights optimise one reward."""
+    import gymnasium as gym
+
+    import crashseat_env
+    from crashseat_env.agents.config import TrainConfig as Config
+
+    c = Config.from_dict({"task": task})
+    env = gym.make({"crash": crashseat_env.ENV_ID, "ride-crash": crashseat_env.RIDE_ENV_ID}[task]).unwrapped
+    paid = env.config.weights                      # what the env pays with no reward_weights given
+    assert type(paid).from_dict(c.reward_weights) == paid
+    assert c.env_config().weights == paid
+    env.close()
