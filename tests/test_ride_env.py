@@ -170,7 +170,8 @@ def test_crash_terms_are_the_crash_tasks():
     flight (the seat sticks on its absorber; its weighted acceleration is 0 to round-off)."""
     ride_env = CrashSeatRideVectorEnv(2, segment_s=0.8, crash_probability=1.0, ride_settle_s=0.2,
                                       vibration=NO_VIBRATION, suspension_stiffness_N_per_m=0.0)
-    crash_env = CrashSeatVectorEnv(2)
+    # the ride task's own peak weight (1; the crash task's default is 3)
+    crash_env = CrashSeatVectorEnv(2, reward_weights={"peak": ride_task.RideRewardWeights().peak})
     actions = np.array([A_9KN, float(task.force_to_action(5000.0))])
     ride_env.reset(seed=2)
     crash_env.reset(seed=0)
