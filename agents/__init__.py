@@ -8,9 +8,12 @@ policy registry, the shipped models (``pretrained/``), and a run folder's safety
 converts a model's old ``vecnormalize.pkl`` into the plain statistics file, and ``... seal`` adds the settings
 digest to an older manifest (``__main__``).
 """
+from __future__ import annotations
+
 from pathlib import Path
 
-from .policy import SB3Policy, load_sb3_policy
+# SB3Policy and load_sb3_policy (agents/policy.py) import Stable-Baselines3 and torch: they load on first use
+# (module __getattr__ below), so that the registry, the baselines and the command line start without them.
 
 PRETRAINED_DIR = Path(__file__).with_name("pretrained")
 PRETRAINED = PRETRAINED_DIR / "model.zip"
@@ -45,9 +48,20 @@ def load_pretrained(name: str = "pretrained") -> SB3Policy:
     path = shipped[name]
     if not path.is_file():
         raise ValueError(f"the pretrained policy {str(path)!r} is not installed")
+    from .policy import load_sb3_policy
+
     policy = load_sb3_policy(path)
     policy.name = name
     return policy
+
+
+def __getattr__(name: str):
+    """``SB3Policy`` and ``load_sb3_policy``, imported (with Stable-Baselines3 and torch) on first use."""
+    if name in ("SB3Policy", "load_sb3_policy"):
+        from . import policy
+
+        return getattr(policy, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = ["SB3Policy", "load_sb3_policy", "load_pretrained", "evaluation_condition", "PRETRAINED",

@@ -12,7 +12,7 @@ import os
 
 from crashseat_env import baselines
 
-from . import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_pretrained, load_sb3_policy
+from . import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_pretrained
 
 
 def is_path_spec(spec: str) -> bool:
@@ -34,6 +34,8 @@ def resolve_policy(spec: str, **load_kwargs):
     if is_user_spec(spec):
         return load_user_policy(spec)
     if is_path_spec(spec):
+        from .policy import load_sb3_policy      # Stable-Baselines3 and torch: only for a model file
+
         return load_sb3_policy(spec, **load_kwargs)
     raise ValueError(f"unknown policy {spec!r}; valid: a baseline ({', '.join(baselines.POLICY_NAMES)}), a shipped "
                      f"policy ({', '.join(PRETRAINED_MODELS)}), a path to an SB3 .zip model, or a controller "

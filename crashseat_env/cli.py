@@ -14,8 +14,8 @@ import sys
 
 import numpy as np
 
-from .injury import LBF, summary_records
-from .agents.registry import resolve_policy
+# Only light modules at the top (NumPy, the parameter tables, the file checks): ``crashseat --help`` and an
+# argument error must not pay for SciPy, torch, Stable-Baselines3 or matplotlib; each command imports what it runs.
 from .io import atomic_write_text, check_output_folder, check_output_path, check_plot_path
 from .params import ABSORBER_NAMES, LEG_NAMES, MR_MAX_FORCE_N, PRESET_NAMES, STROKE_LIMIT_M, make_params
 from .pulses import NAMED_PULSES, G
@@ -38,8 +38,6 @@ def _floats(value: str, option: str) -> list[float]:
 
 
 def _simulate(args) -> int:
-    from .rollout import rollout
-
     if args.json:
         check_output_path(args.json)
     if args.plot:
@@ -59,6 +57,9 @@ def _simulate(args) -> int:
     params = make_params(occupant=[g[0] for g in grid], pulse=[g[1] for g in grid],
                          equipment_kg=[g[2] for g in grid], absorber=args.absorber, leg=args.leg,
                          equipment_thorax_fraction=EQUIPMENT_PLACES[args.equipment_on])
+    from .injury import LBF, summary_records     # the simulator (SciPy) once the arguments are known good
+    from .rollout import rollout
+
     result = rollout(params, force_N=force, dt=args.dt, horizon_s=args.horizon, record=args.plot is not None)
     records = summary_records(result.summary, params, dt=result.model.dt)
     header = (f"{'occupant':>9} {'pulse':>7} {'equip kg':>8} {'peak lumbar N':>13} {'lbf':>7} {'IARV N':>7} "
@@ -218,6 +219,7 @@ DEFAULT_EVAL_POLICIES = ("passive", "skyhook-paper", "skyhook-tuned", "soft-land
 
 def _evaluate(args) -> int:
     from . import evaluate as ev
+    from .agents.registry import resolve_policy
 
     for out in (args.json, args.csv):
         if out:
@@ -523,11 +525,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    from .dynamics import NonFiniteStateError
-
     try:
         return args.func(args)
-    except (ValueError, NonFiniteStateError) as exc:
+    except (ValueError, FloatingPointError) as exc:
+        # NonFiniteStateError (a FloatingPointError) is the simulator's; importing it here would load SciPy
+        # for every command, and it can only have been raised when crashseat_env.dynamics was imported
+        dyn = sys.modules.get(f"{__package__}.dynamics")
+        if not isinstance(exc, ValueError) and not (dyn is not None and isinstance(exc, dyn.NonFiniteStateError)):
+            raise
         print(f"crashseat {args.command}: error: {exc}", file=sys.stderr)
         return 2
 

@@ -1,0 +1,79 @@
+"""The package and the command line start without the heavy libraries (issue 32).
+
+Each check runs in a fresh interpreter, so that nothing another test imported hides a heavy import.
+"""
+import json
+import subprocess
+import sys
+
+#: Libraries that only the code using them may import (torch and SB3: models; matplotlib: plots; Ray: sweeps).
+HEAVY = ("torch", "stable_baselines3", "matplotlib", "ray")
+
+PROBE = """
+import json, sys
+HEAVY = {heavy!r}
+loaded = {{}}
+def note(step):
+    loaded[step] = sorted(m for m in HEAVY if m in sys.modules)
+{body}
+print(json.dumps(loaded))
+"""
+
+
+def _loaded(body: str, heavy=HEAVY) -> dict:
+    """Run ``body`` (which calls ``note(step)``) in a fresh interpreter: the heavy modules loaded at each step."""
+    proc = subprocess.run([sys.executable, "-c", PROBE.format(heavy=tuple(heavy), body=body)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+def test_import_and_registration_leave_the_heavy_libraries_out():
+    loaded = _loaded("""
+import crashseat_env
+note("import crashseat_env")
+import gymnasium as gym
+env = gym.make("CrashSeat-v1")
+env.reset(seed=0)
+assert env.spec.max_episode_steps == crashseat_env.MAX_EPISODE_STEPS
+assert "CrashSeatRide-v0" in gym.registry
+note("gym.make('CrashSeat-v1')")
+""", heavy=HEAVY + ("scipy.signal", "scipy.stats", "tqdm"))
+    assert loaded == {"import crashseat_env": [], "gym.make('CrashSeat-v1')": []}
+
+
+def test_public_names_import_on_first_use():
+    loaded = _loaded("""
+import crashseat_env
+from crashseat_env import EnvConfig, make_sb3_vec_env, ENV_ID, RIDE_ENV_ID
+from crashseat_env.agents import registry, PRETRAINED_MODELS, load_pretrained
+note("light names")
+policy = registry.resolve_policy("passive")
+note("a baseline policy")
+from crashseat_env.agents import SB3Policy, load_sb3_policy
+assert SB3Policy.__name__ == "SB3Policy" and callable(load_sb3_policy)
+note("SB3Policy")
+vec = make_sb3_vec_env(2)
+assert vec.num_envs == 2
+""")
+    assert loaded["light names"] == [] and loaded["a baseline policy"] == []
+    assert "stable_baselines3" in loaded["SB3Policy"]          # the lazy names really load their library
+
+
+def test_parser_help_and_argument_errors_leave_the_heavy_libraries_out():
+    loaded = _loaded("""
+import contextlib, io
+from crashseat_env.cli import build_parser, main
+build_parser()
+note("build_parser")
+for argv in (["--help"], ["simulate", "--help"], ["evaluate", "--help"], ["score", "--help"], ["sweep", "--help"],
+             ["ride", "--help"], ["bench", "--help"], ["simulate", "--absorber", "bogus"], ["nonsense"]):
+    with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
+        try:
+            main(argv)
+        except SystemExit:
+            pass
+    note(" ".join(argv))
+""", heavy=HEAVY + ("scipy",))
+    assert len(loaded) == 10
+    assert {step: mods for step, mods in loaded.items() if mods} == {}
