@@ -384,7 +384,7 @@ def _reproduce(args) -> int:
 
 
 def _bench(args) -> int:
-    from .bench import environment, simulator
+    from .bench import environment, simulator, startup
 
     if args.json:
         check_output_path(args.json)
@@ -396,6 +396,8 @@ def _bench(args) -> int:
         env_argv = (["--sizes", "1", "64", "--min-time", "0.3", "--quick"] if args.quick else [])
         env_argv += ["--json", args.json] if args.json else []
         rc = rc or environment.main(env_argv + docs)
+    if args.only in (None, "startup"):
+        rc = rc or startup.main((["--quick"] if args.quick else []) + docs)
     return rc
 
 
@@ -502,7 +504,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=_reproduce)
     bp = sub.add_parser("bench", help="speed benchmarks (simulator and environment), regenerate docs/BENCHMARKS.md")
     bp.add_argument("--json", help="write the environment benchmark results as JSON")
-    bp.add_argument("--only", choices=("sim", "env"), help="run only one of the two benchmarks")
+    bp.add_argument("--only", choices=("sim", "env", "startup"),
+                    help="run only one of the benchmarks: the simulator, the environment, or the start-up time of "
+                         "this command")
     bp.add_argument("--quick", action="store_true", help="small sizes, short timing (a smoke run: writes no "
                                                           "document unless --docs is given)")
     bp.add_argument("--docs", help=DOCS_HELP.format(doc="BENCHMARKS.md and figures/batch_scaling.png"))

@@ -38,8 +38,9 @@ env.reset(seed=0)
 assert env.spec.max_episode_steps == crashseat_env.MAX_EPISODE_STEPS
 assert "CrashSeatRide-v0" in gym.registry
 note("gym.make('CrashSeat-v1')")
-""", heavy=HEAVY + ("scipy.signal", "scipy.stats", "tqdm"))
-    assert loaded == {"import crashseat_env": [], "gym.make('CrashSeat-v1')": []}
+""", heavy=HEAVY + ("scipy", "tqdm"))
+    assert loaded["import crashseat_env"] == []
+    assert set(loaded["gym.make('CrashSeat-v1')"]) <= {"scipy"}      # the simulator's matrix exponential
 
 
 def test_public_names_import_on_first_use():
@@ -77,3 +78,26 @@ for argv in (["--help"], ["simulate", "--help"], ["evaluate", "--help"], ["score
 """, heavy=HEAVY + ("scipy",))
     assert len(loaded) == 10
     assert {step: mods for step, mods in loaded.items() if mods} == {}
+
+
+def test_startup_benchmark_section_and_its_checks(tmp_path, capsys):
+    from crashseat_env.bench import startup
+
+    rows = [{"command": label, "after_s": 0.1 * (1 + i), "after_ratio": 1.0 + i} for i, (label, *_) in
+            enumerate(startup.COMMANDS)]
+    r = {"rows": rows, "runs": 5, "numpy_s": 0.1, "cpus": 2, "load_average": [1.0, 1.0, 1.0], "target_ratio": 3.0,
+         "met": False}
+    text = startup.render_section(r, "python -m crashseat_env.bench.startup")
+    assert all(f"| {label} |" in text for label, *_ in startup.COMMANDS)
+    assert "**MISSED** (slowest: crashseat simulate --absorber bogus (argument error), 7.0x)" in text
+    assert "before" not in text.split("\n\n")[2]            # no before columns without --before
+    # a command that exits otherwise than expected is an error, not a timing
+    try:
+        startup._time_once([sys.executable, "-c", "raise SystemExit(3)"], {}, 0, "probe", str(tmp_path))
+    except RuntimeError as exc:
+        assert "probe: exit code 3, expected 0" in str(exc)
+    else:
+        raise AssertionError("a wrong exit code was timed")
+    assert startup.main(["--before", str(tmp_path), "--runs", "3"]) == 2
+    err = capsys.readouterr().err
+    assert "is not a checkout of crashseat-env" in err and len(err.strip().splitlines()) == 1
