@@ -407,14 +407,40 @@ def _sweep(args) -> int:
     return main_args(args)
 
 
+#: The top-level help's description (plain text: argparse prints it as it is).
+DESCRIPTION = ("Simulate a helicopter crash seat with a magnetorheological energy absorber, compare and score "
+               "controllers of the absorber, and regenerate the project's reports.")
+EPILOG = "Run 'crashseat COMMAND --help' for the options of one command."
+#: Each command's line in the top-level help, and its description in its own help.
+COMMAND_HELP = {
+    "simulate": "Run crash simulations with a passive or constant-force absorber and print the injury table.",
+    "score": "Score a policy on the versioned benchmark suites against the oracle bound and the yardsticks.",
+    "results": "Regenerate docs/RESULTS.md, which measures a learned policy against the training targets.",
+    "ride": "Measure ride controllers on the ride-and-crash task (CrashSeatRide-v0): ride comfort in flight, "
+            "crash protection, false alarms and response latency.",
+    "validate": "Regenerate docs/VALIDATION.md and its figures, the checks of the model.",
+    "evaluate": "Compare controllers across occupants, crash pulses and equipment masses.",
+    "soak": "Play a million randomised episodes and check for non-finite states, episodes that never end and "
+            "memory growth (docs/RELIABILITY.md).",
+    "reproduce": "Regenerate docs/REPRODUCTION.md, the report's figures 9 to 11 beside this simulator's.",
+    "bench": "Measure the speed of the simulator, the environment and this command's startup, and regenerate "
+             "docs/BENCHMARKS.md.",
+    "sweep": "Run a sweep of train.py runs (grids, seeds, searches) on Ray Tune; it needs a source checkout and "
+             "pip install \".[sweep]\".",
+}
+
 DOCS_HELP = ("docs folder for {doc} (default: the checkout's docs/ for a full run from a source checkout; "
              "from an installed package, or for a --quick run, nothing is written unless this is given)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="crashseat", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-    sp = sub.add_parser("simulate", help="run crash simulations and print the injury table")
+    ap = argparse.ArgumentParser(prog="crashseat", description=DESCRIPTION, epilog=EPILOG)
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", title="commands")
+
+    def command(name):
+        return sub.add_parser(name, help=COMMAND_HELP[name], description=COMMAND_HELP[name])
+
+    sp = command("simulate")
     sp.add_argument("--occupant", default="50M",
                     help=f"comma list of presets ({', '.join(PRESET_NAMES)}) or total masses in kg (40-130)")
     sp.add_argument("--pulse", default="paper", help=f"comma list of {', '.join(NAMED_PULSES)} or CSV paths")
@@ -434,8 +460,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                            "stays in N, with an lbf column)")
     sp.add_argument("--dpi", type=float, help=f"resolution of a PNG plot (default {DEFAULT_DPI})")
     sp.set_defaults(func=_simulate)
-    sc = sub.add_parser("score", help="the project's benchmark: a policy on the versioned suites against the oracle "
-                                      "and the yardsticks")
+    sc = command("score")
     sc.add_argument("policy", help="a policy name, a model .zip, or file.py:function / module:function")
     sc.add_argument("--condition", choices=("nominal", "robust", "both"), default="both",
                     help="nominal, robust (sensor noise and MR lag, crashseat_env.suites) or both (default)")
@@ -443,12 +468,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="score on this suite only (repeatable; default: every suite)")
     sc.add_argument("--json", help="write the score as JSON (with the suite, env and package versions)")
     sc.set_defaults(func=_score)
-    rs = sub.add_parser("results", help="regenerate docs/RESULTS.md (a learned policy against the training targets)")
+    rs = command("results")
     rs.add_argument("--policy", default="pretrained", help="policy to measure (default: the shipped pretrained one)")
     rs.add_argument("--docs", help=DOCS_HELP.format(doc="RESULTS.md"))
     rs.set_defaults(func=_results)
-    rd = sub.add_parser("ride", help="the ride-and-crash task (CrashSeatRide-v0): ride comfort in flight, crash "
-                                     "protection, false alarms and latency of ride controllers")
+    rd = command("ride")
     rd.add_argument("--policy", action="append",
                     help="a ride controller (repeatable): ride-passive, ride-flea, ride-skyhook, ride-switched, "
                          "ride-crash-switched (optionally +CRASH, e.g. ride-crash-switched+pretrained), the shipped "
@@ -459,12 +483,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default 1053: about 10^4 flight seconds; at most 10000)")
     rd.add_argument("--json", help="write every figure as JSON")
     rd.set_defaults(func=_ride)
-    vp = sub.add_parser("validate", help="regenerate docs/VALIDATION.md and its figures")
+    vp = command("validate")
     vp.add_argument("--json", help="also write the figures as JSON")
     vp.add_argument("--docs", help=DOCS_HELP.format(doc="VALIDATION.md and figures/"))
     vp.add_argument("--quick", action="store_true", help="fewer cases (for tests); does not meet the full report")
     vp.set_defaults(func=_validate)
-    ep = sub.add_parser("evaluate", help="compare controllers across occupants and crash pulses")
+    ep = command("evaluate")
     ep.add_argument("--policy", action="append",
                     help="baseline or shipped policy name, your controller (file.py:name or module:name), "
                          "or an SB3 .zip path; repeat for several (default: "
@@ -493,16 +517,16 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--dpi", type=float, help=f"resolution of PNG plots (default {DEFAULT_DPI})")
     ep.add_argument("--no-oracle", action="store_true", help="skip the oracle bound (no ratio to it)")
     ep.set_defaults(func=_evaluate)
-    sp2 = sub.add_parser("soak", help="soak test: a million randomised episodes (docs/RELIABILITY.md)")
+    sp2 = command("soak")
     sp2.add_argument("--episodes", type=int, default=1_000_000, help="episodes to play (at most 10^9)")
     sp2.add_argument("--num-envs", type=int, default=4096, help="systems in the batch (at most 2^20)")
     sp2.add_argument("--json", help="write the figures as JSON")
     sp2.add_argument("--docs", help=DOCS_HELP.format(doc="RELIABILITY.md's soak section"))
     sp2.set_defaults(func=_soak)
-    rp = sub.add_parser("reproduce", help="regenerate docs/REPRODUCTION.md (the report's figures 9-11 against ours)")
+    rp = command("reproduce")
     rp.add_argument("--docs", help=DOCS_HELP.format(doc="REPRODUCTION.md and figures/reproduction/"))
     rp.set_defaults(func=_reproduce)
-    bp = sub.add_parser("bench", help="speed benchmarks (simulator and environment), regenerate docs/BENCHMARKS.md")
+    bp = command("bench")
     bp.add_argument("--json", help="write the environment benchmark results as JSON")
     bp.add_argument("--only", choices=("sim", "env", "startup"),
                     help="run only one of the benchmarks: the simulator, the environment, or the start-up time of "
@@ -511,8 +535,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                           "document unless --docs is given)")
     bp.add_argument("--docs", help=DOCS_HELP.format(doc="BENCHMARKS.md and figures/batch_scaling.png"))
     bp.set_defaults(func=_bench)
-    wp = sub.add_parser("sweep", help="a sweep of train.py runs (grid, seeds, search) on Ray Tune: "
-                                      'pip install ".[sweep]"; checkout only')
+    wp = command("sweep")
     wp.add_argument("spec", help="the sweep's spec file (TOML: name, seeds, [base], [grid], [search])")
     wp.add_argument("--out", default="sweeps", help="parent folder of the sweep's folder (default: sweeps)")
     wp.add_argument("--address", help="join this running Ray cluster ('auto', or the head's host:port) instead "

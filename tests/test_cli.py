@@ -1,5 +1,7 @@
-"""End-to-end tests of the `crashseat` command line (simulate, validate, errors)."""
+"""End-to-end tests of the `crashseat` command line (simulate, validate, errors, help)."""
+import argparse
 import json
+import re
 import subprocess
 import sys
 
@@ -108,3 +110,29 @@ def test_python_dash_m_entry_point():
                           capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "50M" in proc.stdout and "peak lumbar N" in proc.stdout
+
+
+def _words(text: str) -> str:
+    return " ".join(text.split())
+
+
+def test_help_is_plain_complete_text_naming_every_command(capsys):
+    from crashseat_env.cli import COMMAND_HELP, DESCRIPTION, build_parser
+
+    sub = next(a for a in build_parser()._actions if isinstance(a, argparse._SubParsersAction))
+    assert set(sub.choices) == set(COMMAND_HELP)                  # every command has its line, and no other
+    with pytest.raises(SystemExit) as exc:
+        main(["--help"])
+    assert exc.value.code == 0
+    out = capsys.readouterr().out
+    assert "``" not in out and _words(DESCRIPTION) in _words(out)
+    for name, line in COMMAND_HELP.items():
+        assert re.search(rf"^\s+{name}\b", out, re.M), name
+        assert _words(line) in _words(out)
+        assert line[0].isupper() and line.endswith(".") and "``" not in line, line
+    for name, line in COMMAND_HELP.items():
+        with pytest.raises(SystemExit) as exc:
+            main([name, "--help"])
+        assert exc.value.code == 0
+        out = capsys.readouterr().out
+        assert "``" not in out and _words(line) in _words(out), name
