@@ -82,7 +82,6 @@ from stable_baselines3.common.callbacks import BaseCallback  # noqa: E402
 from stable_baselines3.common.utils import set_random_seed  # noqa: E402
 from gymnasium.vector import AutoresetMode  # noqa: E402
 from stable_baselines3.common.vec_env import VecNormalize  # noqa: E402
-from tqdm import tqdm  # noqa: E402
 
 import crashseat_env  # noqa: E402
 from crashseat_env import evaluate as ev  # noqa: E402
@@ -98,6 +97,7 @@ from crashseat_env.agents.runlock import LOCK_NAME, RunLock, empty_run_dir  # no
 from crashseat_env.agents.selection import SELECT_BY, VALIDATION_SEED, selection_score, validation_grid  # noqa: E402
 from crashseat_env.io import atomic_write_text  # noqa: E402
 from crashseat_env.policy import ScenarioView  # noqa: E402
+from crashseat_env.progress import progress_bar, write  # noqa: E402
 from crashseat_env.ride_env import CrashSeatRideVectorEnv  # noqa: E402
 
 
@@ -333,8 +333,8 @@ class Progress(BaseCallback):
         self.total = total
 
     def _on_training_start(self):
-        self.bar = tqdm(total=self.total, initial=self.model.num_timesteps, desc="training", unit="step",
-                        mininterval=1.0)
+        self.bar = progress_bar(desc="training", total=self.total, initial=self.model.num_timesteps, unit="step",
+                                mininterval=1.0)
 
     def _on_step(self):
         self.bar.update(self.model.num_timesteps - self.bar.n)
@@ -438,8 +438,8 @@ class GridEvalAndCheckpoint(BaseCallback):
                 self.prefetch.submit(BOUND_JOB, oracle_peaks, self.grid, self.env_kwargs)
             # its own line before training's progress bar (a fresh cache takes a minute or two to solve)
             where = " in a background process, while training" if self.prefetch.background else ""
-            tqdm.write(f"oracle bound of the {c.select_by} scenarios ({len(self.grid)}): reading the cache or "
-                       f"solving{where}")
+            write(f"oracle bound of the {c.select_by} scenarios ({len(self.grid)}): reading the cache or "
+                  f"solving{where}")
             if not self.prefetch.background:
                 self.bound = self.prefetch.result(BOUND_JOB)
         if t == 0 and c.imitation_scenarios:
@@ -459,7 +459,7 @@ class GridEvalAndCheckpoint(BaseCallback):
 
     def _on_training_end(self):
         if self.pending:
-            tqdm.write(f"waiting for the oracle bound to score {len(self.pending)} evaluation(s)")
+            write(f"waiting for the oracle bound to score {len(self.pending)} evaluation(s)")
             self._score_pending()
 
     def _evaluate(self, t: int) -> None:
@@ -495,8 +495,8 @@ class GridEvalAndCheckpoint(BaseCallback):
             if key != "score":
                 self.logger.record(f"eval/{key}", value)
         headline = ", ".join(f"{k} {v:.3f}" if isinstance(v, float) else f"{k} {v}" for k, v in result.items())
-        tqdm.write(f"eval at {t:,} steps: {headline}" + ("  (best so far)" if result["score"] < self.best else "")
-                   + ("  (scored when the oracle bound arrived)" if late else ""))
+        write(f"eval at {t:,} steps: {headline}" + ("  (best so far)" if result["score"] < self.best else "")
+              + ("  (scored when the oracle bound arrived)" if late else ""))
         if result["score"] < self.best:
             self.best = result["score"]
             selection = {"score": self.best, "num_timesteps": int(t), "select_by": self.c.select_by}

@@ -199,7 +199,8 @@ def pretrain(model, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray, e
     normalised as the model sees them); ``weights`` weigh each sample's action error (None: equally).
     Returns the final mean squared errors."""
     import torch
-    from tqdm import tqdm
+
+    from crashseat_env.progress import progress_bar
 
     policy = model.policy
     device = policy.device
@@ -212,7 +213,7 @@ def pretrain(model, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray, e
     gen = torch.Generator().manual_seed(seed)
     n = len(x)
     loss_a = loss_v = float("nan")
-    for _ in tqdm(range(epochs), desc="imitation", unit="epoch", disable=not progress, mininterval=1.0):
+    for _ in progress_bar(range(epochs), "imitation", unit="epoch", disable=not progress, mininterval=1.0):
         order = torch.randperm(n, generator=gen)
         for lo in range(0, n, batch_size):
             idx = order[lo:lo + batch_size].to(device)

@@ -201,14 +201,13 @@ def skyhook_sweep(gains=SWEEP_GAINS_NS_PER_M, flight_systems: int = SWEEP_SYSTEM
 def measure(controllers=RIDE_CONTROLLERS, *, flight_systems: int = FLIGHT_SYSTEMS, sweep: bool = True,
             progress: bool = True) -> dict:
     """Every controller's figures, the crash-only reference and the skyhook sweep (JSON-ready)."""
-    from tqdm.auto import tqdm
-
     from .agents import RIDE_PRETRAINED_MODELS
+    from .progress import progress_bar
 
     rows = []
     controllers = [c for c in controllers if not (isinstance(c, str) and c in RIDE_PRETRAINED_MODELS
                                                   and not RIDE_PRETRAINED_MODELS[c].is_file())]
-    for spec in tqdm(controllers, desc="ride controllers", disable=not progress):
+    for spec in progress_bar(controllers, "ride controllers", disable=not progress):
         rows.append(measure_controller(spec, flight_systems=flight_systems))
     return {"controllers": rows, "crash_only": crash_only_reference(),
             "sweep": skyhook_sweep() if sweep else [],

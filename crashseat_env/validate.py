@@ -400,14 +400,13 @@ def run_validation(docs_dir=None, quick: bool = False, progress: bool = True) ->
     """Compute every validation figure and return the JSON dict; write VALIDATION.md and its figures into the
     docs folder (``docs_dir``, else the checkout's for a full run: :func:`crashseat_env.io.docs_folder`).
     ``report["document"]`` is the path written, or None when nothing was (render it with :func:`render_markdown`)."""
-    from tqdm import tqdm
-
     from .io import atomic_write_text, docs_folder
+    from .progress import progress_bar
 
     docs = docs_folder(docs_dir, quick=quick)
     steps = ["equilibrium", "energy", "frequency", "baseline", "legs", "sensitivity", "solver", "device",
              "suspension"]
-    bar = tqdm(total=len(steps), desc="validate", disable=not progress)
+    bar = progress_bar(desc="validate", total=len(steps), disable=not progress)
     t_start = time.time()
     eq = {lg: static_equilibrium(lg) for lg in LEG_NAMES}
     bar.update()

@@ -106,7 +106,7 @@ def test_installed_layout_from_an_empty_folder(tmp_path):
 
 # The floors of the house, lowest first (docs/ARCHITECTURE.md).  A module imports only from its own floor or below.
 LAYERS = (
-    ("io", "checks", "rng"),
+    ("io", "checks", "rng", "progress"),
     ("pulses",),
     ("params",),
     ("leg",),

@@ -41,7 +41,7 @@ def _rss_mb() -> float:
 
 
 def soak(episodes: int = 1_000_000, num_envs: int = 4096, seed: int = 0, progress: bool = True) -> dict:
-    from tqdm import tqdm
+    from crashseat_env.progress import progress_bar
 
     env = CrashSeatVectorEnv(num_envs, randomize=RANDOMIZE, sensor_noise_std=0.02)
     obs, _ = env.reset(seed=seed)
@@ -51,7 +51,7 @@ def soak(episodes: int = 1_000_000, num_envs: int = 4096, seed: int = 0, progres
     steps_in_episode = np.zeros(num_envs, dtype=np.int64)
     rss = [(0, _rss_mb())]
     t0 = time.perf_counter()
-    bar = tqdm(total=episodes, desc="soak episodes", disable=not progress, mininterval=2.0)
+    bar = progress_bar(desc="soak episodes", total=episodes, unit="episode", disable=not progress, mininterval=2.0)
     step = 0
     while ended < episodes:
         mode = step % 3
