@@ -16,7 +16,8 @@ import numpy as np
 
 # Only light modules at the top (NumPy, the parameter tables, the file checks): ``crashseat --help`` and an
 # argument error must not pay for SciPy, torch, Stable-Baselines3 or matplotlib; each command imports what it runs.
-from .io import atomic_write_text, check_output_folder, check_output_path, check_plot_path
+from .io import (atomic_write_text, check_creatable_folder, check_output_file, check_output_path, check_plot_path,
+                 make_output_file_folder, make_output_folder)
 from .params import ABSORBER_NAMES, LEG_NAMES, MR_MAX_FORCE_N, PRESET_NAMES, STROKE_LIMIT_M, make_params
 from .pulses import NAMED_PULSES, G
 
@@ -218,14 +219,15 @@ DEFAULT_EVAL_POLICIES = ("passive", "skyhook-paper", "skyhook-tuned", "soft-land
 
 
 def _evaluate(args) -> int:
+    # the outputs first: a path that is a file, or a folder that cannot be created, is refused before any work
+    outputs = [(option, path) for option, path in (("--json", args.json), ("--csv", args.csv)) if path]
+    for option, path in outputs:
+        check_output_file(path, option, create_folder=True)
+    if args.plots:
+        check_creatable_folder(args.plots, "--plots")
     from . import evaluate as ev
     from .agents.registry import resolve_policy
 
-    for out in (args.json, args.csv):
-        if out:
-            check_output_path(out)
-    if args.plots:
-        check_output_folder(args.plots, "--plots")
     _check_plot_flags(args, "--plots", args.plots, ("plot_case", "format", "units", "dpi"))
     occupants = _split(args.occupants, "--occupants")
     pulses = _split(args.pulses, "--pulses")
@@ -253,6 +255,11 @@ def _evaluate(args) -> int:
             raise ValueError(f"--lag must be an MR time constant between 0 and 1 s, got {args.lag:g}")
         env_kwargs["mr_lag_s"] = args.lag
     policies = unique_policy_names(specs, [resolve_policy(s, **load) for s in specs])
+    # every argument and policy is good: create the outputs' missing folders, before any simulation
+    for option, path in outputs:
+        make_output_file_folder(path, option)
+    if args.plots:
+        make_output_folder(args.plots, "--plots")
     results = {}
     for pol in policies:
         results[pol.name] = ev.run_policy(pol, grid, record=args.plots is not None, env_kwargs=env_kwargs or None)
@@ -496,9 +503,9 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--occupants", default="5F,50M,95M", help="comma list of presets or masses in kg")
     ep.add_argument("--pulses", default="paper,sled,severe,far27", help="comma list of pulse names or CSV paths")
     ep.add_argument("--equipment", default="0,20", help="comma list of equipment masses, kg")
-    ep.add_argument("--json", help="write results as JSON")
-    ep.add_argument("--csv", help="write results as CSV")
-    ep.add_argument("--plots", help="folder for the time-history and summary plots")
+    ep.add_argument("--json", help="write results as JSON to this file (its missing folders are created)")
+    ep.add_argument("--csv", help="write results as CSV to this file (its missing folders are created)")
+    ep.add_argument("--plots", help="folder for the time-history and summary plots (created if missing)")
     ep.add_argument("--stats", help="normalisation statistics (<stem>.obs_stats.json) for the --policy model .zip, "
                                     "instead of the ones its manifest names")
     ep.add_argument("--allow-pickle", action="store_true",

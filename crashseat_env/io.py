@@ -75,6 +75,71 @@ def check_output_folder(folder, option: str) -> Path:
     return folder
 
 
+def check_creatable_folder(folder, option: str, for_file=None) -> Path:
+    """Raise a one-line ``ValueError`` naming ``option`` and its path (``folder``, or the file ``for_file`` that
+    goes in it) unless ``folder`` is a writable folder or can be created (its nearest existing ancestor is a
+    writable folder); creates nothing.  The check a command makes before any work, ahead of
+    :func:`make_output_folder`."""
+    folder = Path(folder)
+    subject = f"{option} {str(folder if for_file is None else for_file)!r}"
+    try:
+        if folder.exists():
+            if not folder.is_dir():
+                raise ValueError(f"{subject} is a file, not a folder" if for_file is None else
+                                 f"{subject}: its folder {str(folder)!r} is a file")
+            if not os.access(folder, os.W_OK | os.X_OK):
+                raise ValueError(f"{subject}: the folder {str(folder)!r} is not writable")
+            return folder
+        ancestor = next((p for p in folder.parents if p.exists()), None)
+        if ancestor is not None and not ancestor.is_dir():
+            raise ValueError(f"{subject}: cannot create the folder, {str(ancestor)!r} is a file")
+        if ancestor is not None and not os.access(ancestor, os.W_OK | os.X_OK):
+            raise ValueError(f"{subject}: cannot create the folder, {str(ancestor)!r} is not writable")
+    except OSError as exc:
+        raise ValueError(f"{subject}: {exc.strerror or exc}") from None
+    return folder
+
+
+def make_output_folder(folder, option: str) -> Path:
+    """Create ``folder`` and its missing parents (nothing when it exists) and prove a file can be written in it;
+    a one-line ``ValueError`` naming ``option`` and ``folder`` when it is a file or cannot be created."""
+    folder = check_creatable_folder(folder, option)
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"{option} {str(folder)!r}: cannot create the folder, {exc.strerror or exc}") from None
+    try:
+        _probe_folder(folder, "probe", str(folder))
+    except ValueError as exc:
+        raise ValueError(f"{option}: {exc}") from None
+    return folder
+
+
+def check_output_file(path, option: str, create_folder: bool = False) -> Path:
+    """:func:`check_output_path` for the file of ``option``, its messages naming the option.  With
+    ``create_folder`` a missing folder of the file is not an error: it must be creatable
+    (:func:`check_creatable_folder`), and is created by :func:`make_output_file_folder`."""
+    if str(path).endswith(("/", os.sep)) or Path(path).name in ("", ".", ".."):
+        raise ValueError(f"{option} {str(path)!r} names a folder, not a file")
+    target, stream = output_target(path)
+    folder = target.parent if str(target.parent) else Path(".")
+    if create_folder and not stream and not folder.is_dir():
+        return check_creatable_folder(folder, option, for_file=path)
+    try:
+        return check_output_path(path)
+    except ValueError as exc:
+        raise ValueError(f"{option}: {exc}") from None
+
+
+def make_output_file_folder(path, option: str) -> Path:
+    """Create the missing folders of the file ``path`` (see :func:`make_output_folder`) and check the file can
+    be written there (:func:`check_output_file`)."""
+    target, stream = output_target(path)
+    if not stream:
+        make_output_folder(target.parent if str(target.parent) else Path("."), option)
+    return check_output_file(path, option)
+
+
 PLOT_SUFFIXES = (".png", ".pdf", ".svg", ".jpg", ".jpeg")
 
 

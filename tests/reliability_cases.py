@@ -1286,11 +1286,18 @@ cli("CLI", "evaluate --policy passive --occupants 50M --pulses , --no-oracle", "
     "--pulses")
 cli("CLI", "evaluate --policy passive --occupants 50M --pulses paper --equipment 0,x --no-oracle",
     "non-numeric equipment in the list", "--equipment", "0,x")
-cli("CLI", f"evaluate {_SMALL_EVAL} --json $TMP/missing/r.json",
-    "--json into a missing folder", "does not exist", no_output=["$TMP/missing/r.json"])
-cli("CLI", f"evaluate {_SMALL_EVAL} --csv $TMP/missing/r.csv",
-    "--csv into a missing folder", "does not exist", no_output=["$TMP/missing/r.csv"])
-cli("CLI", f"evaluate {_SMALL_EVAL} --plots $TMP/missing", "--plots folder missing", "--plots", "missing")
+# evaluate creates a missing output folder (issue 32); it refuses one it cannot create, before any work
+cli("CLI", f"evaluate {_SMALL_EVAL} --json $TMP/afile.txt/r.json",
+    "--json under a regular file", "--json", "afile.txt", no_output=["$TMP/afile.txt/r.json"])
+cli("CLI", f"evaluate {_SMALL_EVAL} --csv $TMP/afile.txt/sub/r.csv",
+    "--csv two folders under a regular file", "--csv", "afile.txt", "cannot create the folder",
+    no_output=["$TMP/afile.txt/sub/r.csv"])
+cli("CLI", f"evaluate {_SMALL_EVAL} --plots $TMP/afile.txt/plots", "--plots folder under a regular file",
+    "--plots", "afile.txt", "cannot create the folder", no_output=["$TMP/afile.txt/plots"])
+cli("CLI", f"evaluate {_SMALL_EVAL} --plots $TMP/readonly/plots", "--plots folder to create in a folder with mode "
+    "0o500", "--plots", "not writable", readonly="$TMP/readonly/plots")
+cli("CLI", f"evaluate {_SMALL_EVAL} --json $TMP/new/", "--json path ending in a slash", "--json",
+    "names a folder", no_output=["$TMP/new"])
 cli("CLI", f"evaluate {_SMALL_EVAL} --plots $TMP/afile.txt",
     "--plots pointing at a regular file", "--plots", "afile.txt")
 cli("CLI", f"evaluate {_SMALL_EVAL} --csv $TMP/adir", "--csv path that is a folder", "folder", "adir")

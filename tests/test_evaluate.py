@@ -111,8 +111,6 @@ def test_evaluate_cli_figure_flags(tmp_path, capsys, monkeypatch):
     (["evaluate", "--pulses", "nope"], "valid names"),
     (["evaluate", "--occupants", ","], "empty list"),
     (["evaluate", "--equipment", "x"], "--equipment"),
-    (["evaluate", "--json", "/no/such/dir/x.json"], "does not exist"),
-    (["evaluate", "--plots", "/no/such/dir"], "does not exist"),
     (["evaluate", "--policy", "/no/such/model.zip"], "does not exist"),
     (["evaluate", "--plot-case", "sled"], "--plot-case applies to the plots; give --plots too"),
     (["evaluate", "--plots", "/tmp", "--plot-case", "bumpy"], "--plot-case 'bumpy': pulse 'bumpy' is not one of --pulses"),
@@ -124,6 +122,60 @@ def test_evaluate_bad_input_is_a_clear_error_before_running(argv, fragment, caps
     assert main(argv) == 2
     err = capsys.readouterr().err
     assert fragment in err and "Traceback" not in err
+
+
+SMALL = ["evaluate", "--policy", "passive", "--occupants", "50M", "--pulses", "paper", "--equipment", "0",
+         "--no-oracle"]
+
+
+@pytest.fixture
+def no_work(monkeypatch):
+    """Fail the test if evaluate loads a policy or simulates (a refusal must come before any of it)."""
+    from crashseat_env import evaluate as ev
+    from crashseat_env.agents import registry
+
+    def work(*args, **kwargs):
+        raise AssertionError("evaluate did work before refusing its output path")
+
+    monkeypatch.setattr(registry, "resolve_policy", work)
+    monkeypatch.setattr(ev, "run_policy", work)
+
+
+@pytest.mark.parametrize("option, where, fragment", [
+    ("--plots", "afile", "--plots '{tmp}/afile' is a file, not a folder"),
+    ("--plots", "afile/plots", "--plots '{tmp}/afile/plots': cannot create the folder, '{tmp}/afile' is a file"),
+    ("--json", "afile/r.json", "--json '{tmp}/afile/r.json': its folder '{tmp}/afile' is a file"),
+    ("--csv", "afile/deeper/r.csv", "--csv '{tmp}/afile/deeper/r.csv': cannot create the folder, '{tmp}/afile' is "
+                                    "a file"),
+    ("--json", "new/", "--json '{tmp}/new/' names a folder, not a file"),
+    ("--csv", "adir", "--csv: output path '{tmp}/adir' is a folder, not a file"),
+])
+def test_evaluate_refuses_an_output_it_cannot_write_before_any_work(option, where, fragment, tmp_path, capsys,
+                                                                    no_work):
+    (tmp_path / "afile").write_text("a regular file\n")
+    (tmp_path / "adir").mkdir()
+    path = f"{tmp_path}/{where}"
+    assert main(SMALL + [option, path]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == f"crashseat evaluate: error: {fragment.format(tmp=tmp_path)}"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["adir", "afile"]      # nothing created
+
+
+def test_evaluate_creates_missing_output_folders(tmp_path, capsys):
+    out = tmp_path / "a" / "b"
+    argv = SMALL + ["--json", str(out / "json" / "r.json"), "--csv", str(out / "csv" / "r.csv"),
+                    "--plots", str(out / "plots" / "deeper"), "--format", "svg"]
+    assert main(argv) == 0
+    assert json.loads((out / "json" / "r.json").read_text())["results"][0]["occupant"] == "50M"
+    assert (out / "csv" / "r.csv").read_text().count("\n") >= 2
+    assert sorted(p.name for p in (out / "plots" / "deeper").iterdir()) == ["peak_over_iarv.svg", "time_50M.svg"]
+
+
+def test_evaluate_creates_no_folder_when_another_argument_is_bad(tmp_path, capsys):
+    argv = ["evaluate", "--policy", "bogus", "--json", str(tmp_path / "j" / "r.json"), "--plots", str(tmp_path / "p")]
+    assert main(argv) == 2
+    assert "unknown policy 'bogus'" in capsys.readouterr().err
+    assert list(tmp_path.iterdir()) == []
 
 
 @pytest.mark.parametrize("flag, value", [("--format", "gif"), ("--units", "N")])
