@@ -64,11 +64,11 @@ assert vec.num_envs == 2
 def test_parser_help_and_argument_errors_leave_the_heavy_libraries_out():
     loaded = _loaded("""
 import contextlib, io
-from crashseat_env.cli import build_parser, main
+from crashseat_env.cli import COMMAND_HELP, build_parser, main
 build_parser()
 note("build_parser")
-for argv in (["--help"], ["simulate", "--help"], ["evaluate", "--help"], ["score", "--help"], ["sweep", "--help"],
-             ["ride", "--help"], ["bench", "--help"], ["simulate", "--absorber", "bogus"], ["nonsense"]):
+for argv in [["--help"]] + [[name, "--help"] for name in COMMAND_HELP] + [["simulate", "--absorber", "bogus"],
+             ["evaluate", "--occupants"], ["nonsense"], []]:
     with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(io.StringIO()):
         try:
             main(argv)
@@ -76,7 +76,9 @@ for argv in (["--help"], ["simulate", "--help"], ["evaluate", "--help"], ["score
             pass
     note(" ".join(argv))
 """, heavy=HEAVY + ("scipy",))
-    assert len(loaded) == 10
+    from crashseat_env.cli import COMMAND_HELP
+
+    assert len(loaded) == 1 + 1 + len(COMMAND_HELP) + 4        # build_parser, --help, every command's, 4 errors
     assert {step: mods for step, mods in loaded.items() if mods} == {}
 
 
