@@ -79,3 +79,14 @@ def test_soak_progress_on_a_pipe_is_plain(capsys):
     assert r["episodes"] >= 8
     assert "\r" not in err and 1 <= len(lines) <= 3, lines       # a second-long run: its final line, maybe one more
     assert lines[-1].startswith(f"soak episodes: {r['episodes']}/8 episode")
+
+
+def test_the_oracle_policy_draws_its_bar_only_on_a_terminal(monkeypatch):
+    import sys
+
+    from crashseat_env.baselines import get_policy
+
+    monkeypatch.setattr(sys, "stderr", io.StringIO())
+    assert get_policy("oracle").progress is False
+    monkeypatch.setattr(sys, "stderr", Terminal())
+    assert get_policy("oracle").progress is True
