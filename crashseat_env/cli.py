@@ -14,9 +14,10 @@ import sys
 
 import numpy as np
 
-from .injury import LBF, summary_records
-from .agents.registry import resolve_policy
-from .io import atomic_write_text, check_output_folder, check_output_path, check_plot_path
+# Only light modules at the top (NumPy, the parameter tables, the file checks): ``crashseat --help`` and an
+# argument error must not pay for SciPy, torch, Stable-Baselines3 or matplotlib; each command imports what it runs.
+from .io import (atomic_write_text, check_creatable_folder, check_output_file, check_output_path, check_plot_path,
+                 make_output_file_folder, make_output_folder)
 from .params import ABSORBER_NAMES, LEG_NAMES, MR_MAX_FORCE_N, PRESET_NAMES, STROKE_LIMIT_M, make_params
 from .pulses import NAMED_PULSES, G
 
@@ -38,8 +39,6 @@ def _floats(value: str, option: str) -> list[float]:
 
 
 def _simulate(args) -> int:
-    from .rollout import rollout
-
     if args.json:
         check_output_path(args.json)
     if args.plot:
@@ -59,6 +58,9 @@ def _simulate(args) -> int:
     params = make_params(occupant=[g[0] for g in grid], pulse=[g[1] for g in grid],
                          equipment_kg=[g[2] for g in grid], absorber=args.absorber, leg=args.leg,
                          equipment_thorax_fraction=EQUIPMENT_PLACES[args.equipment_on])
+    from .injury import LBF, summary_records     # the simulator (SciPy) once the arguments are known good
+    from .rollout import rollout
+
     result = rollout(params, force_N=force, dt=args.dt, horizon_s=args.horizon, record=args.plot is not None)
     records = summary_records(result.summary, params, dt=result.model.dt)
     header = (f"{'occupant':>9} {'pulse':>7} {'equip kg':>8} {'peak lumbar N':>13} {'lbf':>7} {'IARV N':>7} "
@@ -217,13 +219,15 @@ DEFAULT_EVAL_POLICIES = ("passive", "skyhook-paper", "skyhook-tuned", "soft-land
 
 
 def _evaluate(args) -> int:
-    from . import evaluate as ev
-
-    for out in (args.json, args.csv):
-        if out:
-            check_output_path(out)
+    # the outputs first: a path that is a file, or a folder that cannot be created, is refused before any work
+    outputs = [(option, path) for option, path in (("--json", args.json), ("--csv", args.csv)) if path]
+    for option, path in outputs:
+        check_output_file(path, option, create_folder=True)
     if args.plots:
-        check_output_folder(args.plots, "--plots")
+        check_creatable_folder(args.plots, "--plots")
+    from . import evaluate as ev
+    from .agents.registry import resolve_policy
+
     _check_plot_flags(args, "--plots", args.plots, ("plot_case", "format", "units", "dpi"))
     occupants = _split(args.occupants, "--occupants")
     pulses = _split(args.pulses, "--pulses")
@@ -251,6 +255,11 @@ def _evaluate(args) -> int:
             raise ValueError(f"--lag must be an MR time constant between 0 and 1 s, got {args.lag:g}")
         env_kwargs["mr_lag_s"] = args.lag
     policies = unique_policy_names(specs, [resolve_policy(s, **load) for s in specs])
+    # every argument and policy is good: create the outputs' missing folders, before any simulation
+    for option, path in outputs:
+        make_output_file_folder(path, option)
+    if args.plots:
+        make_output_folder(args.plots, "--plots")
     results = {}
     for pol in policies:
         results[pol.name] = ev.run_policy(pol, grid, record=args.plots is not None, env_kwargs=env_kwargs or None)
@@ -382,7 +391,7 @@ def _reproduce(args) -> int:
 
 
 def _bench(args) -> int:
-    from .bench import environment, simulator
+    from .bench import environment, simulator, startup
 
     if args.json:
         check_output_path(args.json)
@@ -394,6 +403,8 @@ def _bench(args) -> int:
         env_argv = (["--sizes", "1", "64", "--min-time", "0.3", "--quick"] if args.quick else [])
         env_argv += ["--json", args.json] if args.json else []
         rc = rc or environment.main(env_argv + docs)
+    if args.only in (None, "startup"):
+        rc = rc or startup.main((["--quick"] if args.quick else []) + docs)
     return rc
 
 
@@ -403,14 +414,40 @@ def _sweep(args) -> int:
     return main_args(args)
 
 
+#: The top-level help's description (plain text: argparse prints it as it is).
+DESCRIPTION = ("Simulate a helicopter crash seat with a magnetorheological energy absorber, compare and score "
+               "controllers of the absorber, and regenerate the project's reports.")
+EPILOG = "Run 'crashseat COMMAND --help' for the options of one command."
+#: Each command's line in the top-level help, and its description in its own help.
+COMMAND_HELP = {
+    "simulate": "Run crash simulations with a passive or constant-force absorber and print the injury table.",
+    "score": "Score a policy on the versioned benchmark suites against the oracle bound and the yardsticks.",
+    "results": "Regenerate docs/RESULTS.md, which measures a learned policy against the training targets.",
+    "ride": "Measure ride controllers on the ride-and-crash task (CrashSeatRide-v0): ride comfort in flight, "
+            "crash protection, false alarms and response latency.",
+    "validate": "Regenerate docs/VALIDATION.md and its figures, the checks of the model.",
+    "evaluate": "Compare controllers across occupants, crash pulses and equipment masses.",
+    "soak": "Play a million randomised episodes and check for non-finite states, episodes that never end and "
+            "memory growth (docs/RELIABILITY.md).",
+    "reproduce": "Regenerate docs/REPRODUCTION.md, the report's figures 9 to 11 beside this simulator's.",
+    "bench": "Measure the speed of the simulator, the environment and this command's startup, and regenerate "
+             "docs/BENCHMARKS.md.",
+    "sweep": "Run a sweep of train.py runs (grids, seeds, searches) on Ray Tune; it needs a source checkout and "
+             "pip install \".[sweep]\".",
+}
+
 DOCS_HELP = ("docs folder for {doc} (default: the checkout's docs/ for a full run from a source checkout; "
              "from an installed package, or for a --quick run, nothing is written unless this is given)")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="crashseat", description=__doc__.splitlines()[0])
-    sub = ap.add_subparsers(dest="command", required=True)
-    sp = sub.add_parser("simulate", help="run crash simulations and print the injury table")
+    ap = argparse.ArgumentParser(prog="crashseat", description=DESCRIPTION, epilog=EPILOG)
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", title="commands")
+
+    def command(name):
+        return sub.add_parser(name, help=COMMAND_HELP[name], description=COMMAND_HELP[name])
+
+    sp = command("simulate")
     sp.add_argument("--occupant", default="50M",
                     help=f"comma list of presets ({', '.join(PRESET_NAMES)}) or total masses in kg (40-130)")
     sp.add_argument("--pulse", default="paper", help=f"comma list of {', '.join(NAMED_PULSES)} or CSV paths")
@@ -430,8 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
                                                            "stays in N, with an lbf column)")
     sp.add_argument("--dpi", type=float, help=f"resolution of a PNG plot (default {DEFAULT_DPI})")
     sp.set_defaults(func=_simulate)
-    sc = sub.add_parser("score", help="the project's benchmark: a policy on the versioned suites against the oracle "
-                                      "and the yardsticks")
+    sc = command("score")
     sc.add_argument("policy", help="a policy name, a model .zip, or file.py:function / module:function")
     sc.add_argument("--condition", choices=("nominal", "robust", "both"), default="both",
                     help="nominal, robust (sensor noise and MR lag, crashseat_env.suites) or both (default)")
@@ -439,12 +475,11 @@ def build_parser() -> argparse.ArgumentParser:
                     help="score on this suite only (repeatable; default: every suite)")
     sc.add_argument("--json", help="write the score as JSON (with the suite, env and package versions)")
     sc.set_defaults(func=_score)
-    rs = sub.add_parser("results", help="regenerate docs/RESULTS.md (a learned policy against the training targets)")
+    rs = command("results")
     rs.add_argument("--policy", default="pretrained", help="policy to measure (default: the shipped pretrained one)")
     rs.add_argument("--docs", help=DOCS_HELP.format(doc="RESULTS.md"))
     rs.set_defaults(func=_results)
-    rd = sub.add_parser("ride", help="the ride-and-crash task (CrashSeatRide-v0): ride comfort in flight, crash "
-                                     "protection, false alarms and latency of ride controllers")
+    rd = command("ride")
     rd.add_argument("--policy", action="append",
                     help="a ride controller (repeatable): ride-passive, ride-flea, ride-skyhook, ride-switched, "
                          "ride-crash-switched (optionally +CRASH, e.g. ride-crash-switched+pretrained), the shipped "
@@ -455,12 +490,12 @@ def build_parser() -> argparse.ArgumentParser:
                          "(default 1053: about 10^4 flight seconds; at most 10000)")
     rd.add_argument("--json", help="write every figure as JSON")
     rd.set_defaults(func=_ride)
-    vp = sub.add_parser("validate", help="regenerate docs/VALIDATION.md and its figures")
+    vp = command("validate")
     vp.add_argument("--json", help="also write the figures as JSON")
     vp.add_argument("--docs", help=DOCS_HELP.format(doc="VALIDATION.md and figures/"))
     vp.add_argument("--quick", action="store_true", help="fewer cases (for tests); does not meet the full report")
     vp.set_defaults(func=_validate)
-    ep = sub.add_parser("evaluate", help="compare controllers across occupants and crash pulses")
+    ep = command("evaluate")
     ep.add_argument("--policy", action="append",
                     help="baseline or shipped policy name, your controller (file.py:name or module:name), "
                          "or an SB3 .zip path; repeat for several (default: "
@@ -468,9 +503,9 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--occupants", default="5F,50M,95M", help="comma list of presets or masses in kg")
     ep.add_argument("--pulses", default="paper,sled,severe,far27", help="comma list of pulse names or CSV paths")
     ep.add_argument("--equipment", default="0,20", help="comma list of equipment masses, kg")
-    ep.add_argument("--json", help="write results as JSON")
-    ep.add_argument("--csv", help="write results as CSV")
-    ep.add_argument("--plots", help="folder for the time-history and summary plots")
+    ep.add_argument("--json", help="write results as JSON to this file (its missing folders are created)")
+    ep.add_argument("--csv", help="write results as CSV to this file (its missing folders are created)")
+    ep.add_argument("--plots", help="folder for the time-history and summary plots (created if missing)")
     ep.add_argument("--stats", help="normalisation statistics (<stem>.obs_stats.json) for the --policy model .zip, "
                                     "instead of the ones its manifest names")
     ep.add_argument("--allow-pickle", action="store_true",
@@ -489,24 +524,25 @@ def build_parser() -> argparse.ArgumentParser:
     ep.add_argument("--dpi", type=float, help=f"resolution of PNG plots (default {DEFAULT_DPI})")
     ep.add_argument("--no-oracle", action="store_true", help="skip the oracle bound (no ratio to it)")
     ep.set_defaults(func=_evaluate)
-    sp2 = sub.add_parser("soak", help="soak test: a million randomised episodes (docs/RELIABILITY.md)")
+    sp2 = command("soak")
     sp2.add_argument("--episodes", type=int, default=1_000_000, help="episodes to play (at most 10^9)")
     sp2.add_argument("--num-envs", type=int, default=4096, help="systems in the batch (at most 2^20)")
     sp2.add_argument("--json", help="write the figures as JSON")
     sp2.add_argument("--docs", help=DOCS_HELP.format(doc="RELIABILITY.md's soak section"))
     sp2.set_defaults(func=_soak)
-    rp = sub.add_parser("reproduce", help="regenerate docs/REPRODUCTION.md (the report's figures 9-11 against ours)")
+    rp = command("reproduce")
     rp.add_argument("--docs", help=DOCS_HELP.format(doc="REPRODUCTION.md and figures/reproduction/"))
     rp.set_defaults(func=_reproduce)
-    bp = sub.add_parser("bench", help="speed benchmarks (simulator and environment), regenerate docs/BENCHMARKS.md")
+    bp = command("bench")
     bp.add_argument("--json", help="write the environment benchmark results as JSON")
-    bp.add_argument("--only", choices=("sim", "env"), help="run only one of the two benchmarks")
+    bp.add_argument("--only", choices=("sim", "env", "startup"),
+                    help="run only one of the benchmarks: the simulator, the environment, or the start-up time of "
+                         "this command")
     bp.add_argument("--quick", action="store_true", help="small sizes, short timing (a smoke run: writes no "
                                                           "document unless --docs is given)")
     bp.add_argument("--docs", help=DOCS_HELP.format(doc="BENCHMARKS.md and figures/batch_scaling.png"))
     bp.set_defaults(func=_bench)
-    wp = sub.add_parser("sweep", help="a sweep of train.py runs (grid, seeds, search) on Ray Tune: "
-                                      'pip install ".[sweep]"; checkout only')
+    wp = command("sweep")
     wp.add_argument("spec", help="the sweep's spec file (TOML: name, seeds, [base], [grid], [search])")
     wp.add_argument("--out", default="sweeps", help="parent folder of the sweep's folder (default: sweeps)")
     wp.add_argument("--address", help="join this running Ray cluster ('auto', or the head's host:port) instead "
@@ -523,11 +559,14 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     ap = build_parser()
     args = ap.parse_args(argv)
-    from .dynamics import NonFiniteStateError
-
     try:
         return args.func(args)
-    except (ValueError, NonFiniteStateError) as exc:
+    except (ValueError, FloatingPointError) as exc:
+        # NonFiniteStateError (a FloatingPointError) is the simulator's; importing it here would load SciPy
+        # for every command, and it can only have been raised when crashseat_env.dynamics was imported
+        dyn = sys.modules.get(f"{__package__}.dynamics")
+        if not isinstance(exc, ValueError) and not (dyn is not None and isinstance(exc, dyn.NonFiniteStateError)):
+            raise
         print(f"crashseat {args.command}: error: {exc}", file=sys.stderr)
         return 2
 
