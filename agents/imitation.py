@@ -47,20 +47,16 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
     ``action_mapping`` says how the actions are expressed (see :class:`crashseat_env.agents.wrappers.RelativeAction`)."""
     from gymnasium.vector import AutoresetMode
 
-    import sys
-
     from crashseat_env.baselines.oracle import Oracle
     from crashseat_env.env import CrashSeatVectorEnv
     from crashseat_env.policy import ScenarioView
-    from crashseat_env.progress import is_terminal
-
     from .wrappers import RELATIVE_CENTER, RELATIVE_SPAN, ObsHistory, reference_force_N
 
     kwargs = {k: v for k, v in env_kwargs.items() if k != "sensor_noise_std"}
     env = CrashSeatVectorEnv(n_scenarios, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs)
     obs, _ = env.reset(seed=seed)
     # the oracle's own tqdm bar only on a terminal (crashseat_env.progress)
-    oracle = Oracle(progress=progress and is_terminal(sys.stderr), **(oracle_settings or {}))
+    oracle = Oracle(progress=progress, **(oracle_settings or {}))
     params = env.model.params
     oracle.reset(ScenarioView(params, env.time_s, env.dt))
     history = ObsHistory(history_lags) if history_lags else None

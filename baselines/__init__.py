@@ -56,13 +56,9 @@ def get_policy(spec) -> Policy:
         from .constant import ConstantIdeal
         return ConstantIdeal()
     if spec == "oracle":
-        import sys
-
-        from crashseat_env.progress import is_terminal
-
         from .oracle import Oracle
-        # its tqdm bar only on a terminal: on a pipe or a file its redraws would fill the log (issue 32)
-        return Oracle(progress=is_terminal(sys.stderr))
+        # a bar on a terminal, plain lines every few seconds on a pipe or a file (crashseat_env.progress)
+        return Oracle(progress=True)
     raise ValueError(f"unknown policy {spec!r}; valid names: {', '.join(POLICY_NAMES)} (or 'pretrained', or a path to a .zip model)")
 
 

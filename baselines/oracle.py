@@ -633,10 +633,10 @@ def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleS
     if not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
     bar = None
-    if progress:
-        from tqdm.auto import tqdm
+    if progress:        # a tqdm bar on a terminal, else a plain line every few seconds
+        from crashseat_env.progress import progress_bar
 
-        bar = tqdm(desc=f"oracle: {n} scenario{'s' if n != 1 else ''}", unit="round", leave=False)
+        bar = progress_bar(desc=f"oracle: {n} scenario{'s' if n != 1 else ''}", unit="round", leave=False)
     t0 = time.perf_counter()
     results = []
     try:
@@ -768,7 +768,7 @@ class Oracle(Policy):
 
     ``reset`` loads every system's schedule from ``cache_dir`` (default :func:`default_cache_dir`) or
     the package's shipped bounds (``shipped_dir``, default :data:`SHIPPED_DIR`; ``None``: none),
-    or computes the missing ones together (a tqdm progress bar with ``progress``); ``act`` returns
+    or computes the missing ones together (progress with ``progress``: :func:`crashseat_env.progress.progress_bar`); ``act`` returns
     each system's schedule at ``scenario.t_s``.  ``knots``, ``max_rounds`` and any other
     :class:`OracleSettings` field may be given as keywords.  After ``reset``, ``results`` holds one
     :func:`solve` dict per system (with ``from_cache``) and ``feasible`` their flags.

@@ -41,12 +41,14 @@ class PlainProgress:
         self.stream = stream
         self._start = self._last = clock()
         self._printed_n = None
+        self.postfix = ""
         self.closed = False
 
     def _line(self) -> str:
         count = f"{self.n}/{self.total}" if self.total is not None else f"{self.n}"
         unit = f" {self.unit}" if self.unit and self.unit != "it" else ""
-        return f"{self.desc + ': ' if self.desc else ''}{count}{unit} ({self.clock() - self._start:.0f} s)"
+        tail = f", {self.postfix}" if self.postfix else ""
+        return f"{self.desc + ': ' if self.desc else ''}{count}{unit} ({self.clock() - self._start:.0f} s{tail})"
 
     def _print(self) -> None:
         stream = self.stream if self.stream is not None else sys.stderr
@@ -58,6 +60,10 @@ class PlainProgress:
         self.n += n
         if not self.disable and not self.closed and self.clock() - self._last >= self.interval:
             self._print()
+
+    def set_postfix(self, **values) -> None:
+        """tqdm's ``set_postfix``: the values join the next line (``key=value``)."""
+        self.postfix = ", ".join(f"{k}={v}" for k, v in values.items())
 
     def close(self) -> None:
         if not self.closed and not self.disable and self._printed_n != self.n:

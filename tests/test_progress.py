@@ -81,12 +81,18 @@ def test_soak_progress_on_a_pipe_is_plain(capsys):
     assert lines[-1].startswith(f"soak episodes: {r['episodes']}/8 episode")
 
 
-def test_the_oracle_policy_draws_its_bar_only_on_a_terminal(monkeypatch):
+def test_the_oracle_reports_plain_lines_off_a_terminal(monkeypatch):
     import sys
 
     from crashseat_env.baselines import get_policy
+    from crashseat_env.baselines.oracle import solve_batch
+    from crashseat_env.params import make_params
 
-    monkeypatch.setattr(sys, "stderr", io.StringIO())
-    assert get_policy("oracle").progress is False
-    monkeypatch.setattr(sys, "stderr", Terminal())
-    assert get_policy("oracle").progress is True
+    assert get_policy("oracle").progress is True            # the stream decides the form, not the caller
+    stream = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", stream)
+    solve_batch(make_params(occupant="50M", pulse="paper", absorber="mrea"), progress=True)
+    err = stream.getvalue()
+    lines = err.splitlines()
+    assert "\r" not in err and 1 <= len(lines) <= 4, lines    # a few seconds' solve: its final line, maybe more
+    assert lines[-1].startswith("oracle: 1 scenario: ") and " round (" in lines[-1] and "active=0" in lines[-1]
