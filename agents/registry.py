@@ -11,6 +11,7 @@ from __future__ import annotations
 import os
 
 from crashseat_env import baselines
+from crashseat_env.checks import did_you_mean
 
 from . import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_pretrained
 
@@ -37,7 +38,8 @@ def resolve_policy(spec: str, **load_kwargs):
         from .policy import load_sb3_policy      # Stable-Baselines3 and torch: only for a model file
 
         return load_sb3_policy(spec, **load_kwargs)
-    raise ValueError(f"unknown policy {spec!r}; valid: a baseline ({', '.join(baselines.POLICY_NAMES)}), a shipped "
+    hint = did_you_mean(spec, [*baselines.POLICY_NAMES, *PRETRAINED_MODELS, *RIDE_PRETRAINED_MODELS])
+    raise ValueError(f"unknown policy {spec!r}{hint}; valid: a baseline ({', '.join(baselines.POLICY_NAMES)}), a shipped "
                      f"policy ({', '.join(PRETRAINED_MODELS)}), a path to an SB3 .zip model, or a controller "
                      "file.py:name / package.module:name")
 

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .checks import did_you_mean
 from .pulses import G, Pulse, get_pulse, stack_tables
 
 # ---------------------------------------------------------------- Table 1 ---
@@ -170,7 +171,7 @@ def segment_masses(occupant) -> tuple[str, float, np.ndarray]:
             occupant = float(key)
         except ValueError:
             raise ValueError(
-                f"unknown occupant {occupant!r}; valid presets: {', '.join(PRESET_NAMES)}, "
+                f"unknown occupant {occupant!r}{did_you_mean(key, PRESET_NAMES)}; valid presets: {', '.join(PRESET_NAMES)}, "
                 f"or a total mass in kg between {OCCUPANT_MASS_RANGE_KG[0]:g} and {OCCUPANT_MASS_RANGE_KG[1]:g}"
             ) from None
     try:

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .checks import finite_number
+from .checks import did_you_mean, finite_number
 
 G = 9.80665  # standard gravity, m/s^2
 FT = 0.3048  # m per ft
@@ -247,7 +247,8 @@ def get_pulse(spec) -> Pulse:
             return table[spec]()
         if spec.lower().endswith(".csv"):
             return from_csv(spec)
-        raise ValueError(f"unknown pulse {spec!r}; valid names: {', '.join(NAMED_PULSES)} (or a path to a .csv)")
+        raise ValueError(f"unknown pulse {spec!r}{did_you_mean(spec, NAMED_PULSES)}; valid names: "
+                         f"{', '.join(NAMED_PULSES)} (or a path to a .csv)")
     raise ValueError(f"pulse must be a name, a CSV path or a Pulse, got {spec!r}")
 
 

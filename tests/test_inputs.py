@@ -138,3 +138,23 @@ def test_force_starts_a_run_folder_clean_and_refuses_other_folders(tmp_path):
     with pytest.raises(ValueError, match="holds no train.py run"):
         train.prepare_run_dir(train.TrainConfig.from_dict({**config, "name": "mine"}), force=True)
     assert (other / "notes.txt").read_text() == "keep me"
+
+
+@pytest.mark.parametrize("call,given,hint", [
+    (lambda: make_params(occupant="50m"), "'50m'", "did you mean '50M'?"),
+    (lambda: make_params(pulse="papr"), "'papr'", "did you mean 'paper'?"),
+])
+def test_a_misspelled_name_gets_the_closest_valid_one(call, given, hint):
+    with pytest.raises(ValueError) as err:
+        call()
+    assert given in str(err.value) and hint in str(err.value)
+
+
+def test_a_misspelled_policy_gets_the_closest_valid_one_and_a_far_one_none():
+    from crashseat_env.agents.registry import resolve_policy
+
+    with pytest.raises(ValueError, match=r"unknown policy 'pretrainedd' \(did you mean 'pretrained'\?\)"):
+        resolve_policy("pretrainedd")
+    with pytest.raises(ValueError) as err:
+        resolve_policy("zzzzqqq")
+    assert "did you mean" not in str(err.value)
