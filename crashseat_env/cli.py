@@ -350,6 +350,27 @@ def _results(args) -> int:
     return 0
 
 
+def _play(args) -> int:
+    from . import watch
+
+    watch.check_out(args.out)                # the output first, before any policy loads
+    if not (np.isfinite(args.every_ms) and 1.0 <= args.every_ms <= 50.0):
+        raise ValueError(f"--every-ms must be a number from 1 to 50 (ms between frames), got {args.every_ms:g}")
+    if not (np.isfinite(args.slowdown) and 1.0 <= args.slowdown <= 1000.0):
+        raise ValueError(f"--slowdown must be a number from 1 to 1000, got {args.slowdown:g}")
+    make_params(occupant=args.occupant, pulse=args.pulse, equipment_kg=float(args.equipment))   # names, masses
+    from .agents.registry import resolve_policy
+
+    policy = resolve_policy(args.policy)
+    scenario = {"occupant": args.occupant, "pulse": args.pulse, "equipment_kg": float(args.equipment)}
+    r = watch.play(policy, scenario, args.out, frame_every_s=args.every_ms / 1000.0, slowdown=args.slowdown)
+    print(f"wrote {args.out}: {r['frames']} frames at {r['fps']:.1f} fps ({args.slowdown:g}x slower than real "
+          f"time); {r['policy']} on {r['occupant']}, {r['pulse']}, {r['equipment_kg']:g} kg: peak lumbar "
+          f"{r['peak_lumbar_N']:.0f} N = {r['lumbar_iarv_ratio']:.3f} of IARV, stroke {1000 * r['stroke_max_m']:.0f} "
+          f"mm, end-stop {'HIT' if r['end_stop_hit'] else 'no'}")
+    return 0
+
+
 def _ride(args) -> int:
     from . import ride_results as rr
 
@@ -427,6 +448,8 @@ COMMAND_HELP = {
             "crash protection, false alarms and response latency.",
     "validate": "Regenerate docs/VALIDATION.md and its figures, the checks of the model.",
     "evaluate": "Compare controllers across occupants, crash pulses and equipment masses.",
+    "play": "Watch one crash under a controller: write an animated GIF (or MP4) of the seat and occupant, with "
+            "the absorber force, lumbar load and stroke traced beneath.",
     "soak": "Play a million randomised episodes and check for non-finite states, episodes that never end and "
             "memory growth (docs/RELIABILITY.md).",
     "reproduce": "Regenerate docs/REPRODUCTION.md, the report's figures 9 to 11 beside this simulator's.",
@@ -553,7 +576,21 @@ def build_parser() -> argparse.ArgumentParser:
                                                           "not run again")
     wp.add_argument("--train", help="train.py to run (default: the one of the source checkout)")
     wp.set_defaults(func=_sweep)
+    pp = command("play")
+    pp.add_argument("--policy", default="pretrained", help="baseline or shipped policy name, your controller "
+                    "(file.py:name or module:name), or an SB3 .zip path (default: pretrained)")
+    pp.add_argument("--occupant", default="50M", help=f"a preset ({', '.join(PRESET_NAMES)}) or a total mass in kg")
+    pp.add_argument("--pulse", default="paper", help=f"one of {', '.join(NAMED_PULSES)} or a CSV path")
+    pp.add_argument("--equipment", type=float, default=0.0, help="body-worn equipment mass, kg")
+    pp.add_argument("--out", required=True, help="the animation to write: .gif, or .mp4 with ffmpeg on the PATH")
+    pp.add_argument("--every-ms", type=float, default=5.0, help="simulated milliseconds between frames (default 5)")
+    from .watch import DEFAULT_SLOWDOWN     # numpy only: the drawing is imported when a frame is drawn
+
+    pp.add_argument("--slowdown", type=float, default=DEFAULT_SLOWDOWN,
+                    help="playback this many times slower than real time (default %(default)g)")
+    pp.set_defaults(func=_play)
     return ap
+
 
 
 def main(argv=None) -> int:

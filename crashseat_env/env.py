@@ -599,9 +599,10 @@ class CrashSeatVectorEnv(VectorEnv):
     def _record_history(self, out):
         if self.render_mode is None or self._history is None:
             return
-        t, lumbar, stroke = (np.asarray(a, dtype=np.float64).tolist() for a in (out.t_s, out.lumbar_N, out.stroke_m))
+        t, lumbar, stroke, force = (np.asarray(a, dtype=np.float64).tolist()
+                                    for a in (out.t_s, out.lumbar_N, out.stroke_m, out.ea_force_N))
         for i, h in enumerate(self._history):
-            h.append((t[i], lumbar[i], stroke[i]))
+            h.append((t[i], lumbar[i], stroke[i], force[i]))
 
     def render(self):
         """``rgb_array``: a tuple of ``num_envs`` (H, W, 3) uint8 frames, system i's the frame that the

@@ -51,7 +51,7 @@ def make_grid(occupants=DEFAULT_OCCUPANTS, pulses=DEFAULT_PULSES, equipment=DEFA
 
 
 def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 1e-3,
-               max_episode_s: float = 0.25, env_kwargs: dict | None = None) -> dict:
+               max_episode_s: float = 0.25, env_kwargs: dict | None = None, observer=None) -> dict:
     """Play ``policy`` on every scenario at once; returns ``{"records": [...], "history": {...}}``.
 
     Each record is the scenario plus the episode summary (``peak_lumbar_N``,
@@ -59,6 +59,8 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
     ``faa_lumbar_limit_N`` (50M only) ...).  With
     ``record``, ``history`` holds (T, N) arrays of lumbar load, stroke and
     delivered damper force (NaN after a system's episode ended) and ``t_s``.
+    ``observer(env, ended)``, when given, is called after every step with the env and the systems whose episode
+    has ended by then (``crashseat play`` takes its frames so).
     """
     if not scenarios:
         raise ValueError("no scenarios to evaluate")
@@ -104,6 +106,8 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
             for k in HISTORY_KEYS + ("t_s",):
                 hist[k].append(np.where(done, np.nan, info[k]))
         done |= ended
+        if observer is not None:
+            observer(env, done.copy())
     _warn_units(name, largest, outside)
     records = []
     for i, s in enumerate(scenarios):

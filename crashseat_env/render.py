@@ -16,8 +16,10 @@ _DRAW_X = np.array([0.0, 0.0, 0.0, 0.0, 0.45, 0.0])
 
 
 def render_frame(model: dyn.SimModel, state: dyn.SimState, history: list, i: int = 0,
-                 size=(8.0, 4.0), dpi: int = 80) -> np.ndarray:
-    """An RGB frame (H, W, 3) uint8 of system ``i``."""
+                 size=(8.0, 4.5), dpi: int = 80) -> np.ndarray:
+    """An RGB frame (H, W, 3) uint8 of system ``i``: the seat and occupant on the left; on the right the
+    delivered absorber force (with the device limit), the lumbar load (with IARV) and the stroke (with the
+    end-stop) up to now, from ``history``'s ``(t_s, lumbar_N, stroke_m, force_N)`` rows."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -26,7 +28,9 @@ def render_frame(model: dyn.SimModel, state: dyn.SimState, history: list, i: int
 
     fig = Figure(figsize=size, dpi=dpi)
     canvas = FigureCanvasAgg(fig)
-    ax1, ax2 = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1, 1.6]})
+    grid = fig.add_gridspec(3, 2, width_ratios=[1, 1.6])
+    ax1 = fig.add_subplot(grid[:, 0])
+    traces = [fig.add_subplot(grid[k, 1]) for k in range(3)]
     p = model.params
     y = state.x[i, :dyn.NDOF]
     z = _DRAW_Z + y
@@ -41,25 +45,36 @@ def render_frame(model: dyn.SimModel, state: dyn.SimState, history: list, i: int
     ax1.plot(_DRAW_X[:4], z[:4], "-", color="0.5", lw=1)
     ax1.plot([0.0, 0.3, 0.45], [z[dyn.PELVIS], z[dyn.PELVIS] + 0.1, z[dyn.FOOT]], "-", color="0.5", lw=1)
     stroke = -y[dyn.SEAT]
-    ax1.set_title(f"{p.occupant_label[i]}  t={1000 * state.t[i]:.0f} ms  stroke={round(1000 * stroke)} mm", fontsize=9)
+    ax1.text(0.1, 1.68, f"{p.occupant_label[i]}, {p.pulse_name[i]}\nt={1000 * state.t[i]:.0f} ms  "
+             f"stroke={round(1000 * stroke)} mm", fontsize=9, ha="center", va="top")   # inside: never clipped
     ax1.set_xlim(-0.5, 0.7)
-    ax1.set_ylim(-0.1, 1.5)
+    ax1.set_ylim(-0.1, 1.7)
     ax1.set_aspect("equal")
     ax1.axis("off")
-    iarv = float(p.iarv_N[i])
-    top, bottom = iarv, 0.0
-    if history:
-        h = np.array(history)
-        ax2.plot(1000 * h[:, 0], h[:, 1] / 1000, color="C0", label="lumbar load")
-        top, bottom = max(top, float(np.nanmax(h[:, 1]))), min(bottom, float(np.nanmin(h[:, 1])))
-    ax2.axhline(iarv / 1000, color="r", ls="--", label=f"IARV ({iarv / 1000:.2f} kN)")
-    ax2.set_xlim(0, 1000 * max(0.1, state.t[i]))
-    ax2.set_ylim(1.1 * bottom / 1000, 1.1 * top / 1000)   # zero, the IARV line and the trace inside the axes
-    ax2.set_xlabel("time (ms)")
-    ax2.set_ylabel("lumbar load (kN)")
-    ax2.grid(alpha=0.3)
-    # above the axes, where no data can be
-    ax2.legend(fontsize=8, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncol=2, frameon=False, borderaxespad=0.2)
+    h = np.array(history, dtype=np.float64).reshape(-1, 4) if history else np.zeros((0, 4))
+    t_ms = 1000 * h[:, 0]
+    iarv, fmax = float(p.iarv_N[i]), float(p.mr_max_force_N[i])
+    # (column of h, scale to the unit, unit, limit line and its label, colour)
+    rows = ((3, 1e-3, "force (kN)", fmax, "device limit", "C2"),
+            (1, 1e-3, "lumbar (kN)", iarv, "IARV", "C0"),
+            (2, 1e3, "stroke (mm)", limit, "end-stop", "C1"))
+    for ax, (col, scale, unit, line, label, colour) in zip(traces, rows):
+        top, bottom = line, 0.0
+        if len(h):
+            ax.plot(t_ms, h[:, col] * scale, color=colour, lw=1.2)
+            top = max(top, float(np.nanmax(h[:, col])))
+            bottom = min(bottom, float(np.nanmin(h[:, col])))
+        ax.axhline(line * scale, color="r", ls="--", lw=0.8)
+        ax.text(0.99, 0.04, f"{label} {line * scale:.{0 if scale > 1 else 1}f}", transform=ax.transAxes,
+                ha="right", va="bottom", fontsize=7, color="r")
+        ax.set_xlim(0, 1000 * max(0.1, state.t[i]))
+        ax.set_ylim(1.1 * bottom * scale, 1.1 * top * scale)   # zero, the limit line and the trace inside the axes
+        ax.set_ylabel(unit, fontsize=8)
+        ax.tick_params(labelsize=7)
+        ax.grid(alpha=0.3)
+    for ax in traces[:-1]:
+        ax.tick_params(labelbottom=False)
+    traces[-1].set_xlabel("time (ms)", fontsize=8)
     fig.tight_layout()
     canvas.draw()
     frame = np.asarray(canvas.buffer_rgba())[:, :, :3].copy()

@@ -119,7 +119,7 @@ LAYERS = (
     ("baselines",),
     ("agents",),
     ("score", "provenance"),
-    ("validate", "bench", "reproduce", "results", "ride_results", "sweep"),
+    ("validate", "bench", "reproduce", "results", "ride_results", "sweep", "watch"),
     ("cli",),
     ("__main__",),
 )
