@@ -678,11 +678,44 @@ def final_evaluation(model_path: Path, run: Path, grid_name: str = "default", ba
     records = [r for res in results.values() for r in res["records"]]
     ev.attach_bound(records, bound)
     summary = ev.summarise(records)
-    print(ev.format_table(records, summary))
+    atomic_write_text(run / "evaluation.txt", ev.format_table(records, summary) + "\n")
     atomic_write_text(run / "evaluation.json", ev.to_json(records, summary))
     (run / "plots").mkdir(exist_ok=True)
     ev.plot(results, run / "plots")
+    print(final_report(model_path, run, grid_name, len(grid), summary))
     return {"records": records, "summary": summary}
+
+
+#: The training targets the final report shows (docs/RESULTS.md judges them over both grids, default and
+#: held-out; the report over the run's final grid only): mean and worst peak over the oracle bound.
+FINAL_TARGETS = {"mean_oracle_ratio": 1.05, "worst_oracle_ratio": 1.15}
+
+
+def final_report(model_path: Path, run: Path, grid_name: str, crashes: int, summary: list[dict]) -> str:
+    """The end of a run, summary first: which model 'learned' is, its row beside every yardstick, the targets
+    met or missed, and where the per-scenario table, the JSON, the plots and the TensorBoard logs are."""
+    sel = _selection(model_path, run)
+    which = (f"{model_path} (kept at {sel['num_timesteps']:,} steps by select_by {sel['select_by']}, score "
+             f"{sel['score']:.3f})" if sel else f"{model_path} (no best model was kept: the final model)")
+    lines = [f"\nfinal evaluation, {grid_name} grid ({crashes} crashes): 'learned' is {which}", "",
+             ev.format_summary(summary), ""]
+    learned = next(s for s in summary if s["policy"] == "learned")
+    lines.append(f"targets (docs/RESULTS.md judges them over both grids; here the {grid_name} grid only):")
+    for key, limit in FINAL_TARGETS.items():
+        value = learned[key]
+        lines.append(f"  {key.replace('_', ' ')} <= {limit:.2f}: {value:.3f} "
+                     f"{'met' if value <= limit else 'MISSED'}")
+    tuned = next((s for s in summary if s["policy"] == "skyhook-tuned"), None)
+    if tuned is not None:
+        gain = 1 - learned["mean_iarv_ratio"] / tuned["mean_iarv_ratio"]
+        lines.append(f"  mean peak / IARV at least 10 % below skyhook-tuned: {100 * gain:+.1f} % "
+                     f"{'met' if gain >= 0.10 else 'MISSED'}")
+    tb = run / "tb"
+    lines += ["", f"per-scenario table: {run / 'evaluation.txt'}", f"results as JSON: {run / 'evaluation.json'}",
+              f"plots: {run / 'plots'}/"]
+    if tb.is_dir():
+        lines.append(f"TensorBoard: tensorboard --logdir {tb}")
+    return "\n".join(lines)
 
 
 def final_ride_evaluation(model_path: Path, run: Path, flight_systems: int,

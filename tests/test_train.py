@@ -17,13 +17,22 @@ TINY = ["--total-timesteps", "2048", "--num-envs", "8", "--eval-every", "1024", 
         "--final-eval-grid", "paper", "--select-by", "iarv"]
 
 
-def test_train_writes_every_promised_output(tmp_path):
+def test_train_writes_every_promised_output(tmp_path, capsys):
     rc = train.main(TINY + ["--out", str(tmp_path), "--name", "a"])
     assert rc == 0
     run = tmp_path / "a"
+    # the ending: the summary first, the model it is and the targets; the per-scenario table in a file
+    out = capsys.readouterr().out
+    ending = out[out.index("final evaluation, paper grid (3 crashes): 'learned' is "):]
+    assert str(run / "best_model.zip") in ending and "select_by iarv" in ending
+    assert "mean oracle ratio <= 1.05: " in ending and "worst oracle ratio <= 1.15: " in ending
+    assert f"per-scenario table: {run / 'evaluation.txt'}" in ending and "TensorBoard: tensorboard --logdir" in ending
+    assert "stroke mm" not in out                   # no per-scenario table (its header) on the screen
+    assert "   5F   paper" in (run / "evaluation.txt").read_text()
     for name in ("config.json", "checkpoint.zip", "checkpoint.obs_stats.json", "checkpoint.crashseat.json",
                  "final_model.zip", "final_model.obs_stats.json", "final_model.crashseat.json", "best_model.zip",
-                 "best_model.obs_stats.json", "best_model.crashseat.json", "evaluation.json", "training.json"):
+                 "best_model.obs_stats.json", "best_model.crashseat.json", "evaluation.json", "training.json",
+                 "evaluation.txt"):
         assert (run / name).is_file(), name
     assert not list(run.rglob("*.pkl"))             # no pickles: the statistics are plain JSON
     manifest = json.loads((run / "best_model.crashseat.json").read_text())
