@@ -382,8 +382,10 @@ def _ride(args) -> int:
     specs = args.policy or list(rr.RIDE_CONTROLLERS)
     for spec in specs:
         rr.resolve(spec)                      # an unknown controller fails before any run
+    if "ride-passive" not in specs:           # the ride reference the targets are measured against
+        specs = ["ride-passive", *specs]
     data = rr.measure(specs, flight_systems=args.flight_systems, sweep=False)
-    print(rr.format_table(data))
+    print(rr.format_report(data))
     if args.json:
         atomic_write_text(args.json, rr.to_json(data) + "\n")
         print(f"wrote {args.json}")

@@ -239,6 +239,40 @@ def format_table(data: dict) -> str:
     return "\n".join(L)
 
 
+#: What each column of the ride table measures, its unit and which way is better (the command's report).
+COLUMN_NOTES = (
+    "a_w: ISO 2631-1 W_k-weighted rms seat acceleration in flight, m/s^2 (lower is better)",
+    "VDV: vibration dose value, m/s^1.75 (lower is better)",
+    "SEAT %: seat effective amplitude transmissibility, seat over floor (lower is better; under 100 % the seat "
+    "isolates)",
+    "travel max: largest ride stroke, mm (lower is better; the ride travel is 40 mm)",
+    "false alarms: crash-level commands in flights without a crash (0 is the target)",
+    "crash peak / IARV: lumbar peak over its limit on the 24 crashes, each at a random moment (lower is better; "
+    "under 1 is safe); end-stop hits and missed crashes: 0 is the target",
+    "response latency: from the crash's onset to the first command of a crash-level force, ms (lower is better)",
+)
+
+
+def format_report(data: dict) -> str:
+    """``crashseat ride``'s report: what the columns mean and which way is better, the table with its
+    references (``ride-passive``, the best crash-only controller), then each controller's targets met or
+    missed against them."""
+    flight_s = data["controllers"][0]["flight_s"] if data["controllers"] else 0.0
+    L = [f"Ride and crash (CrashSeatRide-v0): {data['flight_systems']} flight segments ({flight_s:.0f} s of "
+         "settled flight) and the 24 crashes of the default grid, each at an unknown moment.", ""]
+    L += [f"  {note}" for note in COLUMN_NOTES] + ["", format_table(data), ""]
+    rows = {r["controller"] for r in data["controllers"]}
+    best_name, _ = best_crash_only(data)
+    L.append(f"Targets, against the references (`ride-passive`{' (measured here)' if 'ride-passive' in rows else ''}"
+             f" for ride; `{best_name}`, the best causal crash-only controller, for the crash):")
+    for r in data["controllers"]:
+        if r["controller"] == "ride-passive":
+            continue
+        for target, measured, ok in targets(data, r["controller"]):
+            L.append(f"  `{r['controller']}`: {target}: {measured} {'met' if ok else 'MISSED'}")
+    return "\n".join(L)
+
+
 def best_crash_only(data: dict) -> tuple[str, dict]:
     """The causal crash-only controller with the lowest mean peak / IARV (the oracle is a bound, not a rival)."""
     causal = {k: v for k, v in data["crash_only"].items() if k != "oracle"}

@@ -133,6 +133,13 @@ def test_measure_controller_and_table():
     assert verdicts[0][2] is False and verdicts[2][2] is True
     text = rr.to_json(data)
     assert "NaN" not in text and json.loads(text)["controllers"][0]["latency_ms_mean"] is None
+    # the command's report: the columns' units and direction, the table, each controller's targets
+    report = rr.format_report(data)
+    assert "a_w: ISO 2631-1 W_k-weighted rms seat acceleration in flight, m/s^2 (lower is better)" in report
+    assert table in report
+    flea_lines = [line for line in report.splitlines() if line.startswith("  `ride-flea`: ")]
+    assert len(flea_lines) == len(verdicts) and flea_lines[0].endswith("MISSED") and flea_lines[2].endswith("met")
+    assert not any(line.startswith("  `ride-passive`: ") for line in report.splitlines())   # the reference
 
 
 def test_resolve_refuses_unknown_and_crash_only_specs():
