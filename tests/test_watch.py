@@ -44,3 +44,23 @@ def test_play_refuses_an_mp4_without_ffmpeg(tmp_path, monkeypatch):
     monkeypatch.setattr(watch.shutil, "which", lambda name: None)
     with pytest.raises(ValueError, match="needs ffmpeg on the PATH"):
         watch.check_out(tmp_path / "e.mp4")
+
+
+@pytest.mark.slow
+def test_gymnasiums_record_video_writes_the_envs_frames(tmp_path):
+    """Gymnasium's RecordVideo takes the env's rgb_array frames (it needs moviepy, not a project dependency)."""
+    pytest.importorskip("moviepy")
+    import gymnasium as gym
+
+    import crashseat_env  # noqa: F401  (registers CrashSeat-v1)
+
+    env = gym.wrappers.RecordVideo(gym.make("CrashSeat-v1", render_mode="rgb_array", max_episode_s=0.02),
+                                   str(tmp_path), disable_logger=True)
+    env.reset(seed=0)
+    done = False
+    while not done:
+        _, _, term, trunc, _ = env.step(env.action_space.sample())
+        done = term or trunc
+    env.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000
