@@ -9,7 +9,7 @@ Read it top to bottom: 1 configuration, 2 run directory, 3 environment, 4 model,
     python train.py --algo sac --total-timesteps 200000 --num-envs 32
     python train.py --config my_run.toml             # any key of DEFAULT_CONFIG
     python train.py --resume runs/ppo-seed0          # continue an interrupted run to its budget (or a larger one)
-    python train.py --task ride-crash --config agents/configs/ride-crash.toml   # the ride-and-crash task (#19)
+    python train.py --task ride-crash --config agents/configs/ride-crash.toml   # the ride-and-crash task
 
 ``--task ride-crash`` trains on ``CrashSeatRide-v0`` (flight on the seat suspension, then maybe a crash; the
 12-value ``ride`` observation).  Its best model is kept by the mean deterministic return on validation segments
@@ -775,7 +775,7 @@ def parse_args(argv=None):
                                      "are restored; the episodes in progress, PPO's partial rollout (SAC/TD3: "
                                      "the replay buffer) and the RNG state are not (train.py's docstring)")
     ap.add_argument("--force", action="store_true", help="start an existing run directory again (it is emptied)")
-    ap.add_argument("--task", choices=TASKS, help=f"crash (CrashSeat-v1) or ride-crash (CrashSeatRide-v0, #19); "
+    ap.add_argument("--task", choices=TASKS, help=f"crash (CrashSeat-v1) or ride-crash (CrashSeatRide-v0); "
                                                   f"default: {DEFAULT_CONFIG['task']}")
     ap.add_argument("--algo", choices=ALGORITHMS)
     ap.add_argument("--num-envs", dest="num_envs", type=int)

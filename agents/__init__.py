@@ -20,7 +20,7 @@ PRETRAINED = PRETRAINED_DIR / "model.zip"
 #: Shipped controllers by name: ``pretrained`` (nominal training) and ``pretrained-robust`` (trained with
 #: sensor noise and MR lag, see agents/pretrained/README.md).
 PRETRAINED_MODELS = {"pretrained": PRETRAINED, "pretrained-robust": PRETRAINED_DIR / "robust" / "model.zip"}
-#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v0, #19): ``pretrained-ride`` (cloned from
+#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v0): ``pretrained-ride`` (cloned from
 #: ``ride-crash-switched+pretrained``, then PPO; agents/pretrained/README.md).  They read the ride observation,
 #: so ``crashseat ride`` measures them, not ``crashseat evaluate``.
 RIDE_PRETRAINED_MODELS = {"pretrained-ride": PRETRAINED_DIR / "ride" / "model.zip"}

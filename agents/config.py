@@ -5,7 +5,7 @@ its default, and its check.  ``TrainConfig.from_dict`` refuses unknown keys, and
 value of the wrong type or outside its range with a one-line ``ValueError`` naming the key and the value
 (train.py prints it and stops before anything runs).  A config also knows the env it trains on
 (:meth:`TrainConfig.env_kwargs`) and the control pipeline of its model (:attr:`TrainConfig.pipeline`).
-``task`` picks the env: ``crash`` (CrashSeat-v1, the default) or ``ride-crash`` (CrashSeatRide-v0, #19: its
+``task`` picks the env: ``crash`` (CrashSeat-v1, the default) or ``ride-crash`` (CrashSeatRide-v0: its
 :class:`~crashseat_env.ride_task.RideConfig`, the ``ride`` observation, the ``ride`` reward weight and the
 ride keys ``segment_s``, ``crash_probability`` and ``ride_env``).
 """
@@ -26,7 +26,7 @@ from .hyperparams import ALGORITHMS, hyperparams
 from .pipeline import ControlPipeline
 from .selection import SELECT_BY
 
-#: The tasks a run trains on: the crash task (CrashSeat-v1) or the ride-and-crash task (CrashSeatRide-v0, #19).
+#: The tasks a run trains on: the crash task (CrashSeat-v1) or the ride-and-crash task (CrashSeatRide-v0).
 TASKS = ("crash", "ride-crash")
 #: The observation each task's default ``observe`` follows.
 TASK_OBSERVE = {"crash": "basic", "ride-crash": "ride"}

@@ -1,4 +1,4 @@
-"""Yardsticks of the ride-and-crash task (#19): the seat suspension's passive, skyhook and switched controllers.
+"""Yardsticks of the ride-and-crash task: the seat suspension's passive, skyhook and switched controllers.
 
 Every controller here reads the ride observation (``observe = "ride"``, :data:`crashseat_env.ride_task.RIDE_OBS`)
 and nothing else: not the scenario, not the crash's onset.  The switched ones keep their own clock (control

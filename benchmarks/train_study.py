@@ -302,7 +302,7 @@ def _validation_cell(rec: dict) -> str:
 
 
 #: What the study found, in words (the figures quoted are rows of the tables this report writes below them).
-#: Every row was measured on CrashSeat-v0, before the physics corrections of #13 (the MR device limit).
+#: Every row was measured on CrashSeat-v0, before the physics corrections of v1 (the MR device limit).
 FINDINGS = """The
 PPO rollout sizes (64 systems, n_steps 128, batch 2048, 5 epochs) are the
 first configuration that trained stably.  At equal experience (1M steps of

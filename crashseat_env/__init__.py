@@ -61,7 +61,7 @@ _gym.register(
 )
 
 
-#: The registered id of the ride-and-crash task (#19): flight on a seat suspension, then maybe a crash
+#: The registered id of the ride-and-crash task: flight on a seat suspension, then maybe a crash
 #: (:class:`crashseat_env.ride_env.CrashSeatRideVectorEnv`); its registered length is the default 3 s segment.
 RIDE_ENV_ID = "CrashSeatRide-v0"
 RIDE_MAX_EPISODE_STEPS = 3000

@@ -186,7 +186,7 @@ class CrashSeatVectorEnv(VectorEnv):
     * v1 (2026-12-17 change): randomised occupant, equipment and seat masses
       are drawn on a 1 kg grid (``randomize_resolution``; ``{key: 0}``
       restores continuous draws).  Fixed scenarios are unchanged.
-    * v1: the physics corrected (#13): the delivered MR force, yield plus
+    * v1: the physics corrected: the delivered MR force, yield plus
       viscous, never exceeds ``mr_max_force_N`` (v0 let the viscous term add
       up to ~1.9 kN on top of a full command); ``energy_absorbed_J`` books the
       viscous part too; the summary's ``dri`` became ``dri_seat`` beside the new

@@ -124,7 +124,7 @@ MR_MAX_FORCE_N = 15.0e3              # report: saturation block at 15 kN
 MR_VISCOUS_NS_PER_M = 300.0          # off-state viscous term, see docs/MODEL.md
 MR_LAG_S = 0.0                       # first-order lag of the yield force (0 = ideal)
 
-# ------------------------------------------------- flight suspension (#19) ---
+# ------------------------------------------------- flight suspension ---
 #: Seat suspension for flight (docs/MODEL.md, "Seat suspension for flight (#19)"): a linear spring between seat
 #: and floor in parallel with the absorber, preloaded to carry ``SUSPENSION_PRELOAD_FRACTION`` of the static
 #: weight at the ride position (stroke 0), linear over the ride travel below it and held at its value there over

@@ -5,7 +5,7 @@ absorber's stick/slip and the end-stop contact as explicit modes switched at
 located events, the leg force exact, the pulse's knots as segment breaks.  It
 runs constant force commands only (passive, or MREA at a fixed command).  While
 sliding, the MREA's delivered force (yield plus viscous) is held within
-``mr_max_force_N``, as in the simulator.  The flight suspension (#19) is its spring force, preload plus
+``mr_max_force_N``, as in the simulator.  The flight suspension is its spring force, preload plus
 stiffness x stroke within the ride travel and held beyond it, exact, with the end of the ride travel a located
 event (a segment break) like the end-stop's.
 """
@@ -51,7 +51,7 @@ def solve_reference(model: dyn.SimModel, i: int, force_cmd_N: float = 0.0, t_end
     c_visc = float(sys_model.mr_viscous[0])
     fmax = float(p.mr_max_force_N[0]) if is_mrea else np.inf
     table, tdt = p.pulse_table, p.pulse_table_dt_s
-    # the flight suspension (#19): the spring's force on the seat, exact (dynamics.suspension_force_N)
+    # the flight suspension: the spring's force on the seat, exact (dynamics.suspension_force_N)
     has_susp = bool(p.suspension_stiffness_N_per_m[0] > 0)
     _, preload, held = (float(v[0]) for v in dyn.suspension_forces(sys_model))
     k_susp, travel = float(p.suspension_stiffness_N_per_m[0]), float(p.suspension_travel_m[0])

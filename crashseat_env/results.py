@@ -60,7 +60,7 @@ def _targets(data: dict, name: str) -> list[tuple[str, str, bool]]:
 
 
 def yardstick_targets(data: dict, name: str, ratio_limits: tuple | None = (1.03, 1.10)) -> list[tuple[str, str, bool]]:
-    """The targets of #20 against the yardsticks: mean and worst peak / oracle within ``ratio_limits`` (None
+    """The targets against the yardsticks: mean and worst peak / oracle within ``ratio_limits`` (None
     leaves them out, where :func:`_targets` already states them), at least 5 % below the best sensor-feedback
     law, no more than 1 % above the MPC's (where it was measured), and end-stop hits at most one more than the
     oracle's."""

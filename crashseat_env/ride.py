@@ -1,6 +1,6 @@
 """Ride comfort in flight: the ISO 2631-1 W_k weighting, its metrics, and rotor-harmonic floor vibration.
 
-Groundwork for issue #19 (the ride-and-crash task).  Nothing here touches the crash-only model or env.
+Groundwork for the ride-and-crash task.  Nothing here touches the crash-only model or env.
 
 **The weighting.**  W_k (vertical, seated, whole body) is the analogue filter of ISO 2631-1:1997 Annex A, whose
 parameters ISO 8041 tabulates (Larson Davis HVM200 Reference Manual, Table 3.1, "source: ISO 8041",
@@ -336,7 +336,7 @@ def rotor_vibration(duration_s, fs, *, seed=0, episode=0, n_blades: int = DEFAUL
     return out
 
 
-# ------------------------------------------------------------------------------ the seat suspension (#19)
+# ------------------------------------------------------------------------------ the seat suspension
 def _suspension_linear(params):
     """The linear model within the ride travel (the suspension's spring in it, the absorber free: MR at 0 N, its
     viscous term kept), of every system of ``params``: (A (N, 12, 12), b (N, 12)) of the mechanical states
@@ -400,7 +400,7 @@ def tone_seat_transmissibility(params, n_blades: int = DEFAULT_N_BLADES, rotor_r
 def suspension_sensitivity(stiffnesses_N_per_m=(0.0, 8e3, 16e3, 32e3, 63e3), occupant="50M", pulse="paper",
                            absorber="passive", force_N=None, **params_kw) -> list[dict]:
     """The sensitivity of ride and crash to the suspension's stiffness (docs/MODEL.md, "Seat suspension for
-    flight (#19)"): one row per stiffness with the natural frequency and damping of the suspension mode (MREA at
+    flight"): one row per stiffness with the natural frequency and damping of the suspension mode (MREA at
     0 N, its viscous term kept), the spring's static deflection preload / k, |H| at the 4/rev tone, the tones'
     SEAT % (W_k), and, on the crash ``pulse`` with ``absorber`` (at ``force_N`` for an MREA), the peak lumbar
     load, its change against stiffness 0 and the maximum stroke.  Stiffness 0 is the crash-only seat, held on

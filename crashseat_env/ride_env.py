@@ -1,4 +1,4 @@
-"""Gymnasium environments of the ride-and-crash task (#19): ``CrashSeatRideVectorEnv`` and ``CrashSeatRideEnv``.
+"""Gymnasium environments of the ride-and-crash task: ``CrashSeatRideVectorEnv`` and ``CrashSeatRideEnv``.
 
 This module owns the task's Gymnasium face: the crash task's environment (:mod:`crashseat_env.env`: seeding,
 scenario draws, auto-reset, sensor noise and delay, infos) with the flight segment put into each episode's floor
@@ -98,7 +98,7 @@ class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
     depends neither on the batch nor on when it reset.
 
     ## Version history
-    * v0: initial release (#19).
+    * v0: initial release.
     """
 
     CONFIG = RideConfig

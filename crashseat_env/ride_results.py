@@ -1,4 +1,4 @@
-"""Results of the ride-and-crash task (#19): ride comfort in flight, crash protection, false alarms, latency.
+"""Results of the ride-and-crash task: ride comfort in flight, crash protection, false alarms, latency.
 
 This module owns the ride task's measurement and its section of docs/RESULTS.md (``crashseat results``), and
 ``crashseat ride`` (one or more controllers, a table and JSON).  Three batches per controller, each one array
@@ -281,7 +281,7 @@ def best_crash_only(data: dict) -> tuple[str, dict]:
 
 
 def targets(data: dict, spec: str) -> list[tuple[str, str, bool]]:
-    """The #19 targets for controller ``spec``: (target, measured, met)."""
+    """The ride-and-crash task's targets for controller ``spec``: (target, measured, met)."""
     rows = {r["controller"]: r for r in data["controllers"]}
     r = rows[spec]
     passive = rows.get("ride-passive")

@@ -1,4 +1,4 @@
-"""The ride-and-crash task (#19) on the simulator: flight segments, the ride observation, reward and summary.
+"""The ride-and-crash task on the simulator: flight segments, the ride observation, reward and summary.
 
 This module owns what the ride-and-crash task adds to the crash task (:mod:`crashseat_env.task`), as pure
 functions on batches and one small streaming filter; :mod:`crashseat_env.ride_env` is its Gymnasium face.  It

@@ -18,7 +18,7 @@ import numpy as np
 
 #: Measured beside every scored policy (the causal laws of baselines.SENSOR_FEEDBACK are added to these).
 REFERENCE_POLICIES = ("passive", "skyhook-paper")
-#: The model-predictive yardstick (#20), measured where the baselines provide it.
+#: The model-predictive yardstick, measured where the baselines provide it.
 MPC_POLICY = "mpc"
 
 

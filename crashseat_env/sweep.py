@@ -1,4 +1,4 @@
-"""Sweeps of ``train.py`` runs on Ray Tune: the engine of ``crashseat sweep SPEC.toml`` (#18).
+"""Sweeps of ``train.py`` runs on Ray Tune: the engine of ``crashseat sweep SPEC.toml``.
 
 This module owns the sweep spec (read and checked here, before Ray starts: a bad key or value is one line
 naming it), the trials (each one ``train.main``, the function ``python train.py`` calls, in-process in a Ray

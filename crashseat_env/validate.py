@@ -374,13 +374,13 @@ def solver_accuracy(quick: bool = False) -> dict:
             "stroke_max_abs_error_m": max(abs(c["stroke_abs_error_m"]) for c in cases)}
 
 
-#: The suspension's Radau cases (#19): occupant, pulse, absorber, command (N), stiffness (N/m).
+#: The suspension's Radau cases: occupant, pulse, absorber, command (N), stiffness (N/m).
 SUSPENSION_RADAU_CASES = (("50M", "paper", "passive", 0.0, 16e3), ("50M", "paper", "mrea", 8000.0, 16e3),
                           ("5F", "sled", "mrea", 6000.0, 16e3), ("95M", "severe", "mrea", MR_MAX_FORCE_N, 60e3))
 
 
 def suspension_check(quick: bool = False) -> dict:
-    """The seat suspension for flight (#19, off by default): its sensitivity rows
+    """The seat suspension for flight (off by default): its sensitivity rows
     (:func:`crashseat_env.ride.suspension_sensitivity`, 50M) and the 1 ms integrator against Radau with it on."""
     from . import ride
 

@@ -781,7 +781,7 @@ def _():
     for _ in range(6): env.step(np.zeros(1))
 
 
-# the ride-and-crash env (#19): its own fields, checked when the env is made
+# the ride-and-crash env: its own fields, checked when the env is made
 
 @api("env", "ride env: segment longer than 10 s", "segment_s", "20")
 def _():

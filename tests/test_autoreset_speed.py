@@ -1,4 +1,4 @@
-"""Functional tests of the reset path's row-wise helpers (#15): resetting a subset of systems touches only
+"""Functional tests of the reset path's row-wise helpers: resetting a subset of systems touches only
 their rows, and each reset row is bitwise what a full recompute gives."""
 import dataclasses
 

@@ -99,7 +99,7 @@ def test_validate_quick_writes_doc_and_json(tmp_path):
     text = (docs / "VALIDATION.md").read_text()
     assert "Quick run" in text and "Radau" in text
     assert (docs / "figures" / "frequency_response.png").exists()
-    sus = data["suspension"]["radau"]                       # the seat suspension (#19), spring on
+    sus = data["suspension"]["radau"]                       # the seat suspension, spring on
     assert sus and all(c["k_N_per_m"] > 0 and abs(c["peak_rel_error"]) < 5e-3 for c in sus)
     assert "## Seat suspension for flight" in text
 

@@ -1,4 +1,4 @@
-"""The figures of ``crashseat evaluate --plots`` / ``simulate --plot`` and the env's rendering (issue #17).
+"""The figures of ``crashseat evaluate --plots`` / ``simulate --plot`` and the env's rendering.
 
 The figure tests look inside the saved Matplotlib figures (``save_figure`` is wrapped to inspect each figure
 before it is written): units, reference lines, legends outside the axes, the chosen case, formats and sizes.

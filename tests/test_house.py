@@ -1,4 +1,4 @@
-"""The house's rules (#14): one installed name, file helpers below the writers, commands that write only what
+"""The house's rules: one installed name, file helpers below the writers, commands that write only what
 they are asked to, the policy registry's names."""
 import ast
 import os

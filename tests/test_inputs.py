@@ -1,4 +1,4 @@
-"""Inputs that used to pass validation and fail later (#16): each now fails early, naming the parameter."""
+"""Inputs that used to pass validation and fail later: each now fails early, naming the parameter."""
 import numpy as np
 import pytest
 

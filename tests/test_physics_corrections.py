@@ -1,4 +1,4 @@
-"""The physics corrections of #13: the MREA's delivered force limit, the absorber's energy book, the two DRIs,
+"""The physics corrections of CrashSeat-v1: the MREA's delivered force limit, the absorber's energy book, the two DRIs,
 the thigh split, equipment placement, the FAA lumbar limit, the leg's over-centre flag and the sub-step peaks."""
 import numpy as np
 import pytest

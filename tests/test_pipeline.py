@@ -1,5 +1,5 @@
 """agents/pipeline.py: one control pipeline for training and evaluation, saved units of model, plain statistics
-and manifest, and loading that never unpickles statistics unless asked to (#14, #16)."""
+and manifest, and loading that never unpickles statistics unless asked to."""
 from __future__ import annotations
 
 import json

@@ -33,7 +33,7 @@ def test_evaluate_cli_accepts_pretrained(tmp_path):
 
 
 #: The shipped models' commands (N) on fixed observations, recorded before the control pipeline and the plain
-#: statistics files replaced the hand-built evaluation stack and the pickles (#14, #16): loading must not change
+#: statistics files replaced the hand-built evaluation stack and the pickles: loading must not change
 #: a single bit of what they do.  Three systems, six decisions (the history lags reach back into them).
 #: ``pretrained-robust``'s were recorded again when it was retrained on CrashSeat-v1 (a new model).
 PINNED_ACTIONS = {

@@ -1,4 +1,4 @@
-"""The shipped ride-and-crash controller (agents/pretrained/ride/, #19) loads as a ride policy, is measured by the
+"""The shipped ride-and-crash controller (agents/pretrained/ride/) loads as a ride policy, is measured by the
 ride commands and is refused by the crash task's."""
 import json
 

@@ -242,7 +242,7 @@ def test_from_csv_missing_file(tmp_path):
 
 @pytest.mark.parametrize("text, line", [
     ("t,a\n0,0\n0.01,abc\n0.02,0\n", "line 3"),
-    # a first row with a number in it is data, not a header: "0x0,0" used to be dropped as one (#16)
+    # a first row with a number in it is data, not a header: "0x0,0" used to be dropped as one
     ("0x0,0\n0.01,200\n0.02,0\n", "line 1"),
 ])
 def test_from_csv_bad_row_names_line(tmp_path, text, line):

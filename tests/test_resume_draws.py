@@ -1,4 +1,4 @@
-"""``train.py --resume`` continues the training env's scenario draws where the checkpoint left them (issue #16).
+"""``train.py --resume`` continues the training env's scenario draws where the checkpoint left them.
 
 One tiny PPO run (4 systems, 64-step rollouts) is stopped with Ctrl-C after 2048 steps; each test resumes a copy
 of it and looks at the env at the start of the resumed segment (after SB3's reset), then stops it again.

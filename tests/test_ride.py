@@ -1,4 +1,4 @@
-"""ISO 2631-1 W_k weighting, ride metrics and rotor-harmonic floor vibration (crashseat_env/ride.py, #19)."""
+"""ISO 2631-1 W_k weighting, ride metrics and rotor-harmonic floor vibration (crashseat_env/ride.py)."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""The ride-and-crash task (#19): crashseat_env/ride_task.py and crashseat_env/ride_env.py.
+"""The ride-and-crash task: crashseat_env/ride_task.py and crashseat_env/ride_env.py.
 
 Streaming W_k against scipy, the ride summary and reward against the offline metrics of crashseat_env/ride.py,
 seeding and auto-reset, the crash pulse in the floor history, the crash part against the crash task, bad input,

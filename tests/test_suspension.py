@@ -1,4 +1,4 @@
-"""The flight suspension (#19): off by default and then bitwise the crash-only model; with the spring on, its
+"""The flight suspension: off by default and then bitwise the crash-only model; with the spring on, its
 free and forced responses match the linear model's, a crash matches Radau, and bad values are refused."""
 import dataclasses
 

@@ -1,4 +1,4 @@
-"""``crashseat sweep`` (#18): the spec is checked before Ray starts; a tiny two-trial local Ray Tune sweep writes
+"""``crashseat sweep``: the spec is checked before Ray starts; a tiny two-trial local Ray Tune sweep writes
 its rows and, killed mid-trial, resumes without rerunning the finished trial."""
 import json
 import os

@@ -1,4 +1,4 @@
-"""train.py's config as one typed schema (#14, #16): bad values fail at validation with one line naming the key
+"""train.py's config as one typed schema: bad values fail at validation with one line naming the key
 and the value, before anything runs; --resume refuses options that conflict with the run it continues."""
 import json
 import sys

@@ -1,4 +1,4 @@
-"""train.py --task ride-crash (#19): the config's task, the ride pipeline and model unit, a tiny run end to end."""
+"""train.py --task ride-crash: the config's task, the ride pipeline and model unit, a tiny run end to end."""
 import json
 import sys
 from pathlib import Path

@@ -30,9 +30,9 @@ from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
 from crashseat_env.params import PRESET_NAMES
 
 DEFAULT_SIZES = (1, 64, 256, 1024, 4096)
-#: Randomised env at least this fraction of the fixed-scenario env's speed, at these N (#15).
+#: Randomised env at least this fraction of the fixed-scenario env's speed, at these N.
 RANDOMIZED_TARGET, RANDOMIZED_TARGET_SIZES = 0.8, (256, 4096)
-#: The env at most this share of PPO's wall time at train.py's defaults (#15).
+#: The env at most this share of PPO's wall time at train.py's defaults.
 TRAINING_ENV_SHARE_TARGET = 0.15
 PULSES = ("paper", "sled", "severe", "far27")
 SECTION = "env"

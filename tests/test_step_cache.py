@@ -1,4 +1,4 @@
-"""The step's propagator cache after #15's second round: rows rewritten by a reset are marked stale and set by the
+"""The step's propagator cache: rows rewritten by a reset are marked stale and set by the
 next step together with the rows whose region changed, so that the cache always holds each system's propagator
 for the region it starts the step in; the bench's library-filled column."""
 import dataclasses

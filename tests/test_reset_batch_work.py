@@ -1,4 +1,4 @@
-"""The randomised autoreset path's batch work (#15): triangles drawn as one array operation, and library rows
+"""The randomised autoreset path's batch work: triangles drawn as one array operation, and library rows
 shared (not copied again) in the env model's rare-propagator buffers, each bitwise what it replaces."""
 import numpy as np
 import pytest
