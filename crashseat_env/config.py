@@ -3,7 +3,7 @@
 This module owns the environments' configuration: the scenario (occupant,
 equipment, seat, pulse, absorber, leg, MR lag, randomisation) and the task
 settings (step, episode length, action and observation modes, sensor noise
-and delay, reward weights, termination, rendering).  A config is frozen and
+and delay, reward weights, termination, rendering) and the simulator's backend.  A config is frozen and
 checked when it is made, so a bad value fails with its name before any
 simulator is built; :meth:`EnvConfig.replace` gives a changed copy.  The
 environments (:mod:`crashseat_env.env`) take one, or the same names as
@@ -22,6 +22,7 @@ import numpy as np
 from . import task
 from .checks import finite_number
 from .params import DEFAULT_SEAT_MASS_KG
+from .rollout import BACKENDS
 from .scenarios import RANDOMIZE_SAMPLINGS, check_randomize
 
 ACTION_SPACES = ("normalized", "newtons")
@@ -74,6 +75,8 @@ class EnvConfig:
     terminate_on_end_stop_mps: float | None = None
     render_mode: str | None = None
     render_speed: float = 1.0
+    # the simulator step: "numpy" (the reference) or "numba" (the compiled kernel, equal to it bit for bit)
+    backend: str = "numpy"
     #: the observation modes and the reward weights' type of the task (the ride task's config changes them)
     OBSERVE_MODES: ClassVar[tuple] = task.OBSERVE_MODES
     WEIGHTS: ClassVar[type] = task.RewardWeights
@@ -92,6 +95,8 @@ class EnvConfig:
         if isinstance(rs, bool) or not isinstance(rs, (int, float, np.integer, np.floating)) \
                 or not (np.isfinite(rs) and 0 < rs <= 100):
             raise ValueError(f"render_speed must be a number in (0, 100] (1 = real time), got {rs!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {self.backend!r}")
         dt = finite_number("dt", self.dt, strictly_positive=True)
         if self.max_episode_steps is not None:
             _whole("max_episode_steps", self.max_episode_steps, 1)     # a positive integer

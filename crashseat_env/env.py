@@ -20,6 +20,7 @@ from . import rng, task
 from .config import ACTION_SPACES, DEFAULT_MAX_EPISODE_S, EnvConfig  # noqa: F401 - re-exported
 from .injury import new_summary, reset_summary_rows, update_summary
 from .params import MR_MAX_FORCE_N
+from .rollout import step_function
 from .scenarios import (  # noqa: F401
     DEFAULT_RANDOMIZATION,
     RANDOMIZABLE,
@@ -160,7 +161,10 @@ class CrashSeatVectorEnv(VectorEnv):
     against real time: ``metadata["render_fps"]`` is ``render_speed / dt``,
     1000 fps for 1 ms steps by default, so a video of an episode lasts as
     long as the crash; 0.05 plays it at 50 fps, 20 times slower than real
-    time).  The ranges can change between episodes with
+    time), ``backend`` (the simulator step: ``"numpy"``, the reference and
+    the default, or ``"numba"``, the compiled kernel of
+    :mod:`crashseat_env.kernel`, equal to it bit for bit; Numba is imported
+    only for it).  The ranges can change between episodes with
     ``set_scenario_ranges(...)`` (or by assigning ``randomize``), validated at
     once.  ``reset(options=...)`` takes any scenario key (scalar
     or per system), ``randomize`` (bool) and, in the vector env,
@@ -238,6 +242,8 @@ class CrashSeatVectorEnv(VectorEnv):
         self.terminate_on_end_stop_mps = (None if cfg.terminate_on_end_stop_mps is None
                                           else float(cfg.terminate_on_end_stop_mps))
         self.randomize_sampling = cfg.randomize_sampling
+        self.backend = cfg.backend
+        self._sim_step = step_function(cfg.backend)
         dt = float(cfg.dt)
         base_specs = [{k: per_system(v, n, k)[i] for k, v in cfg.scenario.items()} for i in range(n)]
         self._scenarios = ScenarioSampler(base_specs, cfg.randomize_ranges, cfg.randomize_sampling, dt,
@@ -468,7 +474,7 @@ class CrashSeatVectorEnv(VectorEnv):
             idx = np.nonzero(self._autoreset)[0].tolist()
             raise ValueError(f"systems {idx} have finished their episodes; in DISABLED autoreset mode call "
                              "reset(options={'reset_mask': mask}) for them before stepping")
-        self._state, out = dyn.step(self.model, self._state, force)
+        self._state, out = self._sim_step(self.model, self._state, force)
         self._steps += 1
         self._summary = update_summary(self._summary, out)
         rew, terms = self._task_reward(out)

@@ -16,8 +16,24 @@ from .injury import EpisodeSummary, new_summary, update_summary
 from .params import SimParams
 
 DEFAULT_HORIZON_S = 0.25
+#: The simulator steps a caller may choose (``backend=``): the NumPy reference, :func:`crashseat_env.dynamics.step`,
+#: and the compiled kernel, :func:`crashseat_env.kernel.step` (Numba, imported only when chosen), equal to it bit
+#: for bit (tests/test_kernel.py).
+BACKENDS = ("numpy", "numba")
+DEFAULT_BACKEND = "numpy"
 RECORDED = ("t_s", "lumbar_N", "stroke_m", "stroke_rate_mps", "ea_force_N", "seat_acc_mps2", "floor_acc_mps2",
             "head_acc_mps2", "end_stop_N", "leg_N", "buttocks_N", "boot_N", "seat_vel_mps", "floor_vel_mps")
+
+
+def step_function(backend: str = DEFAULT_BACKEND):
+    """The simulator step of ``backend`` (one of :data:`BACKENDS`), a function ``(model, state, force) ->
+    (state, outputs)``; ``"numba"`` imports Numba and the kernel here, on first use."""
+    if backend == "numpy":
+        return dyn.step
+    if backend == "numba":
+        from . import kernel
+        return kernel.step
+    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
 
 
 @dataclass(frozen=True)
@@ -29,13 +45,16 @@ class RolloutResult:
 
 
 def rollout(params: SimParams, force_N=None, controller=None, horizon_s: float = DEFAULT_HORIZON_S,
-            dt: float = dyn.DEFAULT_DT, record: bool = False, model: dyn.SimModel | None = None) -> RolloutResult:
+            dt: float = dyn.DEFAULT_DT, record: bool = False, model: dyn.SimModel | None = None,
+            backend: str = DEFAULT_BACKEND) -> RolloutResult:
     """Run every system of ``params`` for ``horizon_s`` seconds.
 
     ``force_N`` is a constant MREA command (scalar or (N,)); ``controller``, if
     given, is called as ``controller(outputs, state) -> force (N,)`` after every
     step (the first command is ``force_N`` or 0).  Passive systems ignore commands.
+    ``backend`` picks the step (:func:`step_function`).
     """
+    step = step_function(backend)
     horizon_s = finite_number("horizon_s", horizon_s)
     if not 0 < horizon_s <= 10.0:
         raise ValueError(f"horizon_s must be in (0, 10] s, got {horizon_s!r}")
@@ -48,7 +67,7 @@ def rollout(params: SimParams, force_N=None, controller=None, horizon_s: float =
     cmd = dyn.check_command(force_N, model.n)
     hist = {k: [] for k in RECORDED} if record else {}
     for _ in range(n_steps):
-        state, out = dyn.step(model, state, cmd)
+        state, out = step(model, state, cmd)
         summary = update_summary(summary, out)
         if record:
             for k in RECORDED:

@@ -111,7 +111,7 @@ LAYERS = (
     ("params",),
     ("leg",),
     ("dynamics",),
-    ("injury", "reference", "render", "task"),
+    ("injury", "reference", "render", "task", "kernel"),
     ("rollout", "policy", "scenarios", "config", "ride", "ride_task"),
     ("env", "ride_env"),
     ("sb3", "evaluate", ""),                     # "" is the package face, crashseat_env/__init__.py

@@ -1,0 +1,238 @@
+"""The compiled (Numba) backend of the simulator step (``backend="numba"``, issue #29).
+
+This module owns the compiled kernel and :func:`step`, a drop-in for :func:`crashseat_env.dynamics.step` that
+returns the same state and outputs, bit for bit (tests/test_kernel.py).  ``dynamics.step`` stays the readable
+reference; this module only reads the model's arrays (its batch-last propagators ``_hot``, row constants, pulse
+tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed).
+
+What the kernel does, per system and in one pass over the batch, in place into arrays made once per model
+(``_kernel`` buffers) or once per step (the new state's arrays, which the caller keeps):
+
+* the floor acceleration at the end of the step (the pulse table's linear interpolation, as ``pulse_accel``);
+* the step's inputs ``z``: the state, the floor acceleration and its change, the leg's held remainder and its
+  change, the constant seat force;
+* the exact propagation ``A z`` per system (the sum over the propagator's columns in the same order as
+  ``np.einsum``, from 0);
+* the Coulomb force that would stop the stroke, clipped to the capacity and, where the batch has an MR viscous
+  term, to the device limit at both ends of the step (:func:`device_limit`'s law, the same operations in the same
+  order), and the stick (stroke rate exactly 0; a seat already stuck keeps its stroke);
+* the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop.
+
+What it hands back to the NumPy reference, the same functions ``dynamics.step`` calls:
+
+* the MR command clip and lag (``dynamics._capacity``) and the propagator rows of systems whose region changed
+  (``dynamics._hot_set_rows``), before the kernel;
+* systems whose step enters or leaves the end-stop: re-run in sub-steps by ``dynamics._fine_steps``;
+* the leg's geometry (``leg.held_force`` / ``leg.response``), the finiteness check and the outputs
+  (``dynamics._outputs``), after it;
+* a whole step of a model with a flight suspension (``any_suspension``, #19): ``dynamics.step`` itself.
+
+Numba is imported when this module is; ``import crashseat_env`` and ``backend="numpy"`` never import it.  The
+kernel is compiled on first use and cached on disk (``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
+It runs on one thread: a ``prange`` over the blocks measured 2-4x slower than the serial loop on the project's
+shared 2-core machine (docs/BENCHMARKS.md), so ``NUMBA_NUM_THREADS`` does not change it yet.
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from . import dynamics as dyn
+from . import leg as leg_mod
+
+NX, NCOL, VS, SEAT = dyn.NX, dyn.NCOL, dyn.VS, dyn.SEAT
+_PELVIS, _FOOT, _NDOF = dyn.PELVIS, dyn.FOOT, dyn.NDOF
+_COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG = dyn.COL_A0, dyn.COL_FSEAT, dyn.COL_FLEG, dyn.COL_DA0, \
+    dyn.COL_DFLEG
+#: systems per block of the product (the inner loop over a block is contiguous in memory and vectorises)
+BLOCK = 64
+
+
+@numba.njit(cache=True, inline="always")
+def _np_max(a, b):
+    """``np.maximum(a, b)``: the second operand of a tie (-0.0 against 0.0), a NaN of either."""
+    if a > b or a != a:
+        return a
+    return b
+
+
+@numba.njit(cache=True, inline="always")
+def _np_min(a, b):
+    """``np.minimum(a, b)``: the second operand of a tie, a NaN of either."""
+    if a < b or a != a:
+        return a
+    return b
+
+
+@numba.njit(cache=True, inline="always")
+def device_limit_scalar(f_coulomb, f_req, k, denom, c0, fmax, rate0):
+    """:func:`crashseat_env.dynamics.device_limit` for one system, its operations in its order (``k`` is
+    ``c0 * bvs``, ``denom`` ``1 - k``): the Coulomb part clipped so that the delivered force (Coulomb +
+    ``c0`` x stroke rate) stays within +-``fmax`` at the step's start (stroke rate ``rate0``) and at its end."""
+    kf = k * f_req
+    hi = _np_min((fmax - kf) / denom, fmax - c0 * rate0)
+    lo = _np_max((-fmax - kf) / denom, -fmax - c0 * rate0)
+    return _np_min(_np_max(f_coulomb, lo), hi)
+
+
+@numba.njit(cache=True)
+def _step_kernel(A, xt, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax, cap, leg_k0, leg_c0, limit,
+                 pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel, yield_energy, visc_energy,
+                 z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved):
+    """One step of every system (see the module docstring); inputs first, then the arrays it fills."""
+    n = xt.shape[1]
+    n_blocks = (n + BLOCK - 1) // BLOCK
+    for b in range(n_blocks):
+        lo_n = b * BLOCK
+        hi_n = min(n, lo_n + BLOCK)
+        m = hi_n - lo_n
+        for s in range(lo_n, hi_n):
+            tn = t[s] + h
+            t_new[s] = tn
+            # pulse_accel: linear between samples, 0 outside the table
+            pos = tn / pulse_dt[s]
+            i0 = np.intp(_np_min(_np_max(pos, 0.0), k_last - 1.0))
+            frac = pos - i0
+            at = i0 + pulse_offset[s]
+            acc = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
+            acc1 = acc if (pos >= 0) and (pos < k_last) else 0.0
+            a1[s] = acc1
+            z[_COL_A0, s] = a0[s]
+            z[_COL_DA0, s] = acc1 - a0[s]
+            d = (xt[_FOOT, s] - xt[_PELVIS, s]) * leg_k0[s]
+            dd = (xt[_NDOF + _FOOT, s] - xt[_NDOF + _PELVIS, s]) * leg_c0[s]
+            res = leg_force[s] - (d + dd)
+            z[_COL_FLEG, s] = res
+            z[_COL_DFLEG, s] = res - leg_res_prev[s]
+            z[_COL_FSEAT, s] = fconst[s]
+        for i in range(NX):
+            zi, xi, xo = z[i, lo_n:hi_n], xt[i, lo_n:hi_n], xn[i, lo_n:hi_n]
+            for q in range(m):
+                zi[q] = xi[q]
+                xo[q] = 0.0
+        # the product, column by column as einsum sums it (from 0, in the columns' order)
+        for j in range(NCOL):
+            zj = z[j, lo_n:hi_n]
+            for i in range(NX):
+                aji, xo = A[j, i, lo_n:hi_n], xn[i, lo_n:hi_n]
+                for q in range(m):
+                    xo[q] += aji[q] * zj[q]
+        for s in range(lo_n, hi_n):
+            bv = bvs[s]
+            f_req = xn[VS, s] / (-bv)
+            cp = cap[s]
+            f = _np_min(_np_max(f_req, -cp), cp)
+            if viscous:                     # the device limit: dynamics.device_limit's law and operations
+                k = c0[s] * bv
+                f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -z[VS, s])
+            f_abs[s] = f
+            involved[s] = f == f_req        # (for now) stuck
+        # the absorber's force through its column of the propagator
+        fb = f_abs[lo_n:hi_n]
+        for i in range(NX):
+            ai, xo = A[_COL_FSEAT, i, lo_n:hi_n], xn[i, lo_n:hi_n]
+            for q in range(m):
+                xo[q] += ai[q] * fb[q]
+        for s in range(lo_n, hi_n):
+            v0 = z[VS, s]
+            f = f_abs[s]
+            if involved[s]:                 # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
+                xn[VS, s] = 0.0
+                if v0 == 0.0:
+                    xn[SEAT, s] = z[SEAT, s]
+            stroke0 = -xt[SEAT, s]
+            stroke1 = -xn[SEAT, s]
+            yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
+            if viscous:
+                r0 = -v0
+                v1 = xn[VS, s]
+                visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
+            else:
+                visc_new[s] = visc_energy[s] + 0.0
+            floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + a1[s])
+            start = stroke0 > limit[s]
+            engaged[s] = h if start else 0.0
+            involved[s] = start != (stroke1 > limit[s])
+
+
+def _buffers(model: dyn.SimModel) -> dict:
+    """The kernel's scratch arrays, made once per model: the step's inputs ``z`` (NCOL, N), the work rows."""
+    hot = model._hot
+    buf = hot.get("_kernel")
+    if buf is None or buf["z"].shape[1] != model.n:
+        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_)}
+        hot["_kernel"] = buf
+    return buf
+
+
+def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.SimState, dyn.StepOutputs]:
+    """:func:`crashseat_env.dynamics.step` through the compiled kernel: the same arguments, checks, state and
+    outputs (bit for bit); see the module docstring for what runs compiled and what in NumPy."""
+    if model.any_suspension:                # the flight suspension's regions (#19): the reference step
+        return dyn.step(model, state, force_cmd)
+    p = model.params
+    n, h = model.n, model.dt
+    if state.x.shape != (n, NX):
+        raise ValueError(f"state has {state.x.shape[0]} systems but the model has {n}; "
+                         "use the state from initial_state(model)")
+    force_cmd = dyn.check_command(force_cmd, n)
+    t = state.t
+    xt = state.x.T
+    if not xt.flags.c_contiguous:
+        xt = np.ascontiguousarray(xt)
+    if not np.isfinite(t.sum()):
+        dyn._raise_non_finite(model, state, np.where(np.isfinite(t)[:, None], state.x, np.nan))
+    cap, mr_new, cmd_report = dyn._capacity(model, state, force_cmd, h)
+    hot = dyn._hot_arrays(model)
+    limit = p.stroke_limit_m
+    start_contact = -xt[SEAT] > limit
+    changed = (start_contact != hot["contact"]) | hot["stale"]
+    if changed.any():
+        rows = np.nonzero(changed)[0]
+        dyn._hot_set_rows(model, hot, rows, start_contact[rows])
+    buf = _buffers(model)
+    z, involved = buf["z"], buf["involved"]
+    xnt = np.empty((NX, n))
+    t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = (np.empty(n) for _ in range(7))
+    viscous = hot["any_viscous"]
+    _step_kernel(hot["A"], xt, t, state.floor_acc_mps2, state.leg_force_N, state.leg_residual_prev_N,
+                 hot["fconst"], hot["bvs"], hot["c0"], hot["fmax"], np.ascontiguousarray(cap, dtype=float),
+                 model.leg_k0, model.leg_c0, limit, model.pulse_flat, model.pulse_row_offset,
+                 p.pulse_table_dt_s, float(p.pulse_table.shape[1] - 1), h, viscous, state.floor_vel_mps,
+                 state.ea_yield_energy_J, state.ea_viscous_energy_J,
+                 z, xnt, t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged, involved)
+    impact = np.zeros(n)
+    sub_max = None
+    f_mean = f_abs
+    if involved.any():                      # end-stop steps: the reference's sub-steps
+        idx = np.nonzero(involved)[0]
+        xs, fa_mean, fa_end, ea_w, v_w, imp, maxima, eng = dyn._fine_steps(model, idx, z, a1[idx], cap[idx])
+        xnt[:, idx] = xs
+        f_mean = f_abs.copy()
+        f_mean[idx] = fa_mean
+        f_abs[idx] = fa_end
+        yield_new[idx] = state.ea_yield_energy_J[idx] + ea_w
+        if viscous:
+            visc_new[idx] = state.ea_viscous_energy_J[idx] + v_w
+        impact[idx] = imp
+        engaged[idx] = eng
+        sub_max = (idx, maxima)
+    xn = xnt.T
+    g = model.leg_geometry
+    if g._all_exact_held:
+        leg_force = leg_mod.held_force(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
+                                       state.foot_x_m)
+        foot_x = state.foot_x_m.copy()
+    else:
+        leg = leg_mod.response(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
+                               state.foot_x_m, energy=False)
+        leg_force = leg.force_N
+        foot_x = state.foot_x_m + h * leg.foot_rate_mps
+    fleg_res = z[_COL_FLEG].copy()
+    new_state = dyn.SimState(xn, t_new, mr_new, leg_force, fleg_res, yield_new, visc_new, a1, floor_vel, foot_x,
+                             state.step_count + 1)
+    if not np.isfinite(xnt.sum() + leg_force.sum() + yield_new.sum() + visc_new.sum() + foot_x.sum()
+                       + floor_vel.sum() + mr_new.sum() + state.mr_force_N.sum()):
+        extra = np.stack([leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new, state.mr_force_N], axis=1)
+        dyn._raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
+    return new_state, dyn._outputs(model, new_state, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
