@@ -1,0 +1,128 @@
+"""The compiled step (crashseat_env/kernel.py, backend="numba") equals the NumPy reference, dynamics.step, bit for bit.
+
+Bitwise is tighter than the issue's relative 1e-12: every output and every final state field is compared with
+``np.array_equal``.  The batches are made to take every path the kernel has or hands back: free flight and
+sticking, the device limit (MR viscous term), MR lag, end-stop hits (the sub-steps of ``dynamics._fine_steps``,
+with a few systems and with many), the held and the sliding leg, randomised episodes with autoreset, sensor
+noise and delay, and every observation mode.
+"""
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("numba")
+
+from crashseat_env import dynamics as dyn  # noqa: E402
+from crashseat_env import kernel  # noqa: E402
+from crashseat_env.env import CrashSeatVectorEnv  # noqa: E402
+from crashseat_env.params import make_params  # noqa: E402
+from crashseat_env.rollout import rollout, step_function  # noqa: E402
+from crashseat_env.task import OBSERVE_MODES  # noqa: E402
+
+
+def _assert_same(a, b, where):
+    for f in dataclasses.fields(a):
+        x, y = getattr(a, f.name), getattr(b, f.name)
+        assert np.array_equal(np.asarray(x), np.asarray(y)), f"{where}: {f.name} differs"
+
+
+def _mixed_params(n, leg="coupled", seed=0):
+    """``n`` systems over occupants, pulses and both absorbers, MR lag on some, MR systems a third of each."""
+    rng = np.random.default_rng(seed)
+    occ = rng.choice(["5F", "50M", "95M"], n).tolist()
+    pulse = rng.choice(["paper", "sled", "severe", "far27"], n).tolist()
+    absorber = ["passive" if i % 3 == 0 else "mrea" for i in range(n)]
+    p = make_params(occupant=occ, pulse=pulse, absorber=absorber, leg=leg)
+    lag = np.where(rng.random(n) < 0.5, rng.uniform(0.002, 0.02, n), 0.0)
+    return dataclasses.replace(p, mr_lag_s=lag)
+
+
+@pytest.mark.parametrize("n, leg", [(5, "coupled"), (97, "coupled"), (40, "sliding")])
+def test_kernel_step_equals_the_reference_on_mixed_batches(n, leg):
+    p = _mixed_params(n, leg, seed=n)
+    m_ref, m_k = dyn.build_model(p), dyn.build_model(p)
+    s_ref, s_k = dyn.initial_state(m_ref), dyn.initial_state(m_k)
+    rng = np.random.default_rng(1)
+    hits = stuck = limited = 0
+    for k in range(300):
+        # commands from nothing (free fall to the stop) to the cap (the seat sticks), changing every 20 steps
+        if k % 20 == 0:
+            cmd = rng.choice([0.0, 2e3, 6e3, 15e3, 20e3], n)
+        s_ref, o_ref = dyn.step(m_ref, s_ref, cmd)
+        s_k, o_k = kernel.step(m_k, s_k, cmd)
+        _assert_same(o_ref, o_k, f"step {k} outputs")
+        _assert_same(s_ref, s_k, f"step {k} state")
+        hits += int(np.count_nonzero(o_ref.end_stop_impact_mps > 0))
+        stuck += int(np.count_nonzero(o_ref.stroke_rate_mps == 0.0))
+        limited += int(np.count_nonzero(np.abs(o_ref.ea_force_N) >= p.mr_max_force_N * (1 - 1e-12)))
+    assert hits > 0 and stuck > 0 and limited > 0, (hits, stuck, limited)     # every path was taken
+
+
+def test_rollout_takes_the_backend_and_gives_the_same_result():
+    p = _mixed_params(12)
+    a = rollout(p, force_N=4e3, horizon_s=0.2, record=True)
+    b = rollout(p, force_N=4e3, horizon_s=0.2, record=True, backend="numba")
+    _assert_same(a.final_state, b.final_state, "final state")
+    _assert_same(a.summary, b.summary, "summary")
+    for key in a.history:
+        assert np.array_equal(a.history[key], b.history[key]), key
+    assert a.summary.end_stop_hit.any()
+
+
+@pytest.mark.parametrize("observe", OBSERVE_MODES)
+def test_env_with_the_kernel_equals_the_reference(observe):
+    """Randomised episodes with autoreset, MR lag, sensor noise and delay, end-stop hits: every observation,
+    reward, flag and info array equal."""
+    kw = dict(randomize=True, sensor_noise_std=0.02, sensor_delay_steps=2, mr_lag_s=0.005, observe=observe,
+              max_episode_steps=120)
+    envs = [CrashSeatVectorEnv(16, backend=b, **kw) for b in ("numpy", "numba")]
+    assert [e.backend for e in envs] == ["numpy", "numba"]
+    results = [e.reset(seed=7) for e in envs]
+    np.testing.assert_array_equal(results[0][0], results[1][0])
+    rng = np.random.default_rng(3)
+    hits = resets = 0
+    for k in range(300):
+        a = rng.uniform(-1.0, 1.0, (16, 1)).astype(np.float32)
+        a[: 4] = -1.0                           # no force: these reach the end-stop
+        out = [e.step(a) for e in envs]
+        for x, y, name in zip(out[0], out[1], ("obs", "reward", "terminated", "truncated")):
+            np.testing.assert_array_equal(x, y, err_msg=f"step {k}: {name}")
+        i0, i1 = out[0][4], out[1][4]
+        assert sorted(i0) == sorted(i1)
+        for key in i0:
+            np.testing.assert_array_equal(np.asarray(i0[key]), np.asarray(i1[key]), err_msg=f"step {k}: {key}")
+        hits += int(np.count_nonzero(envs[0]._out.end_stop_impact_mps > 0))
+        resets += int(np.count_nonzero(out[0][2] | out[0][3]))
+    assert hits > 0 and resets >= 16, (hits, resets)
+
+
+def test_a_suspended_model_takes_the_reference_step():
+    p = dataclasses.replace(make_params(occupant=["50M"] * 3, absorber="mrea"),
+                            suspension_stiffness_N_per_m=np.full(3, 40e3))
+    m_ref, m_k = dyn.build_model(p), dyn.build_model(p)
+    assert m_k.any_suspension
+    s_ref, s_k = dyn.initial_state(m_ref), dyn.initial_state(m_k)
+    for _ in range(100):
+        s_ref, o_ref = dyn.step(m_ref, s_ref, 3e3)
+        s_k, o_k = kernel.step(m_k, s_k, 3e3)
+    _assert_same(o_ref, o_k, "outputs")
+    _assert_same(s_ref, s_k, "state")
+
+
+def test_a_bad_backend_is_one_line_error():
+    with pytest.raises(ValueError, match=r"^backend must be one of numpy, numba, got 'jax'$"):
+        step_function("jax")
+    with pytest.raises(ValueError, match=r"^backend must be one of numpy, numba, got 'cuda'$"):
+        CrashSeatVectorEnv(1, backend="cuda")
+
+
+def test_the_numpy_backend_does_not_import_numba():
+    code = ("import sys; from crashseat_env.env import CrashSeatVectorEnv; e = CrashSeatVectorEnv(2); e.reset(seed=0); "
+            "e.step(e.action_space.sample()); print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
