@@ -1,0 +1,191 @@
+"""Speed of the compiled step against the NumPy reference (``python -m crashseat_env.bench.kernel``).
+
+This module owns the kernel benchmark and the ``kernel`` section of ``docs/BENCHMARKS.md`` it writes (through
+:func:`crashseat_env.io.write_section`; no hand-typed figure).  It measures, in one run:
+
+* system-steps per second of ``dynamics.step`` (``backend="numpy"``) and ``kernel.step`` (``"numba"``) on the
+  simulator benchmark's fixed-scenario batches (``bench.simulator.scenario_batch``: the passive set, and MREA
+  systems at a constant 6 kN, many of which reach the end-stop, whose steps the kernel hands back to NumPy), the
+  two backends' 250-step episodes interleaved round by round so that the machine's load falls on both alike;
+  rates use the median episode, and the ratio is numba over numpy;
+* the JIT's first-call cost: a fresh interpreter with an empty ``NUMBA_CACHE_DIR`` (cold: compile and write
+  the cache) and a second one on the same folder (warm: load it), each timing ``import crashseat_env.kernel``
+  (Numba's own import included) and the first step of a one-system model beyond a second step.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import shlex
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+from crashseat_env import dynamics as dyn
+from crashseat_env.io import docs_folder
+
+from .simulator import EPISODE_STEPS, MREA_COMMAND_N, code_version, machine_info, scenario_batch
+
+SECTION = "kernel"
+DEFAULT_SIZES = (256, 4096)
+MIN_ROUNDS = 3
+MIN_TIME_S = 2.0                    # per (set, N): rounds of one episode per backend until this long
+SETS = (("passive", "passive absorber", None), ("mrea_6kN", "MREA at 6 kN", MREA_COMMAND_N))
+
+_JIT_PROBE = r"""
+import json, time
+t0 = time.perf_counter()
+from crashseat_env import dynamics as dyn, kernel
+t1 = time.perf_counter()
+from crashseat_env.params import make_params
+m = dyn.build_model(make_params(absorber="mrea"))
+s = dyn.initial_state(m)
+t2 = time.perf_counter()
+s, _ = kernel.step(m, s, 3e3)
+t3 = time.perf_counter()
+s, _ = kernel.step(m, s, 3e3)
+t4 = time.perf_counter()
+print(json.dumps({"import_s": t1 - t0, "first_step_s": t3 - t2, "second_step_s": t4 - t3}))
+"""
+
+
+def _log(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _episode(step, model, cmd) -> float:
+    state = dyn.initial_state(model)
+    t0 = time.perf_counter()
+    for _ in range(EPISODE_STEPS):
+        state, _ = step(model, state, cmd)
+    return time.perf_counter() - t0
+
+
+def measure_throughput(n: int, command_N, min_time_s: float = MIN_TIME_S) -> dict:
+    """Median system-steps/s of each backend on one fixed-scenario batch, episodes interleaved."""
+    from crashseat_env import kernel
+
+    absorber = "passive" if command_N is None else "mrea"
+    params = scenario_batch(n, absorber)
+    steps = {"numpy": dyn.step, "numba": kernel.step}
+    models = {b: dyn.build_model(params) for b in steps}
+    cmd = np.full(n, 0.0 if command_N is None else command_N)
+    times = {b: [] for b in steps}
+    for b, step in steps.items():               # warm-up: first steps, the hot arrays, the JIT
+        _episode(step, models[b], cmd)
+    start = time.perf_counter()
+    while len(times["numpy"]) < MIN_ROUNDS or time.perf_counter() - start < min_time_s:
+        for b, step in steps.items():
+            times[b].append(_episode(step, models[b], cmd))
+    rate = {b: n * EPISODE_STEPS / statistics.median(t) for b, t in times.items()}
+    return {"n": n, "rounds": len(times["numpy"]), "numpy_system_steps_per_s": rate["numpy"],
+            "numba_system_steps_per_s": rate["numba"], "ratio": rate["numba"] / rate["numpy"]}
+
+
+def measure_jit() -> dict:
+    """The kernel's import and first-call seconds with an empty disk cache (cold) and then with it (warm)."""
+    out = {}
+    with tempfile.TemporaryDirectory(prefix="numba-cache-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        for key in ("cold", "warm"):
+            res = subprocess.run([sys.executable, "-c", _JIT_PROBE], env=env, capture_output=True, text=True,
+                                 check=True, timeout=600)
+            r = json.loads(res.stdout.strip().splitlines()[-1])
+            r["first_call_s"] = r["first_step_s"] - r["second_step_s"]
+            out[key] = r
+    return out
+
+
+def _m(x: float) -> str:
+    return f"{x / 1e6:.2f} M"
+
+
+def render_section(results: dict) -> str:
+    m, jit = results["machine"], results["jit"]
+    L = ["## Compiled step (Numba kernel) against the NumPy reference", "",
+         "This section is written by `crashseat_env/bench/kernel.py`; do not edit it by hand. Rerun:", "",
+         "```", results["command"], "```", "",
+         f"* Date: {results['date']}",
+         f"* Machine: {m['platform']}; CPU: {m['cpu']}; {m['cpu_count']} CPU(s) visible; load average "
+         f"(1, 5, 15 min) {m['load_average_at_start']} at start",
+         f"* Code: commit {results['code']}; NumPy {m['numpy']}, Numba {results['numba']}; the kernel runs on one "
+         "thread",
+         f"* Fixed-scenario batches of the simulator section, episodes of {EPISODE_STEPS} steps; the two backends' "
+         "episodes interleaved round by round, rates from the median episode; the ratio is numba / numpy, "
+         "measured in this one run",
+         "* Equality: the kernel's outputs and states are bitwise those of `dynamics.step` (tests/test_kernel.py)",
+         "", "| set | N | rounds | numpy system-steps/s | numba system-steps/s | numba / numpy |",
+         "|---|---:|---:|---:|---:|---:|"]
+    for key, label, _ in SETS:
+        for r in results["throughput"][key]:
+            L.append(f"| {label} | {r['n']} | {r['rounds']} | {_m(r['numpy_system_steps_per_s'])} | "
+                     f"{_m(r['numba_system_steps_per_s'])} | {r['ratio']:.2f} |")
+    L += ["", "JIT (a fresh interpreter, one-system model; the first call's cost beyond a second step):", "",
+          "| disk cache | import crashseat_env.kernel (s) | first call (s) |", "|---|---:|---:|"]
+    for key, label in (("cold", "cold (empty NUMBA_CACHE_DIR)"), ("warm", "warm (the same folder again)")):
+        L.append(f"| {label} | {jit[key]['import_s']:.2f} | {jit[key]['first_call_s']:.2f} |")
+    best = max(r["numba_system_steps_per_s"] for r in results["throughput"]["passive"])
+    L += ["", f"Target (issue #29): at least 10 M system-steps/s at N = 4096 on fixed scenarios. Best here: "
+          f"{_m(best)}: **{'met' if best >= 10e6 else 'missed'}**. The kernel compiles the propagation, the "
+          "Coulomb/stick solve, the device limit, the pulse and the energies; the leg geometry, the outputs and "
+          "the end-stop sub-steps still run in NumPy (docs/MODEL.md, 'The compiled step')."]
+    return "\n".join(L) + "\n"
+
+
+def run_benchmark(sizes=DEFAULT_SIZES, min_time_s: float = MIN_TIME_S, command: str = "") -> dict:
+    import numba
+
+    machine = machine_info()
+    results = {"command": command, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code": code_version(),
+               "machine": machine, "numba": numba.__version__, "sizes": list(sizes), "throughput": {}}
+    _log("[jit] cold and warm disk cache ...")
+    results["jit"] = measure_jit()
+    _log(f"[jit] cold first call {results['jit']['cold']['first_call_s']:.2f} s, "
+         f"warm {results['jit']['warm']['first_call_s']:.3f} s")
+    for key, _, command_N in SETS:
+        rows = []
+        for n in sizes:
+            r = measure_throughput(n, command_N, min_time_s)
+            _log(f"[speed] {key:>8} N={n:<5} numpy {_m(r['numpy_system_steps_per_s'])}, numba "
+                 f"{_m(r['numba_system_steps_per_s'])} system-steps/s: ratio {r['ratio']:.2f}")
+            rows.append(r)
+        results["throughput"][key] = rows
+    return results
+
+
+def main(argv=None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ap = argparse.ArgumentParser(prog="python -m crashseat_env.bench.kernel", description=__doc__.split("\n")[0])
+    ap.add_argument("--sizes", type=int, nargs="+", metavar="N", help=f"batch sizes (default {DEFAULT_SIZES})")
+    ap.add_argument("--min-time", type=float, metavar="S", help=f"least timed seconds per row (default {MIN_TIME_S})")
+    ap.add_argument("--docs", help="docs folder whose BENCHMARKS.md gets the kernel section (default: the checkout's "
+                                   "docs/ from a source checkout; otherwise the section is printed)")
+    ap.add_argument("--json", metavar="FILE", help="also write the measured numbers as JSON")
+    args = ap.parse_args(argv)
+    if args.sizes and min(args.sizes) < 1:
+        ap.error("--sizes must be positive")
+    if args.min_time is not None and not args.min_time > 0:
+        ap.error("--min-time must be positive")
+    docs = docs_folder(args.docs)            # checked before the run
+    results = run_benchmark(tuple(args.sizes or DEFAULT_SIZES), args.min_time or MIN_TIME_S,
+                            shlex.join(["python", "-m", "crashseat_env.bench.kernel", *argv]))
+    text = render_section(results)
+    if docs is None:
+        print(text)
+    else:
+        from .environment import write_section
+        write_section(docs / "BENCHMARKS.md", SECTION, text)
+        _log(f"wrote the {SECTION} section of {docs / 'BENCHMARKS.md'}")
+    if args.json:
+        from crashseat_env.io import atomic_write_text
+        atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
