@@ -6,16 +6,19 @@ reference; this module only reads the model's arrays (its batch-last propagators
 tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed).
 
 What the kernel does, per system and in one pass over the batch, in place into arrays made once per model
-(``_kernel`` buffers) or once per step (the new state's arrays, which the caller keeps):
+(``_kernel`` buffers in ``model._hot``) or once per step (the new state's arrays, which the caller keeps):
 
 * the floor acceleration at the end of the step (the pulse table's linear interpolation, as ``pulse_accel``);
 * the step's inputs ``z``: the state, the floor acceleration and its change, the leg's held remainder and its
   change, the constant seat force;
-* the exact propagation ``A z`` per system (the sum over the propagator's columns in the same order as
-  ``np.einsum``, from 0);
+* the exact propagation ``A z`` per system, free or engaged (the end-stop's spring in it) as the system starts,
+  summed over the propagator's columns in the same order as ``np.einsum``, from 0; systems that share a unique
+  parameter row share one propagator block (:func:`_propagators`), so a batch of few occupants reads a few
+  kilobytes of propagators per step instead of 2.7 kB per system;
 * the Coulomb force that would stop the stroke, clipped to the capacity and, where the batch has an MR viscous
-  term, to the device limit at both ends of the step (:func:`device_limit`'s law, the same operations in the same
-  order), and the stick (stroke rate exactly 0; a seat already stuck keeps its stroke);
+  term, to the device limit at both ends of the step (:func:`device_limit_scalar`: ``dynamics.device_limit``'s
+  law, its operations in its order), and the stick (stroke rate exactly 0; a seat already stuck keeps its
+  stroke);
 * the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop.
 
 What it hands back to the NumPy reference, the same functions ``dynamics.step`` calls:
@@ -44,7 +47,7 @@ NX, NCOL, VS, SEAT = dyn.NX, dyn.NCOL, dyn.VS, dyn.SEAT
 _PELVIS, _FOOT, _NDOF = dyn.PELVIS, dyn.FOOT, dyn.NDOF
 _COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG = dyn.COL_A0, dyn.COL_FSEAT, dyn.COL_FLEG, dyn.COL_DA0, \
     dyn.COL_DFLEG
-#: systems per block of the product (the inner loop over a block is contiguous in memory and vectorises)
+#: systems per block of the kernel (their inputs and end states in scratch rows of NCOL and NX numbers)
 BLOCK = 64
 
 
@@ -76,17 +79,28 @@ def device_limit_scalar(f_coulomb, f_req, k, denom, c0, fmax, rate0):
 
 
 @numba.njit(cache=True)
-def _step_kernel(A, xt, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax, cap, leg_k0, leg_c0, limit,
-                 pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel, yield_energy, visc_energy,
+def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
+                 cap, leg_k0, leg_c0, limit, pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel,
+                 yield_energy, visc_energy, zl, xl,
                  z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved):
-    """One step of every system (see the module docstring); inputs first, then the arrays it fills."""
+    """One step of every system (see the module docstring); inputs first, then the arrays it fills.
+
+    System ``s`` takes the propagator ``p_free[i_free[s]]``, or ``p_engaged[i_engaged[s]]`` when it starts
+    beyond the stroke limit, each (NCOL, NX): column by column, so that the product is summed over the
+    columns in order from 0, as ``np.einsum`` sums it.  The systems go in blocks of ``BLOCK``: the batch-last
+    rows are read and written along the batch (rows N apart would share cache sets when N is a power of 2),
+    each system's inputs and end state held in the scratch ``zl`` (BLOCK, NCOL) and ``xl`` (BLOCK, NX)."""
     n = xt.shape[1]
-    n_blocks = (n + BLOCK - 1) // BLOCK
-    for b in range(n_blocks):
-        lo_n = b * BLOCK
-        hi_n = min(n, lo_n + BLOCK)
-        m = hi_n - lo_n
-        for s in range(lo_n, hi_n):
+    for lo in range(0, n, BLOCK):
+        m = min(BLOCK, n - lo)
+        for i in range(NX):
+            for q in range(m):
+                v = xt[i, lo + q]
+                z[i, lo + q] = v
+                zl[q, i] = v
+        for q in range(m):
+            s = lo + q
+            zq = zl[q]
             tn = t[s] + h
             t_new[s] = tn
             # pulse_accel: linear between samples, 0 outside the table
@@ -94,75 +108,108 @@ def _step_kernel(A, xt, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax, c
             i0 = np.intp(_np_min(_np_max(pos, 0.0), k_last - 1.0))
             frac = pos - i0
             at = i0 + pulse_offset[s]
-            acc = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
-            acc1 = acc if (pos >= 0) and (pos < k_last) else 0.0
+            ac = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
+            acc1 = ac if (pos >= 0) and (pos < k_last) else 0.0
             a1[s] = acc1
-            z[_COL_A0, s] = a0[s]
-            z[_COL_DA0, s] = acc1 - a0[s]
-            d = (xt[_FOOT, s] - xt[_PELVIS, s]) * leg_k0[s]
-            dd = (xt[_NDOF + _FOOT, s] - xt[_NDOF + _PELVIS, s]) * leg_c0[s]
+            zq[_COL_A0] = a0[s]
+            zq[_COL_DA0] = acc1 - a0[s]
+            d = (zq[_FOOT] - zq[_PELVIS]) * leg_k0[s]
+            dd = (zq[_NDOF + _FOOT] - zq[_NDOF + _PELVIS]) * leg_c0[s]
             res = leg_force[s] - (d + dd)
-            z[_COL_FLEG, s] = res
-            z[_COL_DFLEG, s] = res - leg_res_prev[s]
-            z[_COL_FSEAT, s] = fconst[s]
-        for i in range(NX):
-            zi, xi, xo = z[i, lo_n:hi_n], xt[i, lo_n:hi_n], xn[i, lo_n:hi_n]
-            for q in range(m):
-                zi[q] = xi[q]
-                xo[q] = 0.0
-        # the product, column by column as einsum sums it (from 0, in the columns' order)
-        for j in range(NCOL):
-            zj = z[j, lo_n:hi_n]
+            zq[_COL_FLEG] = res
+            zq[_COL_DFLEG] = res - leg_res_prev[s]
+            zq[_COL_FSEAT] = fconst[s]
+            stroke0 = -zq[SEAT]
+            start = stroke0 > limit[s]
+            P = p_engaged[i_engaged[s]] if start else p_free[i_free[s]]
+            acc = xl[q]
             for i in range(NX):
-                aji, xo = A[j, i, lo_n:hi_n], xn[i, lo_n:hi_n]
-                for q in range(m):
-                    xo[q] += aji[q] * zj[q]
-        for s in range(lo_n, hi_n):
+                acc[i] = 0.0
+            for j in range(NCOL):
+                zj = zq[j]
+                for i in range(NX):
+                    acc[i] += P[j, i] * zj
             bv = bvs[s]
-            f_req = xn[VS, s] / (-bv)
+            f_req = acc[VS] / (-bv)
             cp = cap[s]
             f = _np_min(_np_max(f_req, -cp), cp)
+            v0 = zq[VS]
             if viscous:                     # the device limit: dynamics.device_limit's law and operations
                 k = c0[s] * bv
-                f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -z[VS, s])
+                f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
             f_abs[s] = f
-            involved[s] = f == f_req        # (for now) stuck
-        # the absorber's force through its column of the propagator
-        fb = f_abs[lo_n:hi_n]
-        for i in range(NX):
-            ai, xo = A[_COL_FSEAT, i, lo_n:hi_n], xn[i, lo_n:hi_n]
-            for q in range(m):
-                xo[q] += ai[q] * fb[q]
-        for s in range(lo_n, hi_n):
-            v0 = z[VS, s]
-            f = f_abs[s]
-            if involved[s]:                 # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
-                xn[VS, s] = 0.0
+            for i in range(NX):             # the absorber's force through its column of the propagator
+                acc[i] += P[_COL_FSEAT, i] * f
+            if f == f_req:                  # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
+                acc[VS] = 0.0
                 if v0 == 0.0:
-                    xn[SEAT, s] = z[SEAT, s]
-            stroke0 = -xt[SEAT, s]
-            stroke1 = -xn[SEAT, s]
+                    acc[SEAT] = zq[SEAT]
+            stroke1 = -acc[SEAT]
             yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
             if viscous:
                 r0 = -v0
-                v1 = xn[VS, s]
+                v1 = acc[VS]
                 visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
             else:
                 visc_new[s] = visc_energy[s] + 0.0
-            floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + a1[s])
-            start = stroke0 > limit[s]
+            floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + acc1)
             engaged[s] = h if start else 0.0
             involved[s] = start != (stroke1 > limit[s])
+        for j in range(NX, NCOL):
+            for q in range(m):
+                z[j, lo + q] = zl[q, j]
+        for i in range(NX):
+            for q in range(m):
+                xn[i, lo + q] = xl[q, i]
 
 
 def _buffers(model: dyn.SimModel) -> dict:
-    """The kernel's scratch arrays, made once per model: the step's inputs ``z`` (NCOL, N), the work rows."""
+    """The kernel's arrays of a model, made on its first step: the step's inputs ``z`` (NCOL, N), scratch."""
     hot = model._hot
     buf = hot.get("_kernel")
     if buf is None or buf["z"].shape[1] != model.n:
-        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_)}
+        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_),
+               "zl": np.empty((BLOCK, NCOL)), "xl": np.empty((BLOCK, NX)), "engaged_of": None}
         hot["_kernel"] = buf
     return buf
+
+
+def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
+    """``(p_free, i_free, p_engaged, i_engaged)`` for the kernel: each system's full-step propagators, free
+    (``model.prop``) and engaged (``model.prop_contact_u[model.unique_index]``), as (NCOL, NX) blocks.
+
+    The engaged ones are the model's unique rows, transposed; so are the free ones while every system that
+    shares a unique row has the same free propagator (checked when they are gathered, and for the rows that
+    ``update_systems`` rewrote, ``stale``): systems of one occupant then share one block that stays in cache.
+    Otherwise each system has its own.  The blocks are gathered again when the unique buffers move."""
+    contact_u = model.prop_contact_u
+    if buf["engaged_of"] is not contact_u:  # first step, or the buffers moved (update_systems compacted them)
+        buf["engaged_of"] = contact_u
+        buf["p_engaged"] = np.ascontiguousarray(contact_u.transpose(0, 2, 1))
+        u = model.unique_index
+        p_free = np.zeros_like(buf["p_engaged"])
+        p_free[u] = model.prop.transpose(0, 2, 1)        # a later row wins where rows share u: checked next
+        if np.array_equal(p_free[u], model.prop.transpose(0, 2, 1)):
+            buf["p_free"], buf["i_free"], buf["filled"] = p_free, u, np.zeros(contact_u.shape[0], dtype=bool)
+            buf["filled"][u] = True
+        else:
+            buf["p_free"], buf["i_free"] = np.ascontiguousarray(model.prop.transpose(0, 2, 1)), None
+        stale = stale[:0]
+    if stale.size:
+        u = model.unique_index[stale]
+        buf["p_engaged"][u] = contact_u[u].transpose(0, 2, 1)
+        if buf["i_free"] is not None:       # shared blocks: fill the new ones, check the others
+            new = ~buf["filled"][u]
+            buf["p_free"][u[new]] = model.prop[stale[new]].transpose(0, 2, 1)
+            buf["filled"][u] = True
+            if not np.array_equal(buf["p_free"][u], model.prop[stale].transpose(0, 2, 1)):
+                buf["p_free"], buf["i_free"] = np.ascontiguousarray(model.prop.transpose(0, 2, 1)), None
+        else:
+            buf["p_free"][stale] = model.prop[stale].transpose(0, 2, 1)
+    i_free = buf["i_free"]
+    if i_free is None:
+        i_free = buf.setdefault("arange", np.arange(model.n))
+    return buf["p_free"], i_free, buf["p_engaged"], model.unique_index
 
 
 def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.SimState, dyn.StepOutputs]:
@@ -186,20 +233,22 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
     hot = dyn._hot_arrays(model)
     limit = p.stroke_limit_m
     start_contact = -xt[SEAT] > limit
+    stale = np.nonzero(hot["stale"])[0]     # rows update_systems rewrote since the last step
     changed = (start_contact != hot["contact"]) | hot["stale"]
-    if changed.any():
+    if changed.any():                       # the seat force and the stroke rate's response of the region
         rows = np.nonzero(changed)[0]
         dyn._hot_set_rows(model, hot, rows, start_contact[rows])
     buf = _buffers(model)
     z, involved = buf["z"], buf["involved"]
+    p_free, i_free, p_engaged, i_engaged = _propagators(model, buf, stale)
     xnt = np.empty((NX, n))
     t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = (np.empty(n) for _ in range(7))
     viscous = hot["any_viscous"]
-    _step_kernel(hot["A"], xt, t, state.floor_acc_mps2, state.leg_force_N, state.leg_residual_prev_N,
+    _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, state.floor_acc_mps2, state.leg_force_N, state.leg_residual_prev_N,
                  hot["fconst"], hot["bvs"], hot["c0"], hot["fmax"], np.ascontiguousarray(cap, dtype=float),
                  model.leg_k0, model.leg_c0, limit, model.pulse_flat, model.pulse_row_offset,
                  p.pulse_table_dt_s, float(p.pulse_table.shape[1] - 1), h, viscous, state.floor_vel_mps,
-                 state.ea_yield_energy_J, state.ea_viscous_energy_J,
+                 state.ea_yield_energy_J, state.ea_viscous_energy_J, buf["zl"], buf["xl"],
                  z, xnt, t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged, involved)
     impact = np.zeros(n)
     sub_max = None

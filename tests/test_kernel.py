@@ -63,6 +63,23 @@ def test_kernel_step_equals_the_reference_on_mixed_batches(n, leg):
     assert hits > 0 and stuck > 0 and limited > 0, (hits, stuck, limited)     # every path was taken
 
 
+def test_systems_with_their_own_free_propagator_take_the_per_system_blocks():
+    """Where systems that share a unique row have different free propagators, the kernel keeps one block per
+    system (kernel._propagators' check) and still equals the reference."""
+    p = make_params(occupant=["50M"] * 6, pulse="severe", absorber="mrea")
+    models = [dyn.build_model(p) for _ in range(2)]
+    for m in models:                        # system 0's free step as if it were a 95M's (same unique row as the others)
+        m.prop[0] = dyn.build_model(make_params(occupant="95M", pulse="severe", absorber="mrea")).prop[0]
+    states = [dyn.initial_state(m) for m in models]
+    for _ in range(200):
+        states[0], o_ref = dyn.step(models[0], states[0], 5e3)
+        states[1], o_k = kernel.step(models[1], states[1], 5e3)
+        _assert_same(o_ref, o_k, "outputs")
+        _assert_same(states[0], states[1], "state")
+    assert models[1]._hot["_kernel"]["i_free"] is None               # one block per system
+    assert not np.array_equal(states[1].x[0], states[1].x[1])
+
+
 def test_rollout_takes_the_backend_and_gives_the_same_result():
     p = _mixed_params(12)
     a = rollout(p, force_N=4e3, horizon_s=0.2, record=True)
@@ -99,6 +116,7 @@ def test_env_with_the_kernel_equals_the_reference(observe):
         hits += int(np.count_nonzero(envs[0]._out.end_stop_impact_mps > 0))
         resets += int(np.count_nonzero(out[0][2] | out[0][3]))
     assert hits > 0 and resets >= 16, (hits, resets)
+    assert envs[1].model._hot["_kernel"]["i_free"] is not None      # the shared blocks, kept through the resets
 
 
 def test_a_suspended_model_takes_the_reference_step():
