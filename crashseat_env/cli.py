@@ -394,6 +394,9 @@ def _bench(args) -> int:
         env_argv = (["--sizes", "1", "64", "--min-time", "0.3", "--quick"] if args.quick else [])
         env_argv += ["--json", args.json] if args.json else []
         rc = rc or environment.main(env_argv + docs)
+    if args.only in (None, "kernel"):
+        from .bench import kernel         # imports Numba: only when the kernel's benchmark runs
+        rc = rc or kernel.main((["--quick"] if args.quick else []) + docs)
     return rc
 
 
@@ -498,9 +501,10 @@ def build_parser() -> argparse.ArgumentParser:
     rp = sub.add_parser("reproduce", help="regenerate docs/REPRODUCTION.md (the report's figures 9-11 against ours)")
     rp.add_argument("--docs", help=DOCS_HELP.format(doc="REPRODUCTION.md and figures/reproduction/"))
     rp.set_defaults(func=_reproduce)
-    bp = sub.add_parser("bench", help="speed benchmarks (simulator and environment), regenerate docs/BENCHMARKS.md")
+    bp = sub.add_parser("bench", help="speed benchmarks (simulator, environment, compiled kernel), regenerate "
+                                      "docs/BENCHMARKS.md")
     bp.add_argument("--json", help="write the environment benchmark results as JSON")
-    bp.add_argument("--only", choices=("sim", "env"), help="run only one of the two benchmarks")
+    bp.add_argument("--only", choices=("sim", "env", "kernel"), help="run only one of the three benchmarks")
     bp.add_argument("--quick", action="store_true", help="small sizes, short timing (a smoke run: writes no "
                                                           "document unless --docs is given)")
     bp.add_argument("--docs", help=DOCS_HELP.format(doc="BENCHMARKS.md and figures/batch_scaling.png"))

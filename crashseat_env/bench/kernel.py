@@ -33,6 +33,8 @@ from .simulator import EPISODE_STEPS, MREA_COMMAND_N, code_version, machine_info
 
 SECTION = "kernel"
 DEFAULT_SIZES = (256, 4096)
+QUICK_SIZES = (64,)
+QUICK_MIN_TIME_S = 0.3
 MIN_ROUNDS = 3
 MIN_TIME_S = 2.0                    # per (set, N): rounds of one episode per backend until this long
 SETS = (("passive", "passive absorber", None), ("mrea_6kN", "MREA at 6 kN", MREA_COMMAND_N))
@@ -129,9 +131,11 @@ def render_section(results: dict) -> str:
           "| disk cache | import crashseat_env.kernel (s) | first call (s) |", "|---|---:|---:|"]
     for key, label in (("cold", "cold (empty NUMBA_CACHE_DIR)"), ("warm", "warm (the same folder again)")):
         L.append(f"| {label} | {jit[key]['import_s']:.2f} | {jit[key]['first_call_s']:.2f} |")
-    best = max(r["numba_system_steps_per_s"] for r in results["throughput"]["passive"])
-    L += ["", f"Target (issue #29): at least 10 M system-steps/s at N = 4096 on fixed scenarios. Best here: "
-          f"{_m(best)}: **{'met' if best >= 10e6 else 'missed'}**. The kernel compiles the propagation, the "
+    at = [r for r in results["throughput"]["passive"] if r["n"] == 4096]
+    verdict = (f"passive, N = 4096: {_m(at[0]['numba_system_steps_per_s'])}: "
+               f"**{'met' if at[0]['numba_system_steps_per_s'] >= 10e6 else 'missed'}**" if at else
+               "N = 4096 not measured in this run")
+    L += ["", f"Target (issue #29): at least 10 M system-steps/s at N = 4096 on fixed scenarios; {verdict}. The kernel compiles the propagation, the "
           "Coulomb/stick solve, the device limit, the pulse and the energies; the leg geometry, the outputs and "
           "the end-stop sub-steps still run in NumPy (docs/MODEL.md, 'The compiled step')."]
     return "\n".join(L) + "\n"
@@ -166,13 +170,18 @@ def main(argv=None) -> int:
     ap.add_argument("--docs", help="docs folder whose BENCHMARKS.md gets the kernel section (default: the checkout's "
                                    "docs/ from a source checkout; otherwise the section is printed)")
     ap.add_argument("--json", metavar="FILE", help="also write the measured numbers as JSON")
+    ap.add_argument("--quick", action="store_true", help=f"N = {QUICK_SIZES[0]} only, short timing (a smoke run: "
+                                                         "writes no document unless --docs is given)")
     args = ap.parse_args(argv)
+    if args.quick and args.sizes:
+        ap.error(f"--quick fixes the sizes to {QUICK_SIZES}; drop --sizes")
     if args.sizes and min(args.sizes) < 1:
         ap.error("--sizes must be positive")
     if args.min_time is not None and not args.min_time > 0:
         ap.error("--min-time must be positive")
-    docs = docs_folder(args.docs)            # checked before the run
-    results = run_benchmark(tuple(args.sizes or DEFAULT_SIZES), args.min_time or MIN_TIME_S,
+    docs = docs_folder(args.docs, quick=args.quick)     # checked before the run
+    sizes = QUICK_SIZES if args.quick else tuple(args.sizes or DEFAULT_SIZES)
+    results = run_benchmark(sizes, args.min_time or (QUICK_MIN_TIME_S if args.quick else MIN_TIME_S),
                             shlex.join(["python", "-m", "crashseat_env.bench.kernel", *argv]))
     text = render_section(results)
     if docs is None:
