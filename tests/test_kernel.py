@@ -92,18 +92,26 @@ def test_rollout_takes_the_backend_and_gives_the_same_result():
 
 
 @pytest.mark.parametrize("observe", OBSERVE_MODES)
-def test_env_with_the_kernel_equals_the_reference(observe):
+def test_env_with_the_kernel_equals_the_reference(observe, monkeypatch):
     """Randomised episodes with autoreset, MR lag, sensor noise and delay, end-stop hits: every observation,
-    reward, flag and info array equal."""
+    reward, flag and info array equal; the resets rewrite rows (stale) and move the unique buffers."""
     kw = dict(randomize=True, sensor_noise_std=0.02, sensor_delay_steps=2, mr_lag_s=0.005, observe=observe,
-              max_episode_steps=120)
+              max_episode_steps=90)
+    seen = {"stale": 0, "moved": 0}
+    gather = kernel._propagators
+
+    def counting(model, buf, stale):
+        seen["stale"] += int(stale.size > 0)
+        seen["moved"] += int(buf["engaged_of"] is not None and buf["engaged_of"] is not model.prop_contact_u)
+        return gather(model, buf, stale)
+    monkeypatch.setattr(kernel, "_propagators", counting)
     envs = [CrashSeatVectorEnv(16, backend=b, **kw) for b in ("numpy", "numba")]
     assert [e.backend for e in envs] == ["numpy", "numba"]
     results = [e.reset(seed=7) for e in envs]
     np.testing.assert_array_equal(results[0][0], results[1][0])
     rng = np.random.default_rng(3)
     hits = resets = 0
-    for k in range(300):
+    for k in range(720):
         a = rng.uniform(-1.0, 1.0, (16, 1)).astype(np.float32)
         a[: 4] = -1.0                           # no force: these reach the end-stop
         out = [e.step(a) for e in envs]
@@ -115,7 +123,7 @@ def test_env_with_the_kernel_equals_the_reference(observe):
             np.testing.assert_array_equal(np.asarray(i0[key]), np.asarray(i1[key]), err_msg=f"step {k}: {key}")
         hits += int(np.count_nonzero(envs[0]._out.end_stop_impact_mps > 0))
         resets += int(np.count_nonzero(out[0][2] | out[0][3]))
-    assert hits > 0 and resets >= 16, (hits, resets)
+    assert hits > 0 and resets >= 16 and seen["stale"] > 0 and seen["moved"] > 0, (hits, resets, seen)
     assert envs[1].model._hot["_kernel"]["i_free"] is not None      # the shared blocks, kept through the resets
 
 
