@@ -19,15 +19,17 @@ What the kernel does, per system and in one pass over the batch, in place into a
   term, to the device limit at both ends of the step (:func:`device_limit_scalar`: ``dynamics.device_limit``'s
   law, its operations in its order), and the stick (stroke rate exactly 0; a seat already stuck keeps its
   stroke);
-* the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop.
+* the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop;
+* after the leg's force, the step's outputs (:func:`_outputs_kernel`: ``dynamics._outputs``' arithmetic).
 
 What it hands back to the NumPy reference, the same functions ``dynamics.step`` calls:
 
 * the MR command clip and lag (``dynamics._capacity``) and the propagator rows of systems whose region changed
   (``dynamics._hot_set_rows``), before the kernel;
 * systems whose step enters or leaves the end-stop: re-run in sub-steps by ``dynamics._fine_steps``;
-* the leg's geometry (``leg.held_force`` / ``leg.response``), the finiteness check and the outputs
-  (``dynamics._outputs``), after it;
+* the leg's geometry (``leg.held_force`` / ``leg.response``: NumPy's ``arccos``, ``arctan2`` and ``expm1``, which a
+  compiled libm need not match bit for bit), the finiteness check, and the folding of the sub-steps' maxima into
+  the step maxima of the systems re-run, after it;
 * a whole step of a model with a flight suspension (``any_suspension``, #19): ``dynamics.step`` itself.
 
 Numba is imported when this module is; ``import crashseat_env`` and ``backend="numpy"`` never import it.  The
@@ -42,8 +44,10 @@ import numpy as np
 
 from . import dynamics as dyn
 from . import leg as leg_mod
+from .pulses import G
 
 NX, NCOL, VS, SEAT = dyn.NX, dyn.NCOL, dyn.VS, dyn.SEAT
+_G = G
 _PELVIS, _FOOT, _NDOF = dyn.PELVIS, dyn.FOOT, dyn.NDOF
 _COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG = dyn.COL_A0, dyn.COL_FSEAT, dyn.COL_FLEG, dyn.COL_DA0, \
     dyn.COL_DFLEG
@@ -161,6 +165,79 @@ def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg
         for i in range(NX):
             for q in range(m):
                 xn[i, lo + q] = xl[q, i]
+
+
+@numba.njit(cache=True)
+def _outputs_kernel(xt, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_butt, c_butt, k_boot, c_boot,
+                    limit, k_es, c_es, floor_v, height0, yield_energy, visc_energy,
+                    f3, f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot,
+                    seat_vel, ea_energy, seat_acc_abs, head_acc_abs, over_centre):
+    """``dynamics._outputs`` of the end-of-step state ``xt`` (NX, N) for a model without a flight suspension:
+    its operations in its order, into the given arrays (``f3`` (3, N): cervical, thoracic, lumbar, their
+    static loads added)."""
+    n = xt.shape[1]
+    for s in range(n):
+        for r in range(3):                  # cervical, thoracic, lumbar: k (y_lower - y_upper) + c (v_lower - v_upper)
+            f = (xt[r + 1, s] - xt[r, s]) * k3[r, s]
+            f += (xt[_NDOF + r + 1, s] - xt[_NDOF + r, s]) * c3[r, s]
+            f3[r, s] = f
+        vs = xt[VS, s]
+        fb = k_butt[s] * (xt[SEAT, s] - xt[_PELVIS, s]) + c_butt[s] * (vs - xt[_NDOF + _PELVIS, s])
+        f_butt[s] = fb
+        boot[s] = m[_FOOT, s] * _G + (k_boot[s] * (0.0 - xt[_FOOT, s]) + c_boot[s] * (0.0 - xt[_NDOF + _FOOT, s]))
+        st = -xt[SEAT, s]
+        rate = -vs
+        stroke[s] = st
+        stroke_rate[s] = rate
+        pen = st - limit[s]
+        fe = _np_max(k_es[s] * pen - c_es[s] * vs, 0.0) if pen > 0 else 0.0
+        f_es[s] = fe
+        e = f_abs[s] + mr_viscous[s] * rate
+        ea[s] = e
+        sa = (-fb + e - absorber_static[s] + fe) / m[SEAT, s]
+        seat_acc[s] = sa
+        ha = f3[0, s] / m[0, s]
+        head_acc[s] = ha
+        seat_acc_abs[s] = abs(sa)
+        head_acc_abs[s] = abs(ha)
+        lumbar[s] = static[2, s] + f3[2, s]
+        f3[0, s] = static[0, s] + f3[0, s]
+        f3[1, s] = static[1, s] + f3[1, s]
+        buttocks[s] = static[3, s] + fb
+        seat_vel[s] = floor_v[s] + vs
+        ea_energy[s] = yield_energy[s] + visc_energy[s]
+        over_centre[s] = (xt[_FOOT, s] - xt[_PELVIS, s]) > height0[s]
+
+
+def _outputs(model: dyn.SimModel, s: dyn.SimState, xt, f_abs, cmd_report, impact, sub_max, f_mean,
+             engaged) -> dyn.StepOutputs:
+    """:func:`crashseat_env.dynamics._outputs` through :func:`_outputs_kernel` (a model without a suspension)."""
+    p, hot, n = model.params, model._hot, model.n
+    f3 = np.empty((3, n))
+    outs = [np.empty(n) for _ in range(14)]
+    over = np.empty(n, dtype=np.bool_)
+    _outputs_kernel(xt, f_abs, model.mr_viscous, model.absorber_static_N, hot["k3"], hot["c3"], hot["static"],
+                    hot["m"], p.k_buttocks, p.c_buttocks, p.k_boot, p.c_boot, p.stroke_limit_m, p.end_stop_k,
+                    p.end_stop_c, s.floor_vel_mps, model.leg_geometry.height0_m, s.ea_yield_energy_J,
+                    s.ea_viscous_energy_J, f3, *outs, over)
+    f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
+        seat_abs, head_abs = outs
+    step_max = [lumbar, seat_abs, head_abs, xt[dyn.DRI_X], xt[dyn.DRI_PELVIS_X]]
+    if sub_max is not None:                 # the sub-steps' maxima of the systems re-run (dynamics._outputs)
+        idx, maxima = sub_max
+        step_max = [v.copy() for v in step_max]
+        for v, mx in zip(step_max, maxima):
+            v[idx] = np.maximum(v[idx], mx)
+    return dyn.StepOutputs(
+        t_s=s.t, lumbar_N=lumbar, lumbar_step_max_N=step_max[0], cervical_N=f3[0], thoracic_N=f3[1],
+        buttocks_N=buttocks, boot_N=boot, leg_N=s.leg_force_N, ea_force_N=ea, ea_command_N=cmd_report,
+        end_stop_N=f_es, end_stop_impact_mps=impact, stroke_m=stroke, stroke_rate_mps=stroke_rate,
+        seat_acc_mps2=seat_acc, floor_acc_mps2=s.floor_acc_mps2, head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
+        floor_vel_mps=s.floor_vel_mps, ea_energy_J=ea_energy, ea_yield_energy_J=s.ea_yield_energy_J,
+        ea_viscous_energy_J=s.ea_viscous_energy_J, dri_deflection_m=xt[dyn.DRI_X],
+        dri_pelvis_deflection_m=xt[dyn.DRI_PELVIS_X], ea_coulomb_mean_N=f_mean, end_stop_engaged_s=engaged,
+        seat_acc_abs_step_max_mps2=step_max[1], head_acc_abs_step_max_mps2=step_max[2],
+        dri_step_max_m=step_max[3], dri_pelvis_step_max_m=step_max[4], leg_over_centre=over)
 
 
 def _buffers(model: dyn.SimModel) -> dict:
@@ -284,4 +361,4 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
                        + floor_vel.sum() + mr_new.sum() + state.mr_force_N.sum()):
         extra = np.stack([leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new, state.mr_force_N], axis=1)
         dyn._raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
-    return new_state, dyn._outputs(model, new_state, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
+    return new_state, _outputs(model, new_state, xnt, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
