@@ -34,8 +34,9 @@ What it hands back to the NumPy reference, the same functions ``dynamics.step`` 
 
 Numba is imported when this module is; ``import crashseat_env`` and ``backend="numpy"`` never import it.  The
 kernel is compiled on first use and cached on disk (``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
-It runs on one thread: a ``prange`` over the blocks measured 2-4x slower than the serial loop on the project's
-shared 2-core machine (docs/BENCHMARKS.md), so ``NUMBA_NUM_THREADS`` does not change it yet.
+It runs on one thread, so ``NUMBA_NUM_THREADS`` and threadpoolctl do not change it: an early ``parallel=True``
+version (a ``prange`` over blocks of systems, N = 4096) ran 2 to 5 times slower than the same loop serial on the
+project's shared 2-core machine (a development measurement, not a BENCHMARKS row).
 """
 from __future__ import annotations
 
