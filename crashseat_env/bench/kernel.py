@@ -7,7 +7,8 @@ This module owns the kernel benchmark and the ``kernel`` section of ``docs/BENCH
   simulator benchmark's fixed-scenario batches (``bench.simulator.scenario_batch``: the passive set, and MREA
   systems at a constant 6 kN, many of which reach the end-stop, whose steps the kernel hands back to NumPy), the
   two backends' 250-step episodes interleaved round by round so that the machine's load falls on both alike;
-  rates use the median episode, and the ratio is numba over numpy;
+  rates use the median episode (the best beside it), and the ratio, numba over numpy in speed, is the median over
+  the rounds of each round's own ratio;
 * the JIT's first-call cost: a fresh interpreter with an empty ``NUMBA_CACHE_DIR`` (cold: compile and write
   the cache) and a second one on the same folder (warm: load it), each timing ``import crashseat_env.kernel``
   (Numba's own import included) and the first step of a one-system model beyond a second step.
@@ -36,7 +37,7 @@ DEFAULT_SIZES = (256, 4096)
 QUICK_SIZES = (64,)
 QUICK_MIN_TIME_S = 0.3
 MIN_ROUNDS = 3
-MIN_TIME_S = 2.0                    # per (set, N): rounds of one episode per backend until this long
+MIN_TIME_S = 4.0                    # per (set, N): rounds of one episode per backend until this long
 SETS = (("passive", "passive absorber", None), ("mrea_6kN", "MREA at 6 kN", MREA_COMMAND_N))
 
 _JIT_PROBE = r"""
@@ -85,8 +86,12 @@ def measure_throughput(n: int, command_N, min_time_s: float = MIN_TIME_S) -> dic
         for b, step in steps.items():
             times[b].append(_episode(step, models[b], cmd))
     rate = {b: n * EPISODE_STEPS / statistics.median(t) for b, t in times.items()}
+    best = {b: n * EPISODE_STEPS / min(t) for b, t in times.items()}
+    # each round's two episodes ran back to back, under much the same load: the median of their ratios
+    ratio = statistics.median(a / b for a, b in zip(times["numpy"], times["numba"]))
     return {"n": n, "rounds": len(times["numpy"]), "numpy_system_steps_per_s": rate["numpy"],
-            "numba_system_steps_per_s": rate["numba"], "ratio": rate["numba"] / rate["numpy"]}
+            "numba_system_steps_per_s": rate["numba"], "numpy_best_system_steps_per_s": best["numpy"],
+            "numba_best_system_steps_per_s": best["numba"], "ratio": ratio}
 
 
 def measure_jit() -> dict:
@@ -118,15 +123,16 @@ def render_section(results: dict) -> str:
          f"* Code: commit {results['code']}; NumPy {m['numpy']}, Numba {results['numba']}; the kernel runs on one "
          "thread",
          f"* Fixed-scenario batches of the simulator section, episodes of {EPISODE_STEPS} steps; the two backends' "
-         "episodes interleaved round by round, rates from the median episode; the ratio is numba / numpy, "
-         "measured in this one run",
+         "episodes interleaved round by round, rates from the median episode (best in brackets); the ratio is "
+         "numba / numpy in speed, the median over the rounds of each round's ratio, measured in this one run",
          "* Equality: the kernel's outputs and states are bitwise those of `dynamics.step` (tests/test_kernel.py)",
          "", "| set | N | rounds | numpy system-steps/s | numba system-steps/s | numba / numpy |",
          "|---|---:|---:|---:|---:|---:|"]
     for key, label, _ in SETS:
         for r in results["throughput"][key]:
-            L.append(f"| {label} | {r['n']} | {r['rounds']} | {_m(r['numpy_system_steps_per_s'])} | "
-                     f"{_m(r['numba_system_steps_per_s'])} | {r['ratio']:.2f} |")
+            L.append(f"| {label} | {r['n']} | {r['rounds']} | {_m(r['numpy_system_steps_per_s'])} "
+                     f"({_m(r['numpy_best_system_steps_per_s'])}) | {_m(r['numba_system_steps_per_s'])} "
+                     f"({_m(r['numba_best_system_steps_per_s'])}) | {r['ratio']:.2f} |")
     L += ["", "JIT (a fresh interpreter, one-system model; the first call's cost beyond a second step):", "",
           "| disk cache | import crashseat_env.kernel (s) | first call (s) |", "|---|---:|---:|"]
     for key, label in (("cold", "cold (empty NUMBA_CACHE_DIR)"), ("warm", "warm (the same folder again)")):
