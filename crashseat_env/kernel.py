@@ -27,9 +27,9 @@ What it hands back to the NumPy reference, the same functions ``dynamics.step`` 
 * the MR command clip and lag (``dynamics._capacity``) and the propagator rows of systems whose region changed
   (``dynamics._hot_set_rows``), before the kernel;
 * systems whose step enters or leaves the end-stop: re-run in sub-steps by ``dynamics._fine_steps``;
-* the leg's geometry (``leg.held_force`` / ``leg.response``: NumPy's ``arccos``, ``arctan2`` and ``expm1``, which a
-  compiled libm need not match bit for bit), the finiteness check, and the folding of the sub-steps' maxima into
-  the step maxima of the systems re-run, after it;
+* the leg's geometry (``leg.held_force`` / ``leg.response``: NumPy's SIMD ``arccos``, ``arctan2`` and ``expm1``;
+  Numba's, libm's, differ from them by one ulp on 8-10 % of random arguments on the project's machine), the
+  finiteness check, and the folding of the sub-steps' maxima into the step maxima of the systems re-run, after it;
 * a whole step of a model with a flight suspension (``any_suspension``, #19): ``dynamics.step`` itself.
 
 Numba is imported when this module is; ``import crashseat_env`` and ``backend="numpy"`` never import it.  The
