@@ -322,7 +322,8 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
     xnt = np.empty((NX, n))
     t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = (np.empty(n) for _ in range(7))
     viscous = hot["any_viscous"]
-    _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, state.floor_acc_mps2, state.leg_force_N, state.leg_residual_prev_N,
+    _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, state.floor_acc_mps2, state.leg_force_N,
+                 state.leg_residual_prev_N,
                  hot["fconst"], hot["bvs"], hot["c0"], hot["fmax"], np.ascontiguousarray(cap, dtype=float),
                  model.leg_k0, model.leg_c0, limit, model.pulse_flat, model.pulse_row_offset,
                  p.pulse_table_dt_s, float(p.pulse_table.shape[1] - 1), h, viscous, state.floor_vel_mps,
