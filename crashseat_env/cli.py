@@ -426,6 +426,9 @@ def _bench(args) -> int:
         env_argv = (["--sizes", "1", "64", "--min-time", "0.3", "--quick"] if args.quick else [])
         env_argv += ["--json", args.json] if args.json else []
         rc = rc or environment.main(env_argv + docs)
+    if args.only in (None, "kernel"):
+        from .bench import kernel         # imports Numba: only when the kernel's benchmark runs
+        rc = rc or kernel.main((["--quick"] if args.quick else []) + docs)
     if args.only in (None, "startup"):
         rc = rc or startup.main((["--quick"] if args.quick else []) + docs)
     return rc
@@ -455,8 +458,8 @@ COMMAND_HELP = {
     "soak": "Play a million randomised episodes and check for non-finite states, episodes that never end and "
             "memory growth (docs/RELIABILITY.md).",
     "reproduce": "Regenerate docs/REPRODUCTION.md, the report's figures 9 to 11 beside this simulator's.",
-    "bench": "Measure the speed of the simulator, the environment and this command's startup, and regenerate "
-             "docs/BENCHMARKS.md.",
+    "bench": "Measure the speed of the simulator, the environment, the compiled kernel and this command's "
+             "startup, and regenerate docs/BENCHMARKS.md.",
     "sweep": "Run a sweep of train.py runs (grids, seeds, searches) on Ray Tune; it needs a source checkout and "
              "pip install \".[sweep]\".",
 }
@@ -560,9 +563,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=_reproduce)
     bp = command("bench")
     bp.add_argument("--json", help="write the environment benchmark results as JSON")
-    bp.add_argument("--only", choices=("sim", "env", "startup"),
-                    help="run only one of the benchmarks: the simulator, the environment, or the start-up time of "
-                         "this command")
+    bp.add_argument("--only", choices=("sim", "env", "kernel", "startup"),
+                    help="run only one of the benchmarks: the simulator, the environment, the compiled kernel "
+                         "against the NumPy step, or the start-up time of this command")
     bp.add_argument("--quick", action="store_true", help="small sizes, short timing (a smoke run: writes no "
                                                           "document unless --docs is given)")
     bp.add_argument("--docs", help=DOCS_HELP.format(doc="BENCHMARKS.md and figures/batch_scaling.png"))

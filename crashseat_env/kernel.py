@@ -1,0 +1,366 @@
+"""The compiled (Numba) backend of the simulator step (``backend="numba"``, issue #29).
+
+This module owns the compiled kernel and :func:`step`, a drop-in for :func:`crashseat_env.dynamics.step` that
+returns the same state and outputs, bit for bit (tests/test_kernel.py).  ``dynamics.step`` stays the readable
+reference; this module only reads the model's arrays (its batch-last propagators ``_hot``, row constants, pulse
+tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed).
+
+What the kernel does, per system and in one pass over the batch, in place into arrays made once per model
+(``_kernel`` buffers in ``model._hot``) or once per step (the new state's arrays, which the caller keeps):
+
+* the floor acceleration at the end of the step (the pulse table's linear interpolation, as ``pulse_accel``);
+* the step's inputs ``z``: the state, the floor acceleration and its change, the leg's held remainder and its
+  change, the constant seat force;
+* the exact propagation ``A z`` per system, free or engaged (the end-stop's spring in it) as the system starts,
+  summed over the propagator's columns in the same order as ``np.einsum``, from 0; systems that share a unique
+  parameter row share one propagator block (:func:`_propagators`), so a batch of few occupants reads a few
+  kilobytes of propagators per step instead of 2.7 kB per system;
+* the Coulomb force that would stop the stroke, clipped to the capacity and, where the batch has an MR viscous
+  term, to the device limit at both ends of the step (:func:`device_limit_scalar`: ``dynamics.device_limit``'s
+  law, its operations in its order), and the stick (stroke rate exactly 0; a seat already stuck keeps its
+  stroke);
+* the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop;
+* after the leg's force, the step's outputs (:func:`_outputs_kernel`: ``dynamics._outputs``' arithmetic).
+
+What it hands back to the NumPy reference, the same functions ``dynamics.step`` calls:
+
+* the MR command clip and lag (``dynamics._capacity``) and the propagator rows of systems whose region changed
+  (``dynamics._hot_set_rows``), before the kernel;
+* systems whose step enters or leaves the end-stop: re-run in sub-steps by ``dynamics._fine_steps``;
+* the leg's geometry (``leg.held_force`` / ``leg.response``: NumPy's SIMD ``arccos``, ``arctan2`` and ``expm1``;
+  Numba's, libm's, differ from them by one ulp on 8-10 % of random arguments on the project's machine), the
+  finiteness check, and the folding of the sub-steps' maxima into the step maxima of the systems re-run, after it;
+* a whole step of a model with a flight suspension (``any_suspension``, #19): ``dynamics.step`` itself.
+
+Numba is imported when this module is; ``import crashseat_env`` and ``backend="numpy"`` never import it.  The
+kernel is compiled on first use and cached on disk (``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
+It runs on one thread, so ``NUMBA_NUM_THREADS`` and threadpoolctl do not change it: an early ``parallel=True``
+version (a ``prange`` over blocks of systems, N = 4096) ran 2 to 5 times slower than the same loop serial on the
+project's shared 2-core machine (a development measurement, not a BENCHMARKS row).
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from . import dynamics as dyn
+from . import leg as leg_mod
+from .pulses import G
+
+NX, NCOL, VS, SEAT = dyn.NX, dyn.NCOL, dyn.VS, dyn.SEAT
+_G = G
+_PELVIS, _FOOT, _NDOF = dyn.PELVIS, dyn.FOOT, dyn.NDOF
+_COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG = dyn.COL_A0, dyn.COL_FSEAT, dyn.COL_FLEG, dyn.COL_DA0, \
+    dyn.COL_DFLEG
+#: systems per block of the kernel (their inputs and end states in scratch rows of NCOL and NX numbers)
+BLOCK = 64
+
+
+@numba.njit(cache=True, inline="always")
+def _np_max(a, b):
+    """``np.maximum(a, b)``: the second operand of a tie (-0.0 against 0.0), a NaN of either."""
+    if a > b or a != a:
+        return a
+    return b
+
+
+@numba.njit(cache=True, inline="always")
+def _np_min(a, b):
+    """``np.minimum(a, b)``: the second operand of a tie, a NaN of either."""
+    if a < b or a != a:
+        return a
+    return b
+
+
+@numba.njit(cache=True, inline="always")
+def device_limit_scalar(f_coulomb, f_req, k, denom, c0, fmax, rate0):
+    """:func:`crashseat_env.dynamics.device_limit` for one system, its operations in its order (``k`` is
+    ``c0 * bvs``, ``denom`` ``1 - k``): the Coulomb part clipped so that the delivered force (Coulomb +
+    ``c0`` x stroke rate) stays within +-``fmax`` at the step's start (stroke rate ``rate0``) and at its end."""
+    kf = k * f_req
+    hi = _np_min((fmax - kf) / denom, fmax - c0 * rate0)
+    lo = _np_max((-fmax - kf) / denom, -fmax - c0 * rate0)
+    return _np_min(_np_max(f_coulomb, lo), hi)
+
+
+@numba.njit(cache=True)
+def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
+                 cap, leg_k0, leg_c0, limit, pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel,
+                 yield_energy, visc_energy, zl, xl,
+                 z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved):
+    """One step of every system (see the module docstring); inputs first, then the arrays it fills.
+
+    System ``s`` takes the propagator ``p_free[i_free[s]]``, or ``p_engaged[i_engaged[s]]`` when it starts
+    beyond the stroke limit, each (NCOL, NX): column by column, so that the product is summed over the
+    columns in order from 0, as ``np.einsum`` sums it.  The systems go in blocks of ``BLOCK``: the batch-last
+    rows are read and written along the batch (rows N apart would share cache sets when N is a power of 2),
+    each system's inputs and end state held in the scratch ``zl`` (BLOCK, NCOL) and ``xl`` (BLOCK, NX)."""
+    n = xt.shape[1]
+    for lo in range(0, n, BLOCK):
+        m = min(BLOCK, n - lo)
+        for i in range(NX):
+            for q in range(m):
+                v = xt[i, lo + q]
+                z[i, lo + q] = v
+                zl[q, i] = v
+        for q in range(m):
+            s = lo + q
+            zq = zl[q]
+            tn = t[s] + h
+            t_new[s] = tn
+            # pulse_accel: linear between samples, 0 outside the table
+            pos = tn / pulse_dt[s]
+            i0 = np.intp(_np_min(_np_max(pos, 0.0), k_last - 1.0))
+            frac = pos - i0
+            at = i0 + pulse_offset[s]
+            ac = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
+            acc1 = ac if (pos >= 0) and (pos < k_last) else 0.0
+            a1[s] = acc1
+            zq[_COL_A0] = a0[s]
+            zq[_COL_DA0] = acc1 - a0[s]
+            d = (zq[_FOOT] - zq[_PELVIS]) * leg_k0[s]
+            dd = (zq[_NDOF + _FOOT] - zq[_NDOF + _PELVIS]) * leg_c0[s]
+            res = leg_force[s] - (d + dd)
+            zq[_COL_FLEG] = res
+            zq[_COL_DFLEG] = res - leg_res_prev[s]
+            zq[_COL_FSEAT] = fconst[s]
+            stroke0 = -zq[SEAT]
+            start = stroke0 > limit[s]
+            P = p_engaged[i_engaged[s]] if start else p_free[i_free[s]]
+            acc = xl[q]
+            for i in range(NX):
+                acc[i] = 0.0
+            for j in range(NCOL):
+                zj = zq[j]
+                for i in range(NX):
+                    acc[i] += P[j, i] * zj
+            bv = bvs[s]
+            f_req = acc[VS] / (-bv)
+            cp = cap[s]
+            f = _np_min(_np_max(f_req, -cp), cp)
+            v0 = zq[VS]
+            if viscous:                     # the device limit: dynamics.device_limit's law and operations
+                k = c0[s] * bv
+                f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
+            f_abs[s] = f
+            for i in range(NX):             # the absorber's force through its column of the propagator
+                acc[i] += P[_COL_FSEAT, i] * f
+            if f == f_req:                  # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
+                acc[VS] = 0.0
+                if v0 == 0.0:
+                    acc[SEAT] = zq[SEAT]
+            stroke1 = -acc[SEAT]
+            yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
+            if viscous:
+                r0 = -v0
+                v1 = acc[VS]
+                visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
+            else:
+                visc_new[s] = visc_energy[s] + 0.0
+            floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + acc1)
+            engaged[s] = h if start else 0.0
+            involved[s] = start != (stroke1 > limit[s])
+        for j in range(NX, NCOL):
+            for q in range(m):
+                z[j, lo + q] = zl[q, j]
+        for i in range(NX):
+            for q in range(m):
+                xn[i, lo + q] = xl[q, i]
+
+
+@numba.njit(cache=True)
+def _outputs_kernel(xt, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_butt, c_butt, k_boot, c_boot,
+                    limit, k_es, c_es, floor_v, height0, yield_energy, visc_energy,
+                    f3, f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot,
+                    seat_vel, ea_energy, seat_acc_abs, head_acc_abs, over_centre):
+    """``dynamics._outputs`` of the end-of-step state ``xt`` (NX, N) for a model without a flight suspension:
+    its operations in its order, into the given arrays (``f3`` (3, N): cervical, thoracic, lumbar, their
+    static loads added)."""
+    n = xt.shape[1]
+    for s in range(n):
+        for r in range(3):                  # cervical, thoracic, lumbar: k (y_lower - y_upper) + c (v_lower - v_upper)
+            f = (xt[r + 1, s] - xt[r, s]) * k3[r, s]
+            f += (xt[_NDOF + r + 1, s] - xt[_NDOF + r, s]) * c3[r, s]
+            f3[r, s] = f
+        vs = xt[VS, s]
+        fb = k_butt[s] * (xt[SEAT, s] - xt[_PELVIS, s]) + c_butt[s] * (vs - xt[_NDOF + _PELVIS, s])
+        f_butt[s] = fb
+        boot[s] = m[_FOOT, s] * _G + (k_boot[s] * (0.0 - xt[_FOOT, s]) + c_boot[s] * (0.0 - xt[_NDOF + _FOOT, s]))
+        st = -xt[SEAT, s]
+        rate = -vs
+        stroke[s] = st
+        stroke_rate[s] = rate
+        pen = st - limit[s]
+        fe = _np_max(k_es[s] * pen - c_es[s] * vs, 0.0) if pen > 0 else 0.0
+        f_es[s] = fe
+        e = f_abs[s] + mr_viscous[s] * rate
+        ea[s] = e
+        sa = (-fb + e - absorber_static[s] + fe) / m[SEAT, s]
+        seat_acc[s] = sa
+        ha = f3[0, s] / m[0, s]
+        head_acc[s] = ha
+        seat_acc_abs[s] = abs(sa)
+        head_acc_abs[s] = abs(ha)
+        lumbar[s] = static[2, s] + f3[2, s]
+        f3[0, s] = static[0, s] + f3[0, s]
+        f3[1, s] = static[1, s] + f3[1, s]
+        buttocks[s] = static[3, s] + fb
+        seat_vel[s] = floor_v[s] + vs
+        ea_energy[s] = yield_energy[s] + visc_energy[s]
+        over_centre[s] = (xt[_FOOT, s] - xt[_PELVIS, s]) > height0[s]
+
+
+def _outputs(model: dyn.SimModel, s: dyn.SimState, xt, f_abs, cmd_report, impact, sub_max, f_mean,
+             engaged) -> dyn.StepOutputs:
+    """:func:`crashseat_env.dynamics._outputs` through :func:`_outputs_kernel` (a model without a suspension)."""
+    p, hot, n = model.params, model._hot, model.n
+    f3 = np.empty((3, n))
+    outs = [np.empty(n) for _ in range(14)]
+    over = np.empty(n, dtype=np.bool_)
+    _outputs_kernel(xt, f_abs, model.mr_viscous, model.absorber_static_N, hot["k3"], hot["c3"], hot["static"],
+                    hot["m"], p.k_buttocks, p.c_buttocks, p.k_boot, p.c_boot, p.stroke_limit_m, p.end_stop_k,
+                    p.end_stop_c, s.floor_vel_mps, model.leg_geometry.height0_m, s.ea_yield_energy_J,
+                    s.ea_viscous_energy_J, f3, *outs, over)
+    f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
+        seat_abs, head_abs = outs
+    step_max = [lumbar, seat_abs, head_abs, xt[dyn.DRI_X], xt[dyn.DRI_PELVIS_X]]
+    if sub_max is not None:                 # the sub-steps' maxima of the systems re-run (dynamics._outputs)
+        idx, maxima = sub_max
+        step_max = [v.copy() for v in step_max]
+        for v, mx in zip(step_max, maxima):
+            v[idx] = np.maximum(v[idx], mx)
+    return dyn.StepOutputs(
+        t_s=s.t, lumbar_N=lumbar, lumbar_step_max_N=step_max[0], cervical_N=f3[0], thoracic_N=f3[1],
+        buttocks_N=buttocks, boot_N=boot, leg_N=s.leg_force_N, ea_force_N=ea, ea_command_N=cmd_report,
+        end_stop_N=f_es, end_stop_impact_mps=impact, stroke_m=stroke, stroke_rate_mps=stroke_rate,
+        seat_acc_mps2=seat_acc, floor_acc_mps2=s.floor_acc_mps2, head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
+        floor_vel_mps=s.floor_vel_mps, ea_energy_J=ea_energy, ea_yield_energy_J=s.ea_yield_energy_J,
+        ea_viscous_energy_J=s.ea_viscous_energy_J, dri_deflection_m=xt[dyn.DRI_X],
+        dri_pelvis_deflection_m=xt[dyn.DRI_PELVIS_X], ea_coulomb_mean_N=f_mean, end_stop_engaged_s=engaged,
+        seat_acc_abs_step_max_mps2=step_max[1], head_acc_abs_step_max_mps2=step_max[2],
+        dri_step_max_m=step_max[3], dri_pelvis_step_max_m=step_max[4], leg_over_centre=over)
+
+
+def _buffers(model: dyn.SimModel) -> dict:
+    """The kernel's arrays of a model, made on its first step: the step's inputs ``z`` (NCOL, N), scratch."""
+    hot = model._hot
+    buf = hot.get("_kernel")
+    if buf is None or buf["z"].shape[1] != model.n:
+        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_),
+               "zl": np.empty((BLOCK, NCOL)), "xl": np.empty((BLOCK, NX)), "engaged_of": None}
+        hot["_kernel"] = buf
+    return buf
+
+
+def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
+    """``(p_free, i_free, p_engaged, i_engaged)`` for the kernel: each system's full-step propagators, free
+    (``model.prop``) and engaged (``model.prop_contact_u[model.unique_index]``), as (NCOL, NX) blocks.
+
+    The engaged ones are the model's unique rows, transposed; so are the free ones while every system that
+    shares a unique row has the same free propagator (checked when they are gathered, and for the rows that
+    ``update_systems`` rewrote, ``stale``): systems of one occupant then share one block that stays in cache.
+    Otherwise each system has its own.  The blocks are gathered again when the unique buffers move."""
+    contact_u = model.prop_contact_u
+    if buf["engaged_of"] is not contact_u:  # first step, or the buffers moved (update_systems compacted them)
+        buf["engaged_of"] = contact_u
+        buf["p_engaged"] = np.ascontiguousarray(contact_u.transpose(0, 2, 1))
+        u = model.unique_index
+        p_free = np.zeros_like(buf["p_engaged"])
+        p_free[u] = model.prop.transpose(0, 2, 1)        # a later row wins where rows share u: checked next
+        if np.array_equal(p_free[u], model.prop.transpose(0, 2, 1)):
+            buf["p_free"], buf["i_free"], buf["filled"] = p_free, u, np.zeros(contact_u.shape[0], dtype=bool)
+            buf["filled"][u] = True
+        else:
+            buf["p_free"], buf["i_free"] = np.ascontiguousarray(model.prop.transpose(0, 2, 1)), None
+        stale = stale[:0]
+    if stale.size:
+        u = model.unique_index[stale]
+        buf["p_engaged"][u] = contact_u[u].transpose(0, 2, 1)
+        if buf["i_free"] is not None:       # shared blocks: fill the new ones, check the others
+            new = ~buf["filled"][u]
+            buf["p_free"][u[new]] = model.prop[stale[new]].transpose(0, 2, 1)
+            buf["filled"][u] = True
+            if not np.array_equal(buf["p_free"][u], model.prop[stale].transpose(0, 2, 1)):
+                buf["p_free"], buf["i_free"] = np.ascontiguousarray(model.prop.transpose(0, 2, 1)), None
+        else:
+            buf["p_free"][stale] = model.prop[stale].transpose(0, 2, 1)
+    i_free = buf["i_free"]
+    if i_free is None:
+        i_free = buf.setdefault("arange", np.arange(model.n))
+    return buf["p_free"], i_free, buf["p_engaged"], model.unique_index
+
+
+def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.SimState, dyn.StepOutputs]:
+    """:func:`crashseat_env.dynamics.step` through the compiled kernel: the same arguments, checks, state and
+    outputs (bit for bit); see the module docstring for what runs compiled and what in NumPy."""
+    if model.any_suspension:                # the flight suspension's regions (#19): the reference step
+        return dyn.step(model, state, force_cmd)
+    p = model.params
+    n, h = model.n, model.dt
+    if state.x.shape != (n, NX):
+        raise ValueError(f"state has {state.x.shape[0]} systems but the model has {n}; "
+                         "use the state from initial_state(model)")
+    force_cmd = dyn.check_command(force_cmd, n)
+    t = state.t
+    xt = state.x.T
+    if not xt.flags.c_contiguous:
+        xt = np.ascontiguousarray(xt)
+    if not np.isfinite(t.sum()):
+        dyn._raise_non_finite(model, state, np.where(np.isfinite(t)[:, None], state.x, np.nan))
+    cap, mr_new, cmd_report = dyn._capacity(model, state, force_cmd, h)
+    hot = dyn._hot_arrays(model)
+    limit = p.stroke_limit_m
+    start_contact = -xt[SEAT] > limit
+    stale = np.nonzero(hot["stale"])[0]     # rows update_systems rewrote since the last step
+    changed = (start_contact != hot["contact"]) | hot["stale"]
+    if changed.any():                       # the seat force and the stroke rate's response of the region
+        rows = np.nonzero(changed)[0]
+        dyn._hot_set_rows(model, hot, rows, start_contact[rows])
+    buf = _buffers(model)
+    z, involved = buf["z"], buf["involved"]
+    p_free, i_free, p_engaged, i_engaged = _propagators(model, buf, stale)
+    xnt = np.empty((NX, n))
+    t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = (np.empty(n) for _ in range(7))
+    viscous = hot["any_viscous"]
+    _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, state.floor_acc_mps2, state.leg_force_N,
+                 state.leg_residual_prev_N,
+                 hot["fconst"], hot["bvs"], hot["c0"], hot["fmax"], np.ascontiguousarray(cap, dtype=float),
+                 model.leg_k0, model.leg_c0, limit, model.pulse_flat, model.pulse_row_offset,
+                 p.pulse_table_dt_s, float(p.pulse_table.shape[1] - 1), h, viscous, state.floor_vel_mps,
+                 state.ea_yield_energy_J, state.ea_viscous_energy_J, buf["zl"], buf["xl"],
+                 z, xnt, t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged, involved)
+    impact = np.zeros(n)
+    sub_max = None
+    f_mean = f_abs
+    if involved.any():                      # end-stop steps: the reference's sub-steps
+        idx = np.nonzero(involved)[0]
+        xs, fa_mean, fa_end, ea_w, v_w, imp, maxima, eng = dyn._fine_steps(model, idx, z, a1[idx], cap[idx])
+        xnt[:, idx] = xs
+        f_mean = f_abs.copy()
+        f_mean[idx] = fa_mean
+        f_abs[idx] = fa_end
+        yield_new[idx] = state.ea_yield_energy_J[idx] + ea_w
+        if viscous:
+            visc_new[idx] = state.ea_viscous_energy_J[idx] + v_w
+        impact[idx] = imp
+        engaged[idx] = eng
+        sub_max = (idx, maxima)
+    xn = xnt.T
+    g = model.leg_geometry
+    if g._all_exact_held:
+        leg_force = leg_mod.held_force(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
+                                       state.foot_x_m)
+        foot_x = state.foot_x_m.copy()
+    else:
+        leg = leg_mod.response(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
+                               state.foot_x_m, energy=False)
+        leg_force = leg.force_N
+        foot_x = state.foot_x_m + h * leg.foot_rate_mps
+    fleg_res = z[_COL_FLEG].copy()
+    new_state = dyn.SimState(xn, t_new, mr_new, leg_force, fleg_res, yield_new, visc_new, a1, floor_vel, foot_x,
+                             state.step_count + 1)
+    if not np.isfinite(xnt.sum() + leg_force.sum() + yield_new.sum() + visc_new.sum() + foot_x.sum()
+                       + floor_vel.sum() + mr_new.sum() + state.mr_force_N.sum()):
+        extra = np.stack([leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new, state.mr_force_N], axis=1)
+        dyn._raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
+    return new_state, _outputs(model, new_state, xnt, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
