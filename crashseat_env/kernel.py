@@ -1,4 +1,4 @@
-"""The compiled (Numba) backend of the simulator step (``backend="numba"``, issue #29).
+"""The compiled (Numba) backend of the simulator step (``backend="numba"``).
 
 This module owns the compiled kernel and :func:`step`, a drop-in for :func:`crashseat_env.dynamics.step` that
 returns the same state and outputs, bit for bit (tests/test_kernel.py).  ``dynamics.step`` stays the readable
@@ -30,7 +30,7 @@ What it hands back to the NumPy reference, the same functions ``dynamics.step`` 
 * the leg's geometry (``leg.held_force`` / ``leg.response``: NumPy's SIMD ``arccos``, ``arctan2`` and ``expm1``;
   Numba's, libm's, differ from them by one ulp on 8-10 % of random arguments on the project's machine), the
   finiteness check, and the folding of the sub-steps' maxima into the step maxima of the systems re-run, after it;
-* a whole step of a model with a flight suspension (``any_suspension``, #19): ``dynamics.step`` itself.
+* a whole step of a model with a flight suspension (``any_suspension``): ``dynamics.step`` itself.
 
 Numba is imported when this module is; ``import crashseat_env`` and ``backend="numpy"`` never import it.  The
 kernel is compiled on first use and cached on disk (``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
@@ -293,7 +293,7 @@ def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
 def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.SimState, dyn.StepOutputs]:
     """:func:`crashseat_env.dynamics.step` through the compiled kernel: the same arguments, checks, state and
     outputs (bit for bit); see the module docstring for what runs compiled and what in NumPy."""
-    if model.any_suspension:                # the flight suspension's regions (#19): the reference step
+    if model.any_suspension:                # the flight suspension's regions: the reference step
         return dyn.step(model, state, force_cmd)
     p = model.params
     n, h = model.n, model.dt

@@ -141,7 +141,7 @@ def render_section(results: dict) -> str:
     verdict = (f"passive, N = 4096: {_m(at[0]['numba_system_steps_per_s'])}: "
                f"**{'met' if at[0]['numba_system_steps_per_s'] >= 10e6 else 'missed'}**" if at else
                "N = 4096 not measured in this run")
-    L += ["", f"Target (issue #29): at least 10 M system-steps/s at N = 4096 on fixed scenarios; {verdict}. "
+    L += ["", f"Target: at least 10 M system-steps/s at N = 4096 on fixed scenarios; {verdict}. "
           "The kernel compiles the propagation, the "
           "Coulomb/stick solve, the device limit, the pulse, the energies and the outputs; the leg geometry and "
           "the end-stop sub-steps still run in NumPy (docs/MODEL.md, 'The compiled step')."]
