@@ -32,9 +32,11 @@ def test_evaluate_cli_accepts_pretrained(tmp_path):
     assert json.loads(out.read_text())["results"][0]["policy"] == "pretrained"
 
 
-#: The shipped models' commands (N) on fixed observations, recorded before the control pipeline and the plain
-#: statistics files replaced the hand-built evaluation stack and the pickles: loading must not change
-#: a single bit of what they do.  Three systems, six decisions (the history lags reach back into them).
+#: The shipped models' commands (N) on fixed observations, recorded (as exact hex floats, with torch 2.13.0 on
+#: the project's CPU) before the control pipeline and the plain statistics files replaced the hand-built
+#: evaluation stack and the pickles.  Three systems, six decisions (the history lags reach back into them).
+#: Compared to float32 round-off, not bit for bit, so that another torch build (a CUDA one, another version)
+#: passes while a change of the pipeline (a lost lag, other statistics, a wrong scale) fails by far.
 #: ``pretrained-robust``'s were recorded again when it was retrained on CrashSeat-v1 (a new model).
 PINNED_ACTIONS = {
     "pretrained": [
@@ -55,7 +57,7 @@ PINNED_ACTIONS = {
 
 
 @pytest.mark.parametrize("name", sorted(PINNED_ACTIONS))
-def test_shipped_models_give_exactly_their_recorded_actions(name):
+def test_shipped_models_give_their_recorded_actions(name):
     import numpy as np
 
     from crashseat_env.policy import ScenarioView
@@ -66,4 +68,5 @@ def test_shipped_models_give_exactly_their_recorded_actions(name):
     for step, want in enumerate(PINNED_ACTIONS[name]):
         obs = rng.uniform(-0.9, 0.9, (3, 10)).astype(np.float32)
         got = pol.act(obs, ScenarioView(None, np.full(3, step * 1e-3), 1e-3))
-        assert [float(x).hex() for x in got] == want, step
+        np.testing.assert_allclose(np.asarray(got, dtype=np.float64), [float.fromhex(x) for x in want],
+                                   rtol=1e-5, atol=1e-2, err_msg=f"decision {step}")
