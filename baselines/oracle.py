@@ -339,8 +339,10 @@ def verify_cached(params: SimParams, docs: list[dict], settings: OracleSettings,
 class _Problem:
     """The optimisation state of one scenario (one SimParams row)."""
 
-    def __init__(self, index, row, settings, ci_force, ci, start=None):
+    def __init__(self, index, row, settings, ci_force, ci, start=None, fixed=None):
         self.index = index
+        # knots pinned to given forces (a causal planner's elapsed commands), NaN where free; None: all free
+        self.fixed = None if fixed is None or not np.isfinite(fixed).any() else np.asarray(fixed, dtype=np.float64)
         self.row = row
         self.s = settings
         self.k = settings.knots
@@ -362,10 +364,12 @@ class _Problem:
         self.done = False
         self.converged = False
         self.message = ""
-        if self.mode == "feasible":
+        if self.mode == "feasible" and self.fixed is None:
             # the constant-ideal outcome (simulated with the end-stop in place) is the first best
             self.best = (ci["peak"], np.full(self.k, self.ci_force), {k: ci[k] for k in ("peak", "stroke", "hit", "impact")})
         x0 = np.full(self.k, self.ci_force / self.fmax) if start is None else np.asarray(start) / self.fmax
+        if self.fixed is not None:
+            x0 = np.where(np.isfinite(self.fixed), self.fixed / self.fmax, x0)
         self._start_stage(x0)
 
     # -- stage management --
@@ -446,7 +450,8 @@ class _Problem:
         k = self.k
         self.evaluations += k + 1
         for j in range(k + 1):
-            self._offer(forces[j], out, offset + j)
+            if j == 0 or self.fixed is None or not np.isfinite(self.fixed[j - 1]):   # a pin's perturbation breaks it
+                self._offer(forces[j], out, offset + j)
         if self.mode != "feasible" and self.best_feasible is not None:
             # a candidate avoided the end-stop: the scenario is feasible after all
             self.stages.append({"stage": self.mode, "rounds": self.rounds, "converged": False,
@@ -514,6 +519,8 @@ class _Problem:
         c[k + 1] = self.s.penalty if con is not None else 0.0
         r = self.radius
         bounds = [(max(-r, -xi), min(r, 1.0 - xi)) for xi in self.x]
+        if self.fixed is not None:
+            bounds = [(0.0, 0.0) if np.isfinite(f) else b for f, b in zip(self.fixed, bounds)]
         bounds += [(None, None), (0.0, None if con is not None else 0.0)]
         res = linprog(c, A_ub=np.array(A), b_ub=np.array(b), bounds=bounds, method="highs")
         if res.status != 0:
@@ -522,6 +529,8 @@ class _Problem:
 
     def result(self) -> dict:
         best = self.best if self.best is not None else self.best_feasible
+        if best is None:        # pinned knots and no admissible candidate: the last accepted schedule
+            return {"forces_N": self.x * self.fmax, "outcome": None, "feasible": False}
         peak, forces, o = best
         feasible = (not o["hit"]) and o["stroke"] <= self.limit
         return {"forces_N": forces, "outcome": o, "feasible": bool(feasible)}
@@ -561,12 +570,12 @@ def _better(problem: _Problem, o: dict, ref: dict) -> bool:
     return o["impact"] < ref["impact"] or (o["impact"] == ref["impact"] and o["peak"] <= ref["peak"])
 
 
-def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, bar) -> list[dict]:
+def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, bar, fixed=None) -> list[dict]:
     n = params.n
     k = settings.knots
     ci = _constant_ideal(params, settings, dt)
     problems = [_Problem(i, params.select([i]), settings, ci[i]["force"], ci[i],
-                         None if start is None else start[i]) for i in range(n)]
+                         None if start is None else start[i], None if fixed is None else fixed[i]) for i in range(n)]
     model, model_ids = None, None
     while True:
         active = [p for p in problems if not p.done]
@@ -592,7 +601,7 @@ def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, 
         o = {"peak": float(ver["peak"][i]), "stroke": float(ver["stroke"][i]), "hit": bool(ver["hit"][i]),
              "impact": float(ver["impact"][i])}
         forces = best[i]
-        fallback = not _better(p, o, ci[i])
+        fallback = p.fixed is None and not _better(p, o, ci[i])     # pinned knots: never the unpinned constant
         if fallback:
             forces = np.full(k, ci[i]["force"])
             o = {key: ci[i][key] for key in ("peak", "stroke", "hit", "impact")}
@@ -618,11 +627,12 @@ def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, 
 
 
 def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSettings | None = None,
-                progress: bool = False, start=None, chunk: int = 64, **overrides) -> list[dict]:
+                progress: bool = False, start=None, chunk: int = 64, fixed=None, **overrides) -> list[dict]:
     """Optimise every system of ``params`` (one scenario each), up to ``chunk`` scenarios in lockstep
     (results do not depend on the chunking); one result dict each, as :func:`solve`.  ``overrides``
     are :class:`OracleSettings` fields; ``start`` optional (N, knots) starting schedules in newtons
-    (default: the constant-ideal command)."""
+    (default: the constant-ideal command); ``fixed`` optional (N, knots) forces in newtons pinning knots (NaN:
+    free), for a causal planner whose elapsed commands are played (no fallback to constant-ideal then)."""
     settings = dataclasses.replace(settings or OracleSettings(), **overrides)
     params = _as_mrea(params)
     n = params.n
@@ -630,6 +640,10 @@ def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleS
         start = np.asarray(start, dtype=np.float64)
         if start.shape != (n, settings.knots):
             raise ValueError(f"start must have shape ({n}, {settings.knots}), got {start.shape}")
+    if fixed is not None:
+        fixed = np.asarray(fixed, dtype=np.float64)
+        if fixed.shape != (n, settings.knots):
+            raise ValueError(f"fixed must have shape ({n}, {settings.knots}), got {fixed.shape}")
     if not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
     bar = None
@@ -642,7 +656,8 @@ def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleS
     try:
         for lo in range(0, n, chunk):
             idx = np.arange(lo, min(n, lo + chunk))
-            results += _solve_chunk(params.select(idx), settings, dt, None if start is None else start[idx], bar)
+            results += _solve_chunk(params.select(idx), settings, dt, None if start is None else start[idx], bar,
+                                    None if fixed is None else fixed[idx])
     finally:
         if bar is not None:
             bar.close()
