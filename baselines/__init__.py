@@ -1,5 +1,6 @@
 """crashseat-env baselines: passive, skyhook (paper readings and tuned), soft landing, its feedback form, the
-VLEA, the model-predictive controller (and its true-state diagnostic), constant-ideal, oracle.
+VLEA, the model-predictive controller (and its true-state diagnostic), the certainty-equivalent causal reference
+(``mpc-ce``), constant-ideal, oracle.
 
 Every controller implements :class:`crashseat_env.baselines.base.Policy`; :func:`get_policy`
 turns a name (or a user callable) into one.  The folder is ``baselines/`` in
@@ -15,12 +16,14 @@ from .base import CallablePolicy, Passive, Policy, ScenarioView, decode
 POLICY_NAMES = ("passive", "skyhook-paper", "skyhook-paper-text", "skyhook-paper-remaining",
                 "skyhook-paper-switched", "skyhook-paper-text-switched", "skyhook-paper-remaining-switched",
                 "skyhook-tuned", "soft-landing", "soft-landing-feedback", "vlea", "mpc", "mpc-true-state",
-                "constant-ideal", "oracle")
+                "mpc-ce", "constant-ideal", "oracle")
 #: The causal sensor-feedback laws of the field, each tuned by its command (baselines/feedback.py); the
 #: yardsticks a learned controller is measured against beside the oracle bound.
 SENSOR_FEEDBACK = ("skyhook-tuned", "soft-landing", "soft-landing-feedback", "vlea")
 #: ``mpc`` (baselines/mpc.py) is a separate causal yardstick, not a sensor-feedback law; ``mpc-true-state`` is its
 #: diagnostic twin that reads the body's true state (what the observer costs), never a causal yardstick.
+#: ``mpc-ce`` (baselines/mpc_ce.py) identifies the crash from the sensors and plans with the oracle's optimiser:
+#: the causal reference (it knows only the past), not a real-time controller.
 
 
 def get_policy(spec) -> Policy:
@@ -52,6 +55,9 @@ def get_policy(spec) -> Policy:
     if spec in ("mpc", "mpc-true-state"):
         from .mpc import tuned as mpc_tuned
         return mpc_tuned(spec)
+    if spec == "mpc-ce":
+        from .mpc_ce import MPCCE
+        return MPCCE()
     if spec == "constant-ideal":
         from .constant import ConstantIdeal
         return ConstantIdeal()
