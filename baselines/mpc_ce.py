@@ -51,7 +51,7 @@ from crashseat_env.pulses import G, triangle
 from crashseat_env.task import BASIC_OBS
 
 from .base import Policy, decode
-from .oracle import OracleSettings, knot_times, schedule_force, solve_batch
+from .oracle import OracleSettings, knot_times, scenario_digest, schedule_force, solve_batch
 
 #: The equipment masses the identification chooses from (kg): the training range (0-20 kg) in 2.5 kg steps.
 EQUIPMENT_CANDIDATES_KG = tuple(np.arange(0.0, 20.0 + 1e-9, 2.5))
@@ -153,7 +153,9 @@ class MPCCE(Policy):
     before it identifies and plans; ``settings`` (default the oracle's) and ``setting_overrides`` are the
     planner's :class:`~crashseat_env.baselines.oracle.OracleSettings`.  After each plan, ``identifications``
     holds the :class:`Identification` of every system and ``plan_seconds`` the wall-clock of each planning batch
-    (with the number of systems in it).
+    (with the number of crashes planned in it).  A crash identified as one planned before (the same identified
+    scenario: an episode played again after an autoreset) reuses that plan; the plan depends on the identified
+    crash alone, so this changes no command.
     """
 
     name = "mpc-ce"
@@ -178,6 +180,7 @@ class MPCCE(Policy):
         self.dt_s = float(dt_s)
         self.identifications: list[Identification] = []
         self.plan_seconds: list[tuple[float, int]] = []
+        self._memo: dict = {}       # the plan of every crash identified so far, by the identified crash
         self._n = None
 
     def reset(self, scenario=None) -> None:
@@ -224,10 +227,16 @@ class MPCCE(Policy):
         """Identify the systems ``idx`` from their hold and plan the rest of their crash in one batch."""
         t0 = time.perf_counter()
         ident = identify(self._hist[idx], np.full((idx.size, hold_steps), self.hold_N), dt)
-        fixed = np.full((idx.size, self.settings.knots), np.nan)
-        fixed[:, knot_times(self.settings) <= self.identify_s + 1e-12] = self.hold_N
-        results = solve_batch(ident.params, dt=dt, settings=self.settings, fixed=fixed)
-        self._forces[idx] = np.array([r["schedule"]["forces_N"] for r in results])
+        keys = [(scenario_digest(ident.params.select([j])), dt) for j in range(idx.size)]
+        new = [j for j in range(idx.size) if keys[j] not in self._memo]
+        first = list({keys[j]: j for j in reversed(new)}.values())      # identical crashes planned once
+        if first:
+            fixed = np.full((len(first), self.settings.knots), np.nan)
+            fixed[:, knot_times(self.settings) <= self.identify_s + 1e-12] = self.hold_N
+            results = solve_batch(ident.params.select(first), dt=dt, settings=self.settings, fixed=fixed)
+            for j, r in zip(first, results):
+                self._memo[keys[j]] = np.array(r["schedule"]["forces_N"], dtype=np.float64)
+            self.plan_seconds.append((time.perf_counter() - t0, len(first)))
+        self._forces[idx] = np.array([self._memo[key] for key in keys])
         self._planned[idx] = True
         self.identifications.append(ident)
-        self.plan_seconds.append((time.perf_counter() - t0, int(idx.size)))
