@@ -240,3 +240,44 @@ class MPCCE(Policy):
         self._forces[idx] = np.array([self._memo[key] for key in keys])
         self._planned[idx] = True
         self.identifications.append(ident)
+
+
+def timing(scenarios=None, single=None) -> dict:
+    """Wall-clock of the plans: ``scenarios`` (default: the ``default`` suite) played at once through
+    :func:`crashseat_env.evaluate.run_policy` (one planning batch), and the ``single`` crash (default: its first
+    scenario) played alone."""
+    from crashseat_env.evaluate import run_policy
+    from crashseat_env.suites import suite
+
+    scenarios = list(scenarios or suite("default"))
+    single = single or scenarios[0]
+    out = {}
+    for label, scen in (("batch", scenarios), ("single", [single])):
+        pol = MPCCE()
+        t0 = time.perf_counter()
+        run_policy(pol, scen)
+        wall = time.perf_counter() - t0
+        plan_s, planned = pol.plan_seconds[0]
+        out[label] = {"crashes": len(scen), "plan_s": plan_s, "plan_s_per_crash": plan_s / planned,
+                      "episode_wall_s": wall}
+    return out
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(prog="python -m crashseat_env.baselines.mpc_ce",
+                                 description="Time mpc-ce's plans on the default suite (one batch) and one crash alone.")
+    ap.add_argument("--timing", action="store_true", help="measure and print the plans' wall-clock")
+    args = ap.parse_args(argv)
+    if not args.timing:
+        ap.print_help()
+        return 0
+    for label, r in timing().items():
+        print(f"{label}: {r['crashes']} crash{'es' if r['crashes'] != 1 else ''}: plan {r['plan_s']:.1f} s "
+              f"({r['plan_s_per_crash']:.2f} s per crash), episode with plan {r['episode_wall_s']:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
