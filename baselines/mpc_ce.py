@@ -34,6 +34,10 @@ and settings as the oracle, and the knots at or before ``identify_s`` pinned to 
 decision is planned in one batch.  The plan is then played open loop (no re-planning in this version: the issue's
 study found that re-planning every 5 ms changed nothing inside the triangle family).
 
+**Nominal only.**  Its internal model is lag-free and its plan is made once, from a 5 ms window, and played open
+loop: under sensor noise and MR lag (the robust condition) nothing corrects a wrong identification or the lag
+(docs/MODEL.md gives the figure).  Re-planning and hedging over the equipment are the next steps (issue 30).
+
 **Cost.**  A plan is a full oracle solve (seconds to tens of seconds per crash on one core; ``plan_seconds``
 holds each batch's wall-clock), so this is a yardstick, not a real-time controller.
 """
