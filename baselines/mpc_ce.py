@@ -271,7 +271,8 @@ def main(argv=None) -> int:
     import argparse
 
     ap = argparse.ArgumentParser(prog="python -m crashseat_env.baselines.mpc_ce",
-                                 description="Time mpc-ce's plans on the default suite (one batch) and one crash alone.")
+                                 description="Time mpc-ce's plans on the default suite (one batch) and one "
+                                             "crash alone.")
     ap.add_argument("--timing", action="store_true", help="measure and print the plans' wall-clock")
     args = ap.parse_args(argv)
     if not args.timing:

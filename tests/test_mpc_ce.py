@@ -54,7 +54,8 @@ def _far27_on_grid(change_at_s=None):
         k = int(round(change_at_s / DT))
         a1 = acc[k]
         t_end = 0.05
-        a2 = (tri.dv_mps - 0.5 * change_at_s * a1 - 0.5 * a1 * 0.012) / (0.5 * 0.012 + 0.5 * (t_end - change_at_s - 0.012))
+        # area: rise to the change, then up to a2 over 12 ms, then down to 0 at t_end, = the same dv
+        a2 = (tri.dv_mps - 0.5 * change_at_s * a1 - 0.5 * a1 * 0.012) / (0.006 + 0.5 * (t_end - change_at_s - 0.012))
         knots_t = [0.0, change_at_s, change_at_s + 0.012, t_end]
         acc = np.where(t <= change_at_s, acc, np.interp(t, knots_t, [0.0, a1, a2, 0.0]))
     acc[-1] = 0.0
