@@ -16,7 +16,8 @@ them is what that information costs.
 **Identification** at ``identify_s``, within a stated family:
 
 * *Pulse:* a symmetric triangle that starts at impact (the family of every shipped and every training pulse).
-  Its velocity change is the latched sink rate (``-impact_floor_velocity``); its rising slope ``r`` (m/s^3) is the
+  Its velocity change is the latched sink rate (``-impact_floor_velocity``, averaged over the window, as is the
+  seat-pan weight: both are constants the seat reports at every step); its rising slope ``r`` (m/s^3) is the
   least-squares fit through the origin of the sensed floor acceleration against time over the hold; the peak
   follows from ``dv = a_peak**2 / r`` (the triangle's area ``a_peak * T / 2`` with ``T / 2 = a_peak / r``).
 * *Occupant:* for each equipment candidate, the occupant mass whose seat-pan weight at 1 g plus that equipment is
@@ -128,9 +129,11 @@ def identify(obs_history: np.ndarray, commands_N: np.ndarray, dt: float,
     t = np.arange(1, s1) * dt
     acc = obs[:, 1:, 5] * _SCALE[5]
     slope = np.maximum((acc * t).sum(axis=1) / (t * t).sum(), 1.0)        # m/s^3, through the origin
-    dv = np.maximum(-obs[:, 0, 9] * _SCALE[9], 0.1)                       # the latched sink rate, m/s
+    # the latched sink rate and the seat-pan weight are constants the seat reports at every step: their mean over
+    # the window (under sensor noise, its noise falls as 1 / sqrt(S + 1))
+    dv = np.maximum(-obs[:, :, 9].mean(axis=1) * _SCALE[9], 0.1)           # m/s
     peak_g = np.sqrt(slope * dv) / G
-    weight = obs[:, 0, 8] * _SCALE[8]
+    weight = obs[:, :, 8].mean(axis=1) * _SCALE[8]
     rows, _, c = _candidate_params(weight, peak_g, dv, equipment)
     model = dyn.build_model(rows, dt)
     state = dyn.initial_state(model)
