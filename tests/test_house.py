@@ -114,7 +114,7 @@ LAYERS = (
     ("injury", "reference", "render", "task", "kernel"),
     ("rollout", "policy", "scenarios", "config", "ride", "ride_task"),
     ("env", "ride_env"),
-    ("sb3", "evaluate", ""),                     # "" is the package face, crashseat_env/__init__.py
+    ("sb3", "evaluate", "runner", ""),           # "" is the package face, crashseat_env/__init__.py
     ("suites",),
     ("baselines",),
     ("agents",),
