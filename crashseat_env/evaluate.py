@@ -20,7 +20,8 @@ from gymnasium.vector import AutoresetMode
 from .env import CrashSeatVectorEnv
 from .injury import LBF, faa_lumbar_limit_N
 from .params import MR_MAX_FORCE_N
-from .policy import call_policy, call_reset, policy_name, policy_view, readonly_params
+from .policy import policy_name
+from .runner import play
 from .task import SUMMARY_FIELDS
 
 DEFAULT_OCCUPANTS = ("5F", "50M", "95M")
@@ -80,35 +81,22 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
         **{"observe": getattr(policy, "observe", "basic"), **(env_kwargs or {})})
     obs, _ = env.reset(seed=0)
     params = env.model.params
-    # a scenario-aware policy reads a read-only copy of the parameters; every other policy only the clock
-    shown = readonly_params(params) if getattr(policy, "uses_scenario", False) else None
-    call_reset(policy, policy_view(policy, shown, env.time_s, env.dt))
-    done = np.zeros(n, dtype=bool)
-    summary = {k: np.zeros(n) for k in SUMMARY_FIELDS}
-    hist = {k: [] for k in HISTORY_KEYS + ("t_s",)}
     name = policy_name(policy)
     causal = not getattr(policy, "uses_scenario", False)
-    largest, outside = 0.0, None
-    while not done.all():
-        force = call_policy(policy, obs, policy_view(policy, shown, env.time_s, env.dt), n)
-        live = force[~done]
-        if live.size:
-            largest = max(largest, float(np.abs(live).max()))
-            bad = (live < -1e-9) | (live > MR_MAX_FORCE_N * (1 + 1e-9))
-            if outside is None and bad.any():
-                outside = float(live[np.argmax(bad)])
-        obs, _, term, trunc, info = env.step(force[:, None])
-        ended = (term | trunc) & ~done
-        for k in SUMMARY_FIELDS:
-            if ended.any():
-                summary[k] = np.where(ended, info[k], summary[k])
-        if record:
-            for k in HISTORY_KEYS + ("t_s",):
-                hist[k].append(np.where(done, np.nan, info[k]))
-        done |= ended
-        if observer is not None:
-            observer(env, done.copy())
-    _warn_units(name, largest, outside)
+    units = {"largest": 0.0, "outside": None}       # the live systems' largest command, the first outside 0-15 kN
+
+    def watch_units(obs, force, view, live):
+        sent = force[live]
+        if sent.size:
+            units["largest"] = max(units["largest"], float(np.abs(sent).max()))
+            bad = (sent < -1e-9) | (sent > MR_MAX_FORCE_N * (1 + 1e-9))
+            if units["outside"] is None and bad.any():
+                units["outside"] = float(sent[np.argmax(bad)])
+
+    played = play(env, policy, obs, fields=SUMMARY_FIELDS, history=HISTORY_KEYS + ("t_s",) if record else (),
+                  on_command=watch_units, observer=observer)
+    summary = played.summary
+    _warn_units(name, units["largest"], units["outside"])
     records = []
     for i, s in enumerate(scenarios):
         rec = {"policy": name, "causal": causal, "occupant": params.occupant_label[i], "occupant_mass_kg": float(params.occupant_mass_kg[i]),
@@ -122,8 +110,7 @@ def run_policy(policy, scenarios: list[dict], record: bool = False, dt: float = 
         rec["lumbar_faa_ratio"] = None if faa is None else rec["peak_lumbar_N"] / faa
         rec["peak_sample_dt_s"] = float(dt)
         records.append(rec)
-    history = {k: np.array(v) for k, v in hist.items()} if record else {}
-    return {"records": records, "history": history}
+    return {"records": records, "history": played.history}
 
 
 def _warn_units(name: str, largest: float, outside: float | None) -> None:
