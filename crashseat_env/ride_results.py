@@ -27,8 +27,9 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from .evaluate import DEFAULT_EQUIPMENT, DEFAULT_OCCUPANTS, DEFAULT_PULSES, make_grid, run_policy
-from .policy import CallablePolicy, call_policy, call_reset, policy_view, readonly_params
+from .policy import CallablePolicy
 from .ride_env import CrashSeatRideVectorEnv
+from .runner import play
 
 SCORED_SEED = 0
 FLIGHT_SEED = 1_000_000
@@ -100,26 +101,18 @@ def run_ride(policy, scenarios: list[dict], *, crash_probability: float, segment
     obs, _ = env.reset(seed=seed)
     onset = env.crash_onset_s
     params = env.model.params
-    shown = readonly_params(params) if getattr(policy, "uses_scenario", False) else None
-    call_reset(policy, policy_view(policy, shown, env.time_s, env.dt))
-    done = np.zeros(n, dtype=bool)
-    summary = {}
     response = np.full(n, np.nan)
     false_alarm = np.zeros(n, dtype=bool)
     passive = getattr(policy, "absorber", "mrea") == "passive"
-    while not done.all():
-        t = env.time_s
-        force = call_policy(policy, obs, policy_view(policy, shown, t, env.dt), n)
-        big = (force >= RESPONSE_FORCE_N) & ~done & (not passive)
-        after = t >= onset - 1e-12
-        response = np.where(big & after & np.isnan(response), t - onset, response)
+
+    def watch_response(obs, force, view, live):
+        nonlocal response, false_alarm
+        big = (force >= RESPONSE_FORCE_N) & live & (not passive)
+        after = view.t_s >= onset - 1e-12
+        response = np.where(big & after & np.isnan(response), view.t_s - onset, response)
         false_alarm |= big & ~after
-        obs, _, term, trunc, info = env.step(np.clip(force, 0.0, env.model.params.mr_max_force_N)[:, None])
-        ended = (term | trunc) & ~done
-        if ended.any():
-            for k in env.SUMMARY_FIELDS:
-                summary[k] = np.where(ended, info[k], summary.get(k, np.zeros(n)))
-        done |= ended
+
+    summary = play(env, policy, obs, clip_to_device=True, on_command=watch_response).summary
     detected = getattr(policy, "detected_s", None)
     detected = np.full(n, np.nan) if detected is None or np.shape(detected) != (n,) else np.asarray(detected)
     return {**summary, "onset_s": onset, "response_s": response, "false_alarm": false_alarm,
