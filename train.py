@@ -96,9 +96,9 @@ from crashseat_env.agents.registry import resolve_policy  # noqa: E402
 from crashseat_env.agents.runlock import LOCK_NAME, RunLock, empty_run_dir  # noqa: E402
 from crashseat_env.agents.selection import SELECT_BY, VALIDATION_SEED, selection_score, validation_grid  # noqa: E402
 from crashseat_env.io import atomic_write_text  # noqa: E402
-from crashseat_env.policy import ScenarioView  # noqa: E402
 from crashseat_env.progress import progress_bar, write  # noqa: E402
 from crashseat_env.ride_env import CrashSeatRideVectorEnv  # noqa: E402
+from crashseat_env.runner import play  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- 1. configuration
@@ -369,21 +369,15 @@ def ride_validation(policy, c: TrainConfig, seed: int = VALIDATION_SEED) -> dict
     """ride-crash model selection: ``policy`` played deterministically on ``validation_scenarios`` segments of
     the training env (its ranges, crash probability, noise; one segment per system, drawn from a fixed seed that
     does not follow the run's, so every evaluation and every run sees the same segments).  The score (lower is
-    better) is minus the mean episode return, the training objective itself: crash terms plus the ride term."""
+    better) is minus the mean episode return, the training objective itself: crash terms plus the ride term.
+    Played by :func:`crashseat_env.runner.play`: the policy's calls are checked and it sees the clock, not the
+    scenario's parameters (a learned policy declares no ``uses_scenario``)."""
     n = c.validation_scenarios
     env = CrashSeatRideVectorEnv(n, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **c.env_kwargs())
     obs, _ = env.reset(seed=seed)
-    policy.reset(ScenarioView(env.model.params, env.time_s, env.dt))
-    ret, done = np.zeros(n), np.zeros(n, dtype=bool)
-    end = {key: np.zeros(n) for key in ("crash", "lumbar_iarv_ratio", "end_stop_hit", "ride_aw_mps2")}
-    while not done.all():
-        force = np.asarray(policy.act(obs, ScenarioView(env.model.params, env.time_s, env.dt))).reshape(n)
-        obs, reward, term, trunc, info = env.step(np.clip(force, 0.0, env.model.params.mr_max_force_N)[:, None])
-        ret += np.where(done, 0.0, reward)
-        ended = (term | trunc) & ~done
-        if ended.any():         # the episode summary is in the info of each system's last step
-            end = {key: np.where(ended, info[key], value) for key, value in end.items()}
-        done |= ended
+    played = play(env, policy, obs, fields=("crash", "lumbar_iarv_ratio", "end_stop_hit", "ride_aw_mps2"),
+                  clip_to_device=True)
+    ret, end = played.returns, played.summary
     crash = end["crash"].astype(bool)
     return {"mean_return": float(ret.mean()),
             "crash_peak_over_iarv": float(end["lumbar_iarv_ratio"][crash].mean()) if crash.any() else float("nan"),
