@@ -49,7 +49,7 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
 
     from crashseat_env.baselines.oracle import Oracle
     from crashseat_env.env import CrashSeatVectorEnv
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.runner import play
     from .wrappers import RELATIVE_CENTER, RELATIVE_SPAN, ObsHistory, reference_force_N
 
     kwargs = {k: v for k, v in env_kwargs.items() if k != "sensor_noise_std"}
@@ -58,26 +58,26 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
     # the oracle's own tqdm bar only on a terminal (crashseat_env.progress)
     oracle = Oracle(progress=progress, **(oracle_settings or {}))
     params = env.model.params
-    oracle.reset(ScenarioView(params, env.time_s, env.dt))
     history = ObsHistory(history_lags) if history_lags else None
-    if history is not None:
-        history.start(obs)
     reference = reference_force_N(obs)
-    alive = np.ones(n_scenarios, dtype=bool)
-    xs, acts, rews, alives = [], [], [], []
-    while alive.any():
-        force = oracle.act(obs, ScenarioView(params, env.time_s, env.dt))
+    xs, acts, alives = [], [], []
+
+    def record(obs, force, view, alive):
+        """Each step's observation as the policy will see it (stacked with its history), the oracle's command
+        as the action, and the systems still in their episode."""
+        if history is not None and xs:
+            history.push(obs)
+        elif history is not None:
+            history.start(obs)
         xs.append(obs if history is None else history.stacked())
         if action_mapping == "relative":
             acts.append(np.clip((force / reference - RELATIVE_CENTER) / RELATIVE_SPAN, -1.0, 1.0))
         else:
             acts.append(np.clip(force_to_action(force), -1.0, 1.0))
-        alives.append(alive.copy())
-        obs, reward, term, trunc, _ = env.step(force[:, None])
-        rews.append(np.where(alive, reward, 0.0))
-        alive &= ~(term | trunc)
-        if history is not None:
-            history.push(obs)
+        alives.append(alive)
+
+    played = play(env, oracle, obs, fields=(), history=("reward",), on_command=record)
+    rews = np.where(np.array(alives), played.history["reward"], 0.0)
     ret = returns_to_go(rews, gamma)
     mask = np.array(alives)
     return {"obs": np.array(xs)[mask].astype(np.float32), "actions": np.array(acts)[mask].astype(np.float32),
