@@ -126,8 +126,9 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
     from gymnasium.vector import AutoresetMode
 
     from crashseat_env.env import CrashSeatVectorEnv
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.policy import call_policy, call_reset, policy_view, readonly_params
     from crashseat_env.ride_env import CrashSeatRideVectorEnv
+    from crashseat_env.runner import play
 
     from .wrappers import ObsHistory
 
@@ -136,40 +137,40 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
     env_cls = CrashSeatRideVectorEnv if task == "ride-crash" else CrashSeatVectorEnv
     env = env_cls(n_systems, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **env_kwargs)
     obs, _ = env.reset(seed=seed)
-
-    def view():
-        return ScenarioView(env.model.params, env.time_s, env.dt)
-
-    for policy in (teacher, student):
-        if policy is not None:
-            policy.reset(view())
+    # the teacher, when a student flies, is called beside it as play calls the flown policy: checked, and shown
+    # the parameters only if it declares uses_scenario
+    shown = readonly_params(env.model.params) if getattr(teacher, "uses_scenario", False) else None
+    if student is not None:
+        call_reset(teacher, policy_view(teacher, shown, env.time_s, env.dt))
     history = ObsHistory(history_lags) if history_lags else None
-    if history is not None:
-        history.start(obs)
-    alive = np.ones(n_systems, dtype=bool)
-    xs, acts, rews, alives, phases = [], [], [], [], []
-    ep_return = np.zeros(n_systems)
+    xs, acts, alives, phases = [], [], [], []
     obs_sum = obs_sq = 0.0
-    while alive.any():
-        taught = np.asarray(teacher.act(obs, view()), dtype=np.float64).reshape(n_systems)
-        flown = taught if student is None else np.asarray(student.act(obs, view()), dtype=np.float64).reshape(
-            n_systems)
+
+    def label(obs, flown, view, alive):
+        """The teacher's command for the state the flown policy sees (its own when it flies), its phase, the
+        observation as the policy will see it, and the running statistics of the systems still in flight."""
+        nonlocal obs_sum, obs_sq
+        taught = flown if student is None else call_policy(
+            teacher, obs, policy_view(teacher, shown, view.t_s, view.dt), n_systems)
         detected = getattr(teacher, "detected_s", None)
         phase = (np.ones(n_systems, dtype=bool) if detected is None or np.shape(detected) != (n_systems,)
                  else ~np.isnan(detected))
+        if history is not None and xs:
+            history.push(obs)
+        elif history is not None:
+            history.start(obs)
         xs.append(obs if history is None else history.stacked())
         seen = xs[-1][alive].astype(np.float64)
         obs_sum = obs_sum + seen.sum(axis=0)
         obs_sq = obs_sq + (seen ** 2).sum(axis=0)
         acts.append(command_to_action(taught, action_mapping))
-        alives.append(alive.copy())
+        alives.append(alive)
         phases.append(phase)
-        obs, reward, term, trunc, _ = env.step(np.clip(flown, 0.0, MR_MAX_FORCE_N)[:, None])
-        rews.append(np.where(alive, reward, 0.0))
-        ep_return += rews[-1]
-        alive &= ~(term | trunc)
-        if history is not None:
-            history.push(obs)
+
+    played = play(env, teacher if student is None else student, obs, fields=(), history=("reward",),
+                  clip_to_device=True, on_command=label)
+    rews = np.where(np.array(alives), played.history["reward"], 0.0)
+    ep_return = played.returns
     ret = returns_to_go(rews, gamma)
     phases = np.array(phases)
     step = np.arange(len(rews))[:, None]
