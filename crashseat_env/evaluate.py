@@ -1,8 +1,9 @@
 """Evaluation of any controller across occupants and crash pulses, one batch per policy.
 
-This module owns the evaluation grid, the runner that plays a
-:class:`~crashseat_env.policy.Policy` on the native vector env (every
-scenario of the grid is one system of one batch), and the tables, JSON, CSV
+This module owns the evaluation grid, its run (:func:`run_policy` builds the
+native vector env with every scenario of the grid one system of one batch,
+and plays the :class:`~crashseat_env.policy.Policy` on it with
+:func:`crashseat_env.runner.play`), the records and the tables, JSON, CSV
 and plots of ``crashseat evaluate``.  Policies come in as objects; turning
 names and model files into policies is the caller's job (the CLI).
 """

@@ -1,8 +1,8 @@
 """The one policy interface every controller goes through (baselines, SB3 models, user callables).
 
 This module owns the interface; ``baselines/`` implements controllers with it,
-``agents/`` wraps trained models in it, and :mod:`crashseat_env.evaluate`
-runs any of them.
+``agents/`` wraps trained models in it, and :func:`crashseat_env.runner.play`
+plays any of them (for :mod:`crashseat_env.evaluate` and every other loop).
 
 A policy maps a batch of observations ``obs`` (N, d) of the native vector env
 (``observe="basic"``, see :mod:`crashseat_env.task`) to MREA force commands in
