@@ -141,3 +141,42 @@ def test_only_next_step_autoreset():
     obs, _ = env.reset(seed=0)
     with pytest.raises(ValueError, match="next-step autoreset"):
         play(env, CallablePolicy(lambda o: np.zeros(1)), obs)
+
+
+class RidePeek(Peek):
+    """A ride controller that reads the scenario without declaring it."""
+
+    name = "ride-peek"
+    observe = "ride"
+
+
+SHORT_RIDE = {"segment_s": 0.6, "crash_time_range_s": (0.5, 0.55)}
+
+
+def _ride_validation(policy):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import train
+    from crashseat_env.agents.config import TrainConfig
+
+    return train.ride_validation(policy, TrainConfig(task="ride-crash", segment_s=0.6, validation_scenarios=2))
+
+
+def _teacher(policy, student=None):
+    from crashseat_env.agents.imitation import teacher_demonstrations
+
+    return teacher_demonstrations(policy, SHORT_RIDE, 2, seed=0, gamma=0.99, task="ride-crash", student=student)
+
+
+@pytest.mark.parametrize("loop", [
+    lambda p: __import__("crashseat_env.ride_results", fromlist=["run_ride"]).run_ride(
+        p, [{"occupant": "50M", "pulse": "paper"}], crash_probability=1.0, segment_s=0.6, seed=0),
+    _ride_validation,
+    _teacher,
+    lambda p: _teacher(p, student=CallablePolicy(lambda o: np.zeros(o.shape[0]), name="zero")),
+], ids=["run_ride", "ride_validation", "teacher", "teacher-beside-a-student"])
+def test_every_loop_withholds_the_parameters_from_a_policy_that_does_not_declare_it(loop):
+    with pytest.raises(PolicyError, match="'ride-peek' raised ScenarioWithheld"):
+        loop(RidePeek())
