@@ -2,12 +2,14 @@
 
 This module owns that loop, which every evaluation, measurement and demonstration of the package runs
 (:func:`crashseat_env.evaluate.run_policy`, :func:`crashseat_env.ride_results.run_ride`, ``train.py``'s
-``ride_validation``, the oracle's demonstrations in ``agents/imitation.py``): the policy is reset and called
-only through the checked calls of :mod:`crashseat_env.policy`, so it sees the scenario's parameters (a read-only
-copy) only if it declares ``uses_scenario``; each system's episode summary is taken from the info of its last
-step, and a system whose episode ended is not read again while the others finish (the env's next-step autoreset
-starts its next episode, which no result of the run includes).  What a caller measures beyond the summary, the
-return and the per-step history comes through two hooks: ``on_command`` before each step, ``observer`` after it.
+``ride_validation``, the oracle's and a teacher's demonstrations in ``agents/imitation.py``; the timing loops of
+``score.decision_cost`` and ``baselines/mpc.py`` time single decisions, not episodes, and stay their own): the
+policy is reset and called only through the checked calls of :mod:`crashseat_env.policy`, so it sees the
+scenario's parameters (a read-only copy) only if it declares ``uses_scenario``; each system's episode summary is
+taken from the info of its last step, and a system whose episode ended is not read again while the others finish
+(the env's next-step autoreset starts its next episode, which no result of the run includes).  What a caller
+measures beyond the summary, the return and the per-step history comes through two hooks: ``on_command`` before
+each step, ``observer`` after it.
 
 It drives any env with the native vector env's interface (``CrashSeatVectorEnv``, ``CrashSeatRideVectorEnv``)
 and imports none: the envs stand below it and never import it.

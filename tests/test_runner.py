@@ -54,13 +54,14 @@ def test_summaries_are_each_systems_last_step_and_no_second_episode():
     live_seen = []
     obs, _ = (e := _env()).reset(seed=0)
     calls = []
-    played = play(e, CallablePolicy(lambda o: calls.append(1) or forces(len(calls) - 1), name="schedule"), obs, history=("lumbar_N", "reward"),
+    schedule = CallablePolicy(lambda o: calls.append(1) or forces(len(calls) - 1), name="schedule")
+    played = play(e, schedule, obs, history=("lumbar_N", "reward"),
                   on_command=lambda o, f, v, live: live_seen.append(live.copy()),
                   observer=lambda env, ended: seen.append(ended.copy()))
     assert played.steps == end_step[1] + 1 == len(seen) == len(live_seen)
     for i in (0, 1):
         for f in env.SUMMARY_FIELDS:
-            assert played.summary[f][i] == pytest.approx(float(first_end[i][f]), abs=0.0), (i, f)
+            assert played.summary[f][i] == float(first_end[i][f]), (i, f)         # bit for bit
         ret = sum(float(r[i]) for r in rewards[:end_step[i] + 1])
         assert played.returns[i] == pytest.approx(ret, rel=1e-12)
     # system 0 ran into (and through) its second episode while system 1 finished: its summary is the first's
