@@ -49,7 +49,7 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
 
     from crashseat_env.baselines.oracle import Oracle
     from crashseat_env.env import CrashSeatVectorEnv
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.runner import play
     from .wrappers import RELATIVE_CENTER, RELATIVE_SPAN, ObsHistory, reference_force_N
 
     kwargs = {k: v for k, v in env_kwargs.items() if k != "sensor_noise_std"}
@@ -58,26 +58,26 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
     # the oracle's own tqdm bar only on a terminal (crashseat_env.progress)
     oracle = Oracle(progress=progress, **(oracle_settings or {}))
     params = env.model.params
-    oracle.reset(ScenarioView(params, env.time_s, env.dt))
     history = ObsHistory(history_lags) if history_lags else None
-    if history is not None:
-        history.start(obs)
     reference = reference_force_N(obs)
-    alive = np.ones(n_scenarios, dtype=bool)
-    xs, acts, rews, alives = [], [], [], []
-    while alive.any():
-        force = oracle.act(obs, ScenarioView(params, env.time_s, env.dt))
+    xs, acts, alives = [], [], []
+
+    def record(obs, force, view, alive):
+        """Each step's observation as the policy will see it (stacked with its history), the oracle's command
+        as the action, and the systems still in their episode."""
+        if history is not None and xs:
+            history.push(obs)
+        elif history is not None:
+            history.start(obs)
         xs.append(obs if history is None else history.stacked())
         if action_mapping == "relative":
             acts.append(np.clip((force / reference - RELATIVE_CENTER) / RELATIVE_SPAN, -1.0, 1.0))
         else:
             acts.append(np.clip(force_to_action(force), -1.0, 1.0))
-        alives.append(alive.copy())
-        obs, reward, term, trunc, _ = env.step(force[:, None])
-        rews.append(np.where(alive, reward, 0.0))
-        alive &= ~(term | trunc)
-        if history is not None:
-            history.push(obs)
+        alives.append(alive)
+
+    played = play(env, oracle, obs, fields=(), history=("reward",), on_command=record)
+    rews = np.where(np.array(alives), played.history["reward"], 0.0)
     ret = returns_to_go(rews, gamma)
     mask = np.array(alives)
     return {"obs": np.array(xs)[mask].astype(np.float32), "actions": np.array(acts)[mask].astype(np.float32),
@@ -126,8 +126,9 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
     from gymnasium.vector import AutoresetMode
 
     from crashseat_env.env import CrashSeatVectorEnv
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.policy import call_policy, call_reset, policy_view, readonly_params
     from crashseat_env.ride_env import CrashSeatRideVectorEnv
+    from crashseat_env.runner import play
 
     from .wrappers import ObsHistory
 
@@ -136,40 +137,40 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
     env_cls = CrashSeatRideVectorEnv if task == "ride-crash" else CrashSeatVectorEnv
     env = env_cls(n_systems, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **env_kwargs)
     obs, _ = env.reset(seed=seed)
-
-    def view():
-        return ScenarioView(env.model.params, env.time_s, env.dt)
-
-    for policy in (teacher, student):
-        if policy is not None:
-            policy.reset(view())
+    # the teacher, when a student flies, is called beside it as play calls the flown policy: checked, and shown
+    # the parameters only if it declares uses_scenario
+    shown = readonly_params(env.model.params) if getattr(teacher, "uses_scenario", False) else None
+    if student is not None:
+        call_reset(teacher, policy_view(teacher, shown, env.time_s, env.dt))
     history = ObsHistory(history_lags) if history_lags else None
-    if history is not None:
-        history.start(obs)
-    alive = np.ones(n_systems, dtype=bool)
-    xs, acts, rews, alives, phases = [], [], [], [], []
-    ep_return = np.zeros(n_systems)
+    xs, acts, alives, phases = [], [], [], []
     obs_sum = obs_sq = 0.0
-    while alive.any():
-        taught = np.asarray(teacher.act(obs, view()), dtype=np.float64).reshape(n_systems)
-        flown = taught if student is None else np.asarray(student.act(obs, view()), dtype=np.float64).reshape(
-            n_systems)
+
+    def label(obs, flown, view, alive):
+        """The teacher's command for the state the flown policy sees (its own when it flies), its phase, the
+        observation as the policy will see it, and the running statistics of the systems still in flight."""
+        nonlocal obs_sum, obs_sq
+        taught = flown if student is None else call_policy(
+            teacher, obs, policy_view(teacher, shown, view.t_s, view.dt), n_systems)
         detected = getattr(teacher, "detected_s", None)
         phase = (np.ones(n_systems, dtype=bool) if detected is None or np.shape(detected) != (n_systems,)
                  else ~np.isnan(detected))
+        if history is not None and xs:
+            history.push(obs)
+        elif history is not None:
+            history.start(obs)
         xs.append(obs if history is None else history.stacked())
         seen = xs[-1][alive].astype(np.float64)
         obs_sum = obs_sum + seen.sum(axis=0)
         obs_sq = obs_sq + (seen ** 2).sum(axis=0)
         acts.append(command_to_action(taught, action_mapping))
-        alives.append(alive.copy())
+        alives.append(alive)
         phases.append(phase)
-        obs, reward, term, trunc, _ = env.step(np.clip(flown, 0.0, MR_MAX_FORCE_N)[:, None])
-        rews.append(np.where(alive, reward, 0.0))
-        ep_return += rews[-1]
-        alive &= ~(term | trunc)
-        if history is not None:
-            history.push(obs)
+
+    played = play(env, teacher if student is None else student, obs, fields=(), history=("reward",),
+                  clip_to_device=True, on_command=label)
+    rews = np.where(np.array(alives), played.history["reward"], 0.0)
+    ep_return = played.returns
     ret = returns_to_go(rews, gamma)
     phases = np.array(phases)
     step = np.arange(len(rews))[:, None]
