@@ -363,7 +363,7 @@ def _play(args) -> int:
 
     policy = resolve_policy(args.policy)
     scenario = {"occupant": args.occupant, "pulse": args.pulse, "equipment_kg": float(args.equipment)}
-    r = watch.play(policy, scenario, args.out, frame_every_s=args.every_ms / 1000.0, slowdown=args.slowdown)
+    r = watch.animate(policy, scenario, args.out, frame_every_s=args.every_ms / 1000.0, slowdown=args.slowdown)
     print(f"wrote {args.out}: {r['frames']} frames at {r['fps']:.1f} fps ({args.slowdown:g}x slower than real "
           f"time); {r['policy']} on {r['occupant']}, {r['pulse']}, {r['equipment_kg']:g} kg: peak lumbar "
           f"{r['peak_lumbar_N']:.0f} N = {r['lumbar_iarv_ratio']:.3f} of IARV, stroke {1000 * r['stroke_max_m']:.0f} "

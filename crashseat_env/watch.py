@@ -90,7 +90,7 @@ def write_animation(frames: list[np.ndarray], path, fps: float) -> None:
     atomic_write(path, write, suffix=suffix)
 
 
-def play(policy, scenario: dict, out, frame_every_s: float = 0.005, slowdown: float = DEFAULT_SLOWDOWN,
+def animate(policy, scenario: dict, out, frame_every_s: float = 0.005, slowdown: float = DEFAULT_SLOWDOWN,
          max_episode_s: float = 0.25, env_kwargs: dict | None = None) -> dict:
     """Play one episode and write its animation to ``out``; returns the record plus ``frames`` and ``fps``."""
     check_out(out)

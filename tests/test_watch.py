@@ -13,7 +13,7 @@ def test_play_writes_a_gif_whose_frames_follow_the_episode(tmp_path):
     from PIL import Image
 
     out = tmp_path / "new" / "episode.gif"
-    r = watch.play(get_policy("passive"), {"occupant": "50M", "pulse": "paper"}, out, frame_every_s=0.02,
+    r = watch.animate(get_policy("passive"), {"occupant": "50M", "pulse": "paper"}, out, frame_every_s=0.02,
                    max_episode_s=0.1)
     with Image.open(out) as im:
         assert im.n_frames == r["frames"] == 5            # every 20 ms of a 100 ms episode
