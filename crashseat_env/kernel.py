@@ -52,7 +52,7 @@ _G = G
 _PELVIS, _FOOT, _NDOF = dyn.PELVIS, dyn.FOOT, dyn.NDOF
 _COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG = dyn.COL_A0, dyn.COL_FSEAT, dyn.COL_FLEG, dyn.COL_DA0, \
     dyn.COL_DFLEG
-#: systems per block of the kernel (their inputs and end states in scratch rows of NCOL and NX numbers)
+#: systems per chunk of the kernel's product (their inputs and end states in scratch (NCOL, BLOCK), (NX, BLOCK))
 BLOCK = 64
 
 
@@ -86,86 +86,111 @@ def device_limit_scalar(f_coulomb, f_req, k, denom, c0, fmax, rate0):
 @numba.njit(cache=True)
 def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
                  cap, leg_k0, leg_c0, limit, pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel,
-                 yield_energy, visc_energy, zl, xl,
+                 yield_energy, visc_energy,
                  z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved):
     """One step of every system (see the module docstring); inputs first, then the arrays it fills.
 
     System ``s`` takes the propagator ``p_free[i_free[s]]``, or ``p_engaged[i_engaged[s]]`` when it starts
-    beyond the stroke limit, each (NCOL, NX): column by column, so that the product is summed over the
-    columns in order from 0, as ``np.einsum`` sums it.  The systems go in blocks of ``BLOCK``: the batch-last
-    rows are read and written along the batch (rows N apart would share cache sets when N is a power of 2),
-    each system's inputs and end state held in the scratch ``zl`` (BLOCK, NCOL) and ``xl`` (BLOCK, NX)."""
+    beyond the stroke limit, each (NCOL, NX).  A first pass along the batch makes the inputs ``z``; the systems
+    are then sorted by the propagator they take (a counting sort, stable) and each group goes in chunks of
+    ``BLOCK``: the chunk's inputs gathered into the scratch ``zc`` (NCOL, BLOCK), and its end states summed in
+    ``xc`` (NX, BLOCK) with the innermost loop over the chunk's systems (one propagator entry times a row of
+    inputs: SIMD across systems), column by column from 0, so that each system's product is summed in the
+    order ``np.einsum`` sums it; the Coulomb solve and the rest then go system by system, and the end states
+    are scattered back into ``xn``."""
     n = xt.shape[1]
-    for lo in range(0, n, BLOCK):
-        m = min(BLOCK, n - lo)
-        for i in range(NX):
-            for q in range(m):
-                v = xt[i, lo + q]
-                z[i, lo + q] = v
-                zl[q, i] = v
-        for q in range(m):
-            s = lo + q
-            zq = zl[q]
-            tn = t[s] + h
-            t_new[s] = tn
-            # pulse_accel: linear between samples, 0 outside the table
-            pos = tn / pulse_dt[s]
-            i0 = np.intp(_np_min(_np_max(pos, 0.0), k_last - 1.0))
-            frac = pos - i0
-            at = i0 + pulse_offset[s]
-            ac = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
-            acc1 = ac if (pos >= 0) and (pos < k_last) else 0.0
-            a1[s] = acc1
-            zq[_COL_A0] = a0[s]
-            zq[_COL_DA0] = acc1 - a0[s]
-            d = (zq[_FOOT] - zq[_PELVIS]) * leg_k0[s]
-            dd = (zq[_NDOF + _FOOT] - zq[_NDOF + _PELVIS]) * leg_c0[s]
-            res = leg_force[s] - (d + dd)
-            zq[_COL_FLEG] = res
-            zq[_COL_DFLEG] = res - leg_res_prev[s]
-            zq[_COL_FSEAT] = fconst[s]
-            stroke0 = -zq[SEAT]
-            start = stroke0 > limit[s]
-            P = p_engaged[i_engaged[s]] if start else p_free[i_free[s]]
-            acc = xl[q]
-            for i in range(NX):
-                acc[i] = 0.0
+    nf = p_free.shape[0]
+    ngroups = nf + p_engaged.shape[0]
+    key = np.empty(n, dtype=np.intp)
+    for i in range(NX):
+        for s in range(n):
+            z[i, s] = xt[i, s]
+    for s in range(n):
+        tn = t[s] + h
+        t_new[s] = tn
+        # pulse_accel: linear between samples, 0 outside the table
+        pos = tn / pulse_dt[s]
+        i0 = np.intp(_np_min(_np_max(pos, 0.0), k_last - 1.0))
+        frac = pos - i0
+        at = i0 + pulse_offset[s]
+        ac = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
+        acc1 = ac if (pos >= 0) and (pos < k_last) else 0.0
+        a1[s] = acc1
+        z[_COL_A0, s] = a0[s]
+        z[_COL_DA0, s] = acc1 - a0[s]
+        d = (xt[_FOOT, s] - xt[_PELVIS, s]) * leg_k0[s]
+        dd = (xt[_NDOF + _FOOT, s] - xt[_NDOF + _PELVIS, s]) * leg_c0[s]
+        res = leg_force[s] - (d + dd)
+        z[_COL_FLEG, s] = res
+        z[_COL_DFLEG, s] = res - leg_res_prev[s]
+        z[_COL_FSEAT, s] = fconst[s]
+        key[s] = nf + i_engaged[s] if -xt[SEAT, s] > limit[s] else i_free[s]
+    # counting sort by propagator: after it, group g is order[end[g - 1]:end[g]] (end[-1] = 0)
+    end = np.zeros(ngroups + 1, dtype=np.intp)
+    for s in range(n):
+        end[key[s] + 1] += 1
+    for g in range(ngroups):
+        end[g + 1] += end[g]
+    order = np.empty(n, dtype=np.intp)
+    for s in range(n):
+        g = key[s]
+        order[end[g]] = s
+        end[g] += 1
+    zc = np.empty((NCOL, BLOCK))
+    xc = np.empty((NX, BLOCK))
+    lo_g = 0
+    for g in range(ngroups):
+        hi_g = end[g]
+        if hi_g == lo_g:
+            continue
+        start = g >= nf
+        P = p_engaged[g - nf] if start else p_free[g]
+        for lo in range(lo_g, hi_g, BLOCK):
+            m = min(BLOCK, hi_g - lo)
             for j in range(NCOL):
-                zj = zq[j]
+                for q in range(m):
+                    zc[j, q] = z[j, order[lo + q]]
+            for i in range(NX):
+                for q in range(m):
+                    xc[i, q] = 0.0
+            for j in range(NCOL):
                 for i in range(NX):
-                    acc[i] += P[j, i] * zj
-            bv = bvs[s]
-            f_req = acc[VS] / (-bv)
-            cp = cap[s]
-            f = _np_min(_np_max(f_req, -cp), cp)
-            v0 = zq[VS]
-            if viscous:                     # the device limit: dynamics.device_limit's law and operations
-                k = c0[s] * bv
-                f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
-            f_abs[s] = f
-            for i in range(NX):             # the absorber's force through its column of the propagator
-                acc[i] += P[_COL_FSEAT, i] * f
-            if f == f_req:                  # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
-                acc[VS] = 0.0
-                if v0 == 0.0:
-                    acc[SEAT] = zq[SEAT]
-            stroke1 = -acc[SEAT]
-            yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
-            if viscous:
-                r0 = -v0
-                v1 = acc[VS]
-                visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
-            else:
-                visc_new[s] = visc_energy[s] + 0.0
-            floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + acc1)
-            engaged[s] = h if start else 0.0
-            involved[s] = start != (stroke1 > limit[s])
-        for j in range(NX, NCOL):
+                    pji = P[j, i]
+                    for q in range(m):
+                        xc[i, q] += pji * zc[j, q]
             for q in range(m):
-                z[j, lo + q] = zl[q, j]
-        for i in range(NX):
-            for q in range(m):
-                xn[i, lo + q] = xl[q, i]
+                s = order[lo + q]
+                bv = bvs[s]
+                f_req = xc[VS, q] / (-bv)
+                cp = cap[s]
+                f = _np_min(_np_max(f_req, -cp), cp)
+                v0 = zc[VS, q]
+                if viscous:                 # the device limit: dynamics.device_limit's law and operations
+                    k = c0[s] * bv
+                    f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
+                f_abs[s] = f
+                for i in range(NX):         # the absorber's force through its column of the propagator
+                    xc[i, q] += P[_COL_FSEAT, i] * f
+                if f == f_req:              # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
+                    xc[VS, q] = 0.0
+                    if v0 == 0.0:
+                        xc[SEAT, q] = zc[SEAT, q]
+                stroke0 = -zc[SEAT, q]
+                stroke1 = -xc[SEAT, q]
+                yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
+                if viscous:
+                    r0 = -v0
+                    v1 = xc[VS, q]
+                    visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
+                else:
+                    visc_new[s] = visc_energy[s] + 0.0
+                floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + a1[s])
+                engaged[s] = h if start else 0.0
+                involved[s] = start != (stroke1 > limit[s])
+            for i in range(NX):
+                for q in range(m):
+                    xn[i, order[lo + q]] = xc[i, q]
+        lo_g = hi_g
 
 
 @numba.njit(cache=True)
@@ -246,8 +271,7 @@ def _buffers(model: dyn.SimModel) -> dict:
     hot = model._hot
     buf = hot.get("_kernel")
     if buf is None or buf["z"].shape[1] != model.n:
-        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_),
-               "zl": np.empty((BLOCK, NCOL)), "xl": np.empty((BLOCK, NX)), "engaged_of": None}
+        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_), "engaged_of": None}
         hot["_kernel"] = buf
     return buf
 
@@ -327,7 +351,7 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
                  hot["fconst"], hot["bvs"], hot["c0"], hot["fmax"], np.ascontiguousarray(cap, dtype=float),
                  model.leg_k0, model.leg_c0, limit, model.pulse_flat, model.pulse_row_offset,
                  p.pulse_table_dt_s, float(p.pulse_table.shape[1] - 1), h, viscous, state.floor_vel_mps,
-                 state.ea_yield_energy_J, state.ea_viscous_energy_J, buf["zl"], buf["xl"],
+                 state.ea_yield_energy_J, state.ea_viscous_energy_J,
                  z, xnt, t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged, involved)
     impact = np.zeros(n)
     sub_max = None
