@@ -52,6 +52,7 @@ _G = G
 _PELVIS, _FOOT, _NDOF = dyn.PELVIS, dyn.FOOT, dyn.NDOF
 _COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG = dyn.COL_A0, dyn.COL_FSEAT, dyn.COL_FLEG, dyn.COL_DA0, \
     dyn.COL_DFLEG
+_NCOL7 = NCOL - NCOL % 7          # the product's columns taken seven at a time
 #: systems per chunk of the kernel's product (their inputs and end states in scratch (NCOL, BLOCK), (NX, BLOCK))
 BLOCK = 64
 
@@ -150,14 +151,21 @@ def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg
             for j in range(NCOL):
                 for q in range(m):
                     zc[j, q] = z[j, order[lo + q]]
-            for i in range(NX):
+            for i in range(NX):             # row i of the chunk's end states: sum_j P[j, i] z[j], j from 0
+                x = xc[i]
                 for q in range(m):
-                    xc[i, q] = 0.0
-            for j in range(NCOL):
-                for i in range(NX):
-                    pji = P[j, i]
+                    x[q] = 0.0
+                for j in range(0, _NCOL7, 7):   # seven columns per pass (fewer loads and stores of x), in order
+                    p0, p1, p2, p3, p4, p5, p6 = P[j, i], P[j + 1, i], P[j + 2, i], P[j + 3, i], P[j + 4, i], \
+                        P[j + 5, i], P[j + 6, i]
+                    z0, z1, z2, z3, z4, z5, z6 = zc[j], zc[j + 1], zc[j + 2], zc[j + 3], zc[j + 4], zc[j + 5], zc[j + 6]
                     for q in range(m):
-                        xc[i, q] += pji * zc[j, q]
+                        x[q] = ((((((x[q] + p0 * z0[q]) + p1 * z1[q]) + p2 * z2[q]) + p3 * z3[q]) + p4 * z4[q])
+                                + p5 * z5[q]) + p6 * z6[q]
+                for j in range(_NCOL7, NCOL):
+                    pji, zj = P[j, i], zc[j]
+                    for q in range(m):
+                        x[q] += pji * zj[q]
             for q in range(m):
                 s = order[lo + q]
                 bv = bvs[s]
