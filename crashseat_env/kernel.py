@@ -201,6 +201,86 @@ def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg
         lo_g = hi_g
 
 
+# the held leg's rows in the step's scratch W (_W_ROWS, N), between the kernels and NumPy's arccos, arctan2, expm1
+_W_CPHI, _W_CPSI, _W_H, _W_R2, _W_R, _W_DDOT, _W_PHI, _W_PSI, _W_AT, _W_E1, _W_E2, _W_JH, _W_JK, _W_TN, \
+    _W_FLEX = range(15)
+_W_ROWS = 15
+_HIP_A, _HIP_B = leg_mod.HIP_FLEX
+_HIP_LIN = leg_mod.HIP_EXT_LINEAR
+_KNEE_AF, _KNEE_BF = leg_mod.KNEE_FLEX
+_KNEE_AE, _KNEE_BE = leg_mod.KNEE_EXT
+_COS_KNEE_MIN, _COS_KNEE_MAX = leg_mod._COS_KNEE_MIN, leg_mod._COS_KNEE_MAX
+_CPSI_LO, _CPSI_HI = -1 + leg_mod._EPS, 1 - leg_mod._EPS
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _held_leg_pre(xt, foot_x, rsat_sq, height0, sum_sq, inv_2ll, diff_sq, inv_2lt, w):
+    """``leg.held_force`` up to its ``arccos`` and ``arctan2`` arguments, its operations in its order, from the
+    end-of-step state ``xt`` (NX, N), into the rows of ``w`` (the compression and its rate: foot less pelvis)."""
+    for s in range(xt.shape[1]):
+        delta = xt[_FOOT, s] - xt[_PELVIS, s]
+        delta_dot = xt[_NDOF + _FOOT, s] - xt[_NDOF + _PELVIS, s]
+        d = foot_x[s]
+        r2 = d * d
+        hl = np.sqrt(_np_max(rsat_sq[s] - r2, 0.0))
+        h_free = height0[s] - delta
+        h = _np_max(_np_min(h_free, hl), -hl)
+        w[_W_DDOT, s] = delta_dot * (1.0 if h == h_free else 0.0)
+        r2 += h * h
+        r = np.sqrt(r2)
+        w[_W_CPHI, s] = _np_min(_np_max((sum_sq[s] - r2) * inv_2ll[s], _COS_KNEE_MAX), _COS_KNEE_MIN)
+        w[_W_CPSI, s] = _np_min(_np_max((diff_sq[s] + r2) * inv_2lt[s] / r, _CPSI_LO), _CPSI_HI)
+        w[_W_H, s] = h
+        w[_W_R2, s] = r2
+        w[_W_R, s] = r
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _held_leg_mid(foot_x, alpha0, phi0, diff_sq, inv_2lt, ll, w):
+    """``leg.held_force`` from NumPy's ``arccos``/``arctan2`` (rows PHI, PSI, AT of ``w``) to its ``expm1``
+    arguments (rows E1, E2), with the Jacobians and the hip's linear extension term kept in ``w``."""
+    for s in range(w.shape[1]):
+        d = foot_x[s]
+        h, r2, r, cphi, cpsi = w[_W_H, s], w[_W_R2, s], w[_W_R, s], w[_W_CPHI, s], w[_W_CPSI, s]
+        theta_hip = alpha0[s] - (w[_W_AT, s] - w[_W_PSI, s])
+        theta_knee = phi0[s] - w[_W_PHI, s]
+        spsi = np.sqrt(1.0 - cpsi * cpsi)
+        q = (1.0 - diff_sq[s] / r2) * inv_2lt[s] / spsi * h / r
+        w[_W_JH, s] = d / r2 + q
+        w[_W_JK, s] = h / (np.sqrt(1.0 - cphi * cphi) * ll[s])
+        w[_W_E1, s] = _np_max(theta_hip, 0.0) * _HIP_B
+        w[_W_TN, s] = _np_min(theta_hip, 0.0) * _HIP_LIN
+        w[_W_E2, s] = _np_max(theta_knee, 0.0) * _KNEE_BF + _np_max(-theta_knee, 0.0) * _KNEE_BE
+        w[_W_FLEX, s] = 1.0 if theta_knee >= 0 else 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _held_leg_post(c_hip, c_knee, scale, w, force):
+    """``leg.held_force``'s torques and force from NumPy's ``expm1`` (rows E1, E2 of ``w``), into ``force``."""
+    for s in range(w.shape[1]):
+        dd, jh, jk = w[_W_DDOT, s], w[_W_JH, s], w[_W_JK, s]
+        tau_h = w[_W_E1, s] * _HIP_A + w[_W_TN, s]
+        tau_k = w[_W_E2, s] * (_KNEE_AF if w[_W_FLEX, s] != 0.0 else -_KNEE_AE)
+        tau_h = (tau_h + jh * dd * c_hip[s]) * jh
+        tau_k = (tau_k + jk * dd * c_knee[s]) * jk
+        force[s] = (tau_h + tau_k) * scale[s]
+
+
+def _held_force(g, xt, foot_x, w) -> np.ndarray:
+    """``leg.held_force(g, foot - pelvis, their rate, foot_x)`` of the end-of-step state ``xt`` (NX, N), bit for
+    bit: its arithmetic compiled in three passes, its ``arccos``, ``arctan2`` and ``expm1`` NumPy's own."""
+    _held_leg_pre(xt, foot_x, g._rsat_sq, g.height0_m, g._sum_sq, g._inv_2ll, g._diff_sq, g._inv_2lt, w)
+    np.arccos(w[_W_CPHI], out=w[_W_PHI])
+    np.arccos(w[_W_CPSI], out=w[_W_PSI])
+    np.arctan2(w[_W_H], foot_x, out=w[_W_AT])
+    _held_leg_mid(foot_x, g.alpha0, g.phi0, g._diff_sq, g._inv_2lt, g._ll, w)
+    np.expm1(w[_W_E1], out=w[_W_E1])
+    np.expm1(w[_W_E2], out=w[_W_E2])
+    force = np.empty(xt.shape[1])
+    _held_leg_post(g.c_hip, g.c_knee, g.scale, w, force)
+    return force
+
+
 @numba.njit(cache=True)
 def _outputs_kernel(xt, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_butt, c_butt, k_boot, c_boot,
                     limit, k_es, c_es, floor_v, height0, yield_energy, visc_energy,
@@ -279,7 +359,8 @@ def _buffers(model: dyn.SimModel) -> dict:
     hot = model._hot
     buf = hot.get("_kernel")
     if buf is None or buf["z"].shape[1] != model.n:
-        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_), "engaged_of": None}
+        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_), "engaged_of": None,
+               "w": np.empty((_W_ROWS, model.n))}
         hot["_kernel"] = buf
     return buf
 
@@ -380,8 +461,7 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
     xn = xnt.T
     g = model.leg_geometry
     if g._all_exact_held:
-        leg_force = leg_mod.held_force(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
-                                       state.foot_x_m)
+        leg_force = _held_force(g, xnt, state.foot_x_m, buf["w"])
         foot_x = state.foot_x_m.copy()
     else:
         leg = leg_mod.response(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
