@@ -50,11 +50,13 @@ from .pulses import G
 NX, NCOL, VS, SEAT = dyn.NX, dyn.NCOL, dyn.VS, dyn.SEAT
 _G = G
 _PELVIS, _FOOT, _NDOF = dyn.PELVIS, dyn.FOOT, dyn.NDOF
+_DRI_X, _DRI_PELVIS_X = dyn.DRI_X, dyn.DRI_PELVIS_X
 _COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG = dyn.COL_A0, dyn.COL_FSEAT, dyn.COL_FLEG, dyn.COL_DA0, \
     dyn.COL_DFLEG
-_NCOL7 = NCOL - NCOL % 7          # the product's columns taken seven at a time
-#: systems per chunk of the kernel's product (their inputs and end states in scratch (NCOL, BLOCK), (NX, BLOCK))
-BLOCK = 64
+# the kernel's product is written out for this layout: 16 state entries, then the five inputs in this order
+assert (NX, NCOL, _COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG) == (16, 21, 16, 17, 18, 19, 20)
+#: the end of step's numbers each below this bound over their count: every sum of them finite, in any order
+_FINITE_BOUND = 1e308
 
 
 @numba.njit(cache=True, inline="always")
@@ -85,28 +87,23 @@ def device_limit_scalar(f_coulomb, f_req, k, denom, c0, fmax, rate0):
 
 
 @numba.njit(cache=True)
-def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
+def _step_kernel(p_free, i_free, p_engaged, i_engaged, x, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
                  cap, leg_k0, leg_c0, limit, pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel,
                  yield_energy, visc_energy,
                  z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved):
     """One step of every system (see the module docstring); inputs first, then the arrays it fills.
 
-    System ``s`` takes the propagator ``p_free[i_free[s]]``, or ``p_engaged[i_engaged[s]]`` when it starts
-    beyond the stroke limit, each (NCOL, NX).  A first pass along the batch makes the inputs ``z``; the systems
-    are then sorted by the propagator they take (a counting sort, stable) and each group goes in chunks of
-    ``BLOCK``: the chunk's inputs gathered into the scratch ``zc`` (NCOL, BLOCK), and its end states summed in
-    ``xc`` (NX, BLOCK) with the innermost loop over the chunk's systems (one propagator entry times a row of
-    inputs: SIMD across systems), column by column from 0, so that each system's product is summed in the
-    order ``np.einsum`` sums it; the Coulomb solve and the rest then go system by system, and the end states
-    are scattered back into ``xn``."""
-    n = xt.shape[1]
-    nf = p_free.shape[0]
-    ngroups = nf + p_engaged.shape[0]
-    key = np.empty(n, dtype=np.intp)
-    for i in range(NX):
-        for s in range(n):
-            z[i, s] = xt[i, s]
+    The state ``x`` and the end state ``xn`` are system-major (N, NX): a system's 16 numbers are contiguous.
+    System ``s`` takes the propagator ``P = p_free[i_free[s]]``, or ``p_engaged[i_engaged[s]]`` when it starts
+    beyond the stroke limit, each (NCOL, NX), and its end state is ``xn[s, i] = sum_j P[j, i] z[j]``, written
+    out as one expression per ``i``, summed from 0 over the columns in order as ``np.einsum`` sums it; the loop
+    over ``i`` reads rows of ``P`` with the inputs fixed (SIMD across the state's entries).  The inputs
+    beyond the state (floor acceleration, seat force, the leg's remainder, their changes) are also written into
+    the rows ``NX:`` of the batch-last ``z`` (NCOL, N), for the end-stop sub-steps and the leg's remainder."""
+    n = x.shape[0]
     for s in range(n):
+        xs = x[s]
+        out = xn[s]
         tn = t[s] + h
         t_new[s] = tn
         # pulse_accel: linear between samples, 0 outside the table
@@ -117,88 +114,57 @@ def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg
         ac = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
         acc1 = ac if (pos >= 0) and (pos < k_last) else 0.0
         a1[s] = acc1
-        z[_COL_A0, s] = a0[s]
-        z[_COL_DA0, s] = acc1 - a0[s]
-        d = (xt[_FOOT, s] - xt[_PELVIS, s]) * leg_k0[s]
-        dd = (xt[_NDOF + _FOOT, s] - xt[_NDOF + _PELVIS, s]) * leg_c0[s]
+        d = (xs[_FOOT] - xs[_PELVIS]) * leg_k0[s]
+        dd = (xs[_NDOF + _FOOT] - xs[_NDOF + _PELVIS]) * leg_c0[s]
         res = leg_force[s] - (d + dd)
-        z[_COL_FLEG, s] = res
-        z[_COL_DFLEG, s] = res - leg_res_prev[s]
-        z[_COL_FSEAT, s] = fconst[s]
-        key[s] = nf + i_engaged[s] if -xt[SEAT, s] > limit[s] else i_free[s]
-    # counting sort by propagator: after it, group g is order[end[g - 1]:end[g]] (end[-1] = 0)
-    end = np.zeros(ngroups + 1, dtype=np.intp)
-    for s in range(n):
-        end[key[s] + 1] += 1
-    for g in range(ngroups):
-        end[g + 1] += end[g]
-    order = np.empty(n, dtype=np.intp)
-    for s in range(n):
-        g = key[s]
-        order[end[g]] = s
-        end[g] += 1
-    zc = np.empty((NCOL, BLOCK))
-    xc = np.empty((NX, BLOCK))
-    lo_g = 0
-    for g in range(ngroups):
-        hi_g = end[g]
-        if hi_g == lo_g:
-            continue
-        start = g >= nf
-        P = p_engaged[g - nf] if start else p_free[g]
-        for lo in range(lo_g, hi_g, BLOCK):
-            m = min(BLOCK, hi_g - lo)
-            for j in range(NCOL):
-                for q in range(m):
-                    zc[j, q] = z[j, order[lo + q]]
-            for i in range(NX):             # row i of the chunk's end states: sum_j P[j, i] z[j], j from 0
-                x = xc[i]
-                for q in range(m):
-                    x[q] = 0.0
-                for j in range(0, _NCOL7, 7):   # seven columns per pass (fewer loads and stores of x), in order
-                    p0, p1, p2, p3, p4, p5, p6 = P[j, i], P[j + 1, i], P[j + 2, i], P[j + 3, i], P[j + 4, i], \
-                        P[j + 5, i], P[j + 6, i]
-                    z0, z1, z2, z3, z4, z5, z6 = zc[j], zc[j + 1], zc[j + 2], zc[j + 3], zc[j + 4], zc[j + 5], zc[j + 6]
-                    for q in range(m):
-                        x[q] = ((((((x[q] + p0 * z0[q]) + p1 * z1[q]) + p2 * z2[q]) + p3 * z3[q]) + p4 * z4[q])
-                                + p5 * z5[q]) + p6 * z6[q]
-                for j in range(_NCOL7, NCOL):
-                    pji, zj = P[j, i], zc[j]
-                    for q in range(m):
-                        x[q] += pji * zj[q]
-            for q in range(m):
-                s = order[lo + q]
-                bv = bvs[s]
-                f_req = xc[VS, q] / (-bv)
-                cp = cap[s]
-                f = _np_min(_np_max(f_req, -cp), cp)
-                v0 = zc[VS, q]
-                if viscous:                 # the device limit: dynamics.device_limit's law and operations
-                    k = c0[s] * bv
-                    f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
-                f_abs[s] = f
-                for i in range(NX):         # the absorber's force through its column of the propagator
-                    xc[i, q] += P[_COL_FSEAT, i] * f
-                if f == f_req:              # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
-                    xc[VS, q] = 0.0
-                    if v0 == 0.0:
-                        xc[SEAT, q] = zc[SEAT, q]
-                stroke0 = -zc[SEAT, q]
-                stroke1 = -xc[SEAT, q]
-                yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
-                if viscous:
-                    r0 = -v0
-                    v1 = xc[VS, q]
-                    visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
-                else:
-                    visc_new[s] = visc_energy[s] + 0.0
-                floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + a1[s])
-                engaged[s] = h if start else 0.0
-                involved[s] = start != (stroke1 > limit[s])
-            for i in range(NX):
-                for q in range(m):
-                    xn[i, order[lo + q]] = xc[i, q]
-        lo_g = hi_g
+        z16 = a0[s]                         # COL_A0, COL_FSEAT, COL_FLEG, COL_DA0, COL_DFLEG
+        z17 = fconst[s]
+        z18 = res
+        z19 = acc1 - z16
+        z20 = res - leg_res_prev[s]
+        z[_COL_A0, s] = z16
+        z[_COL_FSEAT, s] = z17
+        z[_COL_FLEG, s] = z18
+        z[_COL_DA0, s] = z19
+        z[_COL_DFLEG, s] = z20
+        stroke0 = -xs[SEAT]
+        start = stroke0 > limit[s]
+        P = p_engaged[i_engaged[s]] if start else p_free[i_free[s]]
+        z0, z1, z2, z3, z4, z5, z6, z7 = xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6], xs[7]
+        z8, z9, z10, z11, z12, z13, z14, z15 = xs[8], xs[9], xs[10], xs[11], xs[12], xs[13], xs[14], xs[15]
+        for i in range(NX):
+            out[i] = ((((((((((((((((((((0.0 + P[0, i] * z0) + P[1, i] * z1) + P[2, i] * z2) + P[3, i] * z3)
+                                         + P[4, i] * z4) + P[5, i] * z5) + P[6, i] * z6) + P[7, i] * z7)
+                                     + P[8, i] * z8) + P[9, i] * z9) + P[10, i] * z10) + P[11, i] * z11)
+                                 + P[12, i] * z12) + P[13, i] * z13) + P[14, i] * z14) + P[15, i] * z15)
+                             + P[16, i] * z16) + P[17, i] * z17) + P[18, i] * z18) + P[19, i] * z19) \
+                + P[20, i] * z20
+        bv = bvs[s]
+        f_req = out[VS] / (-bv)
+        cp = cap[s]
+        f = _np_min(_np_max(f_req, -cp), cp)
+        v0 = xs[VS]
+        if viscous:                         # the device limit: dynamics.device_limit's law and operations
+            k = c0[s] * bv
+            f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
+        f_abs[s] = f
+        for i in range(NX):                 # the absorber's force through its column of the propagator
+            out[i] += P[_COL_FSEAT, i] * f
+        if f == f_req:                      # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
+            out[VS] = 0.0
+            if v0 == 0.0:
+                out[SEAT] = xs[SEAT]
+        stroke1 = -out[SEAT]
+        yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
+        if viscous:
+            r0 = -v0
+            v1 = out[VS]
+            visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
+        else:
+            visc_new[s] = visc_energy[s] + 0.0
+        floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + acc1)
+        engaged[s] = h if start else 0.0
+        involved[s] = start != (stroke1 > limit[s])
 
 
 # the held leg's rows in the step's scratch W (_W_ROWS, N), between the kernels and NumPy's arccos, arctan2, expm1
@@ -214,12 +180,12 @@ _CPSI_LO, _CPSI_HI = -1 + leg_mod._EPS, 1 - leg_mod._EPS
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _held_leg_pre(xt, foot_x, rsat_sq, height0, sum_sq, inv_2ll, diff_sq, inv_2lt, w):
+def _held_leg_pre(x, foot_x, rsat_sq, height0, sum_sq, inv_2ll, diff_sq, inv_2lt, w):
     """``leg.held_force`` up to its ``arccos`` and ``arctan2`` arguments, its operations in its order, from the
-    end-of-step state ``xt`` (NX, N), into the rows of ``w`` (the compression and its rate: foot less pelvis)."""
-    for s in range(xt.shape[1]):
-        delta = xt[_FOOT, s] - xt[_PELVIS, s]
-        delta_dot = xt[_NDOF + _FOOT, s] - xt[_NDOF + _PELVIS, s]
+    end-of-step state ``x`` (N, NX), into the rows of ``w`` (the compression and its rate: foot less pelvis)."""
+    for s in range(x.shape[0]):
+        delta = x[s, _FOOT] - x[s, _PELVIS]
+        delta_dot = x[s, _NDOF + _FOOT] - x[s, _NDOF + _PELVIS]
         d = foot_x[s]
         r2 = d * d
         hl = np.sqrt(_np_max(rsat_sq[s] - r2, 0.0))
@@ -266,40 +232,40 @@ def _held_leg_post(c_hip, c_knee, scale, w, force):
         force[s] = (tau_h + tau_k) * scale[s]
 
 
-def _held_force(g, xt, foot_x, w) -> np.ndarray:
-    """``leg.held_force(g, foot - pelvis, their rate, foot_x)`` of the end-of-step state ``xt`` (NX, N), bit for
+def _held_force(g, x, foot_x, w) -> np.ndarray:
+    """``leg.held_force(g, foot - pelvis, their rate, foot_x)`` of the end-of-step state ``x`` (N, NX), bit for
     bit: its arithmetic compiled in three passes, its ``arccos``, ``arctan2`` and ``expm1`` NumPy's own."""
-    _held_leg_pre(xt, foot_x, g._rsat_sq, g.height0_m, g._sum_sq, g._inv_2ll, g._diff_sq, g._inv_2lt, w)
+    _held_leg_pre(x, foot_x, g._rsat_sq, g.height0_m, g._sum_sq, g._inv_2ll, g._diff_sq, g._inv_2lt, w)
     np.arccos(w[_W_CPHI], out=w[_W_PHI])
     np.arccos(w[_W_CPSI], out=w[_W_PSI])
     np.arctan2(w[_W_H], foot_x, out=w[_W_AT])
     _held_leg_mid(foot_x, g.alpha0, g.phi0, g._diff_sq, g._inv_2lt, g._ll, w)
     np.expm1(w[_W_E1], out=w[_W_E1])
     np.expm1(w[_W_E2], out=w[_W_E2])
-    force = np.empty(xt.shape[1])
+    force = np.empty(x.shape[0])
     _held_leg_post(g.c_hip, g.c_knee, g.scale, w, force)
     return force
 
 
 @numba.njit(cache=True)
-def _outputs_kernel(xt, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_butt, c_butt, k_boot, c_boot,
+def _outputs_kernel(x, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_butt, c_butt, k_boot, c_boot,
                     limit, k_es, c_es, floor_v, height0, yield_energy, visc_energy,
                     f3, f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot,
-                    seat_vel, ea_energy, seat_acc_abs, head_acc_abs, over_centre):
-    """``dynamics._outputs`` of the end-of-step state ``xt`` (NX, N) for a model without a flight suspension:
+                    seat_vel, ea_energy, seat_acc_abs, head_acc_abs, over_centre, dri, dri_pelvis):
+    """``dynamics._outputs`` of the end-of-step state ``x`` (N, NX) for a model without a flight suspension:
     its operations in its order, into the given arrays (``f3`` (3, N): cervical, thoracic, lumbar, their
-    static loads added)."""
-    n = xt.shape[1]
+    static loads added; ``dri``, ``dri_pelvis``: the two DRI deflections, as contiguous arrays)."""
+    n = x.shape[0]
     for s in range(n):
         for r in range(3):                  # cervical, thoracic, lumbar: k (y_lower - y_upper) + c (v_lower - v_upper)
-            f = (xt[r + 1, s] - xt[r, s]) * k3[r, s]
-            f += (xt[_NDOF + r + 1, s] - xt[_NDOF + r, s]) * c3[r, s]
+            f = (x[s, r + 1] - x[s, r]) * k3[r, s]
+            f += (x[s, _NDOF + r + 1] - x[s, _NDOF + r]) * c3[r, s]
             f3[r, s] = f
-        vs = xt[VS, s]
-        fb = k_butt[s] * (xt[SEAT, s] - xt[_PELVIS, s]) + c_butt[s] * (vs - xt[_NDOF + _PELVIS, s])
+        vs = x[s, VS]
+        fb = k_butt[s] * (x[s, SEAT] - x[s, _PELVIS]) + c_butt[s] * (vs - x[s, _NDOF + _PELVIS])
         f_butt[s] = fb
-        boot[s] = m[_FOOT, s] * _G + (k_boot[s] * (0.0 - xt[_FOOT, s]) + c_boot[s] * (0.0 - xt[_NDOF + _FOOT, s]))
-        st = -xt[SEAT, s]
+        boot[s] = m[_FOOT, s] * _G + (k_boot[s] * (0.0 - x[s, _FOOT]) + c_boot[s] * (0.0 - x[s, _NDOF + _FOOT]))
+        st = -x[s, SEAT]
         rate = -vs
         stroke[s] = st
         stroke_rate[s] = rate
@@ -320,23 +286,38 @@ def _outputs_kernel(xt, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k
         buttocks[s] = static[3, s] + fb
         seat_vel[s] = floor_v[s] + vs
         ea_energy[s] = yield_energy[s] + visc_energy[s]
-        over_centre[s] = (xt[_FOOT, s] - xt[_PELVIS, s]) > height0[s]
+        over_centre[s] = (x[s, _FOOT] - x[s, _PELVIS]) > height0[s]
+        dri[s] = x[s, _DRI_X]
+        dri_pelvis[s] = x[s, _DRI_PELVIS_X]
 
 
-def _outputs(model: dyn.SimModel, s: dyn.SimState, xt, f_abs, cmd_report, impact, sub_max, f_mean,
+@numba.njit(cache=True)
+def _all_below(bound, x, a, b, c, d, e, f, g):
+    """Whether every number of ``x`` and ``a`` .. ``g`` is below ``bound`` in magnitude (False at a NaN)."""
+    out = 0
+    for v in x.ravel():
+        out |= not abs(v) < bound
+    for arr in (a, b, c, d, e, f, g):
+        for v in arr:
+            out |= not abs(v) < bound
+    return out == 0
+
+
+def _outputs(model: dyn.SimModel, s: dyn.SimState, x, f_abs, cmd_report, impact, sub_max, f_mean,
              engaged) -> dyn.StepOutputs:
     """:func:`crashseat_env.dynamics._outputs` through :func:`_outputs_kernel` (a model without a suspension)."""
     p, hot, n = model.params, model._hot, model.n
     f3 = np.empty((3, n))
-    outs = [np.empty(n) for _ in range(14)]
+    outs = [np.empty(n) for _ in range(16)]
     over = np.empty(n, dtype=np.bool_)
-    _outputs_kernel(xt, f_abs, model.mr_viscous, model.absorber_static_N, hot["k3"], hot["c3"], hot["static"],
+    _outputs_kernel(x, f_abs, model.mr_viscous, model.absorber_static_N, hot["k3"], hot["c3"], hot["static"],
                     hot["m"], p.k_buttocks, p.c_buttocks, p.k_boot, p.c_boot, p.stroke_limit_m, p.end_stop_k,
                     p.end_stop_c, s.floor_vel_mps, model.leg_geometry.height0_m, s.ea_yield_energy_J,
-                    s.ea_viscous_energy_J, f3, *outs, over)
+                    s.ea_viscous_energy_J, f3, *outs[:14], over, *outs[14:])
     f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
-        seat_abs, head_abs = outs
-    step_max = [lumbar, seat_abs, head_abs, xt[dyn.DRI_X], xt[dyn.DRI_PELVIS_X]]
+        seat_abs, head_abs = outs[:14]
+    dri, dri_pelvis = outs[14:]
+    step_max = [lumbar, seat_abs, head_abs, dri, dri_pelvis]
     if sub_max is not None:                 # the sub-steps' maxima of the systems re-run (dynamics._outputs)
         idx, maxima = sub_max
         step_max = [v.copy() for v in step_max]
@@ -348,8 +329,8 @@ def _outputs(model: dyn.SimModel, s: dyn.SimState, xt, f_abs, cmd_report, impact
         end_stop_N=f_es, end_stop_impact_mps=impact, stroke_m=stroke, stroke_rate_mps=stroke_rate,
         seat_acc_mps2=seat_acc, floor_acc_mps2=s.floor_acc_mps2, head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
         floor_vel_mps=s.floor_vel_mps, ea_energy_J=ea_energy, ea_yield_energy_J=s.ea_yield_energy_J,
-        ea_viscous_energy_J=s.ea_viscous_energy_J, dri_deflection_m=xt[dyn.DRI_X],
-        dri_pelvis_deflection_m=xt[dyn.DRI_PELVIS_X], ea_coulomb_mean_N=f_mean, end_stop_engaged_s=engaged,
+        ea_viscous_energy_J=s.ea_viscous_energy_J, dri_deflection_m=dri,
+        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_mean, end_stop_engaged_s=engaged,
         seat_acc_abs_step_max_mps2=step_max[1], head_acc_abs_step_max_mps2=step_max[2],
         dri_step_max_m=step_max[3], dri_pelvis_step_max_m=step_max[4], leg_over_centre=over)
 
@@ -415,15 +396,15 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
                          "use the state from initial_state(model)")
     force_cmd = dyn.check_command(force_cmd, n)
     t = state.t
-    xt = state.x.T
-    if not xt.flags.c_contiguous:
-        xt = np.ascontiguousarray(xt)
+    x = state.x                             # system-major (N, NX), as the kernel's states are
+    if not x.flags.c_contiguous:
+        x = np.ascontiguousarray(x)
     if not np.isfinite(t.sum()):
         dyn._raise_non_finite(model, state, np.where(np.isfinite(t)[:, None], state.x, np.nan))
     cap, mr_new, cmd_report = dyn._capacity(model, state, force_cmd, h)
     hot = dyn._hot_arrays(model)
     limit = p.stroke_limit_m
-    start_contact = -xt[SEAT] > limit
+    start_contact = -x[:, SEAT] > limit
     stale = np.nonzero(hot["stale"])[0]     # rows update_systems rewrote since the last step
     changed = (start_contact != hot["contact"]) | hot["stale"]
     if changed.any():                       # the seat force and the stroke rate's response of the region
@@ -432,23 +413,24 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
     buf = _buffers(model)
     z, involved = buf["z"], buf["involved"]
     p_free, i_free, p_engaged, i_engaged = _propagators(model, buf, stale)
-    xnt = np.empty((NX, n))
+    xn = np.empty((n, NX))
     t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = (np.empty(n) for _ in range(7))
     viscous = hot["any_viscous"]
-    _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, state.floor_acc_mps2, state.leg_force_N,
+    _step_kernel(p_free, i_free, p_engaged, i_engaged, x, t, state.floor_acc_mps2, state.leg_force_N,
                  state.leg_residual_prev_N,
                  hot["fconst"], hot["bvs"], hot["c0"], hot["fmax"], np.ascontiguousarray(cap, dtype=float),
                  model.leg_k0, model.leg_c0, limit, model.pulse_flat, model.pulse_row_offset,
                  p.pulse_table_dt_s, float(p.pulse_table.shape[1] - 1), h, viscous, state.floor_vel_mps,
                  state.ea_yield_energy_J, state.ea_viscous_energy_J,
-                 z, xnt, t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged, involved)
+                 z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged, involved)
     impact = np.zeros(n)
     sub_max = None
     f_mean = f_abs
     if involved.any():                      # end-stop steps: the reference's sub-steps
         idx = np.nonzero(involved)[0]
+        z[:NX, idx] = x[idx].T              # the kernel fills the input rows of z only
         xs, fa_mean, fa_end, ea_w, v_w, imp, maxima, eng = dyn._fine_steps(model, idx, z, a1[idx], cap[idx])
-        xnt[:, idx] = xs
+        xn[idx] = xs.T
         f_mean = f_abs.copy()
         f_mean[idx] = fa_mean
         f_abs[idx] = fa_end
@@ -458,21 +440,23 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
         impact[idx] = imp
         engaged[idx] = eng
         sub_max = (idx, maxima)
-    xn = xnt.T
     g = model.leg_geometry
     if g._all_exact_held:
-        leg_force = _held_force(g, xnt, state.foot_x_m, buf["w"])
+        leg_force = _held_force(g, xn, state.foot_x_m, buf["w"])
         foot_x = state.foot_x_m.copy()
     else:
-        leg = leg_mod.response(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
+        leg = leg_mod.response(g, xn[:, _FOOT] - xn[:, _PELVIS], xn[:, _NDOF + _FOOT] - xn[:, _NDOF + _PELVIS],
                                state.foot_x_m, energy=False)
         leg_force = leg.force_N
         foot_x = state.foot_x_m + h * leg.foot_rate_mps
     fleg_res = z[_COL_FLEG].copy()
     new_state = dyn.SimState(xn, t_new, mr_new, leg_force, fleg_res, yield_new, visc_new, a1, floor_vel, foot_x,
                              state.step_count + 1)
-    if not np.isfinite(xnt.sum() + leg_force.sum() + yield_new.sum() + visc_new.sum() + foot_x.sum()
+    # the reference's check (every sum finite) where a number is not small enough for any sum to be finite
+    if not _all_below(_FINITE_BOUND / (n * (NX + 7)), xn, leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new,
+                      state.mr_force_N) and \
+            not np.isfinite(np.ascontiguousarray(xn.T).sum() + leg_force.sum() + yield_new.sum() + visc_new.sum() + foot_x.sum()
                        + floor_vel.sum() + mr_new.sum() + state.mr_force_N.sum()):
         extra = np.stack([leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new, state.mr_force_N], axis=1)
         dyn._raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
-    return new_state, _outputs(model, new_state, xnt, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
+    return new_state, _outputs(model, new_state, xn, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
