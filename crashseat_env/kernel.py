@@ -87,23 +87,24 @@ def device_limit_scalar(f_coulomb, f_req, k, denom, c0, fmax, rate0):
 
 
 @numba.njit(cache=True)
-def _step_kernel(p_free, i_free, p_engaged, i_engaged, x, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
+def _step_kernel(p_all, n_free, i_free, i_engaged, x, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
                  cap, leg_k0, leg_c0, limit, pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel,
                  yield_energy, visc_energy,
                  z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved):
     """One step of every system (see the module docstring); inputs first, then the arrays it fills.
 
     The state ``x`` and the end state ``xn`` are system-major (N, NX): a system's 16 numbers are contiguous.
-    System ``s`` takes the propagator ``P = p_free[i_free[s]]``, or ``p_engaged[i_engaged[s]]`` when it starts
-    beyond the stroke limit, each (NCOL, NX), and its end state is ``xn[s, i] = sum_j P[j, i] z[j]``, written
-    out as one expression per ``i``, summed from 0 over the columns in order as ``np.einsum`` sums it; the loop
-    over ``i`` reads rows of ``P`` with the inputs fixed (SIMD across the state's entries).  The inputs
+    System ``s`` takes the propagator ``P = p_all[i_free[s]]``, or ``p_all[n_free + i_engaged[s]]`` when it
+    starts beyond the stroke limit, each (NCOL, NX), and its end state is ``xn[s, i] = sum_j P[j, i] z[j]``,
+    written out term by term, summed from 0 over the columns in order as ``np.einsum`` sums it; the loop over
+    ``i`` reads rows of ``P`` with the inputs fixed (SIMD across the state's entries).  The inputs
     beyond the state (floor acceleration, seat force, the leg's remainder, their changes) are also written into
-    the rows ``NX:`` of the batch-last ``z`` (NCOL, N), for the end-stop sub-steps and the leg's remainder."""
+    the rows ``NX:`` of the batch-last ``z`` (NCOL, N), for the end-stop sub-steps and the leg's remainder.
+    Arrays are indexed directly, not through per-system views (a view's reference count costs more than the
+    system's arithmetic)."""
     n = x.shape[0]
-    for s in range(n):
-        xs = x[s]
-        out = xn[s]
+    blk = np.empty(n, dtype=np.intp)        # each system's block of p_all
+    for s in range(n):                      # the inputs
         tn = t[s] + h
         t_new[s] = tn
         # pulse_accel: linear between samples, 0 outside the table
@@ -114,8 +115,8 @@ def _step_kernel(p_free, i_free, p_engaged, i_engaged, x, t, a0, leg_force, leg_
         ac = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
         acc1 = ac if (pos >= 0) and (pos < k_last) else 0.0
         a1[s] = acc1
-        d = (xs[_FOOT] - xs[_PELVIS]) * leg_k0[s]
-        dd = (xs[_NDOF + _FOOT] - xs[_NDOF + _PELVIS]) * leg_c0[s]
+        d = (x[s, _FOOT] - x[s, _PELVIS]) * leg_k0[s]
+        dd = (x[s, _NDOF + _FOOT] - x[s, _NDOF + _PELVIS]) * leg_c0[s]
         res = leg_force[s] - (d + dd)
         z16 = a0[s]                         # COL_A0, COL_FSEAT, COL_FLEG, COL_DA0, COL_DFLEG
         z17 = fconst[s]
@@ -127,42 +128,64 @@ def _step_kernel(p_free, i_free, p_engaged, i_engaged, x, t, a0, leg_force, leg_
         z[_COL_FLEG, s] = z18
         z[_COL_DA0, s] = z19
         z[_COL_DFLEG, s] = z20
-        stroke0 = -xs[SEAT]
-        start = stroke0 > limit[s]
-        P = p_engaged[i_engaged[s]] if start else p_free[i_free[s]]
-        z0, z1, z2, z3, z4, z5, z6, z7 = xs[0], xs[1], xs[2], xs[3], xs[4], xs[5], xs[6], xs[7]
-        z8, z9, z10, z11, z12, z13, z14, z15 = xs[8], xs[9], xs[10], xs[11], xs[12], xs[13], xs[14], xs[15]
-        for i in range(NX):
-            out[i] = ((((((((((((((((((((0.0 + P[0, i] * z0) + P[1, i] * z1) + P[2, i] * z2) + P[3, i] * z3)
-                                         + P[4, i] * z4) + P[5, i] * z5) + P[6, i] * z6) + P[7, i] * z7)
-                                     + P[8, i] * z8) + P[9, i] * z9) + P[10, i] * z10) + P[11, i] * z11)
-                                 + P[12, i] * z12) + P[13, i] * z13) + P[14, i] * z14) + P[15, i] * z15)
-                             + P[16, i] * z16) + P[17, i] * z17) + P[18, i] * z18) + P[19, i] * z19) \
-                + P[20, i] * z20
+        blk[s] = n_free + i_engaged[s] if -x[s, SEAT] > limit[s] else i_free[s]
+    for s in range(n):                      # the product: each system's sums are one chain, systems overlap
+        b = blk[s]
+        z16, z17, z18, z19, z20 = z[_COL_A0, s], z[_COL_FSEAT, s], z[_COL_FLEG, s], z[_COL_DA0, s], z[_COL_DFLEG, s]
+        z0, z1, z2, z3, z4, z5, z6, z7 = x[s, 0], x[s, 1], x[s, 2], x[s, 3], x[s, 4], x[s, 5], x[s, 6], x[s, 7]
+        z8, z9, z10, z11, z12, z13, z14, z15 = x[s, 8], x[s, 9], x[s, 10], x[s, 11], x[s, 12], x[s, 13], \
+            x[s, 14], x[s, 15]
+        for i in range(NX):                 # sum_j P[j, i] z_j, from 0 over j in order (as np.einsum)
+            v = 0.0 + p_all[b, 0, i] * z0
+            v = v + p_all[b, 1, i] * z1
+            v = v + p_all[b, 2, i] * z2
+            v = v + p_all[b, 3, i] * z3
+            v = v + p_all[b, 4, i] * z4
+            v = v + p_all[b, 5, i] * z5
+            v = v + p_all[b, 6, i] * z6
+            v = v + p_all[b, 7, i] * z7
+            v = v + p_all[b, 8, i] * z8
+            v = v + p_all[b, 9, i] * z9
+            v = v + p_all[b, 10, i] * z10
+            v = v + p_all[b, 11, i] * z11
+            v = v + p_all[b, 12, i] * z12
+            v = v + p_all[b, 13, i] * z13
+            v = v + p_all[b, 14, i] * z14
+            v = v + p_all[b, 15, i] * z15
+            v = v + p_all[b, 16, i] * z16
+            v = v + p_all[b, 17, i] * z17
+            v = v + p_all[b, 18, i] * z18
+            v = v + p_all[b, 19, i] * z19
+            v = v + p_all[b, 20, i] * z20
+            xn[s, i] = v
+    for s in range(n):
+        b = blk[s]
+        stroke0 = -x[s, SEAT]
+        start = b >= n_free
         bv = bvs[s]
-        f_req = out[VS] / (-bv)
+        f_req = xn[s, VS] / (-bv)
         cp = cap[s]
         f = _np_min(_np_max(f_req, -cp), cp)
-        v0 = xs[VS]
+        v0 = x[s, VS]
         if viscous:                         # the device limit: dynamics.device_limit's law and operations
             k = c0[s] * bv
             f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
         f_abs[s] = f
         for i in range(NX):                 # the absorber's force through its column of the propagator
-            out[i] += P[_COL_FSEAT, i] * f
+            xn[s, i] += p_all[b, _COL_FSEAT, i] * f
         if f == f_req:                      # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
-            out[VS] = 0.0
+            xn[s, VS] = 0.0
             if v0 == 0.0:
-                out[SEAT] = xs[SEAT]
-        stroke1 = -out[SEAT]
+                xn[s, SEAT] = x[s, SEAT]
+        stroke1 = -xn[s, SEAT]
         yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
         if viscous:
             r0 = -v0
-            v1 = out[VS]
+            v1 = xn[s, VS]
             visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
         else:
             visc_new[s] = visc_energy[s] + 0.0
-        floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + acc1)
+        floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + a1[s])
         engaged[s] = h if start else 0.0
         involved[s] = start != (stroke1 > limit[s])
 
@@ -293,14 +316,18 @@ def _outputs_kernel(x, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_
 
 @numba.njit(cache=True)
 def _all_below(bound, x, a, b, c, d, e, f, g):
-    """Whether every number of ``x`` and ``a`` .. ``g`` is below ``bound`` in magnitude (False at a NaN)."""
-    out = 0
-    for v in x.ravel():
-        out |= not abs(v) < bound
+    """Whether every number of ``x`` and ``a`` .. ``g`` is below ``bound`` in magnitude (not where one is NaN):
+    a count of those below, an integer sum (which LLVM vectorises, where an early exit it would not)."""
+    below = 0
+    xf = x.ravel()
+    for k in range(xf.size):
+        below += abs(xf[k]) < bound
+    total = xf.size
     for arr in (a, b, c, d, e, f, g):
-        for v in arr:
-            out |= not abs(v) < bound
-    return out == 0
+        for k in range(arr.size):
+            below += abs(arr[k]) < bound
+        total += arr.size
+    return below == total
 
 
 def _outputs(model: dyn.SimModel, s: dyn.SimState, x, f_abs, cmd_report, impact, sub_max, f_mean,
@@ -346,9 +373,18 @@ def _buffers(model: dyn.SimModel) -> dict:
     return buf
 
 
+def _join(buf: dict) -> None:
+    """``buf["p_free"]`` and ``buf["p_engaged"]`` made views of one array ``buf["p_all"]``, free blocks first."""
+    p_all = np.concatenate([buf["p_free"], buf["p_engaged"]])
+    nf = buf["p_free"].shape[0]
+    buf["p_all"], buf["p_free"], buf["p_engaged"] = p_all, p_all[:nf], p_all[nf:]
+
+
 def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
-    """``(p_free, i_free, p_engaged, i_engaged)`` for the kernel: each system's full-step propagators, free
-    (``model.prop``) and engaged (``model.prop_contact_u[model.unique_index]``), as (NCOL, NX) blocks.
+    """``(p_all, n_free, i_free, i_engaged)`` for the kernel: each system's full-step propagators, free
+    (``model.prop``) and engaged (``model.prop_contact_u[model.unique_index]``), as (NCOL, NX) blocks, the free
+    ones ``p_all[:n_free]`` (``buf["p_free"]``) and the engaged ones ``p_all[n_free:]`` (``buf["p_engaged"]``), views
+    of one array so that the kernel picks a system's block by one index.
 
     The engaged ones are the model's unique rows, transposed; so are the free ones while every system that
     shares a unique row has the same free propagator (checked when they are gathered, and for the rows that
@@ -366,6 +402,7 @@ def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
             buf["filled"][u] = True
         else:
             buf["p_free"], buf["i_free"] = np.ascontiguousarray(model.prop.transpose(0, 2, 1)), None
+        _join(buf)
         stale = stale[:0]
     if stale.size:
         u = model.unique_index[stale]
@@ -376,12 +413,13 @@ def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
             buf["filled"][u] = True
             if not np.array_equal(buf["p_free"][u], model.prop[stale].transpose(0, 2, 1)):
                 buf["p_free"], buf["i_free"] = np.ascontiguousarray(model.prop.transpose(0, 2, 1)), None
+                _join(buf)
         else:
             buf["p_free"][stale] = model.prop[stale].transpose(0, 2, 1)
     i_free = buf["i_free"]
     if i_free is None:
         i_free = buf.setdefault("arange", np.arange(model.n))
-    return buf["p_free"], i_free, buf["p_engaged"], model.unique_index
+    return buf["p_all"], buf["p_free"].shape[0], i_free, model.unique_index
 
 
 def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.SimState, dyn.StepOutputs]:
@@ -412,11 +450,11 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
         dyn._hot_set_rows(model, hot, rows, start_contact[rows])
     buf = _buffers(model)
     z, involved = buf["z"], buf["involved"]
-    p_free, i_free, p_engaged, i_engaged = _propagators(model, buf, stale)
+    p_all, n_free, i_free, i_engaged = _propagators(model, buf, stale)
     xn = np.empty((n, NX))
     t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = (np.empty(n) for _ in range(7))
     viscous = hot["any_viscous"]
-    _step_kernel(p_free, i_free, p_engaged, i_engaged, x, t, state.floor_acc_mps2, state.leg_force_N,
+    _step_kernel(p_all, n_free, i_free, i_engaged, x, t, state.floor_acc_mps2, state.leg_force_N,
                  state.leg_residual_prev_N,
                  hot["fconst"], hot["bvs"], hot["c0"], hot["fmax"], np.ascontiguousarray(cap, dtype=float),
                  model.leg_k0, model.leg_c0, limit, model.pulse_flat, model.pulse_row_offset,

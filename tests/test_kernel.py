@@ -152,3 +152,34 @@ def test_the_numpy_backend_does_not_import_numba():
             "e.step(e.action_space.sample()); print('numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("field, value", [("x", np.nan), ("x", np.inf), ("leg_force_N", np.nan), ("x", 1e306),
+                                          ("x", 1.5e308), ("ea_yield_energy_J", 1.2e308)])
+def test_non_finite_and_huge_states_give_the_reference_result(field, value):
+    """The kernel's finiteness check (a compiled bound, the reference's sums beyond it) raises where the
+    reference raises, with its message, and otherwise gives its state: NaN and inf, numbers large enough that
+    the fallback runs but every sum is finite (1e306), and finite numbers whose sum overflows (two of 1.5e308)."""
+    p = _mixed_params(6, seed=2)
+    results = []
+    for step in (dyn.step, kernel.step):
+        m = dyn.build_model(p)
+        s = dyn.initial_state(m)
+        for _ in range(3):
+            s, _ = step(m, s, 3e3)
+        v = np.array(getattr(s, field), dtype=float)
+        if field == "x":
+            v[1:3, dyn.DRI_X] = value
+        else:
+            v[1:3] = value
+        try:
+            results.append(step(m, dataclasses.replace(s, **{field: v}), 3e3))
+        except dyn.NonFiniteStateError as e:
+            results.append(str(e))
+    ref, got = results
+    if isinstance(ref, str):
+        assert got == ref
+    else:
+        assert not isinstance(got, str), got
+        _assert_same(ref[0], got[0], "state")
+        _assert_same(ref[1], got[1], "outputs")
