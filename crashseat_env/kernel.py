@@ -330,12 +330,21 @@ def _all_below(bound, x, a, b, c, d, e, f, g):
     return below == total
 
 
+def _rows(k: int, n: int) -> list:
+    """``k`` new float arrays (n,): rows of one block whose row stride is 192 bytes past a multiple of 4 kB, so
+    that the k numbers of one system fall in different cache sets (rows a power of 2 apart would share one set
+    and evict each other: the outputs' kernel ran 2.5 times slower on such rows at N = 4096 than on separate
+    arrays; on these rows, as fast as on separate arrays, with one allocation instead of k)."""
+    stride = n + (24 - n) % 512
+    return list(np.empty((k, stride))[:, :n])
+
+
 def _outputs(model: dyn.SimModel, s: dyn.SimState, x, f_abs, cmd_report, impact, sub_max, f_mean,
              engaged) -> dyn.StepOutputs:
     """:func:`crashseat_env.dynamics._outputs` through :func:`_outputs_kernel` (a model without a suspension)."""
     p, hot, n = model.params, model._hot, model.n
     f3 = np.empty((3, n))
-    outs = [np.empty(n) for _ in range(16)]
+    outs = _rows(16, n)
     over = np.empty(n, dtype=np.bool_)
     _outputs_kernel(x, f_abs, model.mr_viscous, model.absorber_static_N, hot["k3"], hot["c3"], hot["static"],
                     hot["m"], p.k_buttocks, p.c_buttocks, p.k_boot, p.c_boot, p.stroke_limit_m, p.end_stop_k,
@@ -452,7 +461,7 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
     z, involved = buf["z"], buf["involved"]
     p_all, n_free, i_free, i_engaged = _propagators(model, buf, stale)
     xn = np.empty((n, NX))
-    t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = (np.empty(n) for _ in range(7))
+    t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = _rows(7, n)
     viscous = hot["any_viscous"]
     _step_kernel(p_all, n_free, i_free, i_engaged, x, t, state.floor_acc_mps2, state.leg_force_N,
                  state.leg_residual_prev_N,
