@@ -4,39 +4,47 @@ This module owns the compiled kernel and :func:`step`, a drop-in for :func:`cras
 returns the same state and outputs, bit for bit (tests/test_kernel.py).  ``dynamics.step`` stays the readable
 reference; this module only reads the model's arrays (its batch-last propagators ``_hot``, row constants, pulse
 tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed).
+The states it returns hold ``x`` system-major, (N, NX) C-contiguous (a system's 16 numbers together; the
+reference's are a view of a batch-last array): the same values, and either layout is accepted by both steps.
 
-What the kernel does, per system and in one pass over the batch, in place into arrays made once per model
+What the kernel does (:func:`_step_kernel`, three loops over the batch), in place into arrays made once per model
 (``_kernel`` buffers in ``model._hot``) or once per step (the new state's arrays, which the caller keeps):
 
 * the floor acceleration at the end of the step (the pulse table's linear interpolation, as ``pulse_accel``);
-* the step's inputs ``z``: the state, the floor acceleration and its change, the leg's held remainder and its
-  change, the constant seat force;
+* the step's inputs: the floor acceleration and its change, the leg's held remainder and its change, the
+  constant seat force (also into the rows ``NX:`` of the batch-last ``z``, for the sub-steps);
 * the exact propagation ``A z`` per system, free or engaged (the end-stop's spring in it) as the system starts,
-  summed over the propagator's columns in the same order as ``np.einsum``, from 0; systems that share a unique
-  parameter row share one propagator block (:func:`_propagators`), so a batch of few occupants reads a few
-  kilobytes of propagators per step instead of 2.7 kB per system;
+  each entry's sum written out term by term over the propagator's columns, from 0, in ``np.einsum``'s order (the
+  loop over the 16 entries is SIMD; the systems' chains overlap in a loop of their own); systems that share a
+  unique parameter row share one propagator block (:func:`_propagators`), so a batch of few occupants reads a
+  few kilobytes of propagators per step instead of 2.7 kB per system;
 * the Coulomb force that would stop the stroke, clipped to the capacity and, where the batch has an MR viscous
   term, to the device limit at both ends of the step (:func:`device_limit_scalar`: ``dynamics.device_limit``'s
   law, its operations in its order), and the stick (stroke rate exactly 0; a seat already stuck keeps its
   stroke);
-* the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop;
-* after the leg's force, the step's outputs (:func:`_outputs_kernel`: ``dynamics._outputs``' arithmetic).
+* the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop.
+
+After it, compiled too: the held leg's force (:func:`_held_force`: ``leg.held_force``'s arithmetic in three
+passes around NumPy's own ``arccos``, ``arctan2`` and ``expm1``, which Numba's, libm's, differ from by one ulp on
+8-10 % of random arguments on the project's machine), the finiteness check (:func:`_all_below`: every number
+below a bound at which any sum of them is finite; else the reference's sums decide), and the step's outputs
+(:func:`_outputs_kernel`: ``dynamics._outputs``' arithmetic).
 
 What it hands back to the NumPy reference, the same functions ``dynamics.step`` calls:
 
 * the MR command clip and lag (``dynamics._capacity``) and the propagator rows of systems whose region changed
   (``dynamics._hot_set_rows``), before the kernel;
 * systems whose step enters or leaves the end-stop: re-run in sub-steps by ``dynamics._fine_steps``;
-* the leg's geometry (``leg.held_force`` / ``leg.response``: NumPy's SIMD ``arccos``, ``arctan2`` and ``expm1``;
-  Numba's, libm's, differ from them by one ulp on 8-10 % of random arguments on the project's machine), the
-  finiteness check, and the folding of the sub-steps' maxima into the step maxima of the systems re-run, after it;
+* the sliding or small-angle leg (``leg.response``), and the folding of the sub-steps' maxima into the step
+  maxima of the systems re-run;
 * a whole step of a model with a flight suspension (``any_suspension``): ``dynamics.step`` itself.
 
 Numba is imported when this module is; ``import crashseat_env`` and ``backend="numpy"`` never import it.  The
-kernel is compiled on first use and cached on disk (``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
-It runs on one thread, so ``NUMBA_NUM_THREADS`` and threadpoolctl do not change it: an early ``parallel=True``
-version (a ``prange`` over blocks of systems, N = 4096) ran 2 to 5 times slower than the same loop serial on the
-project's shared 2-core machine (a development measurement, not a BENCHMARKS row).
+kernels are compiled on first use and cached on disk (``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
+They run on one thread, so ``NUMBA_NUM_THREADS`` and threadpoolctl do not change them: a ``prange`` over the
+systems of the three loops (``parallel=True``, N = 4096, two threads) gave the same bits and a best time of
+0.13 ms against 0.20 ms serial, but a median of 24 ms against 0.34 ms on the project's shared 2-core machine
+(a development measurement, not a BENCHMARKS row); an earlier ``parallel=True`` version ran 2 to 5 times slower.
 """
 from __future__ import annotations
 
