@@ -143,8 +143,9 @@ def render_section(results: dict) -> str:
                "N = 4096 not measured in this run")
     L += ["", f"Target: at least 10 M system-steps/s at N = 4096 on fixed scenarios; {verdict}. "
           "The kernel compiles the propagation, the "
-          "Coulomb/stick solve, the device limit, the pulse, the energies and the outputs; the leg geometry and "
-          "the end-stop sub-steps still run in NumPy (docs/MODEL.md, 'The compiled step')."]
+          "Coulomb/stick solve, the device limit, the pulse, the energies, the held leg's arithmetic, the "
+          "finiteness check and the outputs; the leg's arccos, arctan2 and expm1 (NumPy's), the sliding leg, "
+          "the MR lag and the end-stop sub-steps still run in NumPy (docs/MODEL.md, 'The compiled step')."]
     return "\n".join(L) + "\n"
 
 
