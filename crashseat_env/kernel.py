@@ -198,10 +198,11 @@ def _step_kernel(p_all, n_free, i_free, i_engaged, x, t, a0, leg_force, leg_res_
         involved[s] = start != (stroke1 > limit[s])
 
 
-# the held leg's rows in the step's scratch W (_W_ROWS, N), between the kernels and NumPy's arccos, arctan2, expm1
+# the held leg's scratch arrays (buf["w"], 1-D rows of one block), between the kernels and NumPy's arccos,
+# arctan2, expm1; the compiled passes take them as separate 1-D arrays, so that LLVM vectorises their loops
 _W_CPHI, _W_CPSI, _W_H, _W_R2, _W_R, _W_DDOT, _W_PHI, _W_PSI, _W_AT, _W_E1, _W_E2, _W_JH, _W_JK, _W_TN, \
-    _W_FLEX = range(15)
-_W_ROWS = 15
+    _W_FLEX, _W_DELTA, _W_DELTA_DOT = range(17)
+_W_ROWS = 17
 _HIP_A, _HIP_B = leg_mod.HIP_FLEX
 _HIP_LIN = leg_mod.HIP_EXT_LINEAR
 _KNEE_AF, _KNEE_BF = leg_mod.KNEE_FLEX
@@ -211,53 +212,57 @@ _CPSI_LO, _CPSI_HI = -1 + leg_mod._EPS, 1 - leg_mod._EPS
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _held_leg_pre(x, foot_x, rsat_sq, height0, sum_sq, inv_2ll, diff_sq, inv_2lt, w):
+def _held_leg_pre(x, foot_x, rsat_sq, height0, sum_sq, inv_2ll, diff_sq, inv_2lt, delta_a, ddot_a,
+                  cphi_o, cpsi_o, h_o, r2_o, r_o, dd_o):
     """``leg.held_force`` up to its ``arccos`` and ``arctan2`` arguments, its operations in its order, from the
-    end-of-step state ``x`` (N, NX), into the rows of ``w`` (the compression and its rate: foot less pelvis)."""
+    end-of-step state ``x`` (N, NX) (the compression and its rate: foot less pelvis, taken first)."""
     for s in range(x.shape[0]):
-        delta = x[s, _FOOT] - x[s, _PELVIS]
-        delta_dot = x[s, _NDOF + _FOOT] - x[s, _NDOF + _PELVIS]
+        delta_a[s] = x[s, _FOOT] - x[s, _PELVIS]
+        ddot_a[s] = x[s, _NDOF + _FOOT] - x[s, _NDOF + _PELVIS]
+    for s in range(x.shape[0]):
+        delta = delta_a[s]
         d = foot_x[s]
         r2 = d * d
         hl = np.sqrt(_np_max(rsat_sq[s] - r2, 0.0))
         h_free = height0[s] - delta
         h = _np_max(_np_min(h_free, hl), -hl)
-        w[_W_DDOT, s] = delta_dot * (1.0 if h == h_free else 0.0)
+        dd_o[s] = ddot_a[s] * (1.0 if h == h_free else 0.0)
         r2 += h * h
         r = np.sqrt(r2)
-        w[_W_CPHI, s] = _np_min(_np_max((sum_sq[s] - r2) * inv_2ll[s], _COS_KNEE_MAX), _COS_KNEE_MIN)
-        w[_W_CPSI, s] = _np_min(_np_max((diff_sq[s] + r2) * inv_2lt[s] / r, _CPSI_LO), _CPSI_HI)
-        w[_W_H, s] = h
-        w[_W_R2, s] = r2
-        w[_W_R, s] = r
+        cphi_o[s] = _np_min(_np_max((sum_sq[s] - r2) * inv_2ll[s], _COS_KNEE_MAX), _COS_KNEE_MIN)
+        cpsi_o[s] = _np_min(_np_max((diff_sq[s] + r2) * inv_2lt[s] / r, _CPSI_LO), _CPSI_HI)
+        h_o[s] = h
+        r2_o[s] = r2
+        r_o[s] = r
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _held_leg_mid(foot_x, alpha0, phi0, diff_sq, inv_2lt, ll, w):
-    """``leg.held_force`` from NumPy's ``arccos``/``arctan2`` (rows PHI, PSI, AT of ``w``) to its ``expm1``
-    arguments (rows E1, E2), with the Jacobians and the hip's linear extension term kept in ``w``."""
-    for s in range(w.shape[1]):
+def _held_leg_mid(foot_x, alpha0, phi0, diff_sq, inv_2lt, ll, h_a, r2_a, r_a, cphi_a, cpsi_a, at_a, psi_a, phi_a,
+                  jh_o, jk_o, e1_o, tn_o, e2_o, flex_o):
+    """``leg.held_force`` from NumPy's ``arccos``/``arctan2`` (``phi_a``, ``psi_a``, ``at_a``) to its ``expm1``
+    arguments (``e1_o``, ``e2_o``), with the Jacobians and the hip's linear extension term."""
+    for s in range(foot_x.shape[0]):
         d = foot_x[s]
-        h, r2, r, cphi, cpsi = w[_W_H, s], w[_W_R2, s], w[_W_R, s], w[_W_CPHI, s], w[_W_CPSI, s]
-        theta_hip = alpha0[s] - (w[_W_AT, s] - w[_W_PSI, s])
-        theta_knee = phi0[s] - w[_W_PHI, s]
+        h, r2, r, cphi, cpsi = h_a[s], r2_a[s], r_a[s], cphi_a[s], cpsi_a[s]
+        theta_hip = alpha0[s] - (at_a[s] - psi_a[s])
+        theta_knee = phi0[s] - phi_a[s]
         spsi = np.sqrt(1.0 - cpsi * cpsi)
         q = (1.0 - diff_sq[s] / r2) * inv_2lt[s] / spsi * h / r
-        w[_W_JH, s] = d / r2 + q
-        w[_W_JK, s] = h / (np.sqrt(1.0 - cphi * cphi) * ll[s])
-        w[_W_E1, s] = _np_max(theta_hip, 0.0) * _HIP_B
-        w[_W_TN, s] = _np_min(theta_hip, 0.0) * _HIP_LIN
-        w[_W_E2, s] = _np_max(theta_knee, 0.0) * _KNEE_BF + _np_max(-theta_knee, 0.0) * _KNEE_BE
-        w[_W_FLEX, s] = 1.0 if theta_knee >= 0 else 0.0
+        jh_o[s] = d / r2 + q
+        jk_o[s] = h / (np.sqrt(1.0 - cphi * cphi) * ll[s])
+        e1_o[s] = _np_max(theta_hip, 0.0) * _HIP_B
+        tn_o[s] = _np_min(theta_hip, 0.0) * _HIP_LIN
+        e2_o[s] = _np_max(theta_knee, 0.0) * _KNEE_BF + _np_max(-theta_knee, 0.0) * _KNEE_BE
+        flex_o[s] = 1.0 if theta_knee >= 0 else 0.0
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _held_leg_post(c_hip, c_knee, scale, w, force):
-    """``leg.held_force``'s torques and force from NumPy's ``expm1`` (rows E1, E2 of ``w``), into ``force``."""
-    for s in range(w.shape[1]):
-        dd, jh, jk = w[_W_DDOT, s], w[_W_JH, s], w[_W_JK, s]
-        tau_h = w[_W_E1, s] * _HIP_A + w[_W_TN, s]
-        tau_k = w[_W_E2, s] * (_KNEE_AF if w[_W_FLEX, s] != 0.0 else -_KNEE_AE)
+def _held_leg_post(c_hip, c_knee, scale, dd_a, jh_a, jk_a, e1_a, tn_a, e2_a, flex_a, force):
+    """``leg.held_force``'s torques and force from NumPy's ``expm1`` (``e1_a``, ``e2_a``), into ``force``."""
+    for s in range(force.shape[0]):
+        dd, jh, jk = dd_a[s], jh_a[s], jk_a[s]
+        tau_h = e1_a[s] * _HIP_A + tn_a[s]
+        tau_k = e2_a[s] * (_KNEE_AF if flex_a[s] != 0.0 else -_KNEE_AE)
         tau_h = (tau_h + jh * dd * c_hip[s]) * jh
         tau_k = (tau_k + jk * dd * c_knee[s]) * jk
         force[s] = (tau_h + tau_k) * scale[s]
@@ -265,16 +270,21 @@ def _held_leg_post(c_hip, c_knee, scale, w, force):
 
 def _held_force(g, x, foot_x, w) -> np.ndarray:
     """``leg.held_force(g, foot - pelvis, their rate, foot_x)`` of the end-of-step state ``x`` (N, NX), bit for
-    bit: its arithmetic compiled in three passes, its ``arccos``, ``arctan2`` and ``expm1`` NumPy's own."""
-    _held_leg_pre(x, foot_x, g._rsat_sq, g.height0_m, g._sum_sq, g._inv_2ll, g._diff_sq, g._inv_2lt, w)
+    bit: its arithmetic compiled in three passes, its ``arccos``, ``arctan2`` and ``expm1`` NumPy's own; ``w``
+    the list of _W_ROWS scratch arrays (N,)."""
+    _held_leg_pre(x, foot_x, g._rsat_sq, g.height0_m, g._sum_sq, g._inv_2ll, g._diff_sq, g._inv_2lt,
+                  w[_W_DELTA], w[_W_DELTA_DOT], w[_W_CPHI], w[_W_CPSI], w[_W_H], w[_W_R2], w[_W_R], w[_W_DDOT])
     np.arccos(w[_W_CPHI], out=w[_W_PHI])
     np.arccos(w[_W_CPSI], out=w[_W_PSI])
     np.arctan2(w[_W_H], foot_x, out=w[_W_AT])
-    _held_leg_mid(foot_x, g.alpha0, g.phi0, g._diff_sq, g._inv_2lt, g._ll, w)
+    _held_leg_mid(foot_x, g.alpha0, g.phi0, g._diff_sq, g._inv_2lt, g._ll, w[_W_H], w[_W_R2], w[_W_R], w[_W_CPHI],
+                  w[_W_CPSI], w[_W_AT], w[_W_PSI], w[_W_PHI], w[_W_JH], w[_W_JK], w[_W_E1], w[_W_TN], w[_W_E2],
+                  w[_W_FLEX])
     np.expm1(w[_W_E1], out=w[_W_E1])
     np.expm1(w[_W_E2], out=w[_W_E2])
     force = np.empty(x.shape[0])
-    _held_leg_post(g.c_hip, g.c_knee, g.scale, w, force)
+    _held_leg_post(g.c_hip, g.c_knee, g.scale, w[_W_DDOT], w[_W_JH], w[_W_JK], w[_W_E1], w[_W_TN], w[_W_E2],
+                   w[_W_FLEX], force)
     return force
 
 
@@ -385,7 +395,7 @@ def _buffers(model: dyn.SimModel) -> dict:
     buf = hot.get("_kernel")
     if buf is None or buf["z"].shape[1] != model.n:
         buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_), "engaged_of": None,
-               "w": np.empty((_W_ROWS, model.n))}
+               "w": _rows(_W_ROWS, model.n)}
         hot["_kernel"] = buf
     return buf
 
