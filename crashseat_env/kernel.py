@@ -348,20 +348,24 @@ def _all_below(bound, x, a, b, c, d, e, f, g):
     return below == total
 
 
+def _padded(n: int) -> int:
+    """A row length, n or more, whose rows are 192 bytes past a multiple of 4 kB apart (in different cache sets)."""
+    return n + (24 - n) % 512
+
+
 def _rows(k: int, n: int) -> list:
     """``k`` new float arrays (n,): rows of one block whose row stride is 192 bytes past a multiple of 4 kB, so
     that the k numbers of one system fall in different cache sets (rows a power of 2 apart would share one set
     and evict each other: the outputs' kernel ran 2.5 times slower on such rows at N = 4096 than on separate
     arrays; on these rows, as fast as on separate arrays, with one allocation instead of k)."""
-    stride = n + (24 - n) % 512
-    return list(np.empty((k, stride))[:, :n])
+    return list(np.empty((k, _padded(n)))[:, :n])
 
 
 def _outputs(model: dyn.SimModel, s: dyn.SimState, x, f_abs, cmd_report, impact, sub_max, f_mean,
              engaged) -> dyn.StepOutputs:
     """:func:`crashseat_env.dynamics._outputs` through :func:`_outputs_kernel` (a model without a suspension)."""
     p, hot, n = model.params, model._hot, model.n
-    f3 = np.empty((3, n))
+    f3 = np.empty((3, _padded(n)))[:, :n]
     outs = _rows(16, n)
     over = np.empty(n, dtype=np.bool_)
     _outputs_kernel(x, f_abs, model.mr_viscous, model.absorber_static_N, hot["k3"], hot["c3"], hot["static"],
