@@ -32,8 +32,9 @@ below a bound at which any sum of them is finite; else the reference's sums deci
 
 What it hands back to the NumPy reference, the same functions ``dynamics.step`` calls:
 
-* the MR command clip and lag (``dynamics._capacity``) and the propagator rows of systems whose region changed
-  (``dynamics._hot_set_rows``), before the kernel;
+* the MR command clip and lag where the batch has MR lag (``dynamics._capacity``; without lag the clip is
+  compiled, :func:`_capacity_plain`) and the propagator rows of systems whose region changed
+  (``dynamics._hot_set_rows``; which ones, :func:`_changed_rows`, is compiled), before the kernel;
 * systems whose step enters or leaves the end-stop: re-run in sub-steps by ``dynamics._fine_steps``;
 * the sliding or small-angle leg (``leg.response``), and the folding of the sub-steps' maxima into the step
   maxima of the systems re-run;
@@ -92,6 +93,32 @@ def device_limit_scalar(f_coulomb, f_req, k, denom, c0, fmax, rate0):
     hi = _np_min((fmax - kf) / denom, fmax - c0 * rate0)
     lo = _np_max((-fmax - kf) / denom, -fmax - c0 * rate0)
     return _np_min(_np_max(f_coulomb, lo), hi)
+
+
+@numba.njit(cache=True)
+def _capacity_plain(force_cmd, mr_max, is_mrea, flea_load, cmd, cap):
+    """``dynamics._capacity`` of a model without MR lag, its operations: the command clipped to [0, the device's
+    cap] (``cmd``, also the new MR force) and the Coulomb capacity (``cap``: the command, or a passive row's
+    load limit)."""
+    for s in range(force_cmd.shape[0]):
+        c = _np_min(_np_max(force_cmd[s], 0.0), mr_max[s])
+        cmd[s] = c
+        cap[s] = c if is_mrea[s] else flea_load[s]
+
+
+@numba.njit(cache=True)
+def _changed_rows(x, limit, contact, stale, rows, start):
+    """The systems whose region at the step's start (beyond the stroke limit or not) differs from their rows in
+    ``model._hot`` or whose rows are stale: their indices into ``rows`` and their regions into ``start``, in
+    order; returns how many."""
+    k = 0
+    for s in range(x.shape[0]):
+        st = -x[s, SEAT] > limit[s]
+        if st != contact[s] or stale[s]:
+            rows[k] = s
+            start[k] = st
+            k += 1
+    return k
 
 
 @numba.njit(cache=True)
@@ -399,7 +426,8 @@ def _buffers(model: dyn.SimModel) -> dict:
     buf = hot.get("_kernel")
     if buf is None or buf["z"].shape[1] != model.n:
         buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_), "engaged_of": None,
-               "w": _rows(_W_ROWS, model.n)}
+               "w": _rows(_W_ROWS, model.n), "rows": np.empty(model.n, dtype=np.intp),
+               "start": np.empty(model.n, dtype=np.bool_)}
         hot["_kernel"] = buf
     return buf
 
@@ -470,16 +498,19 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
         x = np.ascontiguousarray(x)
     if not np.isfinite(t.sum()):
         dyn._raise_non_finite(model, state, np.where(np.isfinite(t)[:, None], state.x, np.nan))
-    cap, mr_new, cmd_report = dyn._capacity(model, state, force_cmd, h)
+    if model.any_lag:
+        cap, mr_new, cmd_report = dyn._capacity(model, state, force_cmd, h)
+    else:                                   # without lag: the new MR force is the command, the report the capacity
+        mr_new, cap = np.empty(n), np.empty(n)
+        _capacity_plain(force_cmd, p.mr_max_force_N, model.is_mrea, p.flea_load_N, mr_new, cap)
+        cmd_report = cap
     hot = dyn._hot_arrays(model)
     limit = p.stroke_limit_m
-    start_contact = -x[:, SEAT] > limit
-    stale = np.nonzero(hot["stale"])[0]     # rows update_systems rewrote since the last step
-    changed = (start_contact != hot["contact"]) | hot["stale"]
-    if changed.any():                       # the seat force and the stroke rate's response of the region
-        rows = np.nonzero(changed)[0]
-        dyn._hot_set_rows(model, hot, rows, start_contact[rows])
     buf = _buffers(model)
+    stale = np.nonzero(hot["stale"])[0]     # rows update_systems rewrote since the last step
+    count = _changed_rows(x, limit, hot["contact"], hot["stale"], buf["rows"], buf["start"])
+    if count:                               # the seat force and the stroke rate's response of the region
+        dyn._hot_set_rows(model, hot, buf["rows"][:count].copy(), buf["start"][:count].copy())
     z, involved = buf["z"], buf["involved"]
     p_all, n_free, i_free, i_engaged = _propagators(model, buf, stale)
     xn = np.empty((n, NX))

@@ -31,21 +31,25 @@ def _assert_same(a, b, where):
         assert np.array_equal(np.asarray(x), np.asarray(y)), f"{where}: {f.name} differs"
 
 
-def _mixed_params(n, leg="coupled", seed=0):
-    """``n`` systems over occupants, pulses and both absorbers, MR lag on some, MR systems a third of each."""
+def _mixed_params(n, leg="coupled", seed=0, lag=True):
+    """``n`` systems over occupants, pulses and both absorbers, MR lag on some (``lag``; else none), MR systems a
+    third of each."""
     rng = np.random.default_rng(seed)
     occ = rng.choice(["5F", "50M", "95M"], n).tolist()
     pulse = rng.choice(["paper", "sled", "severe", "far27"], n).tolist()
     absorber = ["passive" if i % 3 == 0 else "mrea" for i in range(n)]
     p = make_params(occupant=occ, pulse=pulse, absorber=absorber, leg=leg)
-    lag = np.where(rng.random(n) < 0.5, rng.uniform(0.002, 0.02, n), 0.0)
-    return dataclasses.replace(p, mr_lag_s=lag)
+    lag_s = np.where(rng.random(n) < 0.5, rng.uniform(0.002, 0.02, n), 0.0)
+    return dataclasses.replace(p, mr_lag_s=lag_s if lag else np.zeros(n))
 
 
-@pytest.mark.parametrize("n, leg", [(5, "coupled"), (97, "coupled"), (40, "sliding")])
-def test_kernel_step_equals_the_reference_on_mixed_batches(n, leg):
-    p = _mixed_params(n, leg, seed=n)
+@pytest.mark.parametrize("n, leg, lag", [(5, "coupled", True), (97, "coupled", True), (40, "sliding", True),
+                                        (64, "coupled", False)])
+def test_kernel_step_equals_the_reference_on_mixed_batches(n, leg, lag):
+    """Without MR lag in the batch the kernel takes its own command clip (``kernel._capacity_plain``)."""
+    p = _mixed_params(n, leg, seed=n, lag=lag)
     m_ref, m_k = dyn.build_model(p), dyn.build_model(p)
+    assert m_k.any_lag == lag
     s_ref, s_k = dyn.initial_state(m_ref), dyn.initial_state(m_k)
     rng = np.random.default_rng(1)
     hits = stuck = limited = 0
