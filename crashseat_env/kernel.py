@@ -329,6 +329,7 @@ def _outputs_kernel(x, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_
             f = (x[s, r + 1] - x[s, r]) * k3[r, s]
             f += (x[s, _NDOF + r + 1] - x[s, _NDOF + r]) * c3[r, s]
             f3[r, s] = f
+    for s in range(n):                      # the rest (two loops: fewer arrays in flight at once)
         vs = x[s, VS]
         fb = k_butt[s] * (x[s, SEAT] - x[s, _PELVIS]) + c_butt[s] * (vs - x[s, _NDOF + _PELVIS])
         f_butt[s] = fb
