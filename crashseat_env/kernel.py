@@ -4,39 +4,48 @@ This module owns the compiled kernel and :func:`step`, a drop-in for :func:`cras
 returns the same state and outputs, bit for bit (tests/test_kernel.py).  ``dynamics.step`` stays the readable
 reference; this module only reads the model's arrays (its batch-last propagators ``_hot``, row constants, pulse
 tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed).
+The states it returns hold ``x`` system-major, (N, NX) C-contiguous (a system's 16 numbers together; the
+reference's are a view of a batch-last array): the same values, and either layout is accepted by both steps.
 
-What the kernel does, per system and in one pass over the batch, in place into arrays made once per model
+What the kernel does (:func:`_step_kernel`, three loops over the batch), in place into arrays made once per model
 (``_kernel`` buffers in ``model._hot``) or once per step (the new state's arrays, which the caller keeps):
 
 * the floor acceleration at the end of the step (the pulse table's linear interpolation, as ``pulse_accel``);
-* the step's inputs ``z``: the state, the floor acceleration and its change, the leg's held remainder and its
-  change, the constant seat force;
+* the step's inputs: the floor acceleration and its change, the leg's held remainder and its change, the
+  constant seat force (also into the rows ``NX:`` of the batch-last ``z``, for the sub-steps);
 * the exact propagation ``A z`` per system, free or engaged (the end-stop's spring in it) as the system starts,
-  summed over the propagator's columns in the same order as ``np.einsum``, from 0; systems that share a unique
-  parameter row share one propagator block (:func:`_propagators`), so a batch of few occupants reads a few
-  kilobytes of propagators per step instead of 2.7 kB per system;
+  each entry's sum written out term by term over the propagator's columns, from 0, in ``np.einsum``'s order (the
+  loop over the 16 entries is SIMD; the systems' chains overlap in a loop of their own); systems that share a
+  unique parameter row share one propagator block (:func:`_propagators`), so a batch of few occupants reads a
+  few kilobytes of propagators per step instead of 2.7 kB per system;
 * the Coulomb force that would stop the stroke, clipped to the capacity and, where the batch has an MR viscous
   term, to the device limit at both ends of the step (:func:`device_limit_scalar`: ``dynamics.device_limit``'s
   law, its operations in its order), and the stick (stroke rate exactly 0; a seat already stuck keeps its
   stroke);
-* the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop;
-* after the leg's force, the step's outputs (:func:`_outputs_kernel`: ``dynamics._outputs``' arithmetic).
+* the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop.
+
+After it, compiled too: the held leg's force (:func:`_held_force`: ``leg.held_force``'s arithmetic in three
+passes around NumPy's own ``arccos``, ``arctan2`` and ``expm1``, which Numba's, libm's, differ from by one ulp on
+8-10 % of random arguments on the project's machine), the finiteness check (:func:`_all_below`: every number
+below a bound at which any sum of them is finite; else the reference's sums decide), and the step's outputs
+(:func:`_outputs_kernel`: ``dynamics._outputs``' arithmetic).
 
 What it hands back to the NumPy reference, the same functions ``dynamics.step`` calls:
 
-* the MR command clip and lag (``dynamics._capacity``) and the propagator rows of systems whose region changed
-  (``dynamics._hot_set_rows``), before the kernel;
+* the MR command clip and lag where the batch has MR lag (``dynamics._capacity``; without lag the clip is
+  compiled, :func:`_capacity_plain`) and the propagator rows of systems whose region changed
+  (``dynamics._hot_set_rows``; which ones, :func:`_changed_rows`, is compiled), before the kernel;
 * systems whose step enters or leaves the end-stop: re-run in sub-steps by ``dynamics._fine_steps``;
-* the leg's geometry (``leg.held_force`` / ``leg.response``: NumPy's SIMD ``arccos``, ``arctan2`` and ``expm1``;
-  Numba's, libm's, differ from them by one ulp on 8-10 % of random arguments on the project's machine), the
-  finiteness check, and the folding of the sub-steps' maxima into the step maxima of the systems re-run, after it;
+* the sliding or small-angle leg (``leg.response``), and the folding of the sub-steps' maxima into the step
+  maxima of the systems re-run;
 * a whole step of a model with a flight suspension (``any_suspension``): ``dynamics.step`` itself.
 
 Numba is imported when this module is; ``import crashseat_env`` and ``backend="numpy"`` never import it.  The
-kernel is compiled on first use and cached on disk (``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
-It runs on one thread, so ``NUMBA_NUM_THREADS`` and threadpoolctl do not change it: an early ``parallel=True``
-version (a ``prange`` over blocks of systems, N = 4096) ran 2 to 5 times slower than the same loop serial on the
-project's shared 2-core machine (a development measurement, not a BENCHMARKS row).
+kernels are compiled on first use and cached on disk (``cache=True``, in ``__pycache__`` or ``NUMBA_CACHE_DIR``).
+They run on one thread, so ``NUMBA_NUM_THREADS`` and threadpoolctl do not change them: a ``prange`` over the
+systems of the three loops (``parallel=True``, N = 4096, two threads) gave the same bits and a best time of
+0.13 ms against 0.20 ms serial, but a median of 24 ms against 0.34 ms on the project's shared 2-core machine
+(a development measurement, not a BENCHMARKS row); an earlier ``parallel=True`` version ran 2 to 5 times slower.
 """
 from __future__ import annotations
 
@@ -50,10 +59,13 @@ from .pulses import G
 NX, NCOL, VS, SEAT = dyn.NX, dyn.NCOL, dyn.VS, dyn.SEAT
 _G = G
 _PELVIS, _FOOT, _NDOF = dyn.PELVIS, dyn.FOOT, dyn.NDOF
+_DRI_X, _DRI_PELVIS_X = dyn.DRI_X, dyn.DRI_PELVIS_X
 _COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG = dyn.COL_A0, dyn.COL_FSEAT, dyn.COL_FLEG, dyn.COL_DA0, \
     dyn.COL_DFLEG
-#: systems per block of the kernel (their inputs and end states in scratch rows of NCOL and NX numbers)
-BLOCK = 64
+# the kernel's product is written out for this layout: 16 state entries, then the five inputs in this order
+assert (NX, NCOL, _COL_A0, _COL_FSEAT, _COL_FLEG, _COL_DA0, _COL_DFLEG) == (16, 21, 16, 17, 18, 19, 20)
+#: the end of step's numbers each below this bound over their count: every sum of them finite, in any order
+_FINITE_BOUND = 1e308
 
 
 @numba.njit(cache=True, inline="always")
@@ -84,109 +96,245 @@ def device_limit_scalar(f_coulomb, f_req, k, denom, c0, fmax, rate0):
 
 
 @numba.njit(cache=True)
-def _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
-                 cap, leg_k0, leg_c0, limit, pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel,
-                 yield_energy, visc_energy, zl, xl,
-                 z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved):
-    """One step of every system (see the module docstring); inputs first, then the arrays it fills.
-
-    System ``s`` takes the propagator ``p_free[i_free[s]]``, or ``p_engaged[i_engaged[s]]`` when it starts
-    beyond the stroke limit, each (NCOL, NX): column by column, so that the product is summed over the
-    columns in order from 0, as ``np.einsum`` sums it.  The systems go in blocks of ``BLOCK``: the batch-last
-    rows are read and written along the batch (rows N apart would share cache sets when N is a power of 2),
-    each system's inputs and end state held in the scratch ``zl`` (BLOCK, NCOL) and ``xl`` (BLOCK, NX)."""
-    n = xt.shape[1]
-    for lo in range(0, n, BLOCK):
-        m = min(BLOCK, n - lo)
-        for i in range(NX):
-            for q in range(m):
-                v = xt[i, lo + q]
-                z[i, lo + q] = v
-                zl[q, i] = v
-        for q in range(m):
-            s = lo + q
-            zq = zl[q]
-            tn = t[s] + h
-            t_new[s] = tn
-            # pulse_accel: linear between samples, 0 outside the table
-            pos = tn / pulse_dt[s]
-            i0 = np.intp(_np_min(_np_max(pos, 0.0), k_last - 1.0))
-            frac = pos - i0
-            at = i0 + pulse_offset[s]
-            ac = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
-            acc1 = ac if (pos >= 0) and (pos < k_last) else 0.0
-            a1[s] = acc1
-            zq[_COL_A0] = a0[s]
-            zq[_COL_DA0] = acc1 - a0[s]
-            d = (zq[_FOOT] - zq[_PELVIS]) * leg_k0[s]
-            dd = (zq[_NDOF + _FOOT] - zq[_NDOF + _PELVIS]) * leg_c0[s]
-            res = leg_force[s] - (d + dd)
-            zq[_COL_FLEG] = res
-            zq[_COL_DFLEG] = res - leg_res_prev[s]
-            zq[_COL_FSEAT] = fconst[s]
-            stroke0 = -zq[SEAT]
-            start = stroke0 > limit[s]
-            P = p_engaged[i_engaged[s]] if start else p_free[i_free[s]]
-            acc = xl[q]
-            for i in range(NX):
-                acc[i] = 0.0
-            for j in range(NCOL):
-                zj = zq[j]
-                for i in range(NX):
-                    acc[i] += P[j, i] * zj
-            bv = bvs[s]
-            f_req = acc[VS] / (-bv)
-            cp = cap[s]
-            f = _np_min(_np_max(f_req, -cp), cp)
-            v0 = zq[VS]
-            if viscous:                     # the device limit: dynamics.device_limit's law and operations
-                k = c0[s] * bv
-                f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
-            f_abs[s] = f
-            for i in range(NX):             # the absorber's force through its column of the propagator
-                acc[i] += P[_COL_FSEAT, i] * f
-            if f == f_req:                  # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
-                acc[VS] = 0.0
-                if v0 == 0.0:
-                    acc[SEAT] = zq[SEAT]
-            stroke1 = -acc[SEAT]
-            yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
-            if viscous:
-                r0 = -v0
-                v1 = acc[VS]
-                visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
-            else:
-                visc_new[s] = visc_energy[s] + 0.0
-            floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + acc1)
-            engaged[s] = h if start else 0.0
-            involved[s] = start != (stroke1 > limit[s])
-        for j in range(NX, NCOL):
-            for q in range(m):
-                z[j, lo + q] = zl[q, j]
-        for i in range(NX):
-            for q in range(m):
-                xn[i, lo + q] = xl[q, i]
+def _capacity_plain(force_cmd, mr_max, is_mrea, flea_load, cmd, cap):
+    """``dynamics._capacity`` of a model without MR lag, its operations: the command clipped to [0, the device's
+    cap] (``cmd``, also the new MR force) and the Coulomb capacity (``cap``: the command, or a passive row's
+    load limit)."""
+    for s in range(force_cmd.shape[0]):
+        c = _np_min(_np_max(force_cmd[s], 0.0), mr_max[s])
+        cmd[s] = c
+        cap[s] = c if is_mrea[s] else flea_load[s]
 
 
 @numba.njit(cache=True)
-def _outputs_kernel(xt, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_butt, c_butt, k_boot, c_boot,
+def _changed_rows(x, limit, contact, stale, rows, start):
+    """The systems whose region at the step's start (beyond the stroke limit or not) differs from their rows in
+    ``model._hot`` or whose rows are stale: their indices into ``rows`` and their regions into ``start``, in
+    order; returns how many."""
+    k = 0
+    for s in range(x.shape[0]):
+        st = -x[s, SEAT] > limit[s]
+        if st != contact[s] or stale[s]:
+            rows[k] = s
+            start[k] = st
+            k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def _step_kernel(p_all, n_free, i_free, i_engaged, x, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
+                 cap, leg_k0, leg_c0, limit, pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel,
+                 yield_energy, visc_energy,
+                 z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved):
+    """One step of every system (see the module docstring); inputs first, then the arrays it fills.
+
+    The state ``x`` and the end state ``xn`` are system-major (N, NX): a system's 16 numbers are contiguous.
+    System ``s`` takes the propagator ``P = p_all[i_free[s]]``, or ``p_all[n_free + i_engaged[s]]`` when it
+    starts beyond the stroke limit, each (NCOL, NX), and its end state is ``xn[s, i] = sum_j P[j, i] z[j]``,
+    written out term by term, summed from 0 over the columns in order as ``np.einsum`` sums it; the loop over
+    ``i`` reads rows of ``P`` with the inputs fixed (SIMD across the state's entries).  The inputs
+    beyond the state (floor acceleration, seat force, the leg's remainder, their changes) are also written into
+    the rows ``NX:`` of the batch-last ``z`` (NCOL, N), for the end-stop sub-steps and the leg's remainder.
+    Arrays are indexed directly, not through per-system views (a view's reference count costs more than the
+    system's arithmetic)."""
+    n = x.shape[0]
+    blk = np.empty(n, dtype=np.intp)        # each system's block of p_all
+    for s in range(n):                      # the inputs
+        tn = t[s] + h
+        t_new[s] = tn
+        # pulse_accel: linear between samples, 0 outside the table
+        pos = tn / pulse_dt[s]
+        i0 = np.intp(_np_min(_np_max(pos, 0.0), k_last - 1.0))
+        frac = pos - i0
+        at = i0 + pulse_offset[s]
+        ac = pulse_flat[at] * (1.0 - frac) + pulse_flat[at + 1] * frac
+        acc1 = ac if (pos >= 0) and (pos < k_last) else 0.0
+        a1[s] = acc1
+        d = (x[s, _FOOT] - x[s, _PELVIS]) * leg_k0[s]
+        dd = (x[s, _NDOF + _FOOT] - x[s, _NDOF + _PELVIS]) * leg_c0[s]
+        res = leg_force[s] - (d + dd)
+        z16 = a0[s]                         # COL_A0, COL_FSEAT, COL_FLEG, COL_DA0, COL_DFLEG
+        z17 = fconst[s]
+        z18 = res
+        z19 = acc1 - z16
+        z20 = res - leg_res_prev[s]
+        z[_COL_A0, s] = z16
+        z[_COL_FSEAT, s] = z17
+        z[_COL_FLEG, s] = z18
+        z[_COL_DA0, s] = z19
+        z[_COL_DFLEG, s] = z20
+        blk[s] = n_free + i_engaged[s] if -x[s, SEAT] > limit[s] else i_free[s]
+    for s in range(n):                      # the product: each system's sums are one chain, systems overlap
+        b = blk[s]
+        z16, z17, z18, z19, z20 = z[_COL_A0, s], z[_COL_FSEAT, s], z[_COL_FLEG, s], z[_COL_DA0, s], z[_COL_DFLEG, s]
+        z0, z1, z2, z3, z4, z5, z6, z7 = x[s, 0], x[s, 1], x[s, 2], x[s, 3], x[s, 4], x[s, 5], x[s, 6], x[s, 7]
+        z8, z9, z10, z11, z12, z13, z14, z15 = x[s, 8], x[s, 9], x[s, 10], x[s, 11], x[s, 12], x[s, 13], \
+            x[s, 14], x[s, 15]
+        for i in range(NX):                 # sum_j P[j, i] z_j, from 0 over j in order (as np.einsum)
+            v = 0.0 + p_all[b, 0, i] * z0
+            v = v + p_all[b, 1, i] * z1
+            v = v + p_all[b, 2, i] * z2
+            v = v + p_all[b, 3, i] * z3
+            v = v + p_all[b, 4, i] * z4
+            v = v + p_all[b, 5, i] * z5
+            v = v + p_all[b, 6, i] * z6
+            v = v + p_all[b, 7, i] * z7
+            v = v + p_all[b, 8, i] * z8
+            v = v + p_all[b, 9, i] * z9
+            v = v + p_all[b, 10, i] * z10
+            v = v + p_all[b, 11, i] * z11
+            v = v + p_all[b, 12, i] * z12
+            v = v + p_all[b, 13, i] * z13
+            v = v + p_all[b, 14, i] * z14
+            v = v + p_all[b, 15, i] * z15
+            v = v + p_all[b, 16, i] * z16
+            v = v + p_all[b, 17, i] * z17
+            v = v + p_all[b, 18, i] * z18
+            v = v + p_all[b, 19, i] * z19
+            v = v + p_all[b, 20, i] * z20
+            xn[s, i] = v
+    for s in range(n):
+        b = blk[s]
+        stroke0 = -x[s, SEAT]
+        start = b >= n_free
+        bv = bvs[s]
+        f_req = xn[s, VS] / (-bv)
+        cp = cap[s]
+        f = _np_min(_np_max(f_req, -cp), cp)
+        v0 = x[s, VS]
+        if viscous:                         # the device limit: dynamics.device_limit's law and operations
+            k = c0[s] * bv
+            f = device_limit_scalar(f, f_req, k, 1.0 - k, c0[s], fmax[s], -v0)
+        f_abs[s] = f
+        for i in range(NX):                 # the absorber's force through its column of the propagator
+            xn[s, i] += p_all[b, _COL_FSEAT, i] * f
+        if f == f_req:                      # stuck: the stroke rate exactly 0; a seat already stuck keeps its stroke
+            xn[s, VS] = 0.0
+            if v0 == 0.0:
+                xn[s, SEAT] = x[s, SEAT]
+        stroke1 = -xn[s, SEAT]
+        yield_new[s] = yield_energy[s] + f * (stroke1 - stroke0)
+        if viscous:
+            r0 = -v0
+            v1 = xn[s, VS]
+            visc_new[s] = visc_energy[s] + (0.5 * h) * c0[s] * (r0 * r0 + v1 * v1)
+        else:
+            visc_new[s] = visc_energy[s] + 0.0
+        floor_vel_new[s] = floor_vel[s] + 0.5 * h * (a0[s] + a1[s])
+        engaged[s] = h if start else 0.0
+        involved[s] = start != (stroke1 > limit[s])
+
+
+# the held leg's scratch arrays (buf["w"], 1-D rows of one block), between the kernels and NumPy's arccos,
+# arctan2, expm1; the compiled passes take them as separate 1-D arrays, so that LLVM vectorises their loops
+_W_CPHI, _W_CPSI, _W_H, _W_R2, _W_R, _W_DDOT, _W_PHI, _W_PSI, _W_AT, _W_E1, _W_E2, _W_JH, _W_JK, _W_TN, \
+    _W_FLEX, _W_DELTA, _W_DELTA_DOT = range(17)
+_W_ROWS = 17
+_HIP_A, _HIP_B = leg_mod.HIP_FLEX
+_HIP_LIN = leg_mod.HIP_EXT_LINEAR
+_KNEE_AF, _KNEE_BF = leg_mod.KNEE_FLEX
+_KNEE_AE, _KNEE_BE = leg_mod.KNEE_EXT
+_COS_KNEE_MIN, _COS_KNEE_MAX = leg_mod._COS_KNEE_MIN, leg_mod._COS_KNEE_MAX
+_CPSI_LO, _CPSI_HI = -1 + leg_mod._EPS, 1 - leg_mod._EPS
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _held_leg_pre(x, foot_x, rsat_sq, height0, sum_sq, inv_2ll, diff_sq, inv_2lt, delta_a, ddot_a,
+                  cphi_o, cpsi_o, h_o, r2_o, r_o, dd_o):
+    """``leg.held_force`` up to its ``arccos`` and ``arctan2`` arguments, its operations in its order, from the
+    end-of-step state ``x`` (N, NX) (the compression and its rate: foot less pelvis, taken first)."""
+    for s in range(x.shape[0]):
+        delta_a[s] = x[s, _FOOT] - x[s, _PELVIS]
+        ddot_a[s] = x[s, _NDOF + _FOOT] - x[s, _NDOF + _PELVIS]
+    for s in range(x.shape[0]):
+        delta = delta_a[s]
+        d = foot_x[s]
+        r2 = d * d
+        hl = np.sqrt(_np_max(rsat_sq[s] - r2, 0.0))
+        h_free = height0[s] - delta
+        h = _np_max(_np_min(h_free, hl), -hl)
+        dd_o[s] = ddot_a[s] * (1.0 if h == h_free else 0.0)
+        r2 += h * h
+        r = np.sqrt(r2)
+        cphi_o[s] = _np_min(_np_max((sum_sq[s] - r2) * inv_2ll[s], _COS_KNEE_MAX), _COS_KNEE_MIN)
+        cpsi_o[s] = _np_min(_np_max((diff_sq[s] + r2) * inv_2lt[s] / r, _CPSI_LO), _CPSI_HI)
+        h_o[s] = h
+        r2_o[s] = r2
+        r_o[s] = r
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _held_leg_mid(foot_x, alpha0, phi0, diff_sq, inv_2lt, ll, h_a, r2_a, r_a, cphi_a, cpsi_a, at_a, psi_a, phi_a,
+                  jh_o, jk_o, e1_o, tn_o, e2_o, flex_o):
+    """``leg.held_force`` from NumPy's ``arccos``/``arctan2`` (``phi_a``, ``psi_a``, ``at_a``) to its ``expm1``
+    arguments (``e1_o``, ``e2_o``), with the Jacobians and the hip's linear extension term."""
+    for s in range(foot_x.shape[0]):
+        d = foot_x[s]
+        h, r2, r, cphi, cpsi = h_a[s], r2_a[s], r_a[s], cphi_a[s], cpsi_a[s]
+        theta_hip = alpha0[s] - (at_a[s] - psi_a[s])
+        theta_knee = phi0[s] - phi_a[s]
+        spsi = np.sqrt(1.0 - cpsi * cpsi)
+        q = (1.0 - diff_sq[s] / r2) * inv_2lt[s] / spsi * h / r
+        jh_o[s] = d / r2 + q
+        jk_o[s] = h / (np.sqrt(1.0 - cphi * cphi) * ll[s])
+        e1_o[s] = _np_max(theta_hip, 0.0) * _HIP_B
+        tn_o[s] = _np_min(theta_hip, 0.0) * _HIP_LIN
+        e2_o[s] = _np_max(theta_knee, 0.0) * _KNEE_BF + _np_max(-theta_knee, 0.0) * _KNEE_BE
+        flex_o[s] = 1.0 if theta_knee >= 0 else 0.0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _held_leg_post(c_hip, c_knee, scale, dd_a, jh_a, jk_a, e1_a, tn_a, e2_a, flex_a, force):
+    """``leg.held_force``'s torques and force from NumPy's ``expm1`` (``e1_a``, ``e2_a``), into ``force``."""
+    for s in range(force.shape[0]):
+        dd, jh, jk = dd_a[s], jh_a[s], jk_a[s]
+        tau_h = e1_a[s] * _HIP_A + tn_a[s]
+        tau_k = e2_a[s] * (_KNEE_AF if flex_a[s] != 0.0 else -_KNEE_AE)
+        tau_h = (tau_h + jh * dd * c_hip[s]) * jh
+        tau_k = (tau_k + jk * dd * c_knee[s]) * jk
+        force[s] = (tau_h + tau_k) * scale[s]
+
+
+def _held_force(g, x, foot_x, w) -> np.ndarray:
+    """``leg.held_force(g, foot - pelvis, their rate, foot_x)`` of the end-of-step state ``x`` (N, NX), bit for
+    bit: its arithmetic compiled in three passes, its ``arccos``, ``arctan2`` and ``expm1`` NumPy's own; ``w``
+    the list of _W_ROWS scratch arrays (N,)."""
+    _held_leg_pre(x, foot_x, g._rsat_sq, g.height0_m, g._sum_sq, g._inv_2ll, g._diff_sq, g._inv_2lt,
+                  w[_W_DELTA], w[_W_DELTA_DOT], w[_W_CPHI], w[_W_CPSI], w[_W_H], w[_W_R2], w[_W_R], w[_W_DDOT])
+    np.arccos(w[_W_CPHI], out=w[_W_PHI])
+    np.arccos(w[_W_CPSI], out=w[_W_PSI])
+    np.arctan2(w[_W_H], foot_x, out=w[_W_AT])
+    _held_leg_mid(foot_x, g.alpha0, g.phi0, g._diff_sq, g._inv_2lt, g._ll, w[_W_H], w[_W_R2], w[_W_R], w[_W_CPHI],
+                  w[_W_CPSI], w[_W_AT], w[_W_PSI], w[_W_PHI], w[_W_JH], w[_W_JK], w[_W_E1], w[_W_TN], w[_W_E2],
+                  w[_W_FLEX])
+    np.expm1(w[_W_E1], out=w[_W_E1])
+    np.expm1(w[_W_E2], out=w[_W_E2])
+    force = np.empty(x.shape[0])
+    _held_leg_post(g.c_hip, g.c_knee, g.scale, w[_W_DDOT], w[_W_JH], w[_W_JK], w[_W_E1], w[_W_TN], w[_W_E2],
+                   w[_W_FLEX], force)
+    return force
+
+
+@numba.njit(cache=True)
+def _outputs_kernel(x, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_butt, c_butt, k_boot, c_boot,
                     limit, k_es, c_es, floor_v, height0, yield_energy, visc_energy,
                     f3, f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot,
-                    seat_vel, ea_energy, seat_acc_abs, head_acc_abs, over_centre):
-    """``dynamics._outputs`` of the end-of-step state ``xt`` (NX, N) for a model without a flight suspension:
+                    seat_vel, ea_energy, seat_acc_abs, head_acc_abs, over_centre, dri, dri_pelvis):
+    """``dynamics._outputs`` of the end-of-step state ``x`` (N, NX) for a model without a flight suspension:
     its operations in its order, into the given arrays (``f3`` (3, N): cervical, thoracic, lumbar, their
-    static loads added)."""
-    n = xt.shape[1]
+    static loads added; ``dri``, ``dri_pelvis``: the two DRI deflections, as contiguous arrays)."""
+    n = x.shape[0]
     for s in range(n):
         for r in range(3):                  # cervical, thoracic, lumbar: k (y_lower - y_upper) + c (v_lower - v_upper)
-            f = (xt[r + 1, s] - xt[r, s]) * k3[r, s]
-            f += (xt[_NDOF + r + 1, s] - xt[_NDOF + r, s]) * c3[r, s]
+            f = (x[s, r + 1] - x[s, r]) * k3[r, s]
+            f += (x[s, _NDOF + r + 1] - x[s, _NDOF + r]) * c3[r, s]
             f3[r, s] = f
-        vs = xt[VS, s]
-        fb = k_butt[s] * (xt[SEAT, s] - xt[_PELVIS, s]) + c_butt[s] * (vs - xt[_NDOF + _PELVIS, s])
+    for s in range(n):                      # the rest (two loops: fewer arrays in flight at once)
+        vs = x[s, VS]
+        fb = k_butt[s] * (x[s, SEAT] - x[s, _PELVIS]) + c_butt[s] * (vs - x[s, _NDOF + _PELVIS])
         f_butt[s] = fb
-        boot[s] = m[_FOOT, s] * _G + (k_boot[s] * (0.0 - xt[_FOOT, s]) + c_boot[s] * (0.0 - xt[_NDOF + _FOOT, s]))
-        st = -xt[SEAT, s]
+        boot[s] = m[_FOOT, s] * _G + (k_boot[s] * (0.0 - x[s, _FOOT]) + c_boot[s] * (0.0 - x[s, _NDOF + _FOOT]))
+        st = -x[s, SEAT]
         rate = -vs
         stroke[s] = st
         stroke_rate[s] = rate
@@ -207,23 +355,55 @@ def _outputs_kernel(xt, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k
         buttocks[s] = static[3, s] + fb
         seat_vel[s] = floor_v[s] + vs
         ea_energy[s] = yield_energy[s] + visc_energy[s]
-        over_centre[s] = (xt[_FOOT, s] - xt[_PELVIS, s]) > height0[s]
+        over_centre[s] = (x[s, _FOOT] - x[s, _PELVIS]) > height0[s]
+        dri[s] = x[s, _DRI_X]
+        dri_pelvis[s] = x[s, _DRI_PELVIS_X]
 
 
-def _outputs(model: dyn.SimModel, s: dyn.SimState, xt, f_abs, cmd_report, impact, sub_max, f_mean,
+@numba.njit(cache=True)
+def _all_below(bound, x, a, b, c, d, e, f, g):
+    """Whether every number of ``x`` and ``a`` .. ``g`` is below ``bound`` in magnitude (not where one is NaN):
+    a count of those below, an integer sum (which LLVM vectorises, where an early exit it would not)."""
+    below = 0
+    xf = x.ravel()
+    for k in range(xf.size):
+        below += abs(xf[k]) < bound
+    total = xf.size
+    for arr in (a, b, c, d, e, f, g):
+        for k in range(arr.size):
+            below += abs(arr[k]) < bound
+        total += arr.size
+    return below == total
+
+
+def _padded(n: int) -> int:
+    """A row length, n or more, whose rows are 192 bytes past a multiple of 4 kB apart (in different cache sets)."""
+    return n + (24 - n) % 512
+
+
+def _rows(k: int, n: int) -> list:
+    """``k`` new float arrays (n,): rows of one block whose row stride is 192 bytes past a multiple of 4 kB, so
+    that the k numbers of one system fall in different cache sets (rows a power of 2 apart would share one set
+    and evict each other: the outputs' kernel ran 2.5 times slower on such rows at N = 4096 than on separate
+    arrays; on these rows, as fast as on separate arrays, with one allocation instead of k)."""
+    return list(np.empty((k, _padded(n)))[:, :n])
+
+
+def _outputs(model: dyn.SimModel, s: dyn.SimState, x, f_abs, cmd_report, impact, sub_max, f_mean,
              engaged) -> dyn.StepOutputs:
     """:func:`crashseat_env.dynamics._outputs` through :func:`_outputs_kernel` (a model without a suspension)."""
     p, hot, n = model.params, model._hot, model.n
-    f3 = np.empty((3, n))
-    outs = [np.empty(n) for _ in range(14)]
+    f3 = np.empty((3, _padded(n)))[:, :n]
+    outs = _rows(16, n)
     over = np.empty(n, dtype=np.bool_)
-    _outputs_kernel(xt, f_abs, model.mr_viscous, model.absorber_static_N, hot["k3"], hot["c3"], hot["static"],
+    _outputs_kernel(x, f_abs, model.mr_viscous, model.absorber_static_N, hot["k3"], hot["c3"], hot["static"],
                     hot["m"], p.k_buttocks, p.c_buttocks, p.k_boot, p.c_boot, p.stroke_limit_m, p.end_stop_k,
                     p.end_stop_c, s.floor_vel_mps, model.leg_geometry.height0_m, s.ea_yield_energy_J,
-                    s.ea_viscous_energy_J, f3, *outs, over)
+                    s.ea_viscous_energy_J, f3, *outs[:14], over, *outs[14:])
     f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
-        seat_abs, head_abs = outs
-    step_max = [lumbar, seat_abs, head_abs, xt[dyn.DRI_X], xt[dyn.DRI_PELVIS_X]]
+        seat_abs, head_abs = outs[:14]
+    dri, dri_pelvis = outs[14:]
+    step_max = [lumbar, seat_abs, head_abs, dri, dri_pelvis]
     if sub_max is not None:                 # the sub-steps' maxima of the systems re-run (dynamics._outputs)
         idx, maxima = sub_max
         step_max = [v.copy() for v in step_max]
@@ -235,8 +415,8 @@ def _outputs(model: dyn.SimModel, s: dyn.SimState, xt, f_abs, cmd_report, impact
         end_stop_N=f_es, end_stop_impact_mps=impact, stroke_m=stroke, stroke_rate_mps=stroke_rate,
         seat_acc_mps2=seat_acc, floor_acc_mps2=s.floor_acc_mps2, head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
         floor_vel_mps=s.floor_vel_mps, ea_energy_J=ea_energy, ea_yield_energy_J=s.ea_yield_energy_J,
-        ea_viscous_energy_J=s.ea_viscous_energy_J, dri_deflection_m=xt[dyn.DRI_X],
-        dri_pelvis_deflection_m=xt[dyn.DRI_PELVIS_X], ea_coulomb_mean_N=f_mean, end_stop_engaged_s=engaged,
+        ea_viscous_energy_J=s.ea_viscous_energy_J, dri_deflection_m=dri,
+        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_mean, end_stop_engaged_s=engaged,
         seat_acc_abs_step_max_mps2=step_max[1], head_acc_abs_step_max_mps2=step_max[2],
         dri_step_max_m=step_max[3], dri_pelvis_step_max_m=step_max[4], leg_over_centre=over)
 
@@ -246,15 +426,25 @@ def _buffers(model: dyn.SimModel) -> dict:
     hot = model._hot
     buf = hot.get("_kernel")
     if buf is None or buf["z"].shape[1] != model.n:
-        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_),
-               "zl": np.empty((BLOCK, NCOL)), "xl": np.empty((BLOCK, NX)), "engaged_of": None}
+        buf = {"z": np.empty((NCOL, model.n)), "involved": np.empty(model.n, dtype=np.bool_), "engaged_of": None,
+               "w": _rows(_W_ROWS, model.n), "rows": np.empty(model.n, dtype=np.intp),
+               "start": np.empty(model.n, dtype=np.bool_)}
         hot["_kernel"] = buf
     return buf
 
 
+def _join(buf: dict) -> None:
+    """``buf["p_free"]`` and ``buf["p_engaged"]`` made views of one array ``buf["p_all"]``, free blocks first."""
+    p_all = np.concatenate([buf["p_free"], buf["p_engaged"]])
+    nf = buf["p_free"].shape[0]
+    buf["p_all"], buf["p_free"], buf["p_engaged"] = p_all, p_all[:nf], p_all[nf:]
+
+
 def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
-    """``(p_free, i_free, p_engaged, i_engaged)`` for the kernel: each system's full-step propagators, free
-    (``model.prop``) and engaged (``model.prop_contact_u[model.unique_index]``), as (NCOL, NX) blocks.
+    """``(p_all, n_free, i_free, i_engaged)`` for the kernel: each system's full-step propagators, free
+    (``model.prop``) and engaged (``model.prop_contact_u[model.unique_index]``), as (NCOL, NX) blocks, the free
+    ones ``p_all[:n_free]`` (``buf["p_free"]``) and the engaged ones ``p_all[n_free:]`` (``buf["p_engaged"]``), views
+    of one array so that the kernel picks a system's block by one index.
 
     The engaged ones are the model's unique rows, transposed; so are the free ones while every system that
     shares a unique row has the same free propagator (checked when they are gathered, and for the rows that
@@ -272,6 +462,7 @@ def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
             buf["filled"][u] = True
         else:
             buf["p_free"], buf["i_free"] = np.ascontiguousarray(model.prop.transpose(0, 2, 1)), None
+        _join(buf)
         stale = stale[:0]
     if stale.size:
         u = model.unique_index[stale]
@@ -282,12 +473,13 @@ def _propagators(model: dyn.SimModel, buf: dict, stale: np.ndarray) -> tuple:
             buf["filled"][u] = True
             if not np.array_equal(buf["p_free"][u], model.prop[stale].transpose(0, 2, 1)):
                 buf["p_free"], buf["i_free"] = np.ascontiguousarray(model.prop.transpose(0, 2, 1)), None
+                _join(buf)
         else:
             buf["p_free"][stale] = model.prop[stale].transpose(0, 2, 1)
     i_free = buf["i_free"]
     if i_free is None:
         i_free = buf.setdefault("arange", np.arange(model.n))
-    return buf["p_free"], i_free, buf["p_engaged"], model.unique_index
+    return buf["p_all"], buf["p_free"].shape[0], i_free, model.unique_index
 
 
 def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.SimState, dyn.StepOutputs]:
@@ -302,40 +494,44 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
                          "use the state from initial_state(model)")
     force_cmd = dyn.check_command(force_cmd, n)
     t = state.t
-    xt = state.x.T
-    if not xt.flags.c_contiguous:
-        xt = np.ascontiguousarray(xt)
+    x = state.x                             # system-major (N, NX), as the kernel's states are
+    if not x.flags.c_contiguous:
+        x = np.ascontiguousarray(x)
     if not np.isfinite(t.sum()):
         dyn._raise_non_finite(model, state, np.where(np.isfinite(t)[:, None], state.x, np.nan))
-    cap, mr_new, cmd_report = dyn._capacity(model, state, force_cmd, h)
+    if model.any_lag:
+        cap, mr_new, cmd_report = dyn._capacity(model, state, force_cmd, h)
+    else:                                   # without lag: the new MR force is the command, the report the capacity
+        mr_new, cap = np.empty(n), np.empty(n)
+        _capacity_plain(force_cmd, p.mr_max_force_N, model.is_mrea, p.flea_load_N, mr_new, cap)
+        cmd_report = cap
     hot = dyn._hot_arrays(model)
     limit = p.stroke_limit_m
-    start_contact = -xt[SEAT] > limit
-    stale = np.nonzero(hot["stale"])[0]     # rows update_systems rewrote since the last step
-    changed = (start_contact != hot["contact"]) | hot["stale"]
-    if changed.any():                       # the seat force and the stroke rate's response of the region
-        rows = np.nonzero(changed)[0]
-        dyn._hot_set_rows(model, hot, rows, start_contact[rows])
     buf = _buffers(model)
+    stale = np.nonzero(hot["stale"])[0]     # rows update_systems rewrote since the last step
+    count = _changed_rows(x, limit, hot["contact"], hot["stale"], buf["rows"], buf["start"])
+    if count:                               # the seat force and the stroke rate's response of the region
+        dyn._hot_set_rows(model, hot, buf["rows"][:count].copy(), buf["start"][:count].copy())
     z, involved = buf["z"], buf["involved"]
-    p_free, i_free, p_engaged, i_engaged = _propagators(model, buf, stale)
-    xnt = np.empty((NX, n))
-    t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = (np.empty(n) for _ in range(7))
+    p_all, n_free, i_free, i_engaged = _propagators(model, buf, stale)
+    xn = np.empty((n, NX))
+    t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged = _rows(7, n)
     viscous = hot["any_viscous"]
-    _step_kernel(p_free, i_free, p_engaged, i_engaged, xt, t, state.floor_acc_mps2, state.leg_force_N,
+    _step_kernel(p_all, n_free, i_free, i_engaged, x, t, state.floor_acc_mps2, state.leg_force_N,
                  state.leg_residual_prev_N,
                  hot["fconst"], hot["bvs"], hot["c0"], hot["fmax"], np.ascontiguousarray(cap, dtype=float),
                  model.leg_k0, model.leg_c0, limit, model.pulse_flat, model.pulse_row_offset,
                  p.pulse_table_dt_s, float(p.pulse_table.shape[1] - 1), h, viscous, state.floor_vel_mps,
-                 state.ea_yield_energy_J, state.ea_viscous_energy_J, buf["zl"], buf["xl"],
-                 z, xnt, t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged, involved)
+                 state.ea_yield_energy_J, state.ea_viscous_energy_J,
+                 z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel, engaged, involved)
     impact = np.zeros(n)
     sub_max = None
     f_mean = f_abs
     if involved.any():                      # end-stop steps: the reference's sub-steps
         idx = np.nonzero(involved)[0]
+        z[:NX, idx] = x[idx].T              # the kernel fills the input rows of z only
         xs, fa_mean, fa_end, ea_w, v_w, imp, maxima, eng = dyn._fine_steps(model, idx, z, a1[idx], cap[idx])
-        xnt[:, idx] = xs
+        xn[idx] = xs.T
         f_mean = f_abs.copy()
         f_mean[idx] = fa_mean
         f_abs[idx] = fa_end
@@ -345,22 +541,23 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
         impact[idx] = imp
         engaged[idx] = eng
         sub_max = (idx, maxima)
-    xn = xnt.T
     g = model.leg_geometry
     if g._all_exact_held:
-        leg_force = leg_mod.held_force(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
-                                       state.foot_x_m)
+        leg_force = _held_force(g, xn, state.foot_x_m, buf["w"])
         foot_x = state.foot_x_m.copy()
     else:
-        leg = leg_mod.response(g, xnt[_FOOT] - xnt[_PELVIS], xnt[_NDOF + _FOOT] - xnt[_NDOF + _PELVIS],
+        leg = leg_mod.response(g, xn[:, _FOOT] - xn[:, _PELVIS], xn[:, _NDOF + _FOOT] - xn[:, _NDOF + _PELVIS],
                                state.foot_x_m, energy=False)
         leg_force = leg.force_N
         foot_x = state.foot_x_m + h * leg.foot_rate_mps
     fleg_res = z[_COL_FLEG].copy()
     new_state = dyn.SimState(xn, t_new, mr_new, leg_force, fleg_res, yield_new, visc_new, a1, floor_vel, foot_x,
                              state.step_count + 1)
-    if not np.isfinite(xnt.sum() + leg_force.sum() + yield_new.sum() + visc_new.sum() + foot_x.sum()
+    # the reference's check (every sum finite) where a number is not small enough for any sum to be finite
+    if not _all_below(_FINITE_BOUND / (n * (NX + 7)), xn, leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new,
+                      state.mr_force_N) and \
+            not np.isfinite(np.ascontiguousarray(xn.T).sum() + leg_force.sum() + yield_new.sum() + visc_new.sum() + foot_x.sum()
                        + floor_vel.sum() + mr_new.sum() + state.mr_force_N.sum()):
         extra = np.stack([leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new, state.mr_force_N], axis=1)
         dyn._raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
-    return new_state, _outputs(model, new_state, xnt, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
+    return new_state, _outputs(model, new_state, xn, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
