@@ -63,6 +63,7 @@ def _far27_on_grid(change_at_s=None):
                  float(acc.max() / G), float(t[-1]))
 
 
+@pytest.mark.slow          # an oracle solve, worker processes or a torch import: outside the inner loop
 def test_a_change_of_the_future_leaves_the_past_commands_unchanged():
     change = 0.012
     same, changed = _far27_on_grid(), _far27_on_grid(change)
@@ -86,6 +87,7 @@ def test_a_change_of_the_future_leaves_the_past_commands_unchanged():
     np.testing.assert_array_equal(again, cmds[:12])
 
 
+@pytest.mark.slow          # an oracle solve, worker processes or a torch import: outside the inner loop
 def test_runs_with_the_scenario_withheld_through_evaluate():
     # run_policy hands a policy that does not declare uses_scenario the clock only (reading params raises)
     rec = run_policy(MPCCE(**CHEAP), [{"occupant": "5F", "pulse": "far27", "equipment_kg": 0.0}],
@@ -110,6 +112,7 @@ def test_identification_recovers_default_grid_crashes():
         assert ident.equipment_kg[i] == eq
 
 
+@pytest.mark.slow          # an oracle solve, worker processes or a torch import: outside the inner loop
 def test_pinned_knots_stay_pinned_in_the_oracle():
     fixed = np.full((1, 33), np.nan)
     fixed[0, :2] = 0.0

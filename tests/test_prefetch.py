@@ -24,6 +24,7 @@ def test_jobs_in_a_worker_give_the_in_process_results():
         assert background.ready("f") and here.ready("f")
 
 
+@pytest.mark.slow          # an oracle solve, worker processes or a torch import: outside the inner loop
 def test_a_failing_job_raises_where_its_result_is_asked_for():
     with Prefetch(1) as p:
         p.submit("bad", _fails, "the job's own message")
@@ -63,6 +64,7 @@ SMALL = ["--total-timesteps", "4096", "--num-envs", "8", "--eval-every", "1024",
          "--no-final-eval"]
 
 
+@pytest.mark.slow          # an oracle solve, worker processes or a torch import: outside the inner loop
 def test_evaluations_made_before_the_bound_are_scored_when_it_arrives(tmp_path, monkeypatch, capsys):
     config = tmp_path / "c.toml"
     config.write_text("validation_scenarios = 3\n")

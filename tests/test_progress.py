@@ -1,6 +1,8 @@
 """Progress reports fit their stream (issue 32): a tqdm bar on a terminal, a few plain lines on a pipe or file."""
 import io
 
+import pytest
+
 from crashseat_env.progress import PlainProgress, progress_bar
 
 
@@ -81,6 +83,7 @@ def test_soak_progress_on_a_pipe_is_plain(capsys):
     assert lines[-1].startswith(f"soak episodes: {r['episodes']}/8 episode")
 
 
+@pytest.mark.slow          # an oracle solve, worker processes or a torch import: outside the inner loop
 def test_the_oracle_reports_plain_lines_off_a_terminal(monkeypatch):
     import sys
 

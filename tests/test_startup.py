@@ -6,6 +6,8 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 #: Libraries that only the code using them may import (torch and SB3: models; matplotlib: plots; Ray: sweeps).
 HEAVY = ("torch", "stable_baselines3", "matplotlib", "ray")
 
@@ -43,6 +45,7 @@ note("gym.make('CrashSeat-v1')")
     assert set(loaded["gym.make('CrashSeat-v1')"]) <= {"scipy"}      # the simulator's matrix exponential
 
 
+@pytest.mark.slow          # an oracle solve, worker processes or a torch import: outside the inner loop
 def test_public_names_import_on_first_use():
     loaded = _loaded("""
 import crashseat_env
