@@ -414,7 +414,7 @@ def report(rows: list[dict], sweeps: list[dict], entries: dict, sources: list[st
          f"hand. Last written {datetime.datetime.now(datetime.timezone.utc).isoformat(timespec='seconds')} on "
          f"{platform.platform()} (Python {platform.python_version()}).", "", INTRO, "",
          "## What the study found", "", " ".join(FINDINGS.split()), "",
-         "Every row below was measured on `CrashSeat-v0`, before the physics corrections of #13 (the MR device "
+         "Every row below was measured on `CrashSeat-v0`, before the physics corrections of v1 (the MR device "
          "limit and the energy book); the shipped policies, re-measured on v1, are in docs/RESULTS.md.", "",
          "## Entries", "",
          "| entry | what it tests | seed | code | train s | validation score | best: mean/oracle | worst/oracle "

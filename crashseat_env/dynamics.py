@@ -18,7 +18,7 @@ stick/slip); the leg's nonlinear remainder is held over a step; steps that
 touch the end-stop are re-run in ``FINE_SUBSTEPS`` sub-steps with the stop's
 spring and damper in the exact propagator.  See docs/MODEL.md.
 
-The flight suspension (#19, off by default: ``suspension_stiffness_N_per_m`` 0) is a spring between seat and
+The flight suspension (off by default: ``suspension_stiffness_N_per_m`` 0) is a spring between seat and
 floor, preloaded to carry the static weight at the ride position (stroke 0), linear over the ride travel
 (stroke <= ``suspension_travel_m``) and held at its value there beyond it.  Its linear part is a Table 2-like
 element in a third set of propagators ("ride"), its preload and held force constant seat forces; a step that
@@ -122,7 +122,7 @@ class SimModel:
     # and "shared" (which rows of a source's buffers are already copied here)
     _alloc: dict = field(default_factory=dict, repr=False, compare=False)
     _hot: dict = field(default_factory=dict, repr=False, compare=False)     # batch-last step arrays
-    # the flight suspension (#19): any system with a spring; the ride propagators (U, NX, NCOL), dt and
+    # the flight suspension: any system with a spring; the ride propagators (U, NX, NCOL), dt and
     # dt / FINE_SUBSTEPS (the spring in the linear part), indexed like prop_contact_u; None when none was built
     any_suspension: bool = False
     prop_ride_u: np.ndarray | None = field(default=None, repr=False, compare=False)
@@ -366,7 +366,7 @@ _R_K3, _R_C3, _R_STATIC, _R_M = slice(0, 3), slice(3, 6), slice(6, 10), slice(10
 (_R_C0, _R_FMAX, _R_NEG_FMAX, _R_NEG_C0, _R_W, _R_LIMIT, _R_NEG_LIMIT, _R_K_ES, _R_C_ES, _R_KB, _R_CB) = range(16, 27)
 _R_BLOCK = 5
 _R_FREE, _R_ENGAGED = 27, 27 + _R_BLOCK
-#: the flight suspension (#19): a block for the ride propagator (fine, as the two above), then whether the system
+#: the flight suspension: a block for the ride propagator (fine, as the two above), then whether the system
 #: has a spring (1/0), its ride travel and its negative, stiffness, preload and the force it holds beyond the travel
 _R_RIDE = 27 + 2 * _R_BLOCK
 _R_HAS_SUSP, _R_TRAVEL, _R_NEG_TRAVEL, _R_K_SUSP, _R_PRELOAD, _R_SUSP_HELD = range(_R_RIDE + _R_BLOCK,
@@ -410,7 +410,7 @@ def _make_row_constants(model: SimModel) -> np.ndarray:
 
 
 def suspension_forces(model: SimModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The flight suspension of each system (#19): whether it has a spring (bool (N,)), the spring's preload at
+    """The flight suspension of each system: whether it has a spring (bool (N,)), the spring's preload at
     the ride position (N, ``suspension_preload_fraction`` of the static weight on the seat's absorber) and the
     force it holds beyond the ride travel (preload + stiffness x travel); 0 without a spring."""
     p = model.params
@@ -588,7 +588,7 @@ def _product(A, z, out=None):
     takes its engaged propagator where ``engaged``, from two products (each system's arithmetic is that of
     its propagator alone, and one product costs less than gathering the propagators of a mixed batch)."""
     if isinstance(A, tuple):
-        if len(A) == 5:                     # (A_free, A_engaged, engaged, A_ride, ride): the suspension's (#19)
+        if len(A) == 5:                     # (A_free, A_engaged, engaged, A_ride, ride): the suspension's
             A, A_engaged, engaged, A_ride, ride = A
             xn, column = _product((A, A_engaged, engaged), z, out)
             np.copyto(xn, _einsum("jin,jn->in", A_ride, z), where=ride)
@@ -691,7 +691,7 @@ def _hot_arrays(model: SimModel) -> dict:
         hot["w_abs"] = -model.absorber_static_N
         hot["fconst"] = hot["w_abs"].copy()
         hot["contact"] = np.zeros(n, dtype=bool)
-        hot["ride"] = np.zeros(n, dtype=bool)    # within the flight suspension's ride travel (#19)
+        hot["ride"] = np.zeros(n, dtype=bool)    # within the flight suspension's ride travel
         _hot_set_coefficients(model, hot, slice(None))
     return hot
 
@@ -709,14 +709,14 @@ def _hot_set_coefficients(model: SimModel, hot: dict, rows) -> None:
 
 def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndarray, ride=None) -> None:
     """Give systems ``rows`` their free (``contact`` False) or engaged propagator in ``hot``, or, where ``ride``
-    (the flight suspension's ride travel, #19), their ride propagator; the rows are no longer ``stale``."""
+    (the flight suspension's ride travel), their ride propagator; the rows are no longer ``stale``."""
     p = model.params
     P = model.prop[rows]
     if contact.any():
         P[contact] = model.prop_contact_u[model.unique_index[rows[contact]]]
     if ride is not None and ride.any():
         P[ride] = model.prop_ride_u[model.unique_index[rows[ride]]]
-    # one 1-D scatter through the flat buffer (an index on A's last axis costs about twice as much, #15)
+    # one 1-D scatter through the flat buffer (an index on A's last axis costs about twice as much)
     hot["A"].reshape(-1)[(hot["offsets"] + rows).ravel()] = P.transpose(2, 1, 0).ravel()
     hot["bvs"][rows] = P[:, VS, COL_FSEAT]
     w = -model.absorber_static_N[rows]
@@ -758,7 +758,7 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
     stroke0 = -xt[SEAT]
     start_contact = stroke0 > limit
     suspension = model.any_suspension
-    if suspension:                          # systems within the ride travel take their ride propagator (#19)
+    if suspension:                          # systems within the ride travel take their ride propagator
         rc_s = _row_constants(model)
         has_susp, travel = rc_s[_R_HAS_SUSP] > 0, rc_s[_R_TRAVEL]
         start_ride = has_susp & (stroke0 <= travel)
@@ -809,7 +809,7 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
     # steps that enter or leave the stop (a resting system that would leave it, a free one that
     # would enter it) are re-run in sub-steps
     involved = start_contact ^ (stroke1 > limit)
-    if suspension:                          # and steps that enter or leave the ride travel (#19)
+    if suspension:                          # and steps that enter or leave the ride travel
         involved |= start_ride ^ (has_susp & (stroke1 <= travel))
     impact = np.zeros(n)
     sub_max = None
@@ -884,7 +884,7 @@ def _fine_steps(model, idx, z, a1, cap):
     free, engaged_prop = (np.ascontiguousarray(q[u].transpose(2, 1, 0))
                           for q in (model.prop_fine_u, model.prop_fine_contact_u))
     suspension = model.any_suspension
-    if suspension:                          # the ride propagators, and where each system's ride travel ends (#19)
+    if suspension:                          # the ride propagators, and where each system's ride travel ends
         ride_prop = np.ascontiguousarray(model.prop_fine_ride_u[u].transpose(2, 1, 0))
         has_susp, neg_travel = cf[_R_HAS_SUSP] > 0, cf[_R_NEG_TRAVEL]
         ride_block = cf[_R_RIDE:_R_RIDE + _R_BLOCK]
@@ -980,7 +980,7 @@ def _fine_steps(model, idx, z, a1, cap):
     f_es = np.where(pen > 0, np.maximum(cf[_R_K_ES] * pen - cf[_R_C_ES] * v_end, 0.0), 0.0)
     f_butt = cf[_R_KB] * (ends[:, SEAT] - ends[:, PELVIS]) + cf[_R_CB] * (v_end - ends[:, NDOF + PELVIS])
     seat_force = -f_butt + forces - c0 * v_end + w_abs + f_es
-    if suspension:                          # the spring's force (#19), on the suspended systems only
+    if suspension:                          # the spring's force, on the suspended systems only
         s_end = strokes[1:]
         f_susp = np.where(s_end <= cf[_R_TRAVEL], cf[_R_PRELOAD] + cf[_R_K_SUSP] * s_end, cf[_R_SUSP_HELD])
         seat_force = np.where(has_susp, seat_force + f_susp, seat_force)
@@ -1022,7 +1022,7 @@ def initial_outputs(model: SimModel, state: SimState, rows=None) -> StepOutputs:
         view = model_rows(model, rows)
         return initial_outputs(view, state_rows(state, view.rows))
     z = np.zeros(model.n)
-    if model.any_suspension:                # the spring carries its preload; the absorber the rest (#19)
+    if model.any_suspension:                # the spring carries its preload; the absorber the rest
         has, preload, _ = suspension_forces(model)
         return _outputs(model, state, np.where(has, model.absorber_static_N - preload, model.absorber_static_N), z, z)
     return _outputs(model, state, model.absorber_static_N, z, z)
@@ -1098,7 +1098,7 @@ def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, sub_max=No
         f_es = np.zeros(model.n)
     ea = f_abs + model.mr_viscous * stroke_rate
     seat_force = -f_butt + ea - model.absorber_static_N + f_es
-    if model.any_suspension:                # the spring's force (#19), on the suspended systems only
+    if model.any_suspension:                # the spring's force, on the suspended systems only
         has = p.suspension_stiffness_N_per_m > 0
         seat_force = np.where(has, seat_force + suspension_force_N(model, stroke), seat_force)
     seat_acc = seat_force / m[SEAT]
@@ -1267,7 +1267,7 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
     names = ("prop_contact_u", "prop_fine_u", "prop_fine_contact_u")
     token = source._alloc.setdefault("layout", object())   # replaced when the source's buffers move
     if model.prop_ride_u is not None or source.prop_ride_u is not None:
-        # the suspension's ride propagators (#19) go with the others; a model or source without them has none in
+        # the suspension's ride propagators go with the others; a model or source without them has none in
         # use (rows without a spring never take them), and zeros stand in
         names += ("prop_ride_u", "prop_fine_ride_u")
         if model.prop_ride_u is None:

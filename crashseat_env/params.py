@@ -125,7 +125,7 @@ MR_VISCOUS_NS_PER_M = 300.0          # off-state viscous term, see docs/MODEL.md
 MR_LAG_S = 0.0                       # first-order lag of the yield force (0 = ideal)
 
 # ------------------------------------------------- flight suspension ---
-#: Seat suspension for flight (docs/MODEL.md, "Seat suspension for flight (#19)"): a linear spring between seat
+#: Seat suspension for flight (docs/MODEL.md, "Seat suspension for flight"): a linear spring between seat
 #: and floor in parallel with the absorber, preloaded to carry ``SUSPENSION_PRELOAD_FRACTION`` of the static
 #: weight at the ride position (stroke 0), linear over the ride travel below it and held at its value there over
 #: the rest of the crash stroke.  Off by default (stiffness 0): the crash-only model is unchanged.

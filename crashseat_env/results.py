@@ -112,7 +112,7 @@ def write(docs_dir=None, policy_spec: str = "pretrained") -> dict:
     L += ["## Targets", "", "| target | measured | met |", "|---|---|---|"]
     for t, m, ok in _targets(data, policy_spec):
         L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")
-    L += ["", "## Against the sensor-feedback yardsticks (#20)", "",
+    L += ["", "## Against the sensor-feedback yardsticks", "",
           "The causal laws of the field (`skyhook-tuned`, `soft-landing`, `soft-landing-feedback`, `vlea`; "
           "docs/MODEL.md section 12), each tuned by its command on crashes drawn from the training ranges, read only "
           "the seat's sensors, and so does the model-predictive controller `mpc` (an observer on the project's model, "
@@ -172,7 +172,7 @@ def trained_on_note(meta: dict) -> str:
     if trained == ENV_ID:
         return f"Trained and measured on {ENV_ID}."
     return (f"Trained on {trained}, measured here on {ENV_ID}: the physics changed in between (the MR device "
-            "limit and the rest of #13, see the env's version history); the model was not retrained for it. ")
+            "limit and the rest of the v1 corrections, see the env's version history); the model was not retrained for it. ")
 
 
 def _selection_note(config: dict) -> str:

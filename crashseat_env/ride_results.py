@@ -297,7 +297,7 @@ def targets(data: dict, spec: str) -> list[tuple[str, str, bool]]:
 def section(data: dict) -> list[str]:
     """The RESULTS.md section (Markdown lines)."""
     flight_s = data["controllers"][0]["flight_s"] if data["controllers"] else 0.0
-    L = ["## Ride and crash (#19)", "",
+    L = ["## Ride and crash", "",
          f"`CrashSeatRide-v0`: the seat on its flight suspension (16 kN/m, 40 mm ride travel), rotor vibration at "
          f"the floor, a crash at an unknown moment (docs/MODEL.md). Ride figures: {data['flight_systems']} flight "
          f"segments of {data['flight_segment_s']:g} s without a crash ({flight_s:.0f} s of settled flight, "

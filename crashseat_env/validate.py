@@ -603,7 +603,7 @@ def render_markdown(r: dict) -> str:
                 f"{'yes' if row['bound_under_iarv'] else 'NO'} | {r['leg_force_peak_N'][lg][j]:.0f} |")
     add("")
     add("This per-variant comparison is the record of how each leg reading compares with the report's passive "
-        "peaks. The earlier target that some variant come within 15 % of all three was withdrawn (#13): no "
+        "peaks. The earlier target that some variant come within 15 % of all three was withdrawn with the v1 corrections: no "
         "physically defensible leg reaches it, and the model is not tuned to the report's numbers.")
     oc = r["leg_over_centre"]
     add("")
@@ -688,7 +688,7 @@ def _radau_row(c: dict, extra: str) -> str:
 def _render_suspension(add, sus: dict) -> None:
     from .ride import format_sensitivity
 
-    add("## Seat suspension for flight (#19; off by default, docs/MODEL.md)")
+    add("## Seat suspension for flight (off by default, docs/MODEL.md)")
     add("")
     if sus["sensitivity"]:
         add("Sensitivity to the spring's stiffness, 50M (`ride.suspension_sensitivity`): the ride columns from the "
