@@ -697,7 +697,7 @@ def final_report(model_path: Path, run: Path, grid_name: str, crashes: int, summ
     lines.append(f"targets (docs/RESULTS.md judges them over both grids; here the {grid_name} grid only):")
     for key, limit in FINAL_TARGETS.items():
         value = learned[key]
-        lines.append(f"  {key.replace('_', ' ')} <= {limit:.2f}: {value:.3f} "
+        lines.append(f"  {key.replace('_', ' ')} <= {limit:.2f}: {value:.4f} "
                      f"{'met' if value <= limit else 'MISSED'}")
     tuned = next((s for s in summary if s["policy"] == "skyhook-tuned"), None)
     if tuned is not None:
