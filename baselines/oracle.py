@@ -12,9 +12,19 @@ Method (documented in docs/MODEL.md, section 11):
   scenario), held at the last knot value afterwards; each knot force is bounded to
   [0, ``mr_max_force_N``] (15 kN).  The command applied over the step that starts at time ``t`` is
   the schedule at ``t`` (:func:`schedule_force`), in the optimiser and in :meth:`Oracle.act` alike.
-* **Start.**  The constant-ideal command (:func:`~crashseat_env.rollout.full_stroke_constant_force`,
-  all knots equal), so the result is never worse than ``constant-ideal``: the best admissible
-  candidate ever simulated is kept and returned, and the start is one of them.
+* **Starts.**  The minimax problem has local optima, so every feasible scenario is optimised from each
+  start shape of ``starts`` (:data:`START_SHAPES`) and the lowest peak is kept (``start_peaks_N`` records
+  each start's).  ``constant-ideal`` is the constant-ideal command
+  (:func:`~crashseat_env.rollout.full_stroke_constant_force`, all knots equal), so the result is never
+  worse than ``constant-ideal``: the best admissible candidate ever simulated is kept and returned, and the
+  start is one of them.  The others are shapes with one free level ``c``, set by bisection so the free
+  stroke just fits (as constant-ideal's): ``hold-25ms`` and ``hold-45ms`` command the MR limit up to 25 or
+  45 ms and ``c`` after, ``spike-ramp`` the limit to 25 ms, ``0.6 c`` at 35 ms, then a ramp to ``1.25 c``
+  at 120 ms (the shape the optimiser reaches on mid-size occupants).  From constant-ideal alone the bound
+  stayed up to 3.3 % above the best of these on the default grid (95M, paper pulse, 20 kg), and a causal
+  planner scored below it; ``python -m crashseat_env.baselines.ship_bounds`` prints what each start gains.
+  Scenarios where constant-ideal reaches the end-stop start from it alone (their first stage minimises the
+  impact).
 * **Optimiser.**  Sequential linear programming with an infinity-norm trust region on the
   epigraph form of the minimax problem (``min z`` subject to ``lumbar(t_j) <= z`` for every
   1 ms sample, stroke within the limit), i.e. the classic SL1QP/SLP scheme for minimax problems:
@@ -72,7 +82,7 @@ from crashseat_env.rollout import DEFAULT_HORIZON_S, full_stroke_constant_force,
 from .base import Policy, ScenarioView
 
 #: Bump when the method changes in a way the settings do not show (part of every cache key).
-METHOD_VERSION = 1
+METHOD_VERSION = 2
 
 #: Modules whose source text is the physics fingerprint of a cache key (the simulator, the parameter
 #: tables, the pulses, the injury summary, the rollout loop, and this module).
@@ -89,7 +99,8 @@ CACHE_ENV_VAR = "CRASHSEAT_CACHE_DIR"
 SHIPPED_DIR = Path(__file__).resolve().parent / "oracle_bounds"
 SHIPPED_INDEX = "index.json"
 SHIPPED_COMMAND = "python -m crashseat_env.baselines.ship_bounds"
-METHOD = "piecewise-linear schedule; SLP trust region on the epigraph (minimax) form, batched forward differences"
+METHOD = ("piecewise-linear schedule; SLP trust region on the epigraph (minimax) form, batched forward differences; "
+          "best of several start shapes")
 
 
 def default_cache_dir() -> Path:
@@ -117,6 +128,8 @@ class OracleSettings:
     lp_window: float = 0.4       # lumbar samples within this fraction of the peak enter the LP
     horizon_s: float = DEFAULT_HORIZON_S
     ci_iterations: int = 40      # bisection halvings of the constant-ideal start
+    starts: str = "constant-ideal,hold-25ms,hold-45ms,spike-ramp"   # start shapes (START_SHAPES), comma-separated
+    level_iterations: int = 24   # bisection halvings of a shaped start's level
 
     def __post_init__(self):
         if not isinstance(self.knots, (int, np.integer)) or isinstance(self.knots, bool) or self.knots < 2:
@@ -129,7 +142,12 @@ class OracleSettings:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"{name} must be a positive number, got {v!r}")
-        for name, lo in (("restarts", 0), ("ci_iterations", 1)):
+        names = self.start_names if isinstance(self.starts, str) else None
+        if not names or len(set(names)) != len(names) or any(n not in START_SHAPES for n in names) \
+                or names[0] != "constant-ideal":
+            raise ValueError(f"starts must be distinct names of {list(START_SHAPES)}, comma-separated, the first "
+                             f"'constant-ideal', got {self.starts!r}")
+        for name, lo in (("restarts", 0), ("ci_iterations", 1), ("level_iterations", 1)):
             v = getattr(self, name)
             if not isinstance(v, (int, np.integer)) or isinstance(v, bool) or v < lo:
                 raise ValueError(f"{name} must be an integer >= {lo}, got {v!r}")
@@ -137,6 +155,10 @@ class OracleSettings:
             raise ValueError(f"stroke_margin_m must be in [0, 0.01) m, got {self.stroke_margin_m!r}")
         if not self.tr_min <= self.tr_init <= self.tr_max <= 1.0:
             raise ValueError("need tr_min <= tr_init <= tr_max <= 1")
+
+    @property
+    def start_names(self) -> tuple:
+        return tuple(n.strip() for n in str(self.starts).split(",")) if isinstance(self.starts, str) else ()
 
     def as_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
@@ -159,6 +181,31 @@ def schedule_force(span_s, forces: np.ndarray, t: np.ndarray) -> np.ndarray:
     rows = np.arange(n)
     f0 = forces[rows, i]
     return f0 + (forces[rows, i + 1] - f0) * w
+
+
+def _hold(until_s):
+    def shape(tk, fmax, level):
+        return np.where(tk[None, :] <= until_s + 1e-9, fmax[:, None], np.minimum(level, fmax)[:, None])
+    return shape
+
+
+def _spike_ramp(tk, fmax, level):
+    at = [0.0, 0.025, 0.035, 0.12, 1.0]
+    limit_part = np.interp(tk, at, [1.0, 1.0, 0.0, 0.0, 0.0])
+    level_part = np.interp(tk, at, [0.0, 0.0, 0.6, 1.25, 1.25])
+    return np.minimum(limit_part[None, :] * fmax[:, None] + level_part[None, :] * level[:, None], fmax[:, None])
+
+
+#: Start shapes of the optimiser: ``(knot_times (K,), mr_max_force_N (n,), level (n,)) -> forces (n, K)``,
+#: each rising in its level and within [0, MR limit], and the limit everywhere at twice the limit; the level is set
+#: so the free stroke just fits (:func:`_shaped_starts`).
+#: ``constant-ideal`` is the constant command itself (solved by :func:`_constant_ideal`).
+START_SHAPES = {
+    "constant-ideal": lambda tk, fmax, level: np.repeat(np.minimum(level, fmax)[:, None], len(tk), axis=1),
+    "hold-25ms": _hold(0.025),
+    "hold-45ms": _hold(0.045),
+    "spike-ramp": _spike_ramp,
+}
 
 
 def _simulate(model: dyn.SimModel, forces: np.ndarray, span_s: float, horizon_s: float) -> dict:
@@ -570,12 +617,51 @@ def _better(problem: _Problem, o: dict, ref: dict) -> bool:
     return o["impact"] < ref["impact"] or (o["impact"] == ref["impact"] and o["peak"] <= ref["peak"])
 
 
+def _shaped_starts(params: SimParams, settings: OracleSettings, dt: float, name: str) -> np.ndarray:
+    """Start schedule ``name`` (:data:`START_SHAPES`) of every system, (n, K) in newtons: its level bisected on
+    [0, twice the MR limit] to the smallest that keeps the free stroke within ``stroke_limit - stroke_margin_m``
+    (so it fits wherever the constant limit does)."""
+    n = params.n
+    shape, tk = START_SHAPES[name], knot_times(settings)
+    fmax = np.asarray(params.mr_max_force_N, dtype=np.float64)
+    model = dyn.build_model(dataclasses.replace(params, stroke_limit_m=np.full(n, FREE_STROKE_LIMIT_M)), dt)
+    room = np.asarray(params.stroke_limit_m, dtype=np.float64) - settings.stroke_margin_m
+    lo, hi = np.zeros(n), 2.0 * fmax
+    for _ in range(settings.level_iterations):
+        mid = 0.5 * (lo + hi)
+        fits = _simulate(model, shape(tk, fmax, mid), settings.span_s, settings.horizon_s)["stroke"] <= room
+        hi, lo = np.where(fits, mid, hi), np.where(fits, lo, mid)
+    return shape(tk, fmax, hi)
+
+
+def _rank(problem: _Problem, res: dict) -> tuple:
+    """Sort key of a problem's result among a scenario's starts (lower is better): feasible first, then the
+    peak (or the impact velocity, then the peak, where no start avoids the end-stop)."""
+    o = res["outcome"]
+    if o is None:
+        return (2, math.inf, math.inf)
+    if res["feasible"]:
+        return (0, o["peak"], 0.0)
+    return (1, o["impact"], o["peak"])
+
+
 def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, bar, fixed=None) -> list[dict]:
     n = params.n
     k = settings.knots
     ci = _constant_ideal(params, settings, dt)
     problems = [_Problem(i, params.select([i]), settings, ci[i]["force"], ci[i],
                          None if start is None else start[i], None if fixed is None else fixed[i]) for i in range(n)]
+    names = ("given",) if start is not None else settings.start_names[:1]
+    shaped = [i for i in range(n) if ci[i]["feasible"]] if start is None and fixed is None else []
+    if shaped:          # every other start shape, for the scenarios constant-ideal keeps off the end-stop
+        names = settings.start_names
+        for name in names[1:]:
+            forces0 = _shaped_starts(params.select(shaped), settings, dt, name)
+            problems += [_Problem(i, params.select([i]), settings, ci[i]["force"], ci[i], forces0[j])
+                         for j, i in enumerate(shaped)]
+    starts_of = {i: [] for i in range(n)}
+    for j, p in enumerate(problems):
+        starts_of[p.index].append((names[0] if j < n else names[1 + (j - n) // len(shaped)], p))
     model, model_ids = None, None
     while True:
         active = [p for p in problems if not p.done]
@@ -591,12 +677,19 @@ def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, 
         if bar is not None:
             bar.update(1)
             bar.set_postfix(active=sum(not p.done for p in problems))
-    # verification: every best schedule once more, with the end-stop in place; constant-ideal as the fallback
-    best = np.array([p.result()["forces_N"] for p in problems])
+    # each scenario's best start; verification: its schedule once more, with the end-stop in place; constant-ideal
+    # as the fallback
+    chosen, start_peaks = [], []
+    for i in range(n):
+        ranked = [(_rank(p, p.result()), name, p) for name, p in starts_of[i]]
+        start_peaks.append({name: (None if p.result()["outcome"] is None else p.result()["outcome"]["peak"])
+                            for _, name, p in ranked})
+        chosen.append(min(ranked, key=lambda r: r[0])[1:])
+    best = np.array([p.result()["forces_N"] for _, p in chosen])
     ver = _simulate(dyn.build_model(params, dt), best, settings.span_s, settings.horizon_s)
     results = []
     tk = knot_times(settings)
-    for p in problems:
+    for start_name, p in chosen:
         i = p.index
         o = {"peak": float(ver["peak"][i]), "stroke": float(ver["stroke"][i]), "hit": bool(ver["hit"][i]),
              "impact": float(ver["impact"][i])}
@@ -619,7 +712,9 @@ def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, 
             "improvement_over_constant_ideal": 1.0 - o["peak"] / ci[i]["peak"],
             "settings": settings.as_dict(), "dt": float(dt), "method": METHOD,
             "method_version": METHOD_VERSION,
-            "iterations": p.total_rounds, "evaluations": p.evaluations, "stages": p.stages,
+            "start": start_name, "start_peaks_N": start_peaks[i],
+            "iterations": sum(q.total_rounds for _, q in starts_of[i]),
+            "evaluations": sum(q.evaluations for _, q in starts_of[i]), "stages": p.stages,
             "converged": p.converged, "message": p.message, "fell_back_to_constant_ideal": bool(fallback),
             "from_cache": False,
         })

@@ -65,6 +65,23 @@ def _labels(sname: str, cname: str, records: list[dict]) -> list[str]:
     return [f"{sname}/{cname} {r['occupant']}, {r['pulse']}, {r['equipment_kg']:g} kg" for r in records]
 
 
+def start_gains(results: list[dict], labels: list[str]) -> str:
+    """One line on what the oracle's multi-start gained on these results: how many scenarios each start shape won,
+    and the mean and largest fall of the bound against the constant-ideal start alone."""
+    wins, gains = {}, []
+    for res, label in zip(results, labels):
+        wins[res.get("start", "?")] = wins.get(res.get("start", "?"), 0) + 1
+        alone = (res.get("start_peaks_N") or {}).get("constant-ideal")
+        if res["feasible"] and alone:
+            gains.append((1.0 - res["peak_lumbar_N"] / alone, label))
+    line = "starts won: " + ", ".join(f"{k} {v}" for k, v in sorted(wins.items()))
+    if gains:
+        top = max(gains)
+        line += (f"; bound below the constant-ideal start alone by {100 * np.mean([g for g, _ in gains]):.2f} % on "
+                 f"mean, at most {100 * top[0]:.2f} % ({top[1]})")
+    return line
+
+
 def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict:
     """Solve every named suite under every condition and replace the entries in ``out_dir`` with them; returns
     the index written."""
@@ -94,6 +111,7 @@ def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict
                                      "peak_lumbar_N": res["peak_lumbar_N"], "feasible": res["feasible"]}
                 log(f"ship_bounds: {sname} / {cname}: {len(records)} scenarios, "
                     f"{sum(not r['from_cache'] for r in pol.results)} solved, {time.perf_counter() - t0:.1f} s")
+                log("ship_bounds:   " + start_gains(pol.results, _labels(sname, cname, records)))
         out_dir.mkdir(parents=True, exist_ok=True)
         for old in out_dir.glob("oracle_*.json"):
             if old.name not in entries:

@@ -221,3 +221,42 @@ def test_act_before_reset_and_bad_settings_raise():
         O.OracleSettings(fd_step=0.0)
     with pytest.raises(ValueError):
         O.solve(_params(SCENARIOS), **SMALL)
+
+
+def test_bad_starts_are_refused_by_name():
+    for bad in ("hold-25ms", "constant-ideal,no-such-shape", "constant-ideal,hold-25ms,hold-25ms", 3):
+        with pytest.raises(ValueError, match="starts"):
+            O.OracleSettings(starts=bad)
+
+
+def test_every_start_is_recorded_and_the_best_kept(solved):
+    feasible, infeasible = solved["results"]
+    names = solved["settings"].start_names
+    assert set(feasible["start_peaks_N"]) == set(names) and len(names) == 4
+    assert feasible["start"] in names
+    assert feasible["peak_lumbar_N"] == pytest.approx(min(feasible["start_peaks_N"].values()), rel=1e-12)
+    # the end-stop scenario starts from constant-ideal alone (its first stage minimises the impact)
+    assert list(infeasible["start_peaks_N"]) == ["constant-ideal"]
+
+
+def test_shaped_starts_use_the_stroke_and_stay_within_the_limits():
+    params = O._as_mrea(_params([FEASIBLE, {"occupant": "95M", "pulse": "paper", "equipment_kg": 20.0}]))
+    settings = O.OracleSettings(**SMALL)
+    for name in settings.start_names[1:]:
+        forces = O._shaped_starts(params, settings, dyn.DEFAULT_DT, name)
+        assert forces.min() >= 0.0 and forces.max() <= MR_MAX_FORCE_N
+        out = O._simulate(dyn.build_model(params, dyn.DEFAULT_DT), forces, settings.span_s, settings.horizon_s)
+        # the level's bisection leaves the stroke just inside the limit (within a few mm)
+        assert np.all(out["stroke"] <= STROKE_LIMIT_M) and np.all(out["stroke"] > STROKE_LIMIT_M - 0.005), name
+
+
+def test_multistart_finds_the_lower_optimum_the_constant_start_misses():
+    """95M, paper pulse, 20 kg: from constant-ideal alone the optimiser stays near the constant (about 10.3 kN
+    of lumbar load); the spike-and-ramp start reaches a lower one, and the multi-start keeps it."""
+    params = _params([{"occupant": "95M", "pulse": "paper", "equipment_kg": 20.0}])
+    single = O.solve(params, starts="constant-ideal", max_rounds=60)
+    multi = O.solve(params, max_rounds=60)
+    assert multi["peak_lumbar_N"] <= single["peak_lumbar_N"]
+    assert multi["start_peaks_N"]["constant-ideal"] == pytest.approx(single["peak_lumbar_N"], rel=1e-12)
+    assert multi["peak_lumbar_N"] < 0.98 * single["peak_lumbar_N"]
+    assert multi["feasible"] and not multi["end_stop_hit"]
