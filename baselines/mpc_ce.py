@@ -40,14 +40,17 @@ force it reads tells the lag).
   error`` (``dv_z`` 0 by default).
 
 **Planning** (:func:`solve_hedged`): the oracle's optimiser (:class:`~crashseat_env.baselines.oracle._Problem`:
-its SLP trust-region rounds, stages, acceptance and objective, unchanged; ``oracle.py`` is not modified), with
-the knots at or before the decision pinned to the commands already played (``fixed``).  With ``hedge`` =
+its SLP trust-region rounds, stages, acceptance and objective, unchanged; a first plan from each of the oracle's
+start shapes, the best kept, as the oracle does), with the knots at or before the decision pinned to the commands
+already played (``fixed``).  With ``hedge`` =
 ``"guard"`` (the constructor's default) it minimises the best match's peak lumbar load while keeping the best
 match *and* the guard within the stroke limit less ``stroke_margin_m`` (3 mm by default; tuned: 6 mm);
 ``"none"`` (the tuned choice) plans for the best match alone (certainty equivalence); ``"median-guard"`` and
 ``"light-guard"`` put the median or the lightest plausible equipment in the objective (the guard kept off the
-end-stop); ``"heaviest"`` plans for the guard alone.  Without noise only the best match is plausible, so every
-hedge plans the same.
+end-stop); ``"heaviest"`` plans for the guard alone; ``"regret"`` minimises the largest ratio, over the best match
+and the lightest and heaviest plausible equipment, of that candidate's peak to its own certainty-equivalent plan's
+(:func:`_regret_weights`: a min-max-regret plan, the best match held to the stroke limit), ``"regret-guard"`` the
+same with the heaviest held too.  Without noise only the best match is plausible, so every hedge plans the same.
 
 **Closed loop.**  The first plan (at ``identify_s``) runs the oracle's settings; at each later decision of
 ``replan_s`` (10, 20, 30 and 45 ms) the crash is identified again from the longer window and the plan is
@@ -82,7 +85,8 @@ from crashseat_env.pulses import G, triangle
 from crashseat_env.task import BASIC_OBS
 
 from .base import Policy, decode
-from .oracle import (FREE_STROKE_LIMIT_M, OracleSettings, _as_mrea, _constant_ideal, _Problem, _simulate, knot_times,
+from .oracle import (FREE_STROKE_LIMIT_M, OracleSettings, _as_mrea, _constant_ideal, _Problem, _rank, _shaped_starts,
+                     _simulate, knot_times,
                      scenario_digest, schedule_force)
 
 #: The equipment masses the identification chooses from (kg): the training range (0-20 kg) in 2.5 kg steps.
@@ -97,8 +101,10 @@ REPLAN_S = (0.01, 0.02, 0.03, 0.045)
 #: equivalence); ``guard`` minimises the best match's peak while keeping the heaviest plausible candidate off the
 #: end-stop too; ``median-guard`` the same with the median plausible equipment in the objective; ``heaviest`` plans
 #: for the heaviest plausible candidate alone; ``light-guard`` puts the lightest plausible equipment in the objective
-#: and keeps the heaviest off the end-stop.
-HEDGES = ("none", "guard", "median-guard", "light-guard", "heaviest")
+#: and keeps the heaviest off the end-stop; ``regret`` minimises the largest ratio, over the best match and the
+#: lightest and heaviest plausible equipment, of that candidate's peak to its own certainty-equivalent plan's (a
+#: min-max-regret plan), the best match held to the stroke limit; ``regret-guard`` the same with the heaviest held too.
+HEDGES = ("none", "guard", "median-guard", "light-guard", "heaviest", "regret", "regret-guard")
 #: The floor of the noise level the plausibility test assumes (scaled units): far below any sensor's, so that
 #: without noise only the best-matching candidates (and exact ties) are plausible.
 NOISE_FLOOR = 1e-6
@@ -280,48 +286,88 @@ def _candidate_rows(weight_N, peak_g, dv_fit, dv_mps, candidates):
 
 # ------------------------------------------------------------------ the hedged planner --
 
-def _combine(out: dict, reps: int, members: list[int], limits: np.ndarray) -> dict:
+def _combine(out: dict, reps: int, members: list[int], limits: np.ndarray, weights=None, constrained=None) -> dict:
     """One problem's rows of a batched simulation, its candidates combined: the objective's lumbar loads (the
-    first member's), the worst stroke over the candidates (as the first member's stroke plus the largest excess of
-    any member over its own limit), any member's end-stop hit and the fastest impact."""
+    first member's; with ``weights``, every weighted member's loads times its weight, side by side, so the peak is
+    the largest weighted peak), the worst stroke over the ``constrained`` members (default all; as the first
+    member's stroke plus the largest excess of any of them over its own limit), their end-stop hits and the
+    fastest impact."""
     first = members[0]
     sl = lambda m: slice(m * reps, (m + 1) * reps)           # noqa: E731
-    excess = np.max([out["stroke"][sl(m)] - limits[m] for m in members], axis=0)
-    return {"lumbar": out["lumbar"][sl(first)], "peak": out["peak"][sl(first)],
-            "stroke": limits[first] + excess,
-            "hit": np.any([out["hit"][sl(m)] for m in members], axis=0),
-            "impact": np.max([out["impact"][sl(m)] for m in members], axis=0)}
+    held = [m for j, m in enumerate(members) if constrained is None or constrained[j]]
+    excess = np.max([out["stroke"][sl(m)] - limits[m] for m in held], axis=0)
+    if weights is None:
+        lumbar, peak = out["lumbar"][sl(first)], out["peak"][sl(first)]
+    else:
+        scored = [(m, w) for m, w in zip(members, weights) if w is not None]
+        lumbar = np.concatenate([w * out["lumbar"][sl(m)] for m, w in scored], axis=1)
+        peak = np.max([w * out["peak"][sl(m)] for m, w in scored], axis=0)
+    return {"lumbar": lumbar, "peak": peak, "stroke": limits[first] + excess,
+            "hit": np.any([out["hit"][sl(m)] for m in held], axis=0),
+            "impact": np.max([out["impact"][sl(m)] for m in held], axis=0)}
 
 
 def solve_hedged(objective: SimParams, guard: SimParams, dt: float, settings: OracleSettings, fixed: np.ndarray,
-                 start=None) -> np.ndarray:
+                 start=None, others=(), weights=None) -> np.ndarray:
     """Knot forces (N, K) that minimise the peak lumbar load of each ``objective`` row while keeping it and its
     ``guard`` row (the same schedule) within the stroke limit: the oracle's optimiser
     (:class:`~crashseat_env.baselines.oracle._Problem`, its SLP rounds, stages and acceptance unchanged) fed the
-    objective's lumbar samples and the worst stroke over the two.  ``fixed`` pins knots (NaN: free); ``start``
-    (N, K) is the first schedule (default: the guard's constant-ideal force).  A guard identical to its objective
-    is simulated once."""
+    objective's lumbar samples and the worst stroke over the two.  With ``others`` (more candidate rows, each
+    N rows) and ``weights`` (N, 1 + len(others)), the objective is the largest weighted peak over the objective and
+    the others (a min-max over candidates; the others are not held to the stroke limit unless identical to the
+    guard).  ``fixed`` pins knots (NaN: free); ``start`` (N, K) is the first schedule (default: the largest
+    constant-ideal force of the rows held to the limit).  Identical candidates of a row are simulated once."""
     n, k = objective.n, settings.knots
-    objective, guard = _as_mrea(objective), _as_mrea(guard)
-    same = [scenario_digest(objective.select([i])) == scenario_digest(guard.select([i])) for i in range(n)]
-    guard_rows = [i for i in range(n) if not same[i]]
-    rows = concat_params([objective, guard.select(guard_rows)]) if guard_rows else objective
-    member = {i: [i] + ([n + guard_rows.index(i)] if i in guard_rows else []) for i in range(n)}
+    cands = [_as_mrea(objective)] + [_as_mrea(o) for o in others] + [_as_mrea(guard)]
+    if weights is not None:
+        weights = np.asarray(weights, dtype=np.float64)
+        if weights.shape != (n, len(cands) - 1):
+            raise ValueError(f"weights must have shape ({n}, {len(cands) - 1}), got {weights.shape}")
+    digests = [[scenario_digest(c.select([i])) for i in range(n)] for c in cands]
+    stacked, member, role = [], {}, {}
+    for i in range(n):
+        seen = {}
+        for ci, c in enumerate(cands):
+            d = digests[ci][i]
+            w = None if ci == len(cands) - 1 else (1.0 if weights is None and ci == 0 else
+                                                   None if weights is None else float(weights[i, ci]))
+            held = ci == 0 or ci == len(cands) - 1
+            if d in seen:         # the same crash: one member, weighted by the larger weight, held if either is
+                j = seen[d]
+                ww, hh = role[i][j]
+                role[i][j] = (w if ww is None else ww if w is None else max(w, ww), hh or held)
+                continue
+            seen[d] = len(member.setdefault(i, []))
+            member[i].append(len(stacked))
+            stacked.append((ci, i))
+            role.setdefault(i, []).append((w, held))
+    rows = concat_params([cands[ci].select([i]) for ci, i in stacked])
     limits = np.asarray(rows.stroke_limit_m, dtype=np.float64)
-    # the constant that keeps every member off the end-stop: the largest of their constant-ideal forces
+    plain = weights is None
+    # the constant that keeps every held member off the end-stop: the largest of their constant-ideal forces
     ci_rows = _constant_ideal(rows, settings, dt)
-    problems = []
+    problems, combine_args, cis = [], {}, []
     for i in range(n):
         ms = member[i]
-        force = max(ci_rows[m]["force"] for m in ms)
+        ws = None if plain else [w for w, _ in role[i]]
+        hs = [h for _, h in role[i]]
+        combine_args[i] = (ws, hs)
+        force = max(ci_rows[m]["force"] for m, h in zip(ms, hs) if h)
         sim = _simulate(dyn.build_model(rows.select(ms), dt), np.full((len(ms), k), force), settings.span_s,
                         settings.horizon_s)
-        o = _combine(sim, 1, list(range(len(ms))), limits[ms])
+        o = _combine(sim, 1, list(range(len(ms))), limits[ms], ws, hs)
         ci = {"force": force, "peak": float(o["peak"][0]), "stroke": float(o["stroke"][0]),
               "hit": bool(o["hit"][0]), "impact": float(o["impact"][0])}
-        ci["feasible"] = (not ci["hit"]) and ci["stroke"] <= limits[i]
-        problems.append(_Problem(i, objective.select([i]), settings, force, ci,
+        ci["feasible"] = (not ci["hit"]) and ci["stroke"] <= limits[ms[0]]
+        problems.append(_Problem(i, cands[0].select([i]), settings, force, ci,
                                  None if start is None else start[i], fixed[i]))
+        cis.append((force, ci))
+    if start is None:       # a first plan: the oracle's other start shapes too (the pinned knots override them),
+        #                     where the constant keeps the crash off the end-stop (as the oracle's)
+        for name in settings.start_names[1:]:
+            shaped = _shaped_starts(cands[0], settings, dt, name)
+            problems += [_Problem(i, cands[0].select([i]), settings, cis[i][0], cis[i][1], shaped[i], fixed[i])
+                         for i in range(n) if cis[i][1]["feasible"]]
     model, model_ids = None, None
     while True:
         active = [p for p in problems if not p.done]
@@ -342,8 +388,34 @@ def solve_hedged(objective: SimParams, guard: SimParams, dt: float, settings: Or
             ms = member[p.index]
             block = {key: v[at:at + len(ms) * (k + 1)] for key, v in out.items()}
             at += len(ms) * (k + 1)
-            p.update(f, _combine(block, k + 1, list(range(len(ms))), limits[ms]), 0)
-    return np.array([p.result()["forces_N"] for p in problems])
+            p.update(f, _combine(block, k + 1, list(range(len(ms))), limits[ms], *combine_args[p.index]), 0)
+    best = {}
+    for p in problems:      # each row's best start (ties: the first)
+        if p.index not in best or _rank(p, p.result()) < _rank(best[p.index], best[p.index].result()):
+            best[p.index] = p
+    return np.array([best[i].result()["forces_N"] for i in range(n)])
+
+
+def _regret_weights(candidates: list, dt: float, settings: OracleSettings, fixed: np.ndarray, start=None) -> np.ndarray:
+    """Weights (N, C) of the min-max-regret objective: for each of the ``candidates`` (C SimParams of N rows, the
+    first the best match) the first's own bound over that candidate's (the peak of the candidate's own
+    certainty-equivalent plan from the same pinned past, simulated with the end-stop), so the weighted peaks are
+    ratios to each candidate's bound, in the best match's newtons.  Candidates identical to the best match weigh 1
+    without a plan."""
+    n, c = candidates[0].n, len(candidates)
+    digests = [[scenario_digest(x.select([i])) for i in range(n)] for x in candidates]
+    todo = [(j, i) for j in range(c) for i in range(n) if j == 0 or digests[j][i] != digests[0][i]]
+    if all(j == 0 for j, _ in todo):
+        return np.ones((n, c))
+    rows = concat_params([candidates[j].select([i]) for j, i in todo])
+    pick = np.array([i for _, i in todo])
+    plans = solve_hedged(rows, rows, dt, settings, fixed[pick], None if start is None else start[pick])
+    peaks = _simulate(dyn.build_model(_as_mrea(rows), dt), plans, settings.span_s, settings.horizon_s)["peak"]
+    bound = np.full((n, c), np.nan)
+    for (j, i), b in zip(todo, peaks):
+        bound[i, j] = b
+    bound = np.where(np.isnan(bound), bound[:, :1], bound)
+    return bound[:, :1] / bound
 
 
 def _knot_multiple(name, value, spacing, span):
@@ -475,7 +547,8 @@ class MPCCE(Policy):
                          plausible_chi2=self.plausible_chi2, dv_z=self.dv_z)
         objective = {"heaviest": ident.guard_params, "median-guard": ident.median_params,
                      "light-guard": ident.light_params}.get(self.hedge, ident.params)
-        guard = objective if self.hedge in ("none", "heaviest") else ident.guard_params
+        guard = objective if self.hedge in ("none", "heaviest", "regret") else ident.guard_params
+        others = (ident.light_params, ident.guard_params) if self.hedge.startswith("regret") else ()
         pinned = knot_times(self.settings) <= now + 1e-12
         fixed = np.full((idx.size, self.settings.knots), np.nan)
         fixed[:, pinned] = self._forces[idx][:, pinned]
@@ -484,6 +557,8 @@ class MPCCE(Policy):
         for j in range(idx.size):
             h = hashlib.sha256(scenario_digest(objective.select([j])).encode())
             h.update(scenario_digest(guard.select([j])).encode())
+            for o in others:
+                h.update(scenario_digest(o.select([j])).encode())
             h.update(np.ascontiguousarray(fixed[j]).tobytes())
             if start is not None:
                 h.update(np.ascontiguousarray(start[j]).tobytes())
@@ -491,9 +566,15 @@ class MPCCE(Policy):
         new = [j for j in range(idx.size) if keys[j] not in self._memo]
         todo = list({keys[j]: j for j in reversed(new)}.values())      # identical decisions planned once
         if todo:
-            forces = solve_hedged(objective.select(todo), guard.select(todo), dt,
-                                  self.settings if first else self.replan_settings, fixed[todo],
-                                  None if start is None else start[todo])
+            settings = self.settings if first else self.replan_settings
+            sel = lambda rows: rows.select(todo)        # noqa: E731
+            weights = None
+            if others:
+                weights = _regret_weights([sel(objective)] + [sel(o) for o in others], dt, settings, fixed[todo],
+                                          None if start is None else start[todo])
+            forces = solve_hedged(sel(objective), sel(guard), dt, settings, fixed[todo],
+                                  None if start is None else start[todo], others=[sel(o) for o in others],
+                                  weights=weights)
             for j, f in zip(todo, forces):
                 self._memo[keys[j]] = np.array(f, dtype=np.float64)
             self.plan_seconds.append((time.perf_counter() - t0, len(todo), now))
@@ -619,7 +700,7 @@ def main(argv=None) -> int:
     ap.add_argument("--measure", metavar="SUITE", help="measure on this suite (default or held-out) against the oracle, "
                     "without refusing a peak below the bound (crashseat evaluate refuses one)")
     ap.add_argument("--condition", default="nominal", help="nominal or robust (default nominal)")
-    ap.add_argument("--hedge", help="override the tuned hedge (none, guard, median-guard, heaviest)")
+    ap.add_argument("--hedge", choices=HEDGES, help="override the tuned hedge (one of %(choices)s)")
     args = ap.parse_args(argv)
     from crashseat_env.suites import condition
 

@@ -24,7 +24,7 @@ Method (documented in docs/MODEL.md, section 11):
   stayed up to 3.3 % above the best of these on the default grid (95M, paper pulse, 20 kg), and a causal
   planner scored below it; ``python -m crashseat_env.baselines.ship_bounds`` prints what each start gains.
   Scenarios where constant-ideal reaches the end-stop start from it alone (their first stage minimises the
-  impact).
+  impact); pinned knots (``fixed``) override every start's.
 * **Optimiser.**  Sequential linear programming with an infinity-norm trust region on the
   epigraph form of the minimax problem (``min z`` subject to ``lumbar(t_j) <= z`` for every
   1 ms sample, stroke within the limit), i.e. the classic SL1QP/SLP scheme for minimax problems:
@@ -652,13 +652,13 @@ def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, 
     problems = [_Problem(i, params.select([i]), settings, ci[i]["force"], ci[i],
                          None if start is None else start[i], None if fixed is None else fixed[i]) for i in range(n)]
     names = ("given",) if start is not None else settings.start_names[:1]
-    shaped = [i for i in range(n) if ci[i]["feasible"]] if start is None and fixed is None else []
+    shaped = [i for i in range(n) if ci[i]["feasible"]] if start is None else []
     if shaped:          # every other start shape, for the scenarios constant-ideal keeps off the end-stop
         names = settings.start_names
         for name in names[1:]:
             forces0 = _shaped_starts(params.select(shaped), settings, dt, name)
-            problems += [_Problem(i, params.select([i]), settings, ci[i]["force"], ci[i], forces0[j])
-                         for j, i in enumerate(shaped)]
+            problems += [_Problem(i, params.select([i]), settings, ci[i]["force"], ci[i], forces0[j],
+                                  None if fixed is None else fixed[i]) for j, i in enumerate(shaped)]
     starts_of = {i: [] for i in range(n)}
     for j, p in enumerate(problems):
         starts_of[p.index].append((names[0] if j < n else names[1 + (j - n) // len(shaped)], p))

@@ -89,8 +89,8 @@ def test_a_change_of_the_future_leaves_the_past_commands_unchanged():
     # ... while the floor did differ afterwards, and the re-plans after the change saw it
     assert not np.allclose(same.accel_mps2[k + 5:k + 15], changed.accel_mps2[k + 5:k + 15])
     assert not np.array_equal(cmds[20:, 0], cmds[20:, 1])
-    # a different past gives different commands
-    assert not np.allclose(cmds[6:k + 1, 0], cmds[6:k + 1, 2])
+    # a different past gives different plans (both may start at the MR limit: the hold-25ms start shape)
+    assert not np.allclose(cmds[6:, 0], cmds[6:, 2])
     # one planning batch per decision (5, 10, 20, 30 ms); the two crashes with the same past are one decision
     # while their pasts agree (5 and 10 ms), two after
     assert [(round(t, 3), m) for _, m, t in pol.plan_seconds] == [(0.005, 2), (0.01, 2), (0.02, 3), (0.03, 3)]
@@ -237,3 +237,39 @@ def test_tuned_knobs_and_the_unhedged_variant():
     assert pol.hedge == knobs.get("hedge", "guard") and plain.hedge == "none" and plain.name == "mpc-ce-unhedged"
     margin = knobs.get("stroke_margin_m", MPCCE().settings.stroke_margin_m)
     assert pol.settings.stroke_margin_m == plain.settings.stroke_margin_m == margin
+
+
+def test_weighted_objective_is_the_largest_weighted_peak():
+    from crashseat_env.baselines.mpc_ce import _combine
+    lumbar = np.array([[1.0, 3.0], [2.0, 2.0], [5.0, 1.0]])      # three members, one row each, two samples
+    out = {"lumbar": lumbar, "peak": lumbar.max(axis=1), "stroke": np.array([0.30, 0.40, 0.50]),
+           "hit": np.array([False, False, True]), "impact": np.array([0.0, 0.0, 2.0])}
+    limits = np.full(3, 0.381)
+    plain = _combine(out, 1, [0, 1, 2], limits)
+    assert plain["peak"][0] == 3.0 and plain["hit"][0] and plain["stroke"][0] == pytest.approx(0.50)
+    mixed = _combine(out, 1, [0, 1, 2], limits, weights=[1.0, 2.0, None], constrained=[True, True, False])
+    assert mixed["peak"][0] == 4.0 and mixed["lumbar"].shape == (1, 4)
+    assert not mixed["hit"][0] and mixed["stroke"][0] == pytest.approx(0.40)   # the third is not held
+
+
+@pytest.mark.slow
+def test_regret_weights_are_each_candidates_bound_over_the_best_matchs():
+    from crashseat_env.baselines.mpc_ce import _regret_weights
+    rows = [make_params(occupant="50M", pulse="far27", equipment_kg=kg, absorber="mrea") for kg in (10.0, 0.0, 20.0)]
+    fixed = np.full((1, 33), np.nan)
+    fixed[0, :2] = 15e3
+    settings = OracleSettings(max_rounds=4, restarts=0)
+    w = _regret_weights(rows, DT, settings, fixed)
+    assert w.shape == (1, 3) and w[0, 0] == 1.0
+    assert w[0, 1] > 1.0 > w[0, 2]          # the lighter crash has the lower bound, the heavier the higher
+    np.testing.assert_array_equal(_regret_weights([rows[0], rows[0]], DT, settings, fixed), np.ones((1, 2)))
+
+
+@pytest.mark.slow
+def test_regret_hedge_without_noise_plans_as_certainty_equivalence():
+    """Without noise only the best match is plausible, so the lightest and heaviest candidates are the best match
+    and the min-max-regret plan is the certainty-equivalent one, command for command."""
+    env = _env(["50M", "5F"], ["far27", "paper"], [0.0, 20.0])
+    regret = _commands(MPCCE(hedge="regret", **CHEAP), env, 40)
+    plain = _commands(MPCCE(hedge="none", **CHEAP), env, 40)
+    np.testing.assert_array_equal(regret, plain)
