@@ -40,9 +40,10 @@ force it reads tells the lag).
   error`` (``dv_z`` 0 by default).
 
 **Planning** (:func:`solve_hedged`): the oracle's optimiser (:class:`~crashseat_env.baselines.oracle._Problem`:
-its SLP trust-region rounds, stages, acceptance and objective, unchanged; a first plan from each of the oracle's
-start shapes, the best kept, as the oracle does), with the knots at or before the decision pinned to the commands
-already played (``fixed``).  With ``hedge`` =
+its SLP trust-region rounds, stages, acceptance and objective, unchanged; a first plan from the constant-ideal
+start, or from each of the oracle's start shapes with the best kept when ``starts`` names them: not the default,
+see :data:`FIRST_PLAN_STARTS`), with the knots at or before the decision pinned to the commands already played
+(``fixed``).  With ``hedge`` =
 ``"guard"`` (the constructor's default) it minimises the best match's peak lumbar load while keeping the best
 match *and* the guard within the stroke limit less ``stroke_margin_m`` (3 mm by default; tuned: 6 mm);
 ``"none"`` (the tuned choice) plans for the best match alone (certainty equivalence); ``"median-guard"`` and
@@ -52,7 +53,7 @@ and the lightest and heaviest plausible equipment, of that candidate's peak to i
 (:func:`_regret_weights`: a min-max-regret plan, the best match held to the stroke limit), ``"regret-guard"`` the
 same with the heaviest held too.  Without noise only the best match is plausible, so every hedge plans the same.
 
-**Closed loop.**  The first plan (at ``identify_s``) runs the oracle's settings; at each later decision of
+**Closed loop.**  The first plan (at ``identify_s``) runs the oracle's settings (its start: :data:`FIRST_PLAN_STARTS`); at each later decision of
 ``replan_s`` (10, 20, 30 and 45 ms) the crash is identified again from the longer window and the plan is
 re-optimised from the last one (``replan_rounds`` = 10 rounds, no restart), the elapsed knots pinned.  The past the
 planner simulates is the identified model's fit to the measured past (the fitted triangle, not the raw noisy
@@ -97,6 +98,10 @@ LAG_CANDIDATES_S = (0.0, 0.005, 0.01, 0.02)
 MATCH_COLUMNS = (0, 1, 3, 6)
 #: The default decision times (s) after the first plan at ``identify_s``: re-identify and re-plan there.
 REPLAN_S = (0.01, 0.02, 0.03, 0.045)
+#: The oracle start shapes of a first plan by default (``starts`` of its OracleSettings): constant-ideal alone, the
+#: planner ``tune_mpc_ce`` tuned.  All four (the oracle's) planned the nominal grids a little closer to the bound and the
+#: robust default grid worse (docs/MODEL.md); they were not tuned, so they are an option (``starts=...``), not the default.
+FIRST_PLAN_STARTS = "constant-ideal"
 #: How a plan hedges over the plausible candidates: ``none`` plans for the best match alone (certainty
 #: equivalence); ``guard`` minimises the best match's peak while keeping the heaviest plausible candidate off the
 #: end-stop too; ``median-guard`` the same with the median plausible equipment in the objective; ``heaviest`` plans
@@ -456,6 +461,8 @@ class MPCCE(Policy):
                  dt_s: float = dyn.DEFAULT_DT, **setting_overrides):
         if stroke_margin_m is not None:
             setting_overrides["stroke_margin_m"] = float(stroke_margin_m)
+        if settings is None:        # the tuned planner's start: constant-ideal alone (FIRST_PLAN_STARTS)
+            setting_overrides.setdefault("starts", FIRST_PLAN_STARTS)
         self.settings = dataclasses.replace(settings or OracleSettings(), **setting_overrides)
         spacing = self.settings.span_s / (self.settings.knots - 1)
         span = self.settings.span_s

@@ -89,8 +89,8 @@ def test_a_change_of_the_future_leaves_the_past_commands_unchanged():
     # ... while the floor did differ afterwards, and the re-plans after the change saw it
     assert not np.allclose(same.accel_mps2[k + 5:k + 15], changed.accel_mps2[k + 5:k + 15])
     assert not np.array_equal(cmds[20:, 0], cmds[20:, 1])
-    # a different past gives different plans (both may start at the MR limit: the hold-25ms start shape)
-    assert not np.allclose(cmds[6:, 0], cmds[6:, 2])
+    # a different past gives different commands
+    assert not np.allclose(cmds[6:k + 1, 0], cmds[6:k + 1, 2])
     # one planning batch per decision (5, 10, 20, 30 ms); the two crashes with the same past are one decision
     # while their pasts agree (5 and 10 ms), two after
     assert [(round(t, 3), m) for _, m, t in pol.plan_seconds] == [(0.005, 2), (0.01, 2), (0.02, 3), (0.03, 3)]
@@ -263,6 +263,14 @@ def test_regret_weights_are_each_candidates_bound_over_the_best_matchs():
     assert w.shape == (1, 3) and w[0, 0] == 1.0
     assert w[0, 1] > 1.0 > w[0, 2]          # the lighter crash has the lower bound, the heavier the higher
     np.testing.assert_array_equal(_regret_weights([rows[0], rows[0]], DT, settings, fixed), np.ones((1, 2)))
+
+
+def test_first_plan_starts_default_to_the_tuned_constant_ideal():
+    assert MPCCE().settings.start_names == ("constant-ideal",)
+    four = MPCCE(starts="constant-ideal,hold-25ms,hold-45ms,spike-ramp")
+    assert four.settings.start_names[1:] == ("hold-25ms", "hold-45ms", "spike-ramp")
+    with pytest.raises(ValueError, match="starts"):
+        MPCCE(starts="spike-ramp")
 
 
 @pytest.mark.slow
