@@ -86,8 +86,8 @@ from crashseat_env.pulses import G, triangle
 from crashseat_env.task import BASIC_OBS
 
 from .base import Policy, decode
-from .oracle import (FREE_STROKE_LIMIT_M, OracleSettings, _as_mrea, _constant_ideal, _Problem, _rank, _shaped_starts,
-                     _simulate, knot_times,
+from .oracle import (FREE_STROKE_LIMIT_M, START_SHAPES, OracleSettings, _as_mrea, _constant_ideal, _Problem, _rank,
+                     _shaped_starts, _simulate, knot_times,
                      scenario_digest, schedule_force)
 
 #: The equipment masses the identification chooses from (kg): the training range (0-20 kg) in 2.5 kg steps.
@@ -708,13 +708,17 @@ def main(argv=None) -> int:
                     "without refusing a peak below the bound (crashseat evaluate refuses one)")
     ap.add_argument("--condition", default="nominal", help="nominal or robust (default nominal)")
     ap.add_argument("--hedge", choices=HEDGES, help="override the tuned hedge (one of %(choices)s)")
+    ap.add_argument("--starts", help=f"the first plan's oracle start shapes, comma-separated (default "
+                    f"{FIRST_PLAN_STARTS!r}; all: {','.join(START_SHAPES)!r})")
     args = ap.parse_args(argv)
     from crashseat_env.suites import condition
 
     if args.measure:
+        knobs = {"hedge": args.hedge} if args.hedge else {}
+        if args.starts:
+            knobs["starts"] = args.starts
         try:
-            print(format_measure(measure(args.measure, args.condition,
-                                         **({"hedge": args.hedge} if args.hedge else {}))))
+            print(format_measure(measure(args.measure, args.condition, **knobs)))
         except ValueError as exc:
             print(f"mpc_ce: error: {exc}", file=sys.stderr)
             return 2
