@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env.io import atomic_write_text, sha256_json
+from crashseat_env.io import atomic_write_text
 
 from . import oracle as orc
 from .base import Policy

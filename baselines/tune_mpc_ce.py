@@ -5,11 +5,12 @@ the scored grids: on the first :data:`TUNING_CRASHES` crashes of
 :func:`crashseat_env.baselines.tune_feedback.tuning_crashes` (fixed-seed draws from the training randomisation
 ranges, none on the scored grids), under the robust condition's sensor noise and MR lag (without noise the hedge
 has nothing to hedge: only the best match is plausible), it tries the hedge (:data:`HEDGES`), then the planner's
-stroke margin (:data:`MARGINS`) at the best hedge, keeping at each stage the value with the lowest score, the mean
+stroke margin (:data:`MARGINS`) at the best hedge, then the first plan's start shapes (:data:`STARTS`), keeping at
+each stage the value with the lowest score, the mean
 peak lumbar load over IARV plus the end-stop hit rate (each hit costs one IARV), as for the other tuned laws.  The
 result is written to ``mpc_ce_tuned.json`` beside this module (``--out`` elsewhere), which ``mpc-ce`` reads.
-``--quick`` (2 crashes, the hedge only, fewer optimiser rounds) is for tests.  A full run takes about 4 minutes
-on two lightly loaded cores.
+``--quick`` (2 crashes, the hedge only, fewer optimiser rounds) is for tests.  A full run took 4 minutes on two lightly
+loaded cores before the regret hedge and the starts stage were added (see its ``tuning_s``).
 """
 from __future__ import annotations
 
@@ -27,8 +28,10 @@ from .mpc_ce import TUNED_FILE, MPCCE
 from .tune_feedback import TUNING_SEED, tuning_crashes, write_tuned
 
 TUNING_CRASHES = 8
-HEDGES = ("guard", "none")
+HEDGES = ("guard", "none", "regret")
 MARGINS = (0.001, 0.003, 0.006)
+#: The first plan's oracle start shapes: constant-ideal alone, or all four (crashseat_env.baselines.oracle.START_SHAPES).
+STARTS = ("constant-ideal", "constant-ideal,hold-25ms,hold-45ms,spike-ramp")
 #: The quick run's planner (a test of the command, not a tuning).
 QUICK = dict(max_rounds=5, restarts=0, replan_rounds=2, replan_s=(0.01,))
 
@@ -52,7 +55,7 @@ def _resolved(params: dict) -> tuple:
 def tune(quick: bool = False, log=print) -> dict:
     t0 = time.perf_counter()
     crashes = tuning_crashes(2 if quick else TUNING_CRASHES)
-    stages = [("hedge", HEDGES)] + ([] if quick else [("stroke_margin_m", MARGINS)])
+    stages = [("hedge", HEDGES)] + ([] if quick else [("stroke_margin_m", MARGINS), ("starts", STARTS)])
     fixed = QUICK if quick else None
     best_params, tried = {}, []
     best = None
