@@ -1200,13 +1200,18 @@ EPISODE_FIELDS = ("pulse_name", "pulse_table", "pulse_table_dt_s", "pulse_dv_mps
                   "mr_lag_s")
 
 
-def update_systems_from(model: SimModel, parts, episode=()) -> None:
+def update_systems_from(model: SimModel, parts, episode=(), copy=None) -> None:
     """:func:`update_systems` for several prebuilt sources at once: ``parts`` is a list of
     ``(idx, source, source_rows)``; the rows are copied part by part and the model's batch-wide caches are
     refreshed once.  ``episode`` is a list of ``(idx, fields, rows)``: after the copies, systems ``idx`` take
     rows ``rows`` of ``fields``, a mapping (or a :class:`SimParams`) holding every name of
-    :data:`EPISODE_FIELDS` (their pulse and MR lag)."""
+    :data:`EPISODE_FIELDS` (their pulse and MR lag).
+
+    ``copy``, a compiled row copy (``crashseat_env.kernel.ROW_COPY``, which the env of the compiled backend
+    passes), writes the rows' numbers in one call per layout instead of one NumPy operation per array, and
+    the batch-wide flags in one pass (:func:`_copy_arrays`): the same values, bit for bit (a copy)."""
     touched = []
+    fast = copy is not None
     labels = {}                             # label field -> [(systems, values)], applied once per field
     for idx, source, rows in parts:
         idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
@@ -1216,12 +1221,12 @@ def update_systems_from(model: SimModel, parts, episode=()) -> None:
         if rows.size != idx.size:
             raise ValueError(f"update_systems: {idx.size} indices but {rows.size} source rows")
         if idx.size:
-            _copy_rows(model, idx, source, rows, labels)
+            fast &= _copy_rows(model, idx, source, rows, labels, copy)
             touched.append(idx)
     for idx, fields, rows in episode:
         idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
         if idx.size:
-            _set_episode_rows(model, idx, fields, np.atleast_1d(np.asarray(rows, dtype=np.intp)), labels)
+            _set_episode_rows(model, idx, fields, np.atleast_1d(np.asarray(rows, dtype=np.intp)), labels, copy)
             touched.append(idx)
     relabelled = {}
     for name, updates in labels.items():
@@ -1237,11 +1242,25 @@ def update_systems_from(model: SimModel, parts, episode=()) -> None:
         model.params = _replace_fields(model.params, relabelled)
     if not touched:
         return
-    idx = np.concatenate(touched)
-    model.leg_geometry.refresh(idx)         # the touched rows' constants only
-    model.any_lag = bool(np.any(model.is_mrea & (model.params.mr_lag_s > 0)))
-    model.any_suspension = bool(np.any(model.params.suspension_stiffness_N_per_m > 0))
-    model.any_offstate = bool(np.any(model.is_mrea & (model.params.mr_offstate_yield_N > 0)))
+    idx = np.concatenate(touched) if len(touched) > 1 else touched[0]
+    p, g = model.params, model.leg_geometry
+    if fast:                                # the leg's constants were copied with the rows; the flags in one pass
+        any_visc = None
+        (model.any_lag, model.any_suspension, model.any_offstate, all_held, any_visc) = copy.flags(
+            model.is_mrea, p.mr_lag_s, p.mr_offstate_yield_N, p.suspension_stiffness_N_per_m, g.exact, g.sliding,
+            _row_constants(model)[_R_C0])
+        object.__setattr__(g, "_all_exact_held", bool(all_held))
+        if model._hot:
+            model._hot["stale"][idx] = True
+            if "k3" in model._hot:
+                model._hot["any_viscous"] = bool(any_visc)
+            else:
+                _hot_set_coefficients(model, model._hot, idx)
+        return
+    g.refresh(idx)                          # the touched rows' constants only
+    model.any_lag = bool(np.any(model.is_mrea & (p.mr_lag_s > 0)))
+    model.any_suspension = bool(np.any(p.suspension_stiffness_N_per_m > 0))
+    model.any_offstate = bool(np.any(model.is_mrea & (p.mr_offstate_yield_N > 0)))
     if model._hot:                          # the next step gives these rows their new propagators
         model._hot["stale"][idx] = True
         _hot_set_coefficients(model, model._hot, idx)
@@ -1257,22 +1276,105 @@ def _replace_fields(p: SimParams, changes: dict) -> SimParams:
     return new
 
 
-def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndarray, labels: dict) -> None:
+def _c_float(a) -> bool:
+    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+
+
+def _copy_plan(pairs: list) -> tuple:
+    """``(batch_last_dst, batch_last_src, system_major_dst, system_major_src, others)`` of the ``(d, s, layout)``
+    of ``pairs`` (see :func:`_copy_arrays`): the C-contiguous float64 ones grouped by layout for the compiled
+    loops (an (N,) row as a (1, N) view), the others left for NumPy."""
+    last_d, last_s, major_d, major_s, others = [], [], [], [], []
+    for d, s, layout in pairs:
+        if _c_float(d) and _c_float(s):
+            if layout == "major":
+                major_d.append(d)
+                major_s.append(s)
+            else:
+                last_d.append(d[None] if layout == "row" else d)
+                last_s.append(s[None] if layout == "row" else s)
+        else:
+            others.append((d, s, layout))
+    return tuple(last_d), tuple(last_s), tuple(major_d), tuple(major_s), others
+
+
+def _copy_arrays(copy, plan: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
+    """``d[idx] = s[rows]`` for every pair of a :func:`_copy_plan`: layout ``"row"`` for (N,) arrays, ``"last"``
+    for (K, N), ``"major"`` for (N, K) (a narrower source's missing entries set to 0); the grouped ones through
+    ``copy``'s compiled loops, one call per layout, the others in NumPy."""
+    last_d, last_s, major_d, major_s, others = plan
+    for d, s, layout in others:
+        if layout == "last":
+            d[:, idx] = s[:, rows]
+        elif layout == "major" and s.shape[1] < d.shape[1]:
+            d[idx] = 0.0
+            d[idx, :s.shape[1]] = s[rows]
+        else:
+            d[idx] = s[rows]
+    if last_d:
+        copy.batch_last(last_d, last_s, idx, rows)
+    if major_d:
+        copy.system_major(major_d, major_s, idx, rows)
+
+
+def _cached_plan(model: SimModel, slot: str, key: tuple, make) -> tuple:
+    """The copy plan ``make()`` of ``model._alloc[slot]``, made again when an array of ``key`` was replaced (the
+    plan holds the arrays themselves: a model's rows are rewritten in place, and replaced only when they grow)."""
+    held = model._alloc.get(slot)
+    if held is not None and len(held[0]) == len(key) and all(a is b for a, b in zip(held[0], key)):
+        return held[1]
+    plan = make()
+    model._alloc[slot] = (key, plan)
+    return plan
+
+
+_LEG_CONSTANTS = ("_sum_sq", "_diff_sq", "_inv_2ll", "_inv_2lt", "_ll", "_rsat_sq")   # LegGeometry.refresh's
+
+
+def _rows_plan(model: SimModel, source: SimModel) -> tuple:
+    """The copy plan of a reset's rows from ``source`` into ``model`` (both packed): parameters, row constants,
+    the model's per-system arrays, the leg's arrays and constants, the propagator, the pulse table."""
+    g, g_src = model.leg_geometry, source.leg_geometry
+    pairs = [(model.param_rows, source.param_rows, "last"), (_row_constants(model), _row_constants(source), "last")]
+    pairs += [(getattr(model, name), getattr(source, name), "row")
+              for name in ("absorber_static_N", "leg_k0", "leg_c0", "mr_viscous")]
+    pairs += [(getattr(g, name), getattr(g_src, name), "row") for name in _LEG_FIELDS + _LEG_CONSTANTS]
+    pairs += [(getattr(model, name), getattr(source, name), "major") for name in ("masses", "static_load_N", "vs_row")]
+    pairs.append((model.prop.reshape(model.n, -1), source.prop.reshape(source.n, -1), "major"))
+    pairs.append((model.params.pulse_table, source.params.pulse_table, "major"))
+    return _copy_plan(pairs)
+
+
+def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndarray, labels: dict,
+               copy=None) -> bool:
     """Copy systems ``rows`` of ``source`` into systems ``idx`` of ``model`` (not its batch-wide caches; the
-    label fields' updates are added to ``labels``)."""
+    label fields' updates are added to ``labels``).  With ``copy`` (see :func:`update_systems_from`), and both
+    models packed, the leg's constants are copied too; returns whether they were (else the caller refreshes
+    them)."""
     if source.dt != model.dt:
         raise ValueError(f"update_systems: the source model's dt {source.dt!r} is not the model's {model.dt!r}")
-    if _is_packed(model) and _is_packed(source):
-        model.param_rows[:, idx] = source.param_rows[:, rows]
-        _set_param_rows(model, idx, source.params, rows, _LABEL_FIELDS + ("pulse_table",), labels)
-    else:
-        _set_param_rows(model, idx, source.params, rows, _PARAM_FIELDS, labels)
-    for name in _MODEL_ROW_FIELDS:
-        getattr(model, name)[idx] = getattr(source, name)[rows]
-    _row_constants(model)[:, idx] = _row_constants(source)[:, rows]
     g, g_src = model.leg_geometry, source.leg_geometry
-    for name in _LEG_FIELDS:
-        getattr(g, name)[idx] = getattr(g_src, name)[rows]
+    p, p_src = model.params, source.params
+    fast = (copy is not None and source is not model and _is_packed(model) and _is_packed(source)
+            and "_sum_sq" in g.__dict__ and "_sum_sq" in g_src.__dict__ and model.prop.flags.c_contiguous
+            and source.prop.flags.c_contiguous and p_src.pulse_table.shape[1] <= p.pulse_table.shape[1])
+    if fast:
+        key = (source, model.param_rows, source.param_rows, model.row_constants, source.row_constants, model.prop,
+               source.prop, g, g_src, p.pulse_table, p_src.pulse_table)
+        _copy_arrays(copy, _cached_plan(model, "rows_plan", key, lambda: _rows_plan(model, source)), idx, rows)
+        _set_param_rows(model, idx, p_src, rows, _LABEL_FIELDS, labels)
+        model.is_mrea[idx] = source.is_mrea[rows]
+    else:
+        if _is_packed(model) and _is_packed(source):
+            model.param_rows[:, idx] = source.param_rows[:, rows]
+            _set_param_rows(model, idx, source.params, rows, _LABEL_FIELDS + ("pulse_table",), labels)
+        else:
+            _set_param_rows(model, idx, source.params, rows, _PARAM_FIELDS, labels)
+        for name in _MODEL_ROW_FIELDS:
+            getattr(model, name)[idx] = getattr(source, name)[rows]
+        _row_constants(model)[:, idx] = _row_constants(source)[:, rows]
+        for name in _LEG_FIELDS:
+            getattr(g, name)[idx] = getattr(g_src, name)[rows]
     # the rows' rare propagators (the *_u buffers): a source row already copied into this model since the source's
     # buffers last moved is shared, not copied again (a library's rows are copied once, then only indexed); new
     # ones go into free rows (amortised O(1)), and when the buffers are full the rows still in use are compacted
@@ -1321,6 +1423,7 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
     here[new_u] = np.arange(fill, fill + k)
     model.unique_index[idx] = here[src_u]
     model._alloc["fill"] = fill + k
+    return fast
 
 
 def _set_param_rows(model: SimModel, idx: np.ndarray, source, rows: np.ndarray, names, labels: dict) -> None:
@@ -1346,8 +1449,10 @@ def _set_param_rows(model: SimModel, idx: np.ndarray, source, rows: np.ndarray, 
             getattr(p, name)[idx] = new[rows]
 
 
-def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray, labels: dict) -> None:
-    """Give systems ``idx`` the pulse and MR lag of rows ``rows`` of ``fields`` (checked like make_params')."""
+def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray, labels: dict,
+                      copy=None) -> None:
+    """Give systems ``idx`` the pulse and MR lag of rows ``rows`` of ``fields`` (checked like make_params'); with
+    ``copy`` (see :func:`update_systems_from`) the numbers in one compiled call."""
     get = fields.__getitem__ if isinstance(fields, dict) else (lambda name: getattr(fields, name))
     missing = [name for name in EPISODE_FIELDS if (name not in fields if isinstance(fields, dict)
                                                    else not hasattr(fields, name))]
@@ -1360,4 +1465,15 @@ def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray
     lag = np.asarray(get("mr_lag_s"), dtype=np.float64)[rows]
     if not np.all(np.isfinite(lag) & (lag >= 0)):
         raise ValueError(f"mr_lag_s must be finite and non-negative, got {lag.tolist()!r}")
-    _set_param_rows(model, idx, fields, rows, EPISODE_FIELDS, labels)
+    p = model.params
+    table = get("pulse_table")
+    if copy is None or not isinstance(fields, dict) or not isinstance(table, np.ndarray) \
+            or table.shape[1] > p.pulse_table.shape[1]:
+        _set_param_rows(model, idx, fields, rows, EPISODE_FIELDS, labels)
+        return
+    numbers = ("pulse_table_dt_s", "pulse_dv_mps", "pulse_peak_g", "pulse_duration_s", "mr_lag_s")
+    key = (fields, p.pulse_table, table, *(getattr(p, name) for name in numbers), *(fields[name] for name in numbers))
+    plan = _cached_plan(model, "episode_plan", key, lambda: _copy_plan(
+        [(p.pulse_table, table, "major")] + [(getattr(p, name), np.asarray(fields[name]), "row") for name in numbers]))
+    _copy_arrays(copy, plan, idx, rows)
+    _set_param_rows(model, idx, fields, rows, ("pulse_name",), labels)

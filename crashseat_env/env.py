@@ -23,7 +23,7 @@ from . import rng, task, tasks
 from .config import ACTION_SPACES, DEFAULT_MAX_EPISODE_S, EnvConfig  # noqa: F401 - re-exported
 from .injury import new_summary, reset_summary_rows, update_summary
 from .params import MR_MAX_FORCE_N
-from .rollout import step_function
+from .rollout import row_copy, step_function
 from .scenarios import (  # noqa: F401
     DEFAULT_RANDOMIZATION,
     RANDOMIZABLE,
@@ -271,6 +271,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self._scenarios = ScenarioSampler(base_specs, cfg.randomize_ranges, cfg.randomize_sampling, dt,
                                           resolution=cfg.randomize_resolution,
                                           model_params=the_task.model_params(cfg))
+        self._scenarios.row_copy = row_copy(cfg.backend)
         #: the observation's names, scales, sensor noise and delay line (:class:`~crashseat_env.tasks.ObservationStage`)
         self.observation_stage = tasks.ObservationStage(the_task, cfg, n)
 

@@ -741,3 +741,70 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
         extra = np.stack([leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new, state.mr_force_N], axis=1)
         dyn._raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
     return new_state, _outputs(model, new_state, xn, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
+
+
+# ------------------------------------------------------------------------------------------- the row copy
+@numba.njit(cache=True)
+def _copy_batch_last(dst, src, idx, rows):
+    """``d[:, idx] = s[:, rows]`` for each pair of (K, N) arrays of the tuples ``dst`` and ``src`` (a 1-D row is
+    passed as a (1, N) view); the destination's systems ``idx`` are distinct and its arrays are not the source's."""
+    for a in range(len(dst)):
+        d = dst[a]
+        s = src[a]
+        for k in range(d.shape[0]):
+            for q in range(idx.shape[0]):
+                d[k, idx[q]] = s[k, rows[q]]
+
+
+@numba.njit(cache=True)
+def _copy_system_major(dst, src, idx, rows):
+    """``d[idx] = s[rows]`` for each pair of (N, K) arrays of the tuples ``dst`` and ``src``, the entries past a
+    narrower source's width set to 0 (a pulse table's, as ``dynamics._set_param_rows`` writes it)."""
+    for a in range(len(dst)):
+        d = dst[a]
+        s = src[a]
+        ks = s.shape[1]
+        for q in range(idx.shape[0]):
+            i = idx[q]
+            r = rows[q]
+            for k in range(d.shape[1]):
+                d[i, k] = s[r, k] if k < ks else 0.0
+
+
+@numba.njit(cache=True)
+def _batch_flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0):
+    """The model's batch-wide flags in one pass: any MR lag, any suspension, any off-state yield, every leg exact
+    with the foot held, any MR viscous term (``dynamics._refresh_flags``' tests, the same comparisons)."""
+    any_lag = any_susp = any_off = any_visc = False
+    all_held = True
+    for s in range(is_mrea.shape[0]):
+        m = is_mrea[s]
+        any_lag |= m and lag[s] > 0
+        any_off |= m and offstate_yield[s] > 0
+        any_susp |= suspension_k[s] > 0
+        all_held &= exact[s] >= 0.5 and not sliding[s] > 0.5
+        any_visc |= c0[s] > 0
+    return any_lag, any_susp, any_off, all_held, any_visc
+
+
+class RowCopy:
+    """The compiled row copy that :func:`crashseat_env.dynamics.update_systems_from` takes as ``copy``: the
+    model's per-system numbers of a reset written in one call per layout (batch-last rows, system-major blocks)
+    instead of one NumPy operation per array; the same values, bit for bit (a copy), and NumPy where an array
+    is not a C-contiguous float64 one.  ``flags`` recomputes the batch-wide flags in one pass."""
+
+    @staticmethod
+    def batch_last(dst: tuple, src: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
+        _copy_batch_last(dst, src, idx, rows)
+
+    @staticmethod
+    def system_major(dst: tuple, src: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
+        _copy_system_major(dst, src, idx, rows)
+
+    @staticmethod
+    def flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0) -> tuple:
+        return _batch_flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0)
+
+
+#: The row copy of the compiled backend (``update_systems_from(..., copy=ROW_COPY)``).
+ROW_COPY = RowCopy()

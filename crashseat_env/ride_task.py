@@ -409,7 +409,7 @@ def prepare_episode(st: RideTaskState, cfg: RideConfig, model: dyn.SimModel, sam
         keep_crash_pulses(st, fields, np.asarray(ix, dtype=np.intp), np.asarray(rows, dtype=np.intp))
     crash = {k: (tuple(v[i] for i in idx) if k == "pulse_name" else v[idx]) for k, v in st.crash_pulses.items()}
     fields, onset_s = flight_fields(crash, seeds, episodes, cfg)
-    dyn.update_systems_from(model, parts, [(idx, fields, np.arange(idx.size))])
+    dyn.update_systems_from(model, parts, [(idx, fields, np.arange(idx.size))], copy=getattr(sampler, "row_copy", None))
     st.onset_s[idx] = onset_s
     return bool(parts or episode)
 

@@ -37,6 +37,18 @@ def step_function(backend: str = DEFAULT_BACKEND):
     raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
 
 
+def row_copy(backend: str = DEFAULT_BACKEND):
+    """The row copy of ``backend`` for :func:`crashseat_env.dynamics.update_systems_from`'s ``copy``: None (its
+    NumPy operations) for ``"numpy"``, the compiled one (:data:`crashseat_env.kernel.ROW_COPY`) for ``"numba"``;
+    either writes the same values."""
+    if backend == "numpy":
+        return None
+    if backend == "numba":
+        from . import kernel
+        return kernel.ROW_COPY
+    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
 @dataclass(frozen=True)
 class RolloutResult:
     model: dyn.SimModel

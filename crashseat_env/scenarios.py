@@ -303,6 +303,9 @@ class ScenarioSampler:
         self._next = None            # the staged episodes' pulses and lags, one row per system
         self._last_key = None
         self.staged_hits = 0         # autoresets served from the stage (for benchmarks and tests)
+        #: the row copy a task's episode preparation passes to ``update_systems_from`` (the env sets its
+        #: backend's: :func:`crashseat_env.rollout.row_copy`; None: NumPy's operations)
+        self.row_copy = None
 
     def initial_params(self):
         return params_for([dict(s) for s in self.spec], self.model_params)

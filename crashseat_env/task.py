@@ -210,7 +210,7 @@ def prepare_episode(ts, cfg, model: dyn.SimModel, sampler, idx: np.ndarray, seed
     ``options``) and rebuild what changed in ``model``; True if any system's rows changed.  The crash task
     keeps nothing of it in its state ``ts``."""
     parts, episode = sampler.prepare(idx, seeds, episodes, options)
-    dyn.update_systems_from(model, parts, episode)
+    dyn.update_systems_from(model, parts, episode, copy=getattr(sampler, "row_copy", None))
     return bool(parts or episode)
 
 
