@@ -490,6 +490,24 @@ def reset_systems(model: SimModel, state: SimState, mask: np.ndarray) -> SimStat
                     state.step_count)
 
 
+def reset_system_rows(model: SimModel, state: SimState, idx) -> None:
+    """Put systems ``idx`` (indices) of ``state`` back to the 1 g equilibrium **in place**: their rows become
+    :func:`reset_systems`'s, the others are not touched.  For a state whose arrays the caller owns (the env's:
+    every step makes new ones); O(len(idx)) where :func:`reset_systems` copies every array."""
+    idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
+    if idx.size == 0:
+        return
+    p = model.params
+    state.x[idx] = 0.0
+    for name in ("t", "mr_force_N", "leg_force_N", "leg_residual_prev_N", "ea_yield_energy_J",
+                 "ea_viscous_energy_J"):
+        getattr(state, name)[idx] = 0.0
+    # at t = 0 only the tables' first two samples are read: the same arithmetic as on the whole tables
+    state.floor_acc_mps2[idx] = pulse_accel(np.zeros(idx.size), p.pulse_table[idx, :2], p.pulse_table_dt_s[idx])
+    state.floor_vel_mps[idx] = -p.pulse_dv_mps[idx]
+    state.foot_x_m[idx] = model.leg_geometry.horiz_m[idx]
+
+
 def _capacity(model: SimModel, state: SimState, force_cmd, h_total: float):
     """Coulomb capacity over the step and the new MR yield force (first-order lag, exact average)."""
     p = model.params

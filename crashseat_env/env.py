@@ -23,7 +23,7 @@ from . import rng, task, tasks
 from .config import ACTION_SPACES, DEFAULT_MAX_EPISODE_S, EnvConfig  # noqa: F401 - re-exported
 from .injury import new_summary, reset_summary_rows, update_summary
 from .params import MR_MAX_FORCE_N
-from .rollout import row_copy, step_function
+from .rollout import initial_outputs_function, row_copy, step_function
 from .scenarios import (  # noqa: F401
     DEFAULT_RANDOMIZATION,
     RANDOMIZABLE,
@@ -266,6 +266,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self.randomize_sampling = cfg.randomize_sampling
         self.backend = cfg.backend
         self._sim_step = step_function(cfg.backend)
+        self._first_outputs = initial_outputs_function(cfg.backend)    # of the systems an autoreset restarts
         dt = float(cfg.dt)
         base_specs = [{k: per_system(v, n, k)[i] for k, v in cfg.scenario.items()} for i in range(n)]
         self._scenarios = ScenarioSampler(base_specs, cfg.randomize_ranges, cfg.randomize_sampling, dt,
@@ -325,7 +326,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self.task.prepare(self._task_state, self.config, self.model, self._scenarios, idx, self._seeds[idx],
                           self._episode[idx], options)
         self._scenarios.refill(self._seeds, self._episode)
-        self._state = dyn.reset_systems(self.model, self._state, mask)
+        dyn.reset_system_rows(self.model, self._state, idx)     # in place: the env owns the state's arrays
         # in place, the reset rows only: the env owns these arrays (update_summary and the task's
         # reward/termination make new ones every step)
         reset_summary_rows(self._summary, idx)
@@ -345,8 +346,8 @@ class CrashSeatVectorEnv(VectorEnv):
             return self._observe(self._initial_outputs(), mask, only_fresh=True)[idx]
         model = dyn.model_rows(self.model, idx)
         state = dyn.state_rows(self._state, idx)
-        return self.observation_stage.rows(model, state, dyn.initial_outputs(model, state), idx, self._seeds[idx],
-                                           self._episode[idx], self._steps[idx])
+        return self.observation_stage.rows(model, state, self._first_outputs(self.model, self._state, idx), idx,
+                                           self._seeds[idx], self._episode[idx], self._steps[idx])
 
     def _observe(self, out: dyn.StepOutputs, fresh: np.ndarray, only_fresh: bool = False) -> np.ndarray:
         """Observation with noise and delay.  ``fresh`` systems (re)started their episode; with

@@ -808,3 +808,41 @@ class RowCopy:
 
 #: The row copy of the compiled backend (``update_systems_from(..., copy=ROW_COPY)``).
 ROW_COPY = RowCopy()
+
+
+def initial_outputs(model: dyn.SimModel, state: dyn.SimState, rows=None) -> dyn.StepOutputs:
+    """:func:`crashseat_env.dynamics.initial_outputs` through :func:`_outputs_kernel`, the same arrays bit for bit:
+    with ``rows`` (the systems an autoreset restarts), their coefficients gathered from the model's row constants
+    in one operation instead of a view's attribute by attribute.  A model with a flight suspension, or the whole
+    batch, takes the reference."""
+    if rows is None or model.any_suspension:
+        return dyn.initial_outputs(model, state, rows)
+    rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
+    k = rows.size
+    p = model.params
+    rc = dyn._row_constants(model)[:, rows]
+    x = np.ascontiguousarray(state.x[rows])
+    f_abs = model.absorber_static_N[rows]
+    t, leg, floor_acc, floor_v, yield_e, visc_e = (getattr(state, name)[rows] for name in (
+        "t", "leg_force_N", "floor_acc_mps2", "floor_vel_mps", "ea_yield_energy_J", "ea_viscous_energy_J"))
+    f3 = np.empty((3, k))
+    outs = list(np.empty((16, k)))
+    over = np.empty(k, dtype=np.bool_)
+    _outputs_kernel(x, f_abs, rc[dyn._R_C0], f_abs, rc[dyn._R_K3], rc[dyn._R_C3], rc[dyn._R_STATIC], rc[dyn._R_M],
+                    rc[dyn._R_KB], rc[dyn._R_CB], p.k_boot[rows], p.c_boot[rows], rc[dyn._R_LIMIT], rc[dyn._R_K_ES],
+                    rc[dyn._R_C_ES], floor_v, model.leg_geometry.height0_m[rows], yield_e, visc_e,
+                    f3, *outs[:14], over, *outs[14:])
+    f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
+        seat_abs, head_abs = outs[:14]
+    dri, dri_pelvis = outs[14:]
+    z = np.zeros(k)
+    return dyn.StepOutputs(
+        t_s=t, lumbar_N=lumbar, lumbar_step_max_N=lumbar, cervical_N=f3[0], thoracic_N=f3[1],
+        buttocks_N=buttocks, boot_N=boot, leg_N=leg, ea_force_N=ea, ea_command_N=z,
+        end_stop_N=f_es, end_stop_impact_mps=z, stroke_m=stroke, stroke_rate_mps=stroke_rate,
+        seat_acc_mps2=seat_acc, floor_acc_mps2=floor_acc, head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
+        floor_vel_mps=floor_v, ea_energy_J=ea_energy, ea_yield_energy_J=yield_e,
+        ea_viscous_energy_J=visc_e, dri_deflection_m=dri,
+        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_abs, end_stop_engaged_s=np.zeros(k),
+        seat_acc_abs_step_max_mps2=seat_abs, head_acc_abs_step_max_mps2=head_abs,
+        dri_step_max_m=dri, dri_pelvis_step_max_m=dri_pelvis, leg_over_centre=over)

@@ -37,6 +37,18 @@ def step_function(backend: str = DEFAULT_BACKEND):
     raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
 
 
+def initial_outputs_function(backend: str = DEFAULT_BACKEND):
+    """The first outputs of restarted systems of ``backend``, ``(model, state, rows) -> StepOutputs``:
+    :func:`crashseat_env.dynamics.initial_outputs` (``"numpy"``) or its compiled twin
+    :func:`crashseat_env.kernel.initial_outputs` (``"numba"``), equal bit for bit."""
+    if backend == "numpy":
+        return dyn.initial_outputs
+    if backend == "numba":
+        from . import kernel
+        return kernel.initial_outputs
+    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
 def row_copy(backend: str = DEFAULT_BACKEND):
     """The row copy of ``backend`` for :func:`crashseat_env.dynamics.update_systems_from`'s ``copy``: None (its
     NumPy operations) for ``"numpy"``, the compiled one (:data:`crashseat_env.kernel.ROW_COPY`) for ``"numba"``;

@@ -186,9 +186,14 @@ def full_stroke_lumbar_N(model: dyn.SimModel) -> np.ndarray:
     scale (within tens of per cent of the oracle bound), not a bound.
     """
     p = model.params
-    dv = np.abs(p.pulse_dv_mps)
-    decel = dv ** 2 / (2.0 * (p.stroke_limit_m + 0.5 * dv * p.pulse_duration_s))
-    return model.static_load_N[:, 2] * (1.0 + decel / G)
+    return _full_stroke_lumbar(model.static_load_N[:, 2], p.pulse_dv_mps, p.stroke_limit_m, p.pulse_duration_s)
+
+
+def _full_stroke_lumbar(static_lumbar_N, pulse_dv_mps, stroke_limit_m, pulse_duration_s) -> np.ndarray:
+    """:func:`full_stroke_lumbar_N` of its arrays (a batch's, or some systems' rows: the same arithmetic)."""
+    dv = np.abs(pulse_dv_mps)
+    decel = dv ** 2 / (2.0 * (stroke_limit_m + 0.5 * dv * pulse_duration_s))
+    return static_lumbar_N * (1.0 + decel / G)
 
 
 @dataclass
@@ -234,9 +239,11 @@ def reset_task_rows(ts: TaskState, model: dyn.SimModel, idx: np.ndarray) -> None
     idx = np.asarray(idx, dtype=np.intp)
     if idx.size == 0:
         return
-    rows = dyn.model_rows(model, idx)
-    ts.peak_ratio[idx] = rows.static_load_N[:, 2] / rows.params.iarv_N
-    ts.iarv_over_ref[idx] = rows.params.iarv_N / full_stroke_lumbar_N(rows)
+    p = model.params
+    static, iarv = model.static_load_N[idx, 2], p.iarv_N[idx]
+    ts.peak_ratio[idx] = static / iarv
+    ts.iarv_over_ref[idx] = iarv / _full_stroke_lumbar(static, p.pulse_dv_mps[idx], p.stroke_limit_m[idx],
+                                                       p.pulse_duration_s[idx])
     ts.exceeded[idx] = False
     ts.hit[idx] = False
     ts.rest_steps[idx] = 0
