@@ -1423,7 +1423,9 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
         kept = np.unique(model.unique_index[model.unique_index >= 0])
         remap = np.full(max(fill, 1), -1, dtype=np.intp)
         remap[kept] = np.arange(kept.size)
-        cap = max(2 * (kept.size + distinct.size), 64)
+        # room for every row of the source too: a library's rows are then copied here once each, not compacted
+        # away and copied again as the systems draw them back (a move makes the kernel gather its blocks again)
+        cap = max(2 * (kept.size + distinct.size), 64, kept.size + n_source_u)
         for name in names:
             old = getattr(model, name)
             new = np.empty((cap,) + old.shape[1:])

@@ -295,8 +295,16 @@ class ScenarioSampler:
         self.sampling = sampling
         self.dt = dt
         self.stage_batch = max(1, min(n, 64, n // 8)) if stage_batch is None else int(stage_batch)
-        self._staged = {}            # system -> (seed, episode, ranges key, spec, (generation, library row),
-                                     #            episode batch, row in it)
+        # the staged next episode of each system, one entry per system: its seed, episode (-2: none staged),
+        # ranges key (an id of _ranges_key), library generation and row, and spec; its pulse and lag are row i of
+        # ``_next``
+        self._st_seed = np.zeros(n, dtype=np.uint64)
+        self._st_episode = np.full(n, -2, dtype=np.int64)
+        self._st_key = np.zeros(n, dtype=np.int64)
+        self._st_gen = np.zeros(n, dtype=np.int64)
+        self._st_row = np.zeros(n, dtype=np.intp)
+        self._st_spec = [None] * n
+        self._key_id = 0
         self._waiting = []           # systems whose next episode is not staged yet
         self.model_params = dict(model_params or {})    # make_params arguments shared by every system
         self.library = RowLibrary(dt, model_params=self.model_params)
@@ -310,11 +318,13 @@ class ScenarioSampler:
     def initial_params(self):
         return params_for([dict(s) for s in self.spec], self.model_params)
 
-    def _ranges_key(self):
+    def _ranges_key(self) -> int:
+        """An id of the ranges, sampling and grid the draws come from (a new one when they change)."""
         key = (tuple(sorted(self.randomize.items())), self.sampling, tuple(sorted(self.resolution.items())))
         if key != self._last_key:
-            self._last_key = key            # one object while the ranges stay: the staged keys then compare at once
-        return self._last_key
+            self._last_key = key
+            self._key_id += 1
+        return self._key_id
 
     def _specs(self, idx, seeds, episodes, overrides: dict, randomize: dict) -> tuple[list, dict | None]:
         """The scenario specs of systems ``idx`` (their base, the ``overrides``, the ``randomize`` draws) and the
@@ -337,11 +347,13 @@ class ScenarioSampler:
         specs, pulses = self._specs(idx, seeds, episodes, {}, self.randomize)
         rows = self.library.rows(specs)
         self._store_next(idx, episode_fields(specs, pulses))
-        key = self._ranges_key()
-        gen = self.library.generation
-        for j, i in enumerate(idx):
-            self._staged[int(i)] = (int(seeds[j]), int(episodes[j]), key, specs[j], (gen, int(rows[j])), self._next,
-                                    int(i))
+        self._st_seed[idx] = seeds
+        self._st_episode[idx] = episodes
+        self._st_key[idx] = self._ranges_key()
+        self._st_gen[idx] = self.library.generation
+        self._st_row[idx] = rows
+        for j, i in enumerate(idx.tolist()):
+            self._st_spec[i] = specs[j]
 
     def _store_next(self, idx: np.ndarray, fields: dict) -> None:
         """Keep the staged episodes' pulses and lags in per-system rows (one update for all staged resets)."""
@@ -383,11 +395,17 @@ class ScenarioSampler:
             return [], []  # fixed scenarios: nothing to rebuild
         staged = {}
         if randomize and not overrides and randomize is self.randomize:
-            key = self._ranges_key()
-            for j, i in enumerate(idx):
-                st = self._staged.pop(int(i), None)
-                if st is not None and st[:3] == (int(seeds[j]), int(episodes[j]), key):
-                    staged[j] = st
+            idx = np.asarray(idx, dtype=np.intp)
+            hit = ((self._st_episode[idx] == episodes) & (self._st_seed[idx] == seeds)
+                   & (self._st_key[idx] == self._ranges_key()))
+            self._st_episode[idx] = -2      # taken (or out of date)
+            gen = self.library.generation
+            if hit.all() and (self._st_gen[idx] == gen).all():
+                return self._take_staged(idx)
+            for j in np.nonzero(hit)[0].tolist():
+                i = int(idx[j])
+                staged[j] = (None, None, None, self._st_spec[i], (int(self._st_gen[i]), int(self._st_row[i])),
+                             self._next, i)
         # a staged row of an earlier library generation is drawn again (the draw is the same; its row is rebuilt)
         fresh = [j for j in range(len(idx)) if j not in staged or staged[j][4][0] != self.library.generation]
         specs, where = [None] * len(idx), [None] * len(idx)
@@ -422,6 +440,18 @@ class ScenarioSampler:
                 [(np.array(ix, dtype=np.intp), fields, np.array(rs, dtype=np.intp))
                  for fields, ix, rs in episode.values()])
 
+    def _take_staged(self, idx: np.ndarray) -> tuple[list, list]:
+        """:meth:`prepare`'s result for systems ``idx`` whose next episodes are all staged (in the library's current
+        generation): their library rows, and their pulses and lags, rows ``idx`` of the stage's fields."""
+        rows = self._st_row[idx]
+        self.staged_hits += idx.size
+        self.on_base[idx] = False
+        ix = idx.tolist()
+        self._waiting.extend(ix)
+        for i in ix:
+            self.spec[i] = self._st_spec[i]
+        return [(idx, self.library.model, rows)], [(idx, self._next, idx)]
+
     def refill(self, seeds_of, episodes_of) -> None:
         """Stage the next episode of the systems waiting for one, once a batch of them has gathered.
         ``seeds_of`` and ``episodes_of`` are the env's per-system seed and (current) episode arrays."""
@@ -433,5 +463,5 @@ class ScenarioSampler:
 
     def clear_stage(self) -> None:
         """Forget every staged scenario (the ranges or the seeds changed)."""
-        self._staged.clear()
+        self._st_episode[:] = -2
         self._waiting = []
