@@ -60,23 +60,26 @@ def test_library_rows_are_shared_once_in_the_model_buffers():
 
 
 def test_compaction_keeps_the_shared_rows_right():
-    """A model whose buffers fill and compact while it shares rows from a source gives every system its row."""
+    """A model whose buffers fill and compact while it shares rows from its sources gives every system its row.
+    The buffers take every row of the source they copy from (a library's rows are copied once), so here two
+    sources take turns: each turn copies its rows anew, and the buffers fill and compact on the way."""
     from crashseat_env.params import make_params
 
-    masses = [45.0 + i for i in range(85)]                  # more rows than the buffers take (64)
-    source = dyn.build_model(make_params(occupant=masses, pulse="paper"))
+    sources = [dyn.build_model(make_params(occupant=[45.0 + i + 0.5 * k for i in range(85)], pulse="paper"))
+               for k in range(2)]
     model = dyn.build_model(make_params(occupant=[60.0] * 8, pulse="paper"))
     picks = np.random.default_rng(3).integers(0, 85, (80, 3))
     last = {}
     layouts = []                                           # kept alive, so that identities stay distinct
     for step, rows in enumerate(picks):
+        source = sources[(step // 4) % 2]
         idx = np.random.default_rng(step).choice(8, 3, replace=False)
         dyn.update_systems_from(model, [(idx, source, rows)])
-        last.update(zip(idx.tolist(), rows.tolist()))
+        last.update((i, (source, r)) for i, r in zip(idx.tolist(), rows.tolist()))
         if not layouts or layouts[-1] is not model._alloc["layout"]:
             layouts.append(model._alloc["layout"])
-        for i, r in last.items():                          # every system updated so far carries its source row
-            u, s_u = model.unique_index[i], source.unique_index[r]
+        for i, (src, r) in last.items():                   # every system updated so far carries its source row
+            u, s_u = model.unique_index[i], src.unique_index[r]
             for name in ("prop_contact_u", "prop_fine_u", "prop_fine_contact_u"):
-                assert getattr(model, name)[u].tobytes() == getattr(source, name)[s_u].tobytes()
+                assert getattr(model, name)[u].tobytes() == getattr(src, name)[s_u].tobytes()
     assert len(layouts) > 1                                # the buffers did compact on the way
