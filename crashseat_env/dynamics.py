@@ -708,6 +708,8 @@ def _hot_arrays(model: SimModel) -> dict:
     Rows change only when a system's region (free, engaged, ride) changes, or after :func:`update_systems`
     gave it new propagators: that marks it ``stale`` and the next step sets it with the others.
     ``offsets`` (NCOL, NX, 1) are where each row's entries start in ``A``'s buffer (:func:`_hot_set_rows`).
+    The compiled step (``crashseat_env.kernel``), which reads the propagators as blocks and not ``A``, sets
+    the other arrays of the rows it changes and marks them ``behind`` in ``A``: this step sets them first.
     """
     hot = model._hot
     if not hot:
@@ -715,6 +717,7 @@ def _hot_arrays(model: SimModel) -> dict:
         hot["A"] = np.ascontiguousarray(model.prop.transpose(2, 1, 0))
         hot["offsets"] = (np.arange(NCOL * NX, dtype=np.intp) * n).reshape(NCOL, NX, 1)
         hot["stale"] = np.zeros(n, dtype=bool)
+        hot["behind"] = np.zeros(n, dtype=bool)     # rows whose ``A`` the compiled step left as it was
         hot["bvs"] = hot["A"][COL_FSEAT, VS].copy()      # the stroke rate's response to the seat force
         hot["w_abs"] = -model.absorber_static_N
         hot["fconst"] = hot["w_abs"].copy()
@@ -758,6 +761,7 @@ def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndar
     hot["contact"][rows] = contact
     hot["ride"][rows] = False if ride is None else ride
     hot["stale"][rows] = False
+    hot["behind"][rows] = False
 
 
 def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, StepOutputs]:
@@ -792,12 +796,12 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         rc_s = _row_constants(model)
         has_susp, travel = rc_s[_R_HAS_SUSP] > 0, rc_s[_R_TRAVEL]
         start_ride = has_susp & (stroke0 <= travel)
-        changed = (start_contact != hot["contact"]) | (start_ride != hot["ride"]) | hot["stale"]
+        changed = (start_contact != hot["contact"]) | (start_ride != hot["ride"]) | hot["stale"] | hot["behind"]
         if changed.any():
             rows = np.nonzero(changed)[0]
             _hot_set_rows(model, hot, rows, start_contact[rows], start_ride[rows])
     else:
-        changed = (start_contact != hot["contact"]) | hot["stale"]
+        changed = (start_contact != hot["contact"]) | hot["stale"] | hot["behind"]
         if changed.any():
             rows = np.nonzero(changed)[0]
             _hot_set_rows(model, hot, rows, start_contact[rows])

@@ -25,8 +25,9 @@ What the kernel does (:func:`_step_kernel`, three loops over the batch), in plac
 * the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop.
 
 Before it, compiled too: which systems changed region or were rewritten (:func:`_changed_rows`) and their rows
-of the step cache (:func:`_set_rows_kernel`: ``dynamics._hot_set_rows``, whose batch-last ``A`` it keeps up to
-date for the reference step), and the blocks of the rewritten systems (:func:`_stale_blocks_kernel`).
+of the step cache (:func:`_set_rows_kernel`: ``dynamics._hot_set_rows`` but for its batch-last ``A``, which the
+kernel does not read: the rows are marked ``behind`` there, and the reference step sets them before it reads
+them), and the blocks of the rewritten systems (:func:`_stale_blocks_kernel`).
 After it, compiled too: the end-stop sub-steps of the systems whose step enters or leaves the stop
 (:func:`_fine_kernel`: ``dynamics._fine_steps``' arithmetic, per system, with the step's use of its results), the
 held leg's force (:func:`_held_force`: ``leg.held_force``'s arithmetic in three
@@ -125,18 +126,18 @@ def _changed_rows(x, limit, contact, stale, rows, start):
 
 
 @numba.njit(cache=True)
-def _set_rows_kernel(rows, start, count, prop, contact_u, unique_index, absorber_static, end_stop_k, limit, A, bvs,
-                     w_abs, fconst, contact, ride, stale):
+def _set_rows_kernel(rows, start, count, prop, contact_u, unique_index, absorber_static, end_stop_k, limit, behind,
+                     bvs, w_abs, fconst, contact, ride, stale):
     """``dynamics._hot_set_rows`` of a model without a flight suspension for systems ``rows[:count]`` (regions
-    ``start``): their free or engaged propagator into the batch-last ``A`` (NCOL, NX, N), the stroke rate's
-    response ``bvs``, the seat forces ``w_abs`` and ``fconst`` (the stop's preload when engaged), and the flags."""
+    ``start``), but for the batch-last ``A`` (NCOL, NX, N), which the kernel does not read: the stroke rate's
+    response ``bvs``, the seat forces ``w_abs`` and ``fconst`` (the stop's preload when engaged), and the flags;
+    the rows are marked ``behind`` in ``A`` (the reference step, :func:`crashseat_env.dynamics.step`, writes
+    them there before it reads them: 336 writes a system, N apart, cost more than the rest of a reset)."""
     for q in range(count):
         s = rows[q]
         c = start[q]
         src = contact_u[unique_index[s]] if c else prop[s]
-        for i in range(NX):
-            for j in range(NCOL):
-                A[j, i, s] = src[i, j]
+        behind[s] = True
         bvs[s] = src[VS, _COL_FSEAT]
         w = -absorber_static[s]
         w_abs[s] = w
@@ -696,7 +697,7 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
     count = _changed_rows(x, limit, hot["contact"], hot["stale"], buf["rows"], buf["start"])
     if count:                               # the seat force and the stroke rate's response of the region
         _set_rows_kernel(buf["rows"], buf["start"], count, model.prop, model.prop_contact_u, model.unique_index,
-                         model.absorber_static_N, p.end_stop_k, limit, hot["A"], hot["bvs"], hot["w_abs"],
+                         model.absorber_static_N, p.end_stop_k, limit, hot["behind"], hot["bvs"], hot["w_abs"],
                          hot["fconst"], hot["contact"], hot["ride"], hot["stale"])
     z, involved = buf["z"], buf["involved"]
     p_all, n_free, i_free, i_engaged = _propagators(model, buf, stale)

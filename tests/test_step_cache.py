@@ -32,7 +32,9 @@ def _check_cache(model):
     fresh = ~hot["stale"]
     A, bvs, force = _expected_hot(model, hot["contact"], hot["ride"])
     assert hot["A"].flags.c_contiguous
-    assert hot["A"][:, :, fresh].tobytes() == A[:, :, fresh].tobytes()
+    # the compiled step does not read A: the rows it changed are marked behind there (the reference sets them)
+    current = fresh & ~hot["behind"]
+    assert hot["A"][:, :, current].tobytes() == A[:, :, current].tobytes()
     assert hot["bvs"][fresh].tobytes() == bvs[fresh].tobytes()
     assert hot["fconst"][fresh].tobytes() == force[fresh].tobytes()
 
