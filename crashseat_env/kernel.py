@@ -150,12 +150,15 @@ def _set_rows_kernel(rows, start, count, prop, contact_u, unique_index, absorber
 @numba.njit(cache=True)
 def _stale_blocks_kernel(stale, unique_index, prop, contact_u, p_engaged, p_free, filled, shared):
     """``_propagators``' update of the blocks of systems ``stale`` (rewritten by ``update_systems``): their
-    engaged block, and their free block, shared by the systems of one unique row (``shared``: filled where new,
-    else checked equal) or one per system.  Returns False where a shared free block differs from a system's free
-    propagator (the caller then gives every system its own block)."""
+    engaged block (where new: a unique row ``filled`` already has its blocks), and their free block, shared by the
+    systems of one unique row (``shared``: filled where new, else checked equal) or one per system.  Returns
+    False where a shared free block differs from a system's free propagator (the caller then gives every system
+    its own block)."""
     for q in range(stale.shape[0]):
         s = stale[q]
         u = unique_index[s]
+        if shared and filled[u]:            # a unique row already gathered: its engaged block is current (the
+            continue                        # unique buffers' rows are written once, until they move)
         for j in range(NCOL):
             for i in range(NX):
                 p_engaged[u, j, i] = contact_u[u, i, j]

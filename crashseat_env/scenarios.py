@@ -107,11 +107,14 @@ def draw(specs: list, seeds: np.ndarray, episodes: np.ndarray, randomize: dict, 
     drawn pulses' episode fields (:func:`episode_fields` without ``mr_lag_s``) are returned, built as arrays for
     the whole batch, or None when no pulse is drawn."""
     drawn = {}
-    for k, key in enumerate(RANDOMIZABLE):
-        if key not in randomize:
-            continue
+    counters = [k for k, key in enumerate(RANDOMIZABLE) if key in randomize]
+    # every key's draws in one batch: each value the hash of its own (seed, episode, stream, counter)
+    draws = rng.uniform(np.asarray(seeds)[None, :], np.asarray(episodes)[None, :], rng.STREAM_SCENARIO,
+                        np.array(counters, dtype=np.uint64)[:, None]) if counters else None
+    for row, k in enumerate(counters):
+        key = RANDOMIZABLE[k]
         lo, hi = randomize[key]
-        u = rng.uniform(seeds, episodes, rng.STREAM_SCENARIO, k)
+        u = draws[row]
         if sampling == "arcsine":     # density 1 / (pi sqrt(x (1 - x))): more near both ends
             u = np.sin(0.5 * np.pi * u) ** 2
         vals = lo + (hi - lo) * u
