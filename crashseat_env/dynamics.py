@@ -34,7 +34,6 @@ sequence whatever the batch.
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 import functools
 from dataclasses import dataclass, field
@@ -1099,8 +1098,11 @@ def model_rows(model: SimModel, rows) -> SimModel:
 def state_rows(state: SimState, rows) -> SimState:
     """The state of systems ``rows`` only (copies)."""
     rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
-    return SimState(*(getattr(state, f.name)[rows] for f in dataclasses.fields(SimState) if f.name != "step_count"),
-                    state.step_count)
+    return SimState(*(getattr(state, name)[rows] for name in _STATE_ARRAYS), state.step_count)
+
+
+#: The (N,...) arrays of a :class:`SimState`, in order (all its fields but ``step_count``).
+_STATE_ARRAYS = tuple(f.name for f in dataclasses.fields(SimState) if f.name != "step_count")
 
 
 def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, sub_max=None, f_mean=None,
@@ -1291,10 +1293,10 @@ def update_systems_from(model: SimModel, parts, episode=(), copy=None) -> None:
 def _replace_fields(p: SimParams, changes: dict) -> SimParams:
     """``dataclasses.replace(p, **changes)`` without its ``__init__`` of every field (a sixth of the cost): a
     shallow copy of ``p`` with ``changes`` set.  SimParams has no ``__post_init__`` and only fields in its
-    ``__dict__``, so the two are the same object."""
-    new = copy.copy(p)
-    for name, value in changes.items():
-        object.__setattr__(new, name, value)
+    ``__dict__``, so the two are the same object (made here as ``copy.copy`` makes it, without its protocol)."""
+    new = object.__new__(type(p))
+    new.__dict__.update(p.__dict__)
+    new.__dict__.update(changes)
     return new
 
 

@@ -466,11 +466,12 @@ class CrashSeatVectorEnv(VectorEnv):
             if prev.any():
                 # systems that ended on the previous step start their next episode now
                 rew = np.where(prev, 0.0, rew)
-                terminated = terminated & ~prev
-                truncated = truncated & ~prev
+                running = ~prev
+                terminated = terminated & running
+                truncated = truncated & running
                 for key in list(info):
                     if not key.startswith("_") and ("_" + key) in info:
-                        info["_" + key] = info["_" + key] & ~prev
+                        info["_" + key] = info["_" + key] & running
                 self._autoreset_systems(prev, obs, info)
                 done = terminated | truncated
             self._autoreset = done.copy()
