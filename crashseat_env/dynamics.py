@@ -1304,10 +1304,10 @@ def _c_float(a) -> bool:
     return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
 
 
-def _copy_plan(pairs: list) -> tuple:
-    """``(batch_last_dst, batch_last_src, system_major_dst, system_major_src, others)`` of the ``(d, s, layout)``
-    of ``pairs`` (see :func:`_copy_arrays`): the C-contiguous float64 ones grouped by layout for the compiled
-    loops (an (N,) row as a (1, N) view), the others left for NumPy."""
+def _copy_plan(copy, pairs: list) -> tuple:
+    """``(batch_last, system_major, others)`` of the ``(d, s, layout)`` of ``pairs`` (see :func:`_copy_arrays`):
+    the C-contiguous float64 ones grouped by layout and packed for ``copy``'s compiled loops (an (N,) row as a
+    (1, N) view), the others left for NumPy."""
     last_d, last_s, major_d, major_s, others = [], [], [], [], []
     for d, s, layout in pairs:
         if _c_float(d) and _c_float(s):
@@ -1319,14 +1319,14 @@ def _copy_plan(pairs: list) -> tuple:
                 last_s.append(s[None] if layout == "row" else s)
         else:
             others.append((d, s, layout))
-    return tuple(last_d), tuple(last_s), tuple(major_d), tuple(major_s), others
+    return copy.pack(last_d, last_s), copy.pack(major_d, major_s), others
 
 
 def _copy_arrays(copy, plan: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
     """``d[idx] = s[rows]`` for every pair of a :func:`_copy_plan`: layout ``"row"`` for (N,) arrays, ``"last"``
     for (K, N), ``"major"`` for (N, K) (a narrower source's missing entries set to 0); the grouped ones through
-    ``copy``'s compiled loops, one call per layout, the others in NumPy."""
-    last_d, last_s, major_d, major_s, others = plan
+    ``copy``'s compiled loops, the others in NumPy."""
+    last, major, others = plan
     for d, s, layout in others:
         if layout == "last":
             d[:, idx] = s[:, rows]
@@ -1335,10 +1335,10 @@ def _copy_arrays(copy, plan: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
             d[idx, :s.shape[1]] = s[rows]
         else:
             d[idx] = s[rows]
-    if last_d:
-        copy.batch_last(last_d, last_s, idx, rows)
-    if major_d:
-        copy.system_major(major_d, major_s, idx, rows)
+    if last:
+        copy.batch_last(last, idx, rows)
+    if major:
+        copy.system_major(major, idx, rows)
 
 
 def _cached_plan(model: SimModel, slot: str, key: tuple, make) -> tuple:
@@ -1355,7 +1355,7 @@ def _cached_plan(model: SimModel, slot: str, key: tuple, make) -> tuple:
 _LEG_CONSTANTS = ("_sum_sq", "_diff_sq", "_inv_2ll", "_inv_2lt", "_ll", "_rsat_sq")   # LegGeometry.refresh's
 
 
-def _rows_plan(model: SimModel, source: SimModel) -> tuple:
+def _rows_plan(model: SimModel, source: SimModel, copy) -> tuple:
     """The copy plan of a reset's rows from ``source`` into ``model`` (both packed): parameters, row constants,
     the model's per-system arrays, the leg's arrays and constants, the propagator, the pulse table."""
     g, g_src = model.leg_geometry, source.leg_geometry
@@ -1366,7 +1366,7 @@ def _rows_plan(model: SimModel, source: SimModel) -> tuple:
     pairs += [(getattr(model, name), getattr(source, name), "major") for name in ("masses", "static_load_N", "vs_row")]
     pairs.append((model.prop.reshape(model.n, -1), source.prop.reshape(source.n, -1), "major"))
     pairs.append((model.params.pulse_table, source.params.pulse_table, "major"))
-    return _copy_plan(pairs)
+    return _copy_plan(copy, pairs)
 
 
 def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndarray, labels: dict,
@@ -1385,7 +1385,7 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
     if fast:
         key = (source, model.param_rows, source.param_rows, model.row_constants, source.row_constants, model.prop,
                source.prop, g, g_src, p.pulse_table, p_src.pulse_table)
-        _copy_arrays(copy, _cached_plan(model, "rows_plan", key, lambda: _rows_plan(model, source)), idx, rows)
+        _copy_arrays(copy, _cached_plan(model, "rows_plan", key, lambda: _rows_plan(model, source, copy)), idx, rows)
         _set_param_rows(model, idx, p_src, rows, _LABEL_FIELDS, labels)
         model.is_mrea[idx] = source.is_mrea[rows]
     else:
@@ -1499,7 +1499,7 @@ def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray
         return
     numbers = ("pulse_table_dt_s", "pulse_dv_mps", "pulse_peak_g", "pulse_duration_s", "mr_lag_s")
     key = (fields, p.pulse_table, table, *(getattr(p, name) for name in numbers), *(fields[name] for name in numbers))
-    plan = _cached_plan(model, "episode_plan", key, lambda: _copy_plan(
-        [(p.pulse_table, table, "major")] + [(getattr(p, name), np.asarray(fields[name]), "row") for name in numbers]))
+    plan = _cached_plan(model, "episode_plan", key, lambda: _copy_plan(copy, [(p.pulse_table, table, "major")] + [
+        (getattr(p, name), np.asarray(fields[name]), "row") for name in numbers]))
     _copy_arrays(copy, plan, idx, rows)
     _set_param_rows(model, idx, fields, rows, ("pulse_name",), labels)

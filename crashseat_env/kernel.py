@@ -794,16 +794,33 @@ def _batch_flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0)
 class RowCopy:
     """The compiled row copy that :func:`crashseat_env.dynamics.update_systems_from` takes as ``copy``: the
     model's per-system numbers of a reset written in one call per layout (batch-last rows, system-major blocks)
-    instead of one NumPy operation per array; the same values, bit for bit (a copy), and NumPy where an array
-    is not a C-contiguous float64 one.  ``flags`` recomputes the batch-wide flags in one pass."""
+    and per :attr:`SLOTS` arrays, instead of one NumPy operation per array; the same values, bit for bit (a
+    copy).  ``pack`` turns a plan's arrays into the calls' tuples once (the plan is cached); ``flags``
+    recomputes the batch-wide flags in one pass."""
+
+    #: the tuples' length: every call passes this many pairs (the rest empty (0, 0) arrays, which copy nothing), so
+    #: that each loop compiles once (a tuple of another length is another signature, and a long tuple compiles
+    #: slowly: 1.3 to 1.5 s at 32 against 0.4 to 0.7 s at 8)
+    SLOTS = 8
+    _EMPTY = np.empty((0, 0))
+
+    def pack(self, dst: tuple, src: tuple) -> tuple:
+        """``((dst chunk, src chunk), ...)``: the pairs in tuples of :attr:`SLOTS`, padded."""
+        out = []
+        for a in range(0, len(dst), self.SLOTS):
+            pad = (self._EMPTY,) * (self.SLOTS - len(dst[a:a + self.SLOTS]))
+            out.append((tuple(dst[a:a + self.SLOTS]) + pad, tuple(src[a:a + self.SLOTS]) + pad))
+        return tuple(out)
 
     @staticmethod
-    def batch_last(dst: tuple, src: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
-        _copy_batch_last(dst, src, idx, rows)
+    def batch_last(chunks: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
+        for d, s in chunks:
+            _copy_batch_last(d, s, idx, rows)
 
     @staticmethod
-    def system_major(dst: tuple, src: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
-        _copy_system_major(dst, src, idx, rows)
+    def system_major(chunks: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
+        for d, s in chunks:
+            _copy_system_major(d, s, idx, rows)
 
     @staticmethod
     def flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0) -> tuple:
@@ -824,12 +841,12 @@ def initial_outputs(model: dyn.SimModel, state: dyn.SimState, rows=None) -> dyn.
     rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
     k = rows.size
     p = model.params
-    rc = dyn._row_constants(model)[:, rows]
+    rc = np.ascontiguousarray(dyn._row_constants(model)[:, rows])     # C rows: the step's layout, its kernel
     x = np.ascontiguousarray(state.x[rows])
     f_abs = model.absorber_static_N[rows]
     t, leg, floor_acc, floor_v, yield_e, visc_e = (getattr(state, name)[rows] for name in (
         "t", "leg_force_N", "floor_acc_mps2", "floor_vel_mps", "ea_yield_energy_J", "ea_viscous_energy_J"))
-    f3 = np.empty((3, k))
+    f3 = np.empty((3, k + 1))[:, :k]        # the step's layout (rows of a wider block): its compiled kernel
     outs = list(np.empty((16, k)))
     over = np.empty(k, dtype=np.bool_)
     _outputs_kernel(x, f_abs, rc[dyn._R_C0], f_abs, rc[dyn._R_K3], rc[dyn._R_C3], rc[dyn._R_STATIC], rc[dyn._R_M],
