@@ -120,3 +120,19 @@ def test_split_step_times_each_part_of_a_randomised_step_and_restores_the_env():
     assert 0 < split["system resets"] <= split["autoreset"]
     assert all(env.__dict__.get(attr) is before.get(attr) for attr, _ in bench_env.SPLIT_PARTS)
     env.step(action)
+
+
+def test_bench_section_says_where_the_randomised_step_spends_its_extra_time():
+    def part(step, sim, auto, blocks):
+        return {"steps": 10, "step_s": step, "simulator step": sim, "autoreset": auto, "system resets": auto / 2,
+                "first observations": auto / 4, "blocks": blocks}
+    row = {"num_envs": 256, "backend": "numba", "simulator_steps_per_s": 1e6, "native_steps_per_s": 4e5,
+           "sync_steps_per_s": 2e3, "native_over_sync": 200.0, "native_cost_over_simulator": 1.2,
+           "randomized_steps_per_s": 2e5, "randomized_over_fixed": 0.5, "randomized_filled_steps_per_s": 3.4e5,
+           "randomized_filled_over_fixed": 0.92, "randomized_library_rows": 1386, "randomized_fill_steps": 5000,
+           "randomized_library_filled": True,
+           "split": {"fixed": part(2e-4, 1e-4, 1e-5, 12), "randomised": part(5e-4, 1.5e-4, 2e-4, 250)}}
+    text = bench_env.render_section([row], "crashseat bench")
+    assert ("N = 256: +0.300 ms, of which the simulator step +0.050 (its batch reads 250 distinct propagator blocks "
+            "a step, the fixed mix 12), the autoreset +0.190 and the rest +0.060; with the autoreset and the rest at "
+            "the fixed env's cost the ratio would be 0.80") in text

@@ -117,7 +117,10 @@ def split_step(env, action, steps: int) -> dict:
                 delattr(env, attr)
             else:
                 setattr(env, attr, saved[attr])
-    return {"steps": steps, "step_s": total / steps, **{label: v / steps for label, v in spent.items()}}
+    # the distinct unique rows in use: the propagator blocks a step of the compiled kernel reads (2.7 kB each)
+    blocks = int(np.unique(env.model.unique_index).size)
+    return {"steps": steps, "step_s": total / steps, "blocks": blocks,
+            **{label: v / steps for label, v in spent.items()}}
 
 
 def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200, fill_max_s: float = 60.0,
@@ -299,6 +302,7 @@ def render_section(rows: list[dict], command: str, training: dict | None = None,
                              f"{1e3 * sp['simulator step']:.3f} | {1e3 * sp['autoreset']:.3f} | "
                              f"{1e3 * sp['system resets']:.3f} | {1e3 * sp['first observations']:.3f} | "
                              f"{1e3 * rest:.3f} |")
+        lines += ["", excess_sentence(splits)]
     lines += ["", "### Training throughput", ""]
     if training is None:
         lines += ["Not measured (`--no-training`).", ""]
@@ -310,6 +314,29 @@ def render_section(rows: list[dict], command: str, training: dict | None = None,
                   f"{100 * TRAINING_ENV_SHARE_TARGET:.0f} %: "
                   f"{'met' if training['env_share'] <= TRAINING_ENV_SHARE_TARGET else 'MISSED'}).", ""]
     return "\n".join(lines)
+
+
+def excess_sentence(rows: list[dict]) -> str:
+    """What the split says of the randomised step's extra time over the fixed one, per N: the simulator step's,
+    the autoreset's and the rest's, the propagator blocks each batch reads, and the ratio the randomised env
+    would reach with its autoreset and rest at the fixed env's cost (its simulator step as measured)."""
+    parts = []
+    for r in rows:
+        fx, rd = r["split"]["fixed"], r["split"]["randomised"]
+        rest = {k: sp["step_s"] - sp["simulator step"] - sp["autoreset"] for k, sp in (("f", fx), ("r", rd))}
+        sim_only = fx["step_s"] / (fx["step_s"] + rd["simulator step"] - fx["simulator step"])
+        blocks = (f" (its batch reads {rd['blocks']:,} distinct propagator blocks a step, the fixed mix "
+                  f"{fx['blocks']:,})" if "blocks" in rd and "blocks" in fx else "")
+        parts.append(f"N = {r['num_envs']}: +{1e3 * (rd['step_s'] - fx['step_s']):.3f} ms, of which the simulator "
+                     f"step +{1e3 * (rd['simulator step'] - fx['simulator step']):.3f}{blocks}, the autoreset "
+                     f"+{1e3 * (rd['autoreset'] - fx['autoreset']):.3f} and the rest "
+                     f"+{1e3 * (rest['r'] - rest['f']):.3f}; with the autoreset and the rest at the fixed env's "
+                     f"cost the ratio would be {sim_only:.2f}")
+    return ("The randomised step's extra time over the fixed one, from the rows above: " + "; ".join(parts) + ". "
+            "The simulator step's part is the batch's propagators: a randomised batch's systems have their own "
+            "(2.7 kB a block, read every step), a fixed mix shares a dozen that stay in cache. The autoreset's and "
+            "the rest's are Python per reset and per finished episode (the episode summary and info of a step in "
+            "which some system ends, which a randomised batch has at almost every step).")
 
 
 def write_section(path, name: str, text: str) -> None:
