@@ -1493,11 +1493,11 @@ def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray
         raise ValueError(f"mr_lag_s must be finite and non-negative, got {lag.tolist()!r}")
     p = model.params
     table = get("pulse_table")
-    if copy is None or not isinstance(fields, dict) or not isinstance(table, np.ndarray) \
-            or table.shape[1] > p.pulse_table.shape[1]:
-        _set_param_rows(model, idx, fields, rows, EPISODE_FIELDS, labels)
-        return
     numbers = ("pulse_table_dt_s", "pulse_dv_mps", "pulse_peak_g", "pulse_duration_s", "mr_lag_s")
+    if copy is None or not isinstance(fields, dict) or not isinstance(table, np.ndarray) \
+            or table.shape[1] > p.pulse_table.shape[1] or not all(isinstance(fields[k], np.ndarray) for k in numbers):
+        _set_param_rows(model, idx, fields, rows, EPISODE_FIELDS, labels)     # (the plan holds the arrays themselves)
+        return
     key = (fields, p.pulse_table, table, *(getattr(p, name) for name in numbers), *(fields[name] for name in numbers))
     plan = _cached_plan(model, "episode_plan", key, lambda: _copy_plan(copy, [(p.pulse_table, table, "major")] + [
         (getattr(p, name), np.asarray(fields[name]), "row") for name in numbers]))

@@ -3,7 +3,11 @@
 This module owns the compiled kernel and :func:`step`, a drop-in for :func:`crashseat_env.dynamics.step` that
 returns the same state and outputs, bit for bit (tests/test_kernel.py).  ``dynamics.step`` stays the readable
 reference; this module only reads the model's arrays (its batch-last propagators ``_hot``, row constants, pulse
-tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed).
+tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed; the
+reference's batch-last ``A`` of those rows it marks ``behind`` instead).  It also owns the compiled pieces of an
+env's reset: :data:`ROW_COPY`, the row copy that ``dynamics.update_systems_from`` takes as ``copy`` (a reset's
+rows written in one call per layout), and :func:`initial_outputs`, the first outputs of the restarted systems
+(tests/test_reset_copy.py).
 The states it returns hold ``x`` system-major, (N, NX) C-contiguous (a system's 16 numbers together; the
 reference's are a view of a batch-last array): the same values, and either layout is accepted by both steps.
 

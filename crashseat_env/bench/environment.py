@@ -333,8 +333,9 @@ def excess_sentence(rows: list[dict]) -> str:
                      f"+{1e3 * (rest['r'] - rest['f']):.3f}; with the autoreset and the rest at the fixed env's "
                      f"cost the ratio would be {sim_only:.2f}")
     return ("The randomised step's extra time over the fixed one, from the rows above: " + "; ".join(parts) + ". "
-            "The simulator step's part is the batch's propagators: a randomised batch's systems have their own "
-            "(2.7 kB a block, read every step), a fixed mix shares a dozen that stay in cache. The autoreset's and "
+            "The simulator step's part is mostly the batch's propagators: a randomised batch's systems have their "
+            "own (2.7 kB a block, read every step), a fixed mix shares the few of its presets, which stay in cache; "
+            "the rest of it is the resets' rows of the step cache and the end-stop sub-steps. The autoreset's and "
             "the rest's are Python per reset and per finished episode (the episode summary and info of a step in "
             "which some system ends, which a randomised batch has at almost every step).")
 
