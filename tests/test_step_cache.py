@@ -136,3 +136,10 @@ def test_bench_section_says_where_the_randomised_step_spends_its_extra_time():
     assert ("N = 256: +0.300 ms, of which the simulator step +0.050 (its batch reads 250 distinct propagator blocks "
             "a step, the fixed mix 12), the autoreset +0.190 and the rest +0.060; with the autoreset and the rest at "
             "the fixed env's cost the ratio would be 0.80") in text
+
+
+def test_paired_rates_give_the_median_rate_and_the_median_of_the_rounds_ratios(monkeypatch):
+    rates = iter([10.0, 5.0, 20.0, 4.0, 10.0, 9.0])          # fixed, randomised, per round: ratios 0.5, 0.2, 0.9
+    monkeypatch.setattr(bench_env, "_rate", lambda fn, n, min_time_s, max_steps: next(rates))
+    rate, ratio = bench_env._paired(None, None, 8, 0.3, rounds=3)
+    assert (rate, ratio) == (5.0, 0.5)

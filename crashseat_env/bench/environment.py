@@ -58,6 +58,23 @@ def _rate(fn, n: int, min_time_s: float, max_steps: int) -> float:
             return n * steps / elapsed
 
 
+#: The randomised env's rate is measured in this many rounds, each beside the fixed env's (the machine is shared).
+PAIRED_ROUNDS = 5
+
+
+def _paired(fixed, randomised, n: int, min_time_s: float, rounds: int = PAIRED_ROUNDS) -> tuple[float, float]:
+    """The randomised env's rate and its ratio to the fixed env's, measured in ``rounds`` rounds of the two side by
+    side (``min_time_s / rounds`` each): the median rate, and the median of the rounds' ratios, so that a change
+    of the shared machine's load between two measurements moves the ratio less."""
+    rates, ratios = [], []
+    for _ in range(rounds):
+        f = _rate(fixed, n, min_time_s / rounds, 10 ** 9)
+        r = _rate(randomised, n, min_time_s / rounds, 10 ** 9)
+        rates.append(r)
+        ratios.append(r / f)
+    return float(np.median(rates)), float(np.median(ratios))
+
+
 #: The row library counts as filled once no row was built during the last this many steps and episode starts.
 FILL_QUIET_STEPS, FILL_QUIET_EPISODES = 300, 2000
 
@@ -156,18 +173,18 @@ def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200, fill_max
     randomized.reset(seed=0)
     for _ in range(300):                     # past the first episodes, into the autoreset regime
         randomized.step(action)
-    rnd = _rate(lambda: randomized.step(action), n, min_time_s, 10 ** 9)
+    rnd, rnd_ratio = _paired(lambda: native.step(action), lambda: randomized.step(action), n, min_time_s)
     # the steady state: the same env once its row library has stopped growing (the one-off fill is over)
     fill = fill_library(randomized, action, fill_max_s)
-    filled = _rate(lambda: randomized.step(action), n, min_time_s, 10 ** 9)
+    filled, filled_ratio = _paired(lambda: native.step(action), lambda: randomized.step(action), n, min_time_s)
     split = None
     if n in RANDOMIZED_TARGET_SIZES:         # where the two envs' steps spend their time (the target's sizes)
         steps = max(50, int(2e5 // n))
         split = {"fixed": split_step(native, action, steps), "randomised": split_step(randomized, action, steps)}
     return {"num_envs": n, "randomize": False, "backend": backend, "simulator_steps_per_s": sim, "native_steps_per_s": nat,
             "sync_steps_per_s": syn, "native_over_sync": nat / syn, "native_cost_over_simulator": sim / nat,
-            "sync_build_s": sync_build, "randomized_steps_per_s": rnd, "randomized_over_fixed": rnd / nat,
-            "randomized_filled_steps_per_s": filled, "randomized_filled_over_fixed": filled / nat,
+            "sync_build_s": sync_build, "randomized_steps_per_s": rnd, "randomized_over_fixed": rnd_ratio,
+            "randomized_filled_steps_per_s": filled, "randomized_filled_over_fixed": filled_ratio,
             "randomized_library_rows": fill["rows"], "randomized_fill_steps": fill["steps"],
             "randomized_library_filled": fill["filled"], "split": split}
 
@@ -265,7 +282,9 @@ def render_section(rows: list[dict], command: str, training: dict | None = None,
         "episode has drawn yet builds its propagators, which a training run does during its first few thousand "
         "episodes only. The *library filled* columns measure the same env afterwards, once its library has "
         f"stopped growing (no row built during the last {FILL_QUIET_STEPS} steps and {FILL_QUIET_EPISODES:,} "
-        "episode starts; *still growing*: the warm-up's time limit came first): the steady state of a long run.",
+        "episode starts; *still growing*: the warm-up's time limit came first): the steady state of a long run. "
+        f"Each randomised rate is measured in {PAIRED_ROUNDS} rounds, each beside the fixed env's: the median rate, "
+        "and as its ratio the median of the rounds' ratios (so a ratio need not be the two rates' quotient).",
         "",
         "| N | fixed scenarios, steps/s | randomised, steps/s | randomised / fixed | randomised, library filled, "
         "steps/s | library filled / fixed | library rows built (further warm-up steps) |",
@@ -327,10 +346,10 @@ def excess_sentence(rows: list[dict]) -> str:
         sim_only = fx["step_s"] / (fx["step_s"] + rd["simulator step"] - fx["simulator step"])
         blocks = (f" (its batch reads {rd['blocks']:,} distinct propagator blocks a step, the fixed mix "
                   f"{fx['blocks']:,})" if "blocks" in rd and "blocks" in fx else "")
-        parts.append(f"N = {r['num_envs']}: +{1e3 * (rd['step_s'] - fx['step_s']):.3f} ms, of which the simulator "
-                     f"step +{1e3 * (rd['simulator step'] - fx['simulator step']):.3f}{blocks}, the autoreset "
-                     f"+{1e3 * (rd['autoreset'] - fx['autoreset']):.3f} and the rest "
-                     f"+{1e3 * (rest['r'] - rest['f']):.3f}; with the autoreset and the rest at the fixed env's "
+        parts.append(f"N = {r['num_envs']}: {1e3 * (rd['step_s'] - fx['step_s']):+.3f} ms, of which the simulator "
+                     f"step {1e3 * (rd['simulator step'] - fx['simulator step']):+.3f}{blocks}, the autoreset "
+                     f"{1e3 * (rd['autoreset'] - fx['autoreset']):+.3f} and the rest "
+                     f"{1e3 * (rest['r'] - rest['f']):+.3f}; with the autoreset and the rest at the fixed env's "
                      f"cost the ratio would be {sim_only:.2f}")
     return ("The randomised step's extra time over the fixed one, from the rows above: " + "; ".join(parts) + ". "
             "The simulator step's part is mostly the batch's propagators: a randomised batch's systems have their "
