@@ -34,7 +34,6 @@ sequence whatever the batch.
 """
 from __future__ import annotations
 
-import copy
 import dataclasses
 import functools
 from dataclasses import dataclass, field
@@ -490,6 +489,24 @@ def reset_systems(model: SimModel, state: SimState, mask: np.ndarray) -> SimStat
                     state.step_count)
 
 
+def reset_system_rows(model: SimModel, state: SimState, idx) -> None:
+    """Put systems ``idx`` (indices) of ``state`` back to the 1 g equilibrium **in place**: their rows become
+    :func:`reset_systems`'s, the others are not touched.  For a state whose arrays the caller owns (the env's:
+    every step makes new ones); O(len(idx)) where :func:`reset_systems` copies every array."""
+    idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
+    if idx.size == 0:
+        return
+    p = model.params
+    state.x[idx] = 0.0
+    for name in ("t", "mr_force_N", "leg_force_N", "leg_residual_prev_N", "ea_yield_energy_J",
+                 "ea_viscous_energy_J"):
+        getattr(state, name)[idx] = 0.0
+    # at t = 0 only the tables' first two samples are read: the same arithmetic as on the whole tables
+    state.floor_acc_mps2[idx] = pulse_accel(np.zeros(idx.size), p.pulse_table[idx, :2], p.pulse_table_dt_s[idx])
+    state.floor_vel_mps[idx] = -p.pulse_dv_mps[idx]
+    state.foot_x_m[idx] = model.leg_geometry.horiz_m[idx]
+
+
 def _capacity(model: SimModel, state: SimState, force_cmd, h_total: float):
     """Coulomb capacity over the step and the new MR yield force (first-order lag, exact average)."""
     p = model.params
@@ -690,6 +707,8 @@ def _hot_arrays(model: SimModel) -> dict:
     Rows change only when a system's region (free, engaged, ride) changes, or after :func:`update_systems`
     gave it new propagators: that marks it ``stale`` and the next step sets it with the others.
     ``offsets`` (NCOL, NX, 1) are where each row's entries start in ``A``'s buffer (:func:`_hot_set_rows`).
+    The compiled step (``crashseat_env.kernel``), which reads the propagators as blocks and not ``A``, sets
+    the other arrays of the rows it changes and marks them ``behind`` in ``A``: this step sets them first.
     """
     hot = model._hot
     if not hot:
@@ -697,6 +716,7 @@ def _hot_arrays(model: SimModel) -> dict:
         hot["A"] = np.ascontiguousarray(model.prop.transpose(2, 1, 0))
         hot["offsets"] = (np.arange(NCOL * NX, dtype=np.intp) * n).reshape(NCOL, NX, 1)
         hot["stale"] = np.zeros(n, dtype=bool)
+        hot["behind"] = np.zeros(n, dtype=bool)     # rows whose ``A`` the compiled step left as it was
         hot["bvs"] = hot["A"][COL_FSEAT, VS].copy()      # the stroke rate's response to the seat force
         hot["w_abs"] = -model.absorber_static_N
         hot["fconst"] = hot["w_abs"].copy()
@@ -740,6 +760,7 @@ def _hot_set_rows(model: SimModel, hot: dict, rows: np.ndarray, contact: np.ndar
     hot["contact"][rows] = contact
     hot["ride"][rows] = False if ride is None else ride
     hot["stale"][rows] = False
+    hot["behind"][rows] = False
 
 
 def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, StepOutputs]:
@@ -774,12 +795,12 @@ def step(model: SimModel, state: SimState, force_cmd=None) -> tuple[SimState, St
         rc_s = _row_constants(model)
         has_susp, travel = rc_s[_R_HAS_SUSP] > 0, rc_s[_R_TRAVEL]
         start_ride = has_susp & (stroke0 <= travel)
-        changed = (start_contact != hot["contact"]) | (start_ride != hot["ride"]) | hot["stale"]
+        changed = (start_contact != hot["contact"]) | (start_ride != hot["ride"]) | hot["stale"] | hot["behind"]
         if changed.any():
             rows = np.nonzero(changed)[0]
             _hot_set_rows(model, hot, rows, start_contact[rows], start_ride[rows])
     else:
-        changed = (start_contact != hot["contact"]) | hot["stale"]
+        changed = (start_contact != hot["contact"]) | hot["stale"] | hot["behind"]
         if changed.any():
             rows = np.nonzero(changed)[0]
             _hot_set_rows(model, hot, rows, start_contact[rows])
@@ -1077,8 +1098,11 @@ def model_rows(model: SimModel, rows) -> SimModel:
 def state_rows(state: SimState, rows) -> SimState:
     """The state of systems ``rows`` only (copies)."""
     rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
-    return SimState(*(getattr(state, f.name)[rows] for f in dataclasses.fields(SimState) if f.name != "step_count"),
-                    state.step_count)
+    return SimState(*(getattr(state, name)[rows] for name in _STATE_ARRAYS), state.step_count)
+
+
+#: The (N,...) arrays of a :class:`SimState`, in order (all its fields but ``step_count``).
+_STATE_ARRAYS = tuple(f.name for f in dataclasses.fields(SimState) if f.name != "step_count")
 
 
 def _outputs(model: SimModel, s: SimState, f_abs, cmd_report, impact, sub_max=None, f_mean=None,
@@ -1200,13 +1224,18 @@ EPISODE_FIELDS = ("pulse_name", "pulse_table", "pulse_table_dt_s", "pulse_dv_mps
                   "mr_lag_s")
 
 
-def update_systems_from(model: SimModel, parts, episode=()) -> None:
+def update_systems_from(model: SimModel, parts, episode=(), copy=None) -> None:
     """:func:`update_systems` for several prebuilt sources at once: ``parts`` is a list of
     ``(idx, source, source_rows)``; the rows are copied part by part and the model's batch-wide caches are
     refreshed once.  ``episode`` is a list of ``(idx, fields, rows)``: after the copies, systems ``idx`` take
     rows ``rows`` of ``fields``, a mapping (or a :class:`SimParams`) holding every name of
-    :data:`EPISODE_FIELDS` (their pulse and MR lag)."""
+    :data:`EPISODE_FIELDS` (their pulse and MR lag).
+
+    ``copy``, a compiled row copy (``crashseat_env.kernel.ROW_COPY``, which the env of the compiled backend
+    passes), writes the rows' numbers in one call per layout instead of one NumPy operation per array, and
+    the batch-wide flags in one pass (:func:`_copy_arrays`): the same values, bit for bit (a copy)."""
     touched = []
+    fast = copy is not None
     labels = {}                             # label field -> [(systems, values)], applied once per field
     for idx, source, rows in parts:
         idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
@@ -1216,12 +1245,12 @@ def update_systems_from(model: SimModel, parts, episode=()) -> None:
         if rows.size != idx.size:
             raise ValueError(f"update_systems: {idx.size} indices but {rows.size} source rows")
         if idx.size:
-            _copy_rows(model, idx, source, rows, labels)
+            fast &= _copy_rows(model, idx, source, rows, labels, copy)
             touched.append(idx)
     for idx, fields, rows in episode:
         idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
         if idx.size:
-            _set_episode_rows(model, idx, fields, np.atleast_1d(np.asarray(rows, dtype=np.intp)), labels)
+            _set_episode_rows(model, idx, fields, np.atleast_1d(np.asarray(rows, dtype=np.intp)), labels, copy)
             touched.append(idx)
     relabelled = {}
     for name, updates in labels.items():
@@ -1237,11 +1266,25 @@ def update_systems_from(model: SimModel, parts, episode=()) -> None:
         model.params = _replace_fields(model.params, relabelled)
     if not touched:
         return
-    idx = np.concatenate(touched)
-    model.leg_geometry.refresh(idx)         # the touched rows' constants only
-    model.any_lag = bool(np.any(model.is_mrea & (model.params.mr_lag_s > 0)))
-    model.any_suspension = bool(np.any(model.params.suspension_stiffness_N_per_m > 0))
-    model.any_offstate = bool(np.any(model.is_mrea & (model.params.mr_offstate_yield_N > 0)))
+    idx = np.concatenate(touched) if len(touched) > 1 else touched[0]
+    p, g = model.params, model.leg_geometry
+    if fast:                                # the leg's constants were copied with the rows; the flags in one pass
+        any_visc = None
+        (model.any_lag, model.any_suspension, model.any_offstate, all_held, any_visc) = copy.flags(
+            model.is_mrea, p.mr_lag_s, p.mr_offstate_yield_N, p.suspension_stiffness_N_per_m, g.exact, g.sliding,
+            _row_constants(model)[_R_C0])
+        object.__setattr__(g, "_all_exact_held", bool(all_held))
+        if model._hot:
+            model._hot["stale"][idx] = True
+            if "k3" in model._hot:
+                model._hot["any_viscous"] = bool(any_visc)
+            else:
+                _hot_set_coefficients(model, model._hot, idx)
+        return
+    g.refresh(idx)                          # the touched rows' constants only
+    model.any_lag = bool(np.any(model.is_mrea & (p.mr_lag_s > 0)))
+    model.any_suspension = bool(np.any(p.suspension_stiffness_N_per_m > 0))
+    model.any_offstate = bool(np.any(model.is_mrea & (p.mr_offstate_yield_N > 0)))
     if model._hot:                          # the next step gives these rows their new propagators
         model._hot["stale"][idx] = True
         _hot_set_coefficients(model, model._hot, idx)
@@ -1250,29 +1293,112 @@ def update_systems_from(model: SimModel, parts, episode=()) -> None:
 def _replace_fields(p: SimParams, changes: dict) -> SimParams:
     """``dataclasses.replace(p, **changes)`` without its ``__init__`` of every field (a sixth of the cost): a
     shallow copy of ``p`` with ``changes`` set.  SimParams has no ``__post_init__`` and only fields in its
-    ``__dict__``, so the two are the same object."""
-    new = copy.copy(p)
-    for name, value in changes.items():
-        object.__setattr__(new, name, value)
+    ``__dict__``, so the two are the same object (made here as ``copy.copy`` makes it, without its protocol)."""
+    new = object.__new__(type(p))
+    new.__dict__.update(p.__dict__)
+    new.__dict__.update(changes)
     return new
 
 
-def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndarray, labels: dict) -> None:
+def _c_float(a) -> bool:
+    return isinstance(a, np.ndarray) and a.dtype == np.float64 and a.flags.c_contiguous
+
+
+def _copy_plan(copy, pairs: list) -> tuple:
+    """``(batch_last, system_major, others)`` of the ``(d, s, layout)`` of ``pairs`` (see :func:`_copy_arrays`):
+    the C-contiguous float64 ones grouped by layout and packed for ``copy``'s compiled loops (an (N,) row as a
+    (1, N) view), the others left for NumPy."""
+    last_d, last_s, major_d, major_s, others = [], [], [], [], []
+    for d, s, layout in pairs:
+        if _c_float(d) and _c_float(s):
+            if layout == "major":
+                major_d.append(d)
+                major_s.append(s)
+            else:
+                last_d.append(d[None] if layout == "row" else d)
+                last_s.append(s[None] if layout == "row" else s)
+        else:
+            others.append((d, s, layout))
+    return copy.pack(last_d, last_s), copy.pack(major_d, major_s), others
+
+
+def _copy_arrays(copy, plan: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
+    """``d[idx] = s[rows]`` for every pair of a :func:`_copy_plan`: layout ``"row"`` for (N,) arrays, ``"last"``
+    for (K, N), ``"major"`` for (N, K) (a narrower source's missing entries set to 0); the grouped ones through
+    ``copy``'s compiled loops, the others in NumPy."""
+    last, major, others = plan
+    for d, s, layout in others:
+        if layout == "last":
+            d[:, idx] = s[:, rows]
+        elif layout == "major" and s.shape[1] < d.shape[1]:
+            d[idx] = 0.0
+            d[idx, :s.shape[1]] = s[rows]
+        else:
+            d[idx] = s[rows]
+    if last:
+        copy.batch_last(last, idx, rows)
+    if major:
+        copy.system_major(major, idx, rows)
+
+
+def _cached_plan(model: SimModel, slot: str, key: tuple, make) -> tuple:
+    """The copy plan ``make()`` of ``model._alloc[slot]``, made again when an array of ``key`` was replaced (the
+    plan holds the arrays themselves: a model's rows are rewritten in place, and replaced only when they grow)."""
+    held = model._alloc.get(slot)
+    if held is not None and len(held[0]) == len(key) and all(a is b for a, b in zip(held[0], key)):
+        return held[1]
+    plan = make()
+    model._alloc[slot] = (key, plan)
+    return plan
+
+
+_LEG_CONSTANTS = ("_sum_sq", "_diff_sq", "_inv_2ll", "_inv_2lt", "_ll", "_rsat_sq")   # LegGeometry.refresh's
+
+
+def _rows_plan(model: SimModel, source: SimModel, copy) -> tuple:
+    """The copy plan of a reset's rows from ``source`` into ``model`` (both packed): parameters, row constants,
+    the model's per-system arrays, the leg's arrays and constants, the propagator, the pulse table."""
+    g, g_src = model.leg_geometry, source.leg_geometry
+    pairs = [(model.param_rows, source.param_rows, "last"), (_row_constants(model), _row_constants(source), "last")]
+    pairs += [(getattr(model, name), getattr(source, name), "row")
+              for name in ("absorber_static_N", "leg_k0", "leg_c0", "mr_viscous")]
+    pairs += [(getattr(g, name), getattr(g_src, name), "row") for name in _LEG_FIELDS + _LEG_CONSTANTS]
+    pairs += [(getattr(model, name), getattr(source, name), "major") for name in ("masses", "static_load_N", "vs_row")]
+    pairs.append((model.prop.reshape(model.n, -1), source.prop.reshape(source.n, -1), "major"))
+    pairs.append((model.params.pulse_table, source.params.pulse_table, "major"))
+    return _copy_plan(copy, pairs)
+
+
+def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndarray, labels: dict,
+               copy=None) -> bool:
     """Copy systems ``rows`` of ``source`` into systems ``idx`` of ``model`` (not its batch-wide caches; the
-    label fields' updates are added to ``labels``)."""
+    label fields' updates are added to ``labels``).  With ``copy`` (see :func:`update_systems_from`), and both
+    models packed, the leg's constants are copied too; returns whether they were (else the caller refreshes
+    them)."""
     if source.dt != model.dt:
         raise ValueError(f"update_systems: the source model's dt {source.dt!r} is not the model's {model.dt!r}")
-    if _is_packed(model) and _is_packed(source):
-        model.param_rows[:, idx] = source.param_rows[:, rows]
-        _set_param_rows(model, idx, source.params, rows, _LABEL_FIELDS + ("pulse_table",), labels)
-    else:
-        _set_param_rows(model, idx, source.params, rows, _PARAM_FIELDS, labels)
-    for name in _MODEL_ROW_FIELDS:
-        getattr(model, name)[idx] = getattr(source, name)[rows]
-    _row_constants(model)[:, idx] = _row_constants(source)[:, rows]
     g, g_src = model.leg_geometry, source.leg_geometry
-    for name in _LEG_FIELDS:
-        getattr(g, name)[idx] = getattr(g_src, name)[rows]
+    p, p_src = model.params, source.params
+    fast = (copy is not None and source is not model and _is_packed(model) and _is_packed(source)
+            and "_sum_sq" in g.__dict__ and "_sum_sq" in g_src.__dict__ and model.prop.flags.c_contiguous
+            and source.prop.flags.c_contiguous and p_src.pulse_table.shape[1] <= p.pulse_table.shape[1])
+    if fast:
+        key = (source, model.param_rows, source.param_rows, model.row_constants, source.row_constants, model.prop,
+               source.prop, g, g_src, p.pulse_table, p_src.pulse_table)
+        _copy_arrays(copy, _cached_plan(model, "rows_plan", key, lambda: _rows_plan(model, source, copy)), idx, rows)
+        _set_param_rows(model, idx, p_src, rows, _LABEL_FIELDS, labels)
+        model.is_mrea[idx] = source.is_mrea[rows]
+    else:
+        if _is_packed(model) and _is_packed(source):
+            model.param_rows[:, idx] = source.param_rows[:, rows]
+            _set_param_rows(model, idx, source.params, rows, _LABEL_FIELDS + ("pulse_table",), labels)
+        else:
+            _set_param_rows(model, idx, source.params, rows, _PARAM_FIELDS, labels)
+        for name in _MODEL_ROW_FIELDS:
+            getattr(model, name)[idx] = getattr(source, name)[rows]
+        _row_constants(model)[:, idx] = _row_constants(source)[:, rows]
+        for name in _LEG_FIELDS:
+            getattr(g, name)[idx] = getattr(g_src, name)[rows]
     # the rows' rare propagators (the *_u buffers): a source row already copied into this model since the source's
     # buffers last moved is shared, not copied again (a library's rows are copied once, then only indexed); new
     # ones go into free rows (amortised O(1)), and when the buffers are full the rows still in use are compacted
@@ -1295,7 +1421,7 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
         shared = model._alloc["shared"] = (token, np.full(n_source_u, -1, dtype=np.intp))
     here = shared[1]
     src_u = source.unique_index[rows]
-    distinct = np.unique(src_u)
+    distinct = src_u if src_u.size == 1 else np.unique(src_u)
     new_u = distinct[here[distinct] < 0]
     fill = model._alloc.get("fill", model.prop_contact_u.shape[0])
     if fill + new_u.size > model.prop_contact_u.shape[0]:
@@ -1303,7 +1429,9 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
         kept = np.unique(model.unique_index[model.unique_index >= 0])
         remap = np.full(max(fill, 1), -1, dtype=np.intp)
         remap[kept] = np.arange(kept.size)
-        cap = max(2 * (kept.size + distinct.size), 64)
+        # room for every row of the source too: a library's rows are then copied here once each, not compacted
+        # away and copied again as the systems draw them back (a move makes the kernel gather its blocks again)
+        cap = max(2 * (kept.size + distinct.size), 64, kept.size + n_source_u)
         for name in names:
             old = getattr(model, name)
             new = np.empty((cap,) + old.shape[1:])
@@ -1321,6 +1449,7 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
     here[new_u] = np.arange(fill, fill + k)
     model.unique_index[idx] = here[src_u]
     model._alloc["fill"] = fill + k
+    return fast
 
 
 def _set_param_rows(model: SimModel, idx: np.ndarray, source, rows: np.ndarray, names, labels: dict) -> None:
@@ -1346,8 +1475,10 @@ def _set_param_rows(model: SimModel, idx: np.ndarray, source, rows: np.ndarray, 
             getattr(p, name)[idx] = new[rows]
 
 
-def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray, labels: dict) -> None:
-    """Give systems ``idx`` the pulse and MR lag of rows ``rows`` of ``fields`` (checked like make_params')."""
+def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray, labels: dict,
+                      copy=None) -> None:
+    """Give systems ``idx`` the pulse and MR lag of rows ``rows`` of ``fields`` (checked like make_params'); with
+    ``copy`` (see :func:`update_systems_from`) the numbers in one compiled call."""
     get = fields.__getitem__ if isinstance(fields, dict) else (lambda name: getattr(fields, name))
     missing = [name for name in EPISODE_FIELDS if (name not in fields if isinstance(fields, dict)
                                                    else not hasattr(fields, name))]
@@ -1360,4 +1491,15 @@ def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray
     lag = np.asarray(get("mr_lag_s"), dtype=np.float64)[rows]
     if not np.all(np.isfinite(lag) & (lag >= 0)):
         raise ValueError(f"mr_lag_s must be finite and non-negative, got {lag.tolist()!r}")
-    _set_param_rows(model, idx, fields, rows, EPISODE_FIELDS, labels)
+    p = model.params
+    table = get("pulse_table")
+    numbers = ("pulse_table_dt_s", "pulse_dv_mps", "pulse_peak_g", "pulse_duration_s", "mr_lag_s")
+    if copy is None or not isinstance(fields, dict) or not isinstance(table, np.ndarray) \
+            or table.shape[1] > p.pulse_table.shape[1] or not all(isinstance(fields[k], np.ndarray) for k in numbers):
+        _set_param_rows(model, idx, fields, rows, EPISODE_FIELDS, labels)     # (the plan holds the arrays themselves)
+        return
+    key = (fields, p.pulse_table, table, *(getattr(p, name) for name in numbers), *(fields[name] for name in numbers))
+    plan = _cached_plan(model, "episode_plan", key, lambda: _copy_plan(copy, [(p.pulse_table, table, "major")] + [
+        (getattr(p, name), np.asarray(fields[name]), "row") for name in numbers]))
+    _copy_arrays(copy, plan, idx, rows)
+    _set_param_rows(model, idx, fields, rows, ("pulse_name",), labels)

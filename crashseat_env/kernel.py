@@ -3,7 +3,11 @@
 This module owns the compiled kernel and :func:`step`, a drop-in for :func:`crashseat_env.dynamics.step` that
 returns the same state and outputs, bit for bit (tests/test_kernel.py).  ``dynamics.step`` stays the readable
 reference; this module only reads the model's arrays (its batch-last propagators ``_hot``, row constants, pulse
-tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed).
+tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed; the
+reference's batch-last ``A`` of those rows it marks ``behind`` instead).  It also owns the compiled pieces of an
+env's reset: :data:`ROW_COPY`, the row copy that ``dynamics.update_systems_from`` takes as ``copy`` (a reset's
+rows written in one call per layout), and :func:`initial_outputs`, the first outputs of the restarted systems
+(tests/test_reset_copy.py).
 The states it returns hold ``x`` system-major, (N, NX) C-contiguous (a system's 16 numbers together; the
 reference's are a view of a batch-last array): the same values, and either layout is accepted by both steps.
 
@@ -25,8 +29,9 @@ What the kernel does (:func:`_step_kernel`, three loops over the batch), in plac
 * the absorber's yield and viscous work, the floor velocity, and whether the step enters or leaves the end-stop.
 
 Before it, compiled too: which systems changed region or were rewritten (:func:`_changed_rows`) and their rows
-of the step cache (:func:`_set_rows_kernel`: ``dynamics._hot_set_rows``, whose batch-last ``A`` it keeps up to
-date for the reference step), and the blocks of the rewritten systems (:func:`_stale_blocks_kernel`).
+of the step cache (:func:`_set_rows_kernel`: ``dynamics._hot_set_rows`` but for its batch-last ``A``, which the
+kernel does not read: the rows are marked ``behind`` there, and the reference step sets them before it reads
+them), and the blocks of the rewritten systems (:func:`_stale_blocks_kernel`).
 After it, compiled too: the end-stop sub-steps of the systems whose step enters or leaves the stop
 (:func:`_fine_kernel`: ``dynamics._fine_steps``' arithmetic, per system, with the step's use of its results), the
 held leg's force (:func:`_held_force`: ``leg.held_force``'s arithmetic in three
@@ -125,18 +130,18 @@ def _changed_rows(x, limit, contact, stale, rows, start):
 
 
 @numba.njit(cache=True)
-def _set_rows_kernel(rows, start, count, prop, contact_u, unique_index, absorber_static, end_stop_k, limit, A, bvs,
-                     w_abs, fconst, contact, ride, stale):
+def _set_rows_kernel(rows, start, count, prop, contact_u, unique_index, absorber_static, end_stop_k, limit, behind,
+                     bvs, w_abs, fconst, contact, ride, stale):
     """``dynamics._hot_set_rows`` of a model without a flight suspension for systems ``rows[:count]`` (regions
-    ``start``): their free or engaged propagator into the batch-last ``A`` (NCOL, NX, N), the stroke rate's
-    response ``bvs``, the seat forces ``w_abs`` and ``fconst`` (the stop's preload when engaged), and the flags."""
+    ``start``), but for the batch-last ``A`` (NCOL, NX, N), which the kernel does not read: the stroke rate's
+    response ``bvs``, the seat forces ``w_abs`` and ``fconst`` (the stop's preload when engaged), and the flags;
+    the rows are marked ``behind`` in ``A`` (the reference step, :func:`crashseat_env.dynamics.step`, writes
+    them there before it reads them: 336 writes a system, N apart, cost more than the rest of a reset)."""
     for q in range(count):
         s = rows[q]
         c = start[q]
         src = contact_u[unique_index[s]] if c else prop[s]
-        for i in range(NX):
-            for j in range(NCOL):
-                A[j, i, s] = src[i, j]
+        behind[s] = True
         bvs[s] = src[VS, _COL_FSEAT]
         w = -absorber_static[s]
         w_abs[s] = w
@@ -149,12 +154,15 @@ def _set_rows_kernel(rows, start, count, prop, contact_u, unique_index, absorber
 @numba.njit(cache=True)
 def _stale_blocks_kernel(stale, unique_index, prop, contact_u, p_engaged, p_free, filled, shared):
     """``_propagators``' update of the blocks of systems ``stale`` (rewritten by ``update_systems``): their
-    engaged block, and their free block, shared by the systems of one unique row (``shared``: filled where new,
-    else checked equal) or one per system.  Returns False where a shared free block differs from a system's free
-    propagator (the caller then gives every system its own block)."""
+    engaged block (where new: a unique row ``filled`` already has its blocks), and their free block, shared by the
+    systems of one unique row (``shared``: filled where new, else checked equal) or one per system.  Returns
+    False where a shared free block differs from a system's free propagator (the caller then gives every system
+    its own block)."""
     for q in range(stale.shape[0]):
         s = stale[q]
         u = unique_index[s]
+        if shared and filled[u]:            # a unique row already gathered: its engaged block is current (the
+            continue                        # unique buffers' rows are written once, until they move)
         for j in range(NCOL):
             for i in range(NX):
                 p_engaged[u, j, i] = contact_u[u, i, j]
@@ -696,7 +704,7 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
     count = _changed_rows(x, limit, hot["contact"], hot["stale"], buf["rows"], buf["start"])
     if count:                               # the seat force and the stroke rate's response of the region
         _set_rows_kernel(buf["rows"], buf["start"], count, model.prop, model.prop_contact_u, model.unique_index,
-                         model.absorber_static_N, p.end_stop_k, limit, hot["A"], hot["bvs"], hot["w_abs"],
+                         model.absorber_static_N, p.end_stop_k, limit, hot["behind"], hot["bvs"], hot["w_abs"],
                          hot["fconst"], hot["contact"], hot["ride"], hot["stale"])
     z, involved = buf["z"], buf["involved"]
     p_all, n_free, i_free, i_engaged = _propagators(model, buf, stale)
@@ -741,3 +749,125 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
         extra = np.stack([leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new, state.mr_force_N], axis=1)
         dyn._raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
     return new_state, _outputs(model, new_state, xn, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
+
+
+# ------------------------------------------------------------------------------------------- the row copy
+@numba.njit(cache=True)
+def _copy_batch_last(dst, src, idx, rows):
+    """``d[:, idx] = s[:, rows]`` for each pair of (K, N) arrays of the tuples ``dst`` and ``src`` (a 1-D row is
+    passed as a (1, N) view); the destination's systems ``idx`` are distinct and its arrays are not the source's."""
+    for a in range(len(dst)):
+        d = dst[a]
+        s = src[a]
+        for k in range(d.shape[0]):
+            for q in range(idx.shape[0]):
+                d[k, idx[q]] = s[k, rows[q]]
+
+
+@numba.njit(cache=True)
+def _copy_system_major(dst, src, idx, rows):
+    """``d[idx] = s[rows]`` for each pair of (N, K) arrays of the tuples ``dst`` and ``src``, the entries past a
+    narrower source's width set to 0 (a pulse table's, as ``dynamics._set_param_rows`` writes it)."""
+    for a in range(len(dst)):
+        d = dst[a]
+        s = src[a]
+        ks = s.shape[1]
+        for q in range(idx.shape[0]):
+            i = idx[q]
+            r = rows[q]
+            for k in range(d.shape[1]):
+                d[i, k] = s[r, k] if k < ks else 0.0
+
+
+@numba.njit(cache=True)
+def _batch_flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0):
+    """The model's batch-wide flags in one pass: any MR lag, any suspension, any off-state yield, every leg exact
+    with the foot held, any MR viscous term (``dynamics._refresh_flags``' tests, the same comparisons)."""
+    any_lag = any_susp = any_off = any_visc = False
+    all_held = True
+    for s in range(is_mrea.shape[0]):
+        m = is_mrea[s]
+        any_lag |= m and lag[s] > 0
+        any_off |= m and offstate_yield[s] > 0
+        any_susp |= suspension_k[s] > 0
+        all_held &= exact[s] >= 0.5 and not sliding[s] > 0.5
+        any_visc |= c0[s] > 0
+    return any_lag, any_susp, any_off, all_held, any_visc
+
+
+class RowCopy:
+    """The compiled row copy that :func:`crashseat_env.dynamics.update_systems_from` takes as ``copy``: the
+    model's per-system numbers of a reset written in one call per layout (batch-last rows, system-major blocks)
+    and per :attr:`SLOTS` arrays, instead of one NumPy operation per array; the same values, bit for bit (a
+    copy).  ``pack`` turns a plan's arrays into the calls' tuples once (the plan is cached); ``flags``
+    recomputes the batch-wide flags in one pass."""
+
+    #: the tuples' length: every call passes this many pairs (the rest empty (0, 0) arrays, which copy nothing), so
+    #: that each loop compiles once (a tuple of another length is another signature, and a long tuple compiles
+    #: slowly: 1.3 to 1.5 s at 32 against 0.4 to 0.7 s at 8)
+    SLOTS = 8
+    _EMPTY = np.empty((0, 0))
+
+    def pack(self, dst: tuple, src: tuple) -> tuple:
+        """``((dst chunk, src chunk), ...)``: the pairs in tuples of :attr:`SLOTS`, padded."""
+        out = []
+        for a in range(0, len(dst), self.SLOTS):
+            pad = (self._EMPTY,) * (self.SLOTS - len(dst[a:a + self.SLOTS]))
+            out.append((tuple(dst[a:a + self.SLOTS]) + pad, tuple(src[a:a + self.SLOTS]) + pad))
+        return tuple(out)
+
+    @staticmethod
+    def batch_last(chunks: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
+        for d, s in chunks:
+            _copy_batch_last(d, s, idx, rows)
+
+    @staticmethod
+    def system_major(chunks: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
+        for d, s in chunks:
+            _copy_system_major(d, s, idx, rows)
+
+    @staticmethod
+    def flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0) -> tuple:
+        return _batch_flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0)
+
+
+#: The row copy of the compiled backend (``update_systems_from(..., copy=ROW_COPY)``).
+ROW_COPY = RowCopy()
+
+
+def initial_outputs(model: dyn.SimModel, state: dyn.SimState, rows=None) -> dyn.StepOutputs:
+    """:func:`crashseat_env.dynamics.initial_outputs` through :func:`_outputs_kernel`, the same arrays bit for bit:
+    with ``rows`` (the systems an autoreset restarts), their coefficients gathered from the model's row constants
+    in one operation instead of a view's attribute by attribute.  A model with a flight suspension, or the whole
+    batch, takes the reference."""
+    if rows is None or model.any_suspension:
+        return dyn.initial_outputs(model, state, rows)
+    rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
+    k = rows.size
+    p = model.params
+    rc = np.ascontiguousarray(dyn._row_constants(model)[:, rows])     # C rows: the step's layout, its kernel
+    x = np.ascontiguousarray(state.x[rows])
+    f_abs = model.absorber_static_N[rows]
+    t, leg, floor_acc, floor_v, yield_e, visc_e = (getattr(state, name)[rows] for name in (
+        "t", "leg_force_N", "floor_acc_mps2", "floor_vel_mps", "ea_yield_energy_J", "ea_viscous_energy_J"))
+    f3 = np.empty((3, k + 1))[:, :k]        # the step's layout (rows of a wider block): its compiled kernel
+    outs = list(np.empty((16, k)))
+    over = np.empty(k, dtype=np.bool_)
+    _outputs_kernel(x, f_abs, rc[dyn._R_C0], f_abs, rc[dyn._R_K3], rc[dyn._R_C3], rc[dyn._R_STATIC], rc[dyn._R_M],
+                    rc[dyn._R_KB], rc[dyn._R_CB], p.k_boot[rows], p.c_boot[rows], rc[dyn._R_LIMIT], rc[dyn._R_K_ES],
+                    rc[dyn._R_C_ES], floor_v, model.leg_geometry.height0_m[rows], yield_e, visc_e,
+                    f3, *outs[:14], over, *outs[14:])
+    f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
+        seat_abs, head_abs = outs[:14]
+    dri, dri_pelvis = outs[14:]
+    z = np.zeros(k)
+    return dyn.StepOutputs(
+        t_s=t, lumbar_N=lumbar, lumbar_step_max_N=lumbar, cervical_N=f3[0], thoracic_N=f3[1],
+        buttocks_N=buttocks, boot_N=boot, leg_N=leg, ea_force_N=ea, ea_command_N=z,
+        end_stop_N=f_es, end_stop_impact_mps=z, stroke_m=stroke, stroke_rate_mps=stroke_rate,
+        seat_acc_mps2=seat_acc, floor_acc_mps2=floor_acc, head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
+        floor_vel_mps=floor_v, ea_energy_J=ea_energy, ea_yield_energy_J=yield_e,
+        ea_viscous_energy_J=visc_e, dri_deflection_m=dri,
+        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_abs, end_stop_engaged_s=np.zeros(k),
+        seat_acc_abs_step_max_mps2=seat_abs, head_acc_abs_step_max_mps2=head_abs,
+        dri_step_max_m=dri, dri_pelvis_step_max_m=dri_pelvis, leg_over_centre=over)

@@ -2,8 +2,9 @@
 
 This module owns the loop that drives the simulator step (:func:`step_function`: the compiled kernel by
 default, or the NumPy reference :func:`crashseat_env.dynamics.step`) over a fixed horizon for the CLI, the
-validation and the benchmarks, and the choice of that step (:data:`BACKENDS`, :data:`DEFAULT_BACKEND`).  It
-is not the Gymnasium environment; it holds no RNG and no reward.
+validation and the benchmarks, and the choice of that step (:data:`BACKENDS`, :data:`DEFAULT_BACKEND`) and of
+the backend's pieces of a reset (:func:`row_copy`, :func:`initial_outputs_function`).  It is not the Gymnasium
+environment; it holds no RNG and no reward.
 """
 from __future__ import annotations
 
@@ -34,6 +35,30 @@ def step_function(backend: str = DEFAULT_BACKEND):
     if backend == "numba":
         from . import kernel
         return kernel.step
+    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
+def initial_outputs_function(backend: str = DEFAULT_BACKEND):
+    """The first outputs of restarted systems of ``backend``, ``(model, state, rows) -> StepOutputs``:
+    :func:`crashseat_env.dynamics.initial_outputs` (``"numpy"``) or its compiled twin
+    :func:`crashseat_env.kernel.initial_outputs` (``"numba"``), equal bit for bit."""
+    if backend == "numpy":
+        return dyn.initial_outputs
+    if backend == "numba":
+        from . import kernel
+        return kernel.initial_outputs
+    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
+def row_copy(backend: str = DEFAULT_BACKEND):
+    """The row copy of ``backend`` for :func:`crashseat_env.dynamics.update_systems_from`'s ``copy``: None (its
+    NumPy operations) for ``"numpy"``, the compiled one (:data:`crashseat_env.kernel.ROW_COPY`) for ``"numba"``;
+    either writes the same values."""
+    if backend == "numpy":
+        return None
+    if backend == "numba":
+        from . import kernel
+        return kernel.ROW_COPY
     raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
 
 

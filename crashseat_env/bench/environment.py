@@ -58,6 +58,23 @@ def _rate(fn, n: int, min_time_s: float, max_steps: int) -> float:
             return n * steps / elapsed
 
 
+#: The randomised env's rate is measured in this many rounds, each beside the fixed env's (the machine is shared).
+PAIRED_ROUNDS = 5
+
+
+def _paired(fixed, randomised, n: int, min_time_s: float, rounds: int = PAIRED_ROUNDS) -> tuple[float, float]:
+    """The randomised env's rate and its ratio to the fixed env's, measured in ``rounds`` rounds of the two side by
+    side (``min_time_s / rounds`` each): the median rate, and the median of the rounds' ratios, so that a change
+    of the shared machine's load between two measurements moves the ratio less."""
+    rates, ratios = [], []
+    for _ in range(rounds):
+        f = _rate(fixed, n, min_time_s / rounds, 10 ** 9)
+        r = _rate(randomised, n, min_time_s / rounds, 10 ** 9)
+        rates.append(r)
+        ratios.append(r / f)
+    return float(np.median(rates)), float(np.median(ratios))
+
+
 #: The row library counts as filled once no row was built during the last this many steps and episode starts.
 FILL_QUIET_STEPS, FILL_QUIET_EPISODES = 300, 2000
 
@@ -117,7 +134,10 @@ def split_step(env, action, steps: int) -> dict:
                 delattr(env, attr)
             else:
                 setattr(env, attr, saved[attr])
-    return {"steps": steps, "step_s": total / steps, **{label: v / steps for label, v in spent.items()}}
+    # the distinct unique rows in use: the propagator blocks a step of the compiled kernel reads (2.7 kB each)
+    blocks = int(np.unique(env.model.unique_index).size)
+    return {"steps": steps, "step_s": total / steps, "blocks": blocks,
+            **{label: v / steps for label, v in spent.items()}}
 
 
 def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200, fill_max_s: float = 60.0,
@@ -153,18 +173,18 @@ def measure(n: int, min_time_s: float = 1.0, sync_max_steps: int = 200, fill_max
     randomized.reset(seed=0)
     for _ in range(300):                     # past the first episodes, into the autoreset regime
         randomized.step(action)
-    rnd = _rate(lambda: randomized.step(action), n, min_time_s, 10 ** 9)
+    rnd, rnd_ratio = _paired(lambda: native.step(action), lambda: randomized.step(action), n, min_time_s)
     # the steady state: the same env once its row library has stopped growing (the one-off fill is over)
     fill = fill_library(randomized, action, fill_max_s)
-    filled = _rate(lambda: randomized.step(action), n, min_time_s, 10 ** 9)
+    filled, filled_ratio = _paired(lambda: native.step(action), lambda: randomized.step(action), n, min_time_s)
     split = None
     if n in RANDOMIZED_TARGET_SIZES:         # where the two envs' steps spend their time (the target's sizes)
         steps = max(50, int(2e5 // n))
         split = {"fixed": split_step(native, action, steps), "randomised": split_step(randomized, action, steps)}
     return {"num_envs": n, "randomize": False, "backend": backend, "simulator_steps_per_s": sim, "native_steps_per_s": nat,
             "sync_steps_per_s": syn, "native_over_sync": nat / syn, "native_cost_over_simulator": sim / nat,
-            "sync_build_s": sync_build, "randomized_steps_per_s": rnd, "randomized_over_fixed": rnd / nat,
-            "randomized_filled_steps_per_s": filled, "randomized_filled_over_fixed": filled / nat,
+            "sync_build_s": sync_build, "randomized_steps_per_s": rnd, "randomized_over_fixed": rnd_ratio,
+            "randomized_filled_steps_per_s": filled, "randomized_filled_over_fixed": filled_ratio,
             "randomized_library_rows": fill["rows"], "randomized_fill_steps": fill["steps"],
             "randomized_library_filled": fill["filled"], "split": split}
 
@@ -262,7 +282,9 @@ def render_section(rows: list[dict], command: str, training: dict | None = None,
         "episode has drawn yet builds its propagators, which a training run does during its first few thousand "
         "episodes only. The *library filled* columns measure the same env afterwards, once its library has "
         f"stopped growing (no row built during the last {FILL_QUIET_STEPS} steps and {FILL_QUIET_EPISODES:,} "
-        "episode starts; *still growing*: the warm-up's time limit came first): the steady state of a long run.",
+        "episode starts; *still growing*: the warm-up's time limit came first): the steady state of a long run. "
+        f"Each randomised rate is measured in {PAIRED_ROUNDS} rounds, each beside the fixed env's: the median rate, "
+        "and as its ratio the median of the rounds' ratios (so a ratio need not be the two rates' quotient).",
         "",
         "| N | fixed scenarios, steps/s | randomised, steps/s | randomised / fixed | randomised, library filled, "
         "steps/s | library filled / fixed | library rows built (further warm-up steps) |",
@@ -299,6 +321,7 @@ def render_section(rows: list[dict], command: str, training: dict | None = None,
                              f"{1e3 * sp['simulator step']:.3f} | {1e3 * sp['autoreset']:.3f} | "
                              f"{1e3 * sp['system resets']:.3f} | {1e3 * sp['first observations']:.3f} | "
                              f"{1e3 * rest:.3f} |")
+        lines += ["", excess_sentence(splits)]
     lines += ["", "### Training throughput", ""]
     if training is None:
         lines += ["Not measured (`--no-training`).", ""]
@@ -310,6 +333,30 @@ def render_section(rows: list[dict], command: str, training: dict | None = None,
                   f"{100 * TRAINING_ENV_SHARE_TARGET:.0f} %: "
                   f"{'met' if training['env_share'] <= TRAINING_ENV_SHARE_TARGET else 'MISSED'}).", ""]
     return "\n".join(lines)
+
+
+def excess_sentence(rows: list[dict]) -> str:
+    """What the split says of the randomised step's extra time over the fixed one, per N: the simulator step's,
+    the autoreset's and the rest's, the propagator blocks each batch reads, and the ratio the randomised env
+    would reach with its autoreset and rest at the fixed env's cost (its simulator step as measured)."""
+    parts = []
+    for r in rows:
+        fx, rd = r["split"]["fixed"], r["split"]["randomised"]
+        rest = {k: sp["step_s"] - sp["simulator step"] - sp["autoreset"] for k, sp in (("f", fx), ("r", rd))}
+        sim_only = fx["step_s"] / (fx["step_s"] + rd["simulator step"] - fx["simulator step"])
+        blocks = (f" (its batch reads {rd['blocks']:,} distinct propagator blocks a step, the fixed mix "
+                  f"{fx['blocks']:,})" if "blocks" in rd and "blocks" in fx else "")
+        parts.append(f"N = {r['num_envs']}: {1e3 * (rd['step_s'] - fx['step_s']):+.3f} ms, of which the simulator "
+                     f"step {1e3 * (rd['simulator step'] - fx['simulator step']):+.3f}{blocks}, the autoreset "
+                     f"{1e3 * (rd['autoreset'] - fx['autoreset']):+.3f} and the rest "
+                     f"{1e3 * (rest['r'] - rest['f']):+.3f}; with the autoreset and the rest at the fixed env's "
+                     f"cost the ratio would be {sim_only:.2f}")
+    return ("The randomised step's extra time over the fixed one, from the rows above: " + "; ".join(parts) + ". "
+            "The simulator step's part is mostly the batch's propagators: a randomised batch's systems have their "
+            "own (2.7 kB a block, read every step), a fixed mix shares the few of its presets, which stay in cache; "
+            "the rest of it is the resets' rows of the step cache and the end-stop sub-steps. The autoreset's and "
+            "the rest's are Python per reset and per finished episode (the episode summary and info of a step in "
+            "which some system ends, which a randomised batch has at almost every step).")
 
 
 def write_section(path, name: str, text: str) -> None:
