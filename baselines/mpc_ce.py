@@ -1,6 +1,6 @@
 """``mpc-ce``: the causal reference -- identify the crash from the seat's own sensors, plan the rest of it with the
-oracle's optimiser, and re-identify and re-plan as the crash unfolds (optionally hedging over the candidates still
-plausible; the tuned knobs do not).
+oracle's optimiser, and re-identify and re-plan as the crash unfolds, hedging over the candidates still plausible
+(the tuned knobs: a min-max-regret plan).
 
 This module owns the identification of a crash from the basic observation so far (:func:`identify`), the hedged
 planner (:func:`solve_hedged`), the :class:`MPCCE` policy that plays its plans, its tuned knobs
@@ -46,12 +46,13 @@ see :data:`FIRST_PLAN_STARTS`), with the knots at or before the decision pinned 
 (``fixed``).  With ``hedge`` =
 ``"guard"`` (the constructor's default) it minimises the best match's peak lumbar load while keeping the best
 match *and* the guard within the stroke limit less ``stroke_margin_m`` (3 mm by default; tuned: 6 mm);
-``"none"`` (the tuned choice) plans for the best match alone (certainty equivalence); ``"median-guard"`` and
+``"none"`` plans for the best match alone (certainty equivalence); ``"median-guard"`` and
 ``"light-guard"`` put the median or the lightest plausible equipment in the objective (the guard kept off the
 end-stop); ``"heaviest"`` plans for the guard alone; ``"regret"`` minimises the largest ratio, over the best match
 and the lightest and heaviest plausible equipment, of that candidate's peak to its own certainty-equivalent plan's
 (:func:`_regret_weights`: a min-max-regret plan, the best match held to the stroke limit), ``"regret-guard"`` the
-same with the heaviest held too.  Without noise only the best match is plausible, so every hedge plans the same.
+same with the heaviest held too (``"regret"`` is the tuned choice).  Without noise only the best match is
+plausible, so every hedge plans the same.
 
 **Closed loop.**  The first plan (at ``identify_s``) runs the oracle's settings (its start: :data:`FIRST_PLAN_STARTS`); at each later decision of
 ``replan_s`` (10, 20, 30 and 45 ms) the crash is identified again from the longer window and the plan is
