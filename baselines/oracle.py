@@ -42,8 +42,9 @@ Method (documented in docs/MODEL.md, section 11):
   with the end-stop in place (the reported numbers are that simulation's).
 * **Batching.**  A round simulates, for every scenario still being optimised, the candidate and
   its ``knots`` finite-difference perturbations -- all scenarios in one batch of systems, one
-  :func:`~crashseat_env.rollout.rollout` with a controller that evaluates each system's own
-  schedule at its current time.
+  :func:`~crashseat_env.rollout.rollout_loads` under each system's own schedule, evaluated once for
+  the whole horizon at the step times (the same numbers as :func:`~crashseat_env.rollout.rollout`
+  with a controller evaluating the schedule each step; tests/test_oracle_fast.py).
 * **Infeasible scenarios.**  Where even constant-ideal (then 15 kN) hits the end-stop, the same
   scheme first minimises the end-stop impact velocity (stage ``impact``), then the peak lumbar
   load subject to an impact no faster than that (stage ``peak-capped``); the result is marked
@@ -77,7 +78,7 @@ import numpy as np
 from crashseat_env import dynamics as dyn
 from crashseat_env.io import atomic_write_text, sha256_json
 from crashseat_env.params import SimParams
-from crashseat_env.rollout import DEFAULT_HORIZON_S, full_stroke_constant_force, rollout
+from crashseat_env.rollout import DEFAULT_HORIZON_S, full_stroke_constant_force, rollout_loads
 
 from .base import Policy, ScenarioView
 
@@ -208,18 +209,42 @@ START_SHAPES = {
 }
 
 
+def _step_times(model: dyn.SimModel, horizon_s: float) -> np.ndarray:
+    """The times at which :func:`crashseat_env.rollout.rollout` asks a controller for each step's command: 0,
+    then each step's end time ``t + dt`` summed in sequence as the step sums it (every system starts at 0)."""
+    n_steps = int(round(horizon_s / model.dt))
+    times = np.empty(n_steps)
+    t = np.zeros(1)
+    times[0] = 0.0
+    for k in range(1, n_steps):
+        t = t + model.dt
+        times[k] = t[0]
+    return times
+
+
+def _schedule_commands(span_s, forces: np.ndarray, times: np.ndarray) -> np.ndarray:
+    """:func:`schedule_force` of every system at each of ``times`` (T,), as a (T, N) array: the same elementwise
+    operations (the times shared by all systems), so each entry equals ``schedule_force`` at that time."""
+    forces = np.asarray(forces, dtype=np.float64)
+    k = forces.shape[1]
+    u = np.asarray(times, dtype=np.float64) * ((k - 1) / np.asarray(span_s, dtype=np.float64))
+    i = np.clip(np.floor(u), 0, k - 2).astype(np.intp)
+    w = np.clip(u - i, 0.0, 1.0)
+    f0 = forces[:, i].T                                  # (T, N)
+    return f0 + (forces[:, i + 1].T - f0) * w[:, None]
+
+
 def _simulate(model: dyn.SimModel, forces: np.ndarray, span_s: float, horizon_s: float) -> dict:
-    """Run every system of ``model`` under its own schedule (row of ``forces``); per-step lumbar loads."""
-    lumbar = []
+    """Run every system of ``model`` under its own schedule (row of ``forces``); per-step lumbar loads.
 
-    def controller(out, state):
-        lumbar.append(out.lumbar_step_max_N)
-        return schedule_force(span_s, forces, state.t)
-
-    start = schedule_force(span_s, forces, np.zeros(model.n))
-    s = rollout(model.params, force_N=start, controller=controller, horizon_s=horizon_s, model=model).summary
-    return {"lumbar": np.array(lumbar).T, "peak": s.peak_lumbar_N, "stroke": s.stroke_max_m,
-            "hit": s.end_stop_hit, "impact": s.end_stop_impact_mps}
+    The schedules are evaluated once for the whole horizon (:func:`_schedule_commands`) and run by
+    :func:`crashseat_env.rollout.rollout_loads` (no Python controller, only the outputs read here): the same
+    numbers as :func:`crashseat_env.rollout.rollout` with a controller evaluating :func:`schedule_force` each
+    step (tests/test_oracle_fast.py)."""
+    horizon_s = float(horizon_s)
+    if not 0 < horizon_s <= 10.0 or horizon_s < model.dt * (1 - 1e-9):
+        raise ValueError(f"horizon_s must be in [{model.dt:g}, 10] s, got {horizon_s!r}")
+    return rollout_loads(model, _schedule_commands(span_s, forces, _step_times(model, horizon_s)))
 
 
 # ------------------------------------------------------------------ cache keys --

@@ -556,6 +556,21 @@ def _outputs_kernel(x, f_abs, mr_viscous, absorber_static, k3, c3, static, m, k_
 
 
 @numba.njit(cache=True)
+def _loads_kernel(x, k3, c3, static, limit, k_es, c_es, lumbar, stroke, f_es):
+    """Three of :func:`_outputs_kernel`'s outputs of the end-of-step state ``x`` (N, NX), its operations for them
+    in its order: the lumbar load (static load added), the stroke and the end-stop's force."""
+    for s in range(x.shape[0]):
+        f = (x[s, 3] - x[s, 2]) * k3[2, s]
+        f += (x[s, _NDOF + 3] - x[s, _NDOF + 2]) * c3[2, s]
+        lumbar[s] = static[2, s] + f
+        vs = x[s, VS]
+        st = -x[s, SEAT]
+        stroke[s] = st
+        pen = st - limit[s]
+        f_es[s] = _np_max(k_es[s] * pen - c_es[s] * vs, 0.0) if pen > 0 else 0.0
+
+
+@numba.njit(cache=True)
 def _all_below(bound, x, a, b, c, d, e, f, g):
     """Whether every number of ``x`` and ``a`` .. ``g`` is below ``bound`` in magnitude (not where one is NaN):
     a count of those below, an integer sum (which LLVM vectorises, where an early exit it would not)."""
@@ -677,6 +692,33 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
     outputs (bit for bit); see the module docstring for what runs compiled and what in NumPy."""
     if model.any_suspension:                # the flight suspension's regions: the reference step
         return dyn.step(model, state, force_cmd)
+    new_state, parts = _advance(model, state, force_cmd)
+    return new_state, _outputs(model, new_state, *parts)
+
+
+def step_loads(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.SimState, tuple]:
+    """:func:`step` with only four of its outputs, for callers that read no others (the oracle's schedules):
+    ``(state, (lumbar_step_max_N, stroke_m, end_stop_N, end_stop_impact_mps))``, each the array ``step``'s
+    outputs carry under that name, bit for bit (:func:`_loads_kernel`: ``_outputs_kernel``'s arithmetic for
+    them); the state is ``step``'s.  A model with a flight suspension takes the reference step."""
+    if model.any_suspension:
+        new_state, out = dyn.step(model, state, force_cmd)
+        return new_state, (out.lumbar_step_max_N, out.stroke_m, out.end_stop_N, out.end_stop_impact_mps)
+    new_state, (x, _f_abs, _cmd, impact, sub_max, _f_mean, _engaged) = _advance(model, state, force_cmd)
+    n = model.n
+    lumbar, stroke, f_es = np.empty(n), np.empty(n), np.empty(n)
+    p = model.params
+    _loads_kernel(x, model._hot["k3"], model._hot["c3"], model._hot["static"], p.stroke_limit_m, p.end_stop_k,
+                  p.end_stop_c, lumbar, stroke, f_es)
+    if sub_max is not None:                 # the sub-steps' lumbar maxima of the systems re-run (as _outputs)
+        idx, maxima = sub_max
+        lumbar[idx] = np.maximum(lumbar[idx], maxima[0])
+    return new_state, (lumbar, stroke, f_es, impact)
+
+
+def _advance(model: dyn.SimModel, state: dyn.SimState, force_cmd) -> tuple[dyn.SimState, tuple]:
+    """The state after one step of a model without a flight suspension, and the pieces :func:`_outputs` takes
+    after the new state: ``(x, f_abs, cmd_report, impact, sub_max, f_mean, engaged)``."""
     p = model.params
     n, h = model.n, model.dt
     if state.x.shape != (n, NX):
@@ -748,7 +790,7 @@ def step(model: dyn.SimModel, state: dyn.SimState, force_cmd=None) -> tuple[dyn.
                        + floor_vel.sum() + mr_new.sum() + state.mr_force_N.sum()):
         extra = np.stack([leg_force, yield_new, visc_new, foot_x, floor_vel, mr_new, state.mr_force_N], axis=1)
         dyn._raise_non_finite(model, state, np.concatenate([xn, extra], axis=1))
-    return new_state, _outputs(model, new_state, xn, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
+    return new_state, (xn, f_abs, cmd_report, impact, sub_max, f_mean, engaged)
 
 
 # ------------------------------------------------------------------------------------------- the row copy

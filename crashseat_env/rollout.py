@@ -104,6 +104,48 @@ def rollout(params: SimParams, force_N=None, controller=None, horizon_s: float =
     return RolloutResult(model, summary, history, state)
 
 
+def rollout_loads(model: dyn.SimModel, commands, backend: str = DEFAULT_BACKEND) -> dict:
+    """Run every system of ``model`` for ``T`` steps under precomputed commands ``commands`` (T, N) (row ``k``
+    the command of step ``k``), recording only what a schedule optimiser reads: ``{"lumbar": (N, T) per-step
+    lumbar maxima (``lumbar_step_max_N``), "peak", "stroke", "hit", "impact"}`` (the episode summary's
+    ``peak_lumbar_N``, ``stroke_max_m``, ``end_stop_hit``, ``end_stop_impact_mps``).
+
+    The same numbers, bit for bit, as :func:`rollout` with a controller returning those rows (the summary's
+    folds of those four fields, in its order); on the compiled backend each step computes only these outputs
+    (:func:`crashseat_env.kernel.step_loads`) and no Python callback runs between steps."""
+    cmds = np.asarray(commands)
+    if np.iscomplexobj(cmds) or cmds.ndim != 2 or cmds.shape[1] != model.n or cmds.shape[0] < 1:
+        raise ValueError(f"commands must be a real array (T, {model.n}) with T >= 1, got shape {cmds.shape} "
+                         f"of {cmds.dtype}")
+    cmds = np.ascontiguousarray(cmds, dtype=float)
+    if not np.isfinite(cmds).all():
+        k, i = np.argwhere(~np.isfinite(cmds))[0]
+        raise ValueError(f"commands must be finite, got {cmds[k, i]!r} (step {k}, system {i})")
+    if backend == "numba":
+        from . import kernel
+        step = kernel.step_loads
+    else:
+        ref = step_function(backend)
+
+        def step(m, st, cmd):
+            st, o = ref(m, st, cmd)
+            return st, (o.lumbar_step_max_N, o.stroke_m, o.end_stop_N, o.end_stop_impact_mps)
+    n_steps, n = cmds.shape
+    state = dyn.initial_state(model)
+    lumbar = np.empty((n_steps, n))
+    peak = np.full(n, -np.inf)
+    stroke_max, impact_max = np.zeros(n), np.zeros(n)
+    hit = np.zeros(n, dtype=bool)
+    for k in range(n_steps):
+        state, (lum, stroke, f_es, impact) = step(model, state, cmds[k])
+        lumbar[k] = lum
+        peak = np.where(lum > peak, lum, peak)          # update_summary's folds, in its order
+        stroke_max = np.maximum(stroke_max, stroke)
+        hit = hit | (impact > 0) | (f_es > 0)
+        impact_max = np.maximum(impact_max, impact)
+    return {"lumbar": lumbar.T, "peak": peak, "stroke": stroke_max, "hit": hit, "impact": impact_max}
+
+
 def full_stroke_constant_force(params: SimParams, device: str = "coulomb", iterations: int = 40,
                                lo_N: float = 0.0, hi_N: float = 60e3, horizon_s: float = DEFAULT_HORIZON_S,
                                dt: float = dyn.DEFAULT_DT):
