@@ -120,7 +120,7 @@ def rollout_loads(model: dyn.SimModel, commands, backend: str = DEFAULT_BACKEND)
     cmds = np.ascontiguousarray(cmds, dtype=float)
     if not np.isfinite(cmds).all():
         k, i = np.argwhere(~np.isfinite(cmds))[0]
-        raise ValueError(f"commands must be finite, got {cmds[k, i]!r} (step {k}, system {i})")
+        raise ValueError(f"commands must be finite, got {float(cmds[k, i])!r} (step {int(k)}, system {int(i)})")
     if backend == "numba":
         from . import kernel
         step = kernel.step_loads

@@ -1,0 +1,82 @@
+"""The oracle's batched simulation (``oracle._simulate``: schedules precomputed for the horizon, run by
+``rollout.rollout_loads`` / ``kernel.step_loads``) against the loop it replaced: ``rollout.rollout`` with a
+controller evaluating ``oracle.schedule_force`` each step.  Every number the oracle reads must be the same, bit
+for bit, on schedules that hit the end-stop and schedules that do not, on both backends."""
+import numpy as np
+import pytest
+
+from crashseat_env import dynamics as dyn
+from crashseat_env.baselines import oracle as orc
+from crashseat_env.params import make_params
+from crashseat_env.rollout import rollout, rollout_loads
+
+KEYS = ("lumbar", "peak", "stroke", "hit", "impact")
+
+
+def _reference(model, forces, span_s, horizon_s, backend):
+    lumbar = []
+
+    def controller(out, state):
+        lumbar.append(out.lumbar_step_max_N)
+        return orc.schedule_force(span_s, forces, state.t)
+
+    start = orc.schedule_force(span_s, forces, np.zeros(model.n))
+    s = rollout(model.params, force_N=start, controller=controller, horizon_s=horizon_s, model=model,
+                backend=backend).summary
+    return {"lumbar": np.array(lumbar).T, "peak": s.peak_lumbar_N, "stroke": s.stroke_max_m,
+            "hit": s.end_stop_hit, "impact": s.end_stop_impact_mps}
+
+
+def _params():
+    return make_params(occupant=["5F", "50M", "95M", "50M", "5F", "95M"],
+                       pulse=["paper", "paper", "severe", "sled", "severe", "far27"],
+                       equipment_kg=[0.0, 10.0, 20.0, 0.0, 5.0, 0.0], absorber="mrea")
+
+
+def test_commands_equal_schedule_force_at_the_step_times():
+    st = orc.OracleSettings()
+    model = dyn.build_model(_params(), dyn.DEFAULT_DT)
+    forces = np.random.default_rng(1).uniform(0, 12e3, (model.n, st.knots))
+    times = orc._step_times(model, st.horizon_s)
+    cmds = orc._schedule_commands(st.span_s, forces, times)
+    state = dyn.initial_state(model)
+    for k, t in enumerate(times):          # the times a controller sees: the state's own clock
+        np.testing.assert_array_equal(state.t, np.full(model.n, t))
+        assert cmds[k].tobytes() == orc.schedule_force(st.span_s, forces, state.t).tobytes()
+        state, _ = dyn.step(model, state, cmds[k])
+
+
+@pytest.mark.parametrize("backend", ["numba", "numpy"])
+def test_simulate_equals_the_controller_rollout_bit_for_bit(backend):
+    st = orc.OracleSettings()
+    p = _params()
+    rng = np.random.default_rng(7)
+    fmax = p.mr_max_force_N[:, None]
+    # low schedules (end-stop hits, sub-steps) and high ones (no hit), knots varying within a schedule
+    forces = np.concatenate([rng.uniform(0.0, 0.3, (p.n, st.knots)), rng.uniform(0.5, 1.0, (p.n, st.knots))]) \
+        * np.concatenate([fmax, fmax])
+    both = p.select(list(range(p.n)) * 2)
+    horizon = 0.12 if backend == "numpy" else st.horizon_s
+    ref = _reference(dyn.build_model(both, dyn.DEFAULT_DT), forces, st.span_s, horizon, backend)
+    if backend == "numba":
+        got = orc._simulate(dyn.build_model(both, dyn.DEFAULT_DT), forces, st.span_s, horizon)
+    else:
+        model = dyn.build_model(both, dyn.DEFAULT_DT)
+        cmds = orc._schedule_commands(st.span_s, forces, orc._step_times(model, horizon))
+        got = rollout_loads(model, cmds, backend="numpy")
+    assert ref["hit"].any() and not ref["hit"].all()
+    for k in KEYS:
+        assert got[k].dtype == ref[k].dtype and got[k].shape == ref[k].shape, k
+        assert np.ascontiguousarray(got[k]).tobytes() == np.ascontiguousarray(ref[k]).tobytes(), k
+
+
+def test_rollout_loads_rejects_bad_commands():
+    model = dyn.build_model(_params(), dyn.DEFAULT_DT)
+    with pytest.raises(ValueError, match=r"commands must be a real array \(T, 6\)"):
+        rollout_loads(model, np.zeros((5, 4)))
+    with pytest.raises(ValueError, match=r"commands must be a real array"):
+        rollout_loads(model, np.zeros(6))
+    bad = np.zeros((5, 6))
+    bad[3, 2] = np.nan
+    with pytest.raises(ValueError, match=r"commands must be finite, got nan \(step 3, system 2\)"):
+        rollout_loads(model, bad)
