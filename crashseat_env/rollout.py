@@ -62,6 +62,21 @@ def row_copy(backend: str = DEFAULT_BACKEND):
     raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
 
 
+def _check_horizon(horizon_s) -> float:
+    horizon_s = finite_number("horizon_s", horizon_s)
+    if not 0 < horizon_s <= 10.0:
+        raise ValueError(f"horizon_s must be in (0, 10] s, got {horizon_s!r}")
+    return horizon_s
+
+
+def horizon_steps(model: dyn.SimModel, horizon_s: float) -> int:
+    """The number of steps :func:`rollout` runs for ``horizon_s`` (checked: in (0, 10] s, at least one step)."""
+    horizon_s = _check_horizon(horizon_s)
+    if horizon_s < model.dt * (1 - 1e-9):
+        raise ValueError(f"horizon_s must be at least one control step ({model.dt:g} s), got {horizon_s!r}")
+    return int(round(horizon_s / model.dt))
+
+
 @dataclass(frozen=True)
 class RolloutResult:
     model: dyn.SimModel
@@ -81,13 +96,9 @@ def rollout(params: SimParams, force_N=None, controller=None, horizon_s: float =
     ``backend`` picks the step (:func:`step_function`).
     """
     step = step_function(backend)
-    horizon_s = finite_number("horizon_s", horizon_s)
-    if not 0 < horizon_s <= 10.0:
-        raise ValueError(f"horizon_s must be in (0, 10] s, got {horizon_s!r}")
+    horizon_s = _check_horizon(horizon_s)
     model = model or dyn.build_model(params, dt)
-    if horizon_s < model.dt * (1 - 1e-9):
-        raise ValueError(f"horizon_s must be at least one control step ({model.dt:g} s), got {horizon_s!r}")
-    n_steps = int(round(horizon_s / model.dt))
+    n_steps = horizon_steps(model, horizon_s)
     state = dyn.initial_state(model)
     summary = new_summary(model.n)
     cmd = dyn.check_command(force_N, model.n)
@@ -161,11 +172,17 @@ def full_stroke_constant_force(params: SimParams, device: str = "coulomb", itera
     import dataclasses
 
     n = params.n
+    _check_horizon(horizon_s)
     if device == "coulomb":
         def run(force):
             q = dataclasses.replace(params, flea_load_N=force, absorber_kind=np.zeros(n),
                                     absorber_name=("passive",) * n)
             return rollout(q, horizon_s=horizon_s, dt=dt).summary
+
+        def probe(force):                   # run's hit and stroke (rollout_loads: the same numbers)
+            model = dyn.build_model(dataclasses.replace(params, flea_load_N=force, absorber_kind=np.zeros(n),
+                                                        absorber_name=("passive",) * n), dt)
+            return rollout_loads(model, np.zeros((horizon_steps(model, horizon_s), n)))
     elif device == "mrea":
         hi_N = min(hi_N, float(params.mr_max_force_N.min()))
         q = dataclasses.replace(params, absorber_kind=np.ones(n), absorber_name=("mrea",) * n)
@@ -173,13 +190,17 @@ def full_stroke_constant_force(params: SimParams, device: str = "coulomb", itera
 
         def run(force):
             return rollout(q, force_N=force, horizon_s=horizon_s, model=model).summary
+
+        def probe(force):
+            cmd = dyn.check_command(force, n)
+            return rollout_loads(model, np.broadcast_to(cmd, (horizon_steps(model, horizon_s), n)))
     else:
         raise ValueError(f"device must be 'coulomb' or 'mrea', got {device!r}")
     lo, hi = np.full(n, lo_N), np.full(n, hi_N)
-    for _ in range(iterations):
+    for _ in range(iterations):             # the bisection reads only the end-stop hit and the stroke
         mid = 0.5 * (lo + hi)
-        s = run(mid)
-        ok = ~s.end_stop_hit & (s.stroke_max_m <= params.stroke_limit_m)
+        r = probe(mid)
+        ok = ~r["hit"] & (r["stroke"] <= params.stroke_limit_m)
         hi = np.where(ok, mid, hi)
         lo = np.where(ok, lo, mid)
     s = run(hi)

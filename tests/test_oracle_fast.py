@@ -80,3 +80,34 @@ def test_rollout_loads_rejects_bad_commands():
     bad[3, 2] = np.nan
     with pytest.raises(ValueError, match=r"commands must be finite, got nan \(step 3, system 2\)"):
         rollout_loads(model, bad)
+
+
+@pytest.mark.parametrize("device", ["mrea", "coulomb"])
+def test_full_stroke_bisection_equals_one_read_off_full_rollouts(device):
+    """full_stroke_constant_force probes with rollout_loads; the same bisection over rollout's summaries gives
+    the same force and summary, bit for bit."""
+    import dataclasses
+
+    from crashseat_env.rollout import full_stroke_constant_force
+    p = _params()
+    n, iters = p.n, 12
+    force, summ, ok = full_stroke_constant_force(p, device, iterations=iters)
+    kind = 1.0 if device == "mrea" else 0.0
+    hi_N = min(60e3, float(p.mr_max_force_N.min())) if device == "mrea" else 60e3
+    q = dataclasses.replace(p, absorber_kind=np.full(n, kind), absorber_name=(("mrea",) if kind else ("passive",)) * n)
+    model = dyn.build_model(q, dyn.DEFAULT_DT)
+
+    def run(f):
+        if device == "mrea":
+            return rollout(q, force_N=f, model=model).summary
+        return rollout(dataclasses.replace(q, flea_load_N=f)).summary
+    lo, hi = np.zeros(n), np.full(n, hi_N)
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        s = run(mid)
+        good = ~s.end_stop_hit & (s.stroke_max_m <= p.stroke_limit_m)
+        hi, lo = np.where(good, mid, hi), np.where(good, lo, mid)
+    s = run(hi)
+    assert force.tobytes() == hi.tobytes() and ok.tobytes() == (~s.end_stop_hit).tobytes()
+    for f in s.__dataclass_fields__:
+        assert getattr(summ, f).tobytes() == getattr(s, f).tobytes(), f
