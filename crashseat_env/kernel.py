@@ -913,3 +913,150 @@ def initial_outputs(model: dyn.SimModel, state: dyn.SimState, rows=None) -> dyn.
         dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_abs, end_stop_engaged_s=np.zeros(k),
         seat_acc_abs_step_max_mps2=seat_abs, head_acc_abs_step_max_mps2=head_abs,
         dri_step_max_m=dri, dri_pelvis_step_max_m=dri_pelvis, leg_over_centre=over)
+
+
+# ------------------------------------------------------------------------- the schedule rollout (the oracle's)
+@numba.njit(cache=True)
+def _loads_pre(force_cmd, mr_max, is_mrea, flea_load, mr_new, cap,
+               limit, contact, stale, rows, start, prop, contact_u, unique_index, absorber_static, end_stop_k,
+               behind, bvs, w_abs, fconst, ride,
+               p_all, n_free, i_free, x, t, a0, leg_force, leg_res_prev, c0, fmax, leg_k0, leg_c0,
+               pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel, yield_energy, visc_energy,
+               z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged, involved,
+               pf, pfc, rc, f_mean, impact, maxima, sub_idx,
+               foot_x, rsat_sq, height0, sum_sq, inv_2ll, diff_sq, inv_2lt, delta_a, ddot_a,
+               cphi_o, cpsi_o, h_o, r2_o, r_o, dd_o):
+    """One step of :func:`step_loads` up to NumPy's ``arccos`` and ``arctan2`` of the held leg, for a model
+    without MR lag, off-state yield or a flight suspension, with every leg exact and held and no stale rows:
+    the same compiled kernels in the same order (``_capacity_plain``, ``_changed_rows``, ``_set_rows_kernel``,
+    ``_step_kernel``, ``_fine_kernel`` of the systems involved, ``_held_leg_pre``); returns how many systems
+    took sub-steps (their indices in ``sub_idx``, their maxima in ``maxima[:, :m]``)."""
+    _capacity_plain(force_cmd, mr_max, is_mrea, flea_load, mr_new, cap)
+    count = _changed_rows(x, limit, contact, stale, rows, start)
+    if count:
+        _set_rows_kernel(rows, start, count, prop, contact_u, unique_index, absorber_static, end_stop_k, limit,
+                         behind, bvs, w_abs, fconst, contact, ride, stale)
+    _step_kernel(p_all, n_free, i_free, unique_index, x, t, a0, leg_force, leg_res_prev, fconst, bvs, c0, fmax,
+                 cap, leg_k0, leg_c0, limit, pulse_flat, pulse_offset, pulse_dt, k_last, h, viscous, floor_vel,
+                 yield_energy, visc_energy, z, xn, t_new, a1, f_abs, yield_new, visc_new, floor_vel_new, engaged,
+                 involved)
+    m = 0
+    for s in range(involved.shape[0]):
+        impact[s] = 0.0
+        if involved[s]:
+            sub_idx[m] = s
+            m += 1
+    if m:
+        _fine_kernel(sub_idx[:m], x, z, a1, cap, unique_index, pf, pfc, rc, h, viscous, yield_energy, visc_energy,
+                     xn, f_abs, f_mean, yield_new, visc_new, impact, engaged, maxima[:, :m])
+    _held_leg_pre(xn, foot_x, rsat_sq, height0, sum_sq, inv_2ll, diff_sq, inv_2lt, delta_a, ddot_a,
+                  cphi_o, cpsi_o, h_o, r2_o, r_o, dd_o)
+    return m
+
+
+@numba.njit(cache=True)
+def _loads_post(c_hip, c_knee, scale, dd_a, jh_a, jk_a, e1_a, tn_a, e2_a, flex_a, leg_force_new,
+                bound, xn, yield_new, visc_new, foot_x, floor_vel_new, mr_new, mr_old,
+                k3, c3, static, limit, k_es, c_es, lumbar, stroke, f_es, sub_idx, m, maxima, impact,
+                z, leg_res_new, k, lumbar_rec, peak, stroke_max, hit, impact_max):
+    """The rest of one step of :func:`step_loads` (``_held_leg_post``, the leg's remainder kept, the loads of
+    ``_loads_kernel`` with the sub-steps' lumbar maxima) and ``rollout.rollout_loads``' record and folds of
+    step ``k``; returns ``_all_below``'s verdict (False: the caller applies the reference's finiteness check)."""
+    _held_leg_post(c_hip, c_knee, scale, dd_a, jh_a, jk_a, e1_a, tn_a, e2_a, flex_a, leg_force_new)
+    ok = _all_below(bound, xn, leg_force_new, yield_new, visc_new, foot_x, floor_vel_new, mr_new, mr_old)
+    n = xn.shape[0]
+    for s in range(n):
+        leg_res_new[s] = z[_COL_FLEG, s]
+    _loads_kernel(xn, k3, c3, static, limit, k_es, c_es, lumbar, stroke, f_es)
+    for q in range(m):
+        s = sub_idx[q]
+        lumbar[s] = _np_max(lumbar[s], maxima[0, q])
+    for s in range(n):
+        lum = lumbar[s]
+        lumbar_rec[k, s] = lum
+        if lum > peak[s]:
+            peak[s] = lum
+        stroke_max[s] = _np_max(stroke_max[s], stroke[s])
+        hit[s] = hit[s] | (impact[s] > 0) | (f_es[s] > 0)
+        impact_max[s] = _np_max(impact_max[s], impact[s])
+    return ok
+
+
+def fused_loads_ok(model: dyn.SimModel) -> bool:
+    """Whether :func:`rollout_loads` runs ``model`` fused (no MR lag, off-state yield or flight suspension,
+    every leg exact and held); else it steps :func:`step_loads`."""
+    return not (model.any_suspension or model.any_lag or model.any_offstate) and \
+        model.leg_geometry._all_exact_held
+
+
+def rollout_loads(model: dyn.SimModel, cmds: np.ndarray, lumbar, peak, stroke_max, hit, impact_max) -> None:
+    """``rollout.rollout_loads`` on this backend (``cmds`` (T, N) checked, C-contiguous floats): the first step
+    by :func:`step_loads` (it builds the model's step cache), the others by two compiled calls around NumPy's
+    ``arccos``, ``arctan2`` and ``expm1`` (:func:`_loads_pre`, :func:`_loads_post`): the same kernels on the
+    same arrays in the same order as :func:`step_loads`, so the same numbers bit for bit
+    (tests/test_oracle_fast.py).  Records ``lumbar`` (T, N) and folds the four summaries in place."""
+    n_steps, n = cmds.shape
+    state = dyn.initial_state(model)
+    for k in range(n_steps):
+        hot = model._hot
+        if k and fused_loads_ok(model) and hot and not hot["stale"].any():
+            break
+        state, (lum, stroke, f_es, impact) = step_loads(model, state, cmds[k])
+        lumbar[k] = lum
+        np.copyto(peak, np.where(lum > peak, lum, peak))
+        np.maximum(stroke_max, stroke, out=stroke_max)
+        hit |= (impact > 0) | (f_es > 0)
+        np.maximum(impact_max, impact, out=impact_max)
+    else:
+        return
+    p, g = model.params, model.leg_geometry
+    hot = dyn._hot_arrays(model)
+    buf = _buffers(model)
+    p_all, n_free, i_free, unique_index = _propagators(model, buf, np.empty(0, dtype=np.intp))
+    rc = dyn._row_constants(model)
+    w = buf["w"]
+    cur = [np.ascontiguousarray(state.x), state.t, state.floor_acc_mps2, state.leg_force_N,
+           state.leg_residual_prev_N, state.ea_yield_energy_J, state.ea_viscous_energy_J, state.floor_vel_mps,
+           state.mr_force_N]
+    nxt = [np.empty((n, NX))] + _rows(8, n)
+    foot_x = state.foot_x_m.copy()
+    cap, f_abs, f_mean, impact, engaged, lum, stroke, f_es = _rows(8, n)
+    involved = buf["involved"]
+    maxima = np.empty((5, n))
+    sub_idx = np.empty(n, dtype=np.intp)
+    bound = _FINITE_BOUND / (n * (NX + 7))
+    k_last = float(p.pulse_table.shape[1] - 1)
+    viscous = hot["any_viscous"]
+    for k in range(k, n_steps):
+        x, t, a0, leg_f, leg_res, y_e, v_e, fv, mr_old = cur
+        xn, t_new, a1, leg_new, res_new, y_new, v_new, fv_new, mr_new = nxt
+        m = _loads_pre(cmds[k], p.mr_max_force_N, model.is_mrea, p.flea_load_N, mr_new, cap,
+                       p.stroke_limit_m, hot["contact"], hot["stale"], buf["rows"], buf["start"], model.prop,
+                       model.prop_contact_u, unique_index, model.absorber_static_N, p.end_stop_k,
+                       hot["behind"], hot["bvs"], hot["w_abs"], hot["fconst"], hot["ride"],
+                       p_all, n_free, i_free, x, t, a0, leg_f, leg_res, hot["c0"], hot["fmax"], model.leg_k0,
+                       model.leg_c0, model.pulse_flat, model.pulse_row_offset, p.pulse_table_dt_s, k_last,
+                       model.dt, viscous, fv, y_e, v_e,
+                       buf["z"], xn, t_new, a1, f_abs, y_new, v_new, fv_new, engaged, involved,
+                       model.prop_fine_u, model.prop_fine_contact_u, rc, f_mean, impact, maxima, sub_idx,
+                       foot_x, g._rsat_sq, g.height0_m, g._sum_sq, g._inv_2ll, g._diff_sq, g._inv_2lt,
+                       w[_W_DELTA], w[_W_DELTA_DOT], w[_W_CPHI], w[_W_CPSI], w[_W_H], w[_W_R2], w[_W_R], w[_W_DDOT])
+        np.arccos(w[_W_CPHI], out=w[_W_PHI])
+        np.arccos(w[_W_CPSI], out=w[_W_PSI])
+        np.arctan2(w[_W_H], foot_x, out=w[_W_AT])
+        _held_leg_mid(foot_x, g.alpha0, g.phi0, g._diff_sq, g._inv_2lt, g._ll, w[_W_H], w[_W_R2], w[_W_R],
+                      w[_W_CPHI], w[_W_CPSI], w[_W_AT], w[_W_PSI], w[_W_PHI], w[_W_JH], w[_W_JK], w[_W_E1],
+                      w[_W_TN], w[_W_E2], w[_W_FLEX])
+        np.expm1(w[_W_E1], out=w[_W_E1])
+        np.expm1(w[_W_E2], out=w[_W_E2])
+        ok = _loads_post(g.c_hip, g.c_knee, g.scale, w[_W_DDOT], w[_W_JH], w[_W_JK], w[_W_E1], w[_W_TN],
+                         w[_W_E2], w[_W_FLEX], leg_new, bound, xn, y_new, v_new, foot_x, fv_new, mr_new, mr_old,
+                         hot["k3"], hot["c3"], hot["static"], p.stroke_limit_m, p.end_stop_k, p.end_stop_c,
+                         lum, stroke, f_es, sub_idx, m, maxima, impact, buf["z"], res_new, k, lumbar, peak,
+                         stroke_max, hit, impact_max)
+        if not ok and not np.isfinite(np.ascontiguousarray(xn.T).sum() + leg_new.sum() + y_new.sum()
+                                      + v_new.sum() + foot_x.sum() + fv_new.sum() + mr_new.sum() + mr_old.sum()):
+            old = dyn.SimState(x, t, mr_old, leg_f, leg_res, y_e, v_e, a0, fv, foot_x, state.step_count + k)
+            extra = np.stack([leg_new, y_new, v_new, foot_x, fv_new, mr_new, mr_old], axis=1)
+            dyn._raise_non_finite(model, old, np.concatenate([xn, extra], axis=1))
+        cur, nxt = nxt, cur

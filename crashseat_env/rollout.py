@@ -132,21 +132,21 @@ def rollout_loads(model: dyn.SimModel, commands, backend: str = DEFAULT_BACKEND)
     if not np.isfinite(cmds).all():
         k, i = np.argwhere(~np.isfinite(cmds))[0]
         raise ValueError(f"commands must be finite, got {float(cmds[k, i])!r} (step {int(k)}, system {int(i)})")
-    if backend == "numba":
-        from . import kernel
-        step = kernel.step_loads
-    else:
-        ref = step_function(backend)
-
-        def step(m, st, cmd):
-            st, o = ref(m, st, cmd)
-            return st, (o.lumbar_step_max_N, o.stroke_m, o.end_stop_N, o.end_stop_impact_mps)
     n_steps, n = cmds.shape
-    state = dyn.initial_state(model)
     lumbar = np.empty((n_steps, n))
     peak = np.full(n, -np.inf)
     stroke_max, impact_max = np.zeros(n), np.zeros(n)
     hit = np.zeros(n, dtype=bool)
+    if backend == "numba":                  # the kernel's loop: its steps fused where the model allows
+        from . import kernel
+        kernel.rollout_loads(model, cmds, lumbar, peak, stroke_max, hit, impact_max)
+        return {"lumbar": lumbar.T, "peak": peak, "stroke": stroke_max, "hit": hit, "impact": impact_max}
+    ref = step_function(backend)
+
+    def step(m, st, cmd):
+        st, o = ref(m, st, cmd)
+        return st, (o.lumbar_step_max_N, o.stroke_m, o.end_stop_N, o.end_stop_impact_mps)
+    state = dyn.initial_state(model)
     for k in range(n_steps):
         state, (lum, stroke, f_es, impact) = step(model, state, cmds[k])
         lumbar[k] = lum
