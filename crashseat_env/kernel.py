@@ -8,6 +8,13 @@ reference's batch-last ``A`` of those rows it marks ``behind`` instead).  It als
 env's reset: :data:`ROW_COPY`, the row copy that ``dynamics.update_systems_from`` takes as ``copy`` (a reset's
 rows written in one call per layout), and :func:`initial_outputs`, the first outputs of the restarted systems
 (tests/test_reset_copy.py).
+It also owns the oracle's schedule rollout on this backend (:func:`rollout_loads`, behind
+``rollout.rollout_loads``): :func:`step_loads`, a step that computes only four outputs (the per-step lumbar maximum,
+stroke, end-stop force and impact speed), and, for models without MR lag, off-state yield or a flight suspension
+whose legs are all exact and held, each step after the first as two compiled calls (:func:`_loads_pre`,
+:func:`_loads_post`: the step's kernels in its order, the record and the summary's folds) around NumPy's
+``arccos``, ``arctan2`` and ``expm1`` of the held leg, with the state in two buffers swapped between steps
+(tests/test_oracle_fast.py: bit for bit ``rollout.rollout`` with a controller).
 The states it returns hold ``x`` system-major, (N, NX) C-contiguous (a system's 16 numbers together; the
 reference's are a view of a batch-last array): the same values, and either layout is accepted by both steps.
 

@@ -2,9 +2,10 @@
 
 This module owns the loop that drives the simulator step (:func:`step_function`: the compiled kernel by
 default, or the NumPy reference :func:`crashseat_env.dynamics.step`) over a fixed horizon for the CLI, the
-validation and the benchmarks, and the choice of that step (:data:`BACKENDS`, :data:`DEFAULT_BACKEND`) and of
-the backend's pieces of a reset (:func:`row_copy`, :func:`initial_outputs_function`).  It is not the Gymnasium
-environment; it holds no RNG and no reward.
+validation and the benchmarks, the oracle's lean loop over precomputed commands (:func:`rollout_loads`: four
+outputs recorded, compiled steps on the kernel's backend), and the choice of that step (:data:`BACKENDS`,
+:data:`DEFAULT_BACKEND`) and of the backend's pieces of a reset (:func:`row_copy`,
+:func:`initial_outputs_function`).  It is not the Gymnasium environment; it holds no RNG and no reward.
 """
 from __future__ import annotations
 
