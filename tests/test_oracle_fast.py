@@ -111,3 +111,19 @@ def test_full_stroke_bisection_equals_one_read_off_full_rollouts(device):
     assert force.tobytes() == hi.tobytes() and ok.tobytes() == (~s.end_stop_hit).tobytes()
     for f in s.__dataclass_fields__:
         assert getattr(summ, f).tobytes() == getattr(s, f).tobytes(), f
+
+
+def test_a_model_with_mr_lag_steps_unfused_and_gives_the_same_numbers():
+    """A model the fused loop does not take (MR lag) is stepped by kernel.step_loads: still the controller
+    rollout's numbers, bit for bit."""
+    from crashseat_env import kernel
+    st = orc.OracleSettings()
+    p = make_params(occupant=["5F", "95M", "50M"], pulse=["paper", "severe", "sled"], absorber="mrea",
+                    mr_lag_s=0.01)
+    model = dyn.build_model(p, dyn.DEFAULT_DT)
+    assert not kernel.fused_loads_ok(model)
+    forces = np.random.default_rng(3).uniform(0.1, 0.9, (p.n, st.knots)) * p.mr_max_force_N[:, None]
+    ref = _reference(dyn.build_model(p, dyn.DEFAULT_DT), forces, st.span_s, 0.1, "numba")
+    got = orc._simulate(model, forces, st.span_s, 0.1)
+    for k in KEYS:
+        assert np.ascontiguousarray(got[k]).tobytes() == np.ascontiguousarray(ref[k]).tobytes(), k
