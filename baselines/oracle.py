@@ -85,10 +85,12 @@ from .base import Policy, ScenarioView
 #: Bump when the method changes in a way the settings do not show (part of every cache key).
 METHOD_VERSION = 2
 
-#: Modules whose source text is the physics fingerprint of a cache key (the simulator, the parameter
-#: tables, the pulses, the injury summary, the rollout loop, and this module).
-PHYSICS_MODULES = ("crashseat_env.dynamics", "crashseat_env.leg", "crashseat_env.params", "crashseat_env.pulses",
-                   "crashseat_env.injury", "crashseat_env.rollout", "crashseat_env.baselines.oracle")
+#: Modules whose source text is the physics fingerprint of a cache key (the simulator, its compiled kernel -- the
+#: default backend, which the oracle runs --, the parameter tables, the pulses, the injury summary, the rollout loop,
+#: and this module).
+PHYSICS_MODULES = ("crashseat_env.dynamics", "crashseat_env.kernel", "crashseat_env.leg", "crashseat_env.params",
+                   "crashseat_env.pulses", "crashseat_env.injury", "crashseat_env.rollout",
+                   "crashseat_env.baselines.oracle")
 
 #: How far below the bound a causal controller may score (a fraction of the oracle's peak) before the score is
 #: refused as broken: the bound is a local optimum, and refining its schedule class moved single scenarios by at
@@ -253,14 +255,15 @@ _FINGERPRINT: str | None = None
 
 
 def physics_fingerprint() -> str:
-    """SHA-256 of the source text of :data:`PHYSICS_MODULES`, as imported."""
+    """SHA-256 of the source text of :data:`PHYSICS_MODULES` (the files Python would import)."""
     global _FINGERPRINT
     if _FINGERPRINT is None:
-        import importlib
+        import importlib.util
 
         h = hashlib.sha256()
         for name in PHYSICS_MODULES:
-            path = __file__ if name == "crashseat_env.baselines.oracle" else importlib.import_module(name).__file__
+            # the source file, found without importing it (the kernel would import Numba)
+            path = __file__ if name == "crashseat_env.baselines.oracle" else importlib.util.find_spec(name).origin
             h.update(name.encode() + b"\0")
             h.update(Path(path).read_bytes())
             h.update(b"\0")

@@ -260,3 +260,30 @@ def test_multistart_finds_the_lower_optimum_the_constant_start_misses():
     assert multi["start_peaks_N"]["constant-ideal"] == pytest.approx(single["peak_lumbar_N"], rel=1e-12)
     assert multi["peak_lumbar_N"] < 0.98 * single["peak_lumbar_N"]
     assert multi["feasible"] and not multi["end_stop_hit"]
+
+
+def test_fingerprint_covers_the_kernel_source_without_importing_it(tmp_path, monkeypatch):
+    """The compiled kernel (the default backend the oracle runs) is part of the physics fingerprint: a changed
+    kernel source gives another fingerprint; and reading it imports nothing heavy."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    code = ("import sys; from crashseat_env.baselines import oracle; oracle.physics_fingerprint(); "
+            "print('numba' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip() == "False"
+    before = O.physics_fingerprint()
+    fake = tmp_path / "kernel.py"
+    fake.write_text(open(importlib.util.find_spec("crashseat_env.kernel").origin).read() + "\n# changed\n")
+    real = importlib.util.find_spec
+
+    def find_spec(name, *a, **kw):
+        spec = real(name, *a, **kw)
+        if name == "crashseat_env.kernel":
+            spec.origin = str(fake)
+        return spec
+
+    monkeypatch.setattr(importlib.util, "find_spec", find_spec)
+    monkeypatch.setattr(O, "_FINGERPRINT", None)
+    assert O.physics_fingerprint() != before
