@@ -28,39 +28,35 @@ RECORDED = ("t_s", "lumbar_N", "stroke_m", "stroke_rate_mps", "ea_force_N", "sea
             "head_acc_mps2", "end_stop_N", "leg_N", "buttocks_N", "boot_N", "seat_vel_mps", "floor_vel_mps")
 
 
+def _by_backend(backend: str, numpy_value, kernel_name: str):
+    """``numpy_value`` for ``"numpy"``, the kernel's attribute ``kernel_name`` for ``"numba"`` (Numba and the kernel
+    imported here, on first use)."""
+    if backend == "numpy":
+        return numpy_value
+    if backend == "numba":
+        from . import kernel
+        return getattr(kernel, kernel_name)
+    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+
+
 def step_function(backend: str = DEFAULT_BACKEND):
     """The simulator step of ``backend`` (one of :data:`BACKENDS`), a function ``(model, state, force) ->
     (state, outputs)``; ``"numba"`` imports Numba and the kernel here, on first use."""
-    if backend == "numpy":
-        return dyn.step
-    if backend == "numba":
-        from . import kernel
-        return kernel.step
-    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    return _by_backend(backend, dyn.step, "step")
 
 
 def initial_outputs_function(backend: str = DEFAULT_BACKEND):
     """The first outputs of restarted systems of ``backend``, ``(model, state, rows) -> StepOutputs``:
     :func:`crashseat_env.dynamics.initial_outputs` (``"numpy"``) or its compiled twin
     :func:`crashseat_env.kernel.initial_outputs` (``"numba"``), equal bit for bit."""
-    if backend == "numpy":
-        return dyn.initial_outputs
-    if backend == "numba":
-        from . import kernel
-        return kernel.initial_outputs
-    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    return _by_backend(backend, dyn.initial_outputs, "initial_outputs")
 
 
 def row_copy(backend: str = DEFAULT_BACKEND):
     """The row copy of ``backend`` for :func:`crashseat_env.dynamics.update_systems_from`'s ``copy``: None (its
     NumPy operations) for ``"numpy"``, the compiled one (:data:`crashseat_env.kernel.ROW_COPY`) for ``"numba"``;
     either writes the same values."""
-    if backend == "numpy":
-        return None
-    if backend == "numba":
-        from . import kernel
-        return kernel.ROW_COPY
-    raise ValueError(f"backend must be one of {', '.join(BACKENDS)}, got {backend!r}")
+    return _by_backend(backend, None, "ROW_COPY")
 
 
 def _check_horizon(horizon_s) -> float:
