@@ -118,11 +118,14 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
     teacher) and labelled by ``teacher``'s command at every step.  Returns observations (M, d) stacked with
     ``history_lags`` as the policy sees them before normalisation, the teacher's actions (M,)
     (:func:`command_to_action`), the returns to go (M,) of the flown episodes, the teacher's phase (M,) (True
-    in its crash mode) and summary figures.  ``flight_stride`` k keeps every k-th step outside the teacher's
-    crash mode (all of its crash mode): flight is long and alike.  ``obs_mean`` / ``obs_var`` / ``obs_count``
-    are the statistics of every step's observation, before that thinning, as the normalisation of training
-    will see them (set from the thinned samples, the crash's share would be k times too large, and the running
-    statistics would then drift away from the clone's inputs as soon as PPO starts)."""
+    in its crash mode) and summary figures.  A teacher with a ``played(force_N, alive)`` method (a stateful
+    planner, e.g. ``mpc-ce``) is told after each of its calls the commands actually played (the student's when
+    it flies) and the systems still in their labelled episode, so that it plans from the flown past and plans
+    no episode after an autoreset.  ``flight_stride`` k keeps every k-th step outside the teacher's crash mode
+    (all of its crash mode): flight is long and alike.  ``obs_mean`` / ``obs_var`` / ``obs_count`` are the
+    statistics of every step's observation, before that thinning, as the normalisation of training will see them
+    (set from the thinned samples, the crash's share would be k times too large, and the running statistics would
+    then drift away from the clone's inputs as soon as PPO starts)."""
     from gymnasium.vector import AutoresetMode
 
     from crashseat_env.env import CrashSeatVectorEnv
@@ -143,6 +146,7 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
     history = ObsHistory(history_lags) if history_lags else None
     xs, acts, alives, phases = [], [], [], []
     obs_sum = obs_sq = 0.0
+    tell = getattr(teacher, "played", None)
 
     def label(obs, flown, view, alive):
         """The teacher's command for the state the flown policy sees (its own when it flies), its phase, the
@@ -150,6 +154,8 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
         nonlocal obs_sum, obs_sq
         taught = flown if student is None else call_policy(
             teacher, obs, policy_view(teacher, shown, view.t_s, view.dt), n_systems)
+        if tell is not None:        # what was played, and who is still in the labelled episode (see above)
+            tell(np.clip(flown, 0.0, env.model.params.mr_max_force_N), alive)
         detected = getattr(teacher, "detected_s", None)
         phase = (np.ones(n_systems, dtype=bool) if detected is None or np.shape(detected) != (n_systems,)
                  else ~np.isnan(detected))

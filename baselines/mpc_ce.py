@@ -423,12 +423,50 @@ class MPCCE(Policy):
         """Forget every system (the next :meth:`act` starts them afresh)."""
         self._n = None
 
+    def played(self, force_N, alive=None) -> None:
+        """The labelling hook of a DAgger teacher (agents/imitation.py): after an :meth:`act`, the commands
+        ``force_N`` (N,) the flown policy (another one than this) actually played at that step, and ``alive``
+        (N,) the systems still in their first episode.  The played commands replace this policy's own in the
+        window it identifies from, and a system whose played commands left its plan (by more than 1 N) is
+        planned from the pinned knots that best fit (least squares) what was played, so that the planner's past
+        is the flown one, not its own plan's; a system no longer alive is not planned again until
+        :meth:`reset` (its episodes after an autoreset are not labelled).  Without calls to it (this policy
+        flying) nothing changes."""
+        if self._n is None:
+            raise ValueError(f"{self.name}.played needs an act first")
+        force = np.asarray(force_N, dtype=np.float64).reshape(-1)
+        if force.shape != (self._n,) or not np.isfinite(force).all():
+            raise ValueError(f"{self.name}.played needs {self._n} finite forces, got shape {force.shape}")
+        k = self._step - 1                          # the step the last act commanded
+        last = self._cmds.shape[1]
+        rows = np.nonzero((k >= 0) & (k < last))[0]
+        own = self._cmds[rows, k[rows]]
+        self._deviated[rows] |= np.abs(force[rows] - own) > 1.0
+        self._cmds[rows, k[rows]] = np.clip(force[rows], 0.0, MR_MAX_FORCE_N)
+        if alive is not None:
+            alive = np.asarray(alive, dtype=bool).reshape(-1)
+            if alive.shape != (self._n,):
+                raise ValueError(f"{self.name}.played needs alive of shape ({self._n},), got {alive.shape}")
+            self._retired |= ~alive
+
+    def _fitted_knots(self, idx: np.ndarray, step: int, dt: float, pinned: np.ndarray) -> np.ndarray:
+        """The pinned knot values (len(idx), pinned.sum()) whose piecewise-linear schedule best fits (least
+        squares, within the device's range) the commands played by the systems ``idx`` over their first
+        ``step`` steps."""
+        t = np.arange(step) * dt
+        basis = np.eye(self.settings.knots)[np.nonzero(pinned)[0]]           # (P, K): one pinned knot at 1
+        design = np.stack([schedule_force(self.settings.span_s, np.tile(b, (t.size, 1)), t) for b in basis],
+                          axis=1)                                             # (S, P): each knot's hat at t
+        sol, *_ = np.linalg.lstsq(design, self._cmds[idx, :step].T, rcond=None)
+        return np.clip(sol.T, 0.0, MR_MAX_FORCE_N)
+
     def _begin(self, idx: np.ndarray) -> None:
         self._step[idx] = 0
         self._hist[idx] = 0.0
         self._cmds[idx] = 0.0
         self._forces[idx] = self.hold_N
         self._planned[idx] = False
+        self._deviated[idx] = False
 
     def act(self, obs, scenario=None):
         obs = np.asarray(obs, dtype=np.float64)
@@ -446,6 +484,8 @@ class MPCCE(Policy):
             self._cmds = np.zeros((n, last))
             self._forces = np.zeros((n, self.settings.knots))
             self._planned = np.zeros(n, dtype=bool)
+            self._deviated = np.zeros(n, dtype=bool)
+            self._retired = np.zeros(n, dtype=bool)
             self._begin(np.arange(n))
         fresh = clock < 0.5 * dt                   # a new episode's first observation (t = 0)
         if fresh.any():
@@ -454,7 +494,7 @@ class MPCCE(Policy):
         rows = np.nonzero(k <= last)[0]
         self._hist[rows, k[rows]] = obs[rows, :_NB]
         for d in decisions:
-            due = np.nonzero(k == d)[0]
+            due = np.nonzero((k == d) & ~self._retired)[0]
             if due.size:
                 self._plan(due, d, dt)
         cmd = np.clip(np.where(self._planned, schedule_force(self.settings.span_s, self._forces, k * dt),
@@ -479,6 +519,9 @@ class MPCCE(Policy):
         pinned = knot_times(self.settings) <= now + 1e-12
         fixed = np.full((idx.size, self.settings.knots), np.nan)
         fixed[:, pinned] = self._forces[idx][:, pinned]
+        off = np.nonzero(self._deviated[idx])[0]
+        if off.size:                    # the flown policy left the plan: pin the knots that fit what it played
+            fixed[off[:, None], np.nonzero(pinned)[0][None, :]] = self._fitted_knots(idx[off], step, dt, pinned)
         start = None if first else self._forces[idx]
         keys = []
         for j in range(idx.size):

@@ -237,3 +237,56 @@ def test_tuned_knobs_and_the_unhedged_variant():
     assert pol.hedge == knobs.get("hedge", "guard") and plain.hedge == "none" and plain.name == "mpc-ce-unhedged"
     margin = knobs.get("stroke_margin_m", MPCCE().settings.stroke_margin_m)
     assert pol.settings.stroke_margin_m == plain.settings.stroke_margin_m == margin
+
+
+# ----------------------------------------------------------------------------- as a DAgger teacher
+def _labelled(teacher, env, steps, flown=None, alive=None):
+    """Play ``flown`` (a function of the step: the forces (N,) played; None: the teacher's own commands) through
+    ``env`` with ``teacher`` labelling and told what was played (its ``played`` hook, as agents/imitation.py
+    tells it); the teacher's labels (steps, N)."""
+    from crashseat_env.policy import policy_view
+    obs, _ = env.reset(seed=0)
+    teacher.reset(policy_view(teacher, None, env.time_s, env.dt))
+    out = []
+    for j in range(steps):
+        cmd = teacher.act(obs, policy_view(teacher, None, env.time_s, env.dt))
+        play = cmd if flown is None else flown(j)
+        teacher.played(play, None if alive is None else alive(j))
+        out.append(cmd)
+        obs, *_ = env.step(np.asarray(play, dtype=np.float64)[:, None])
+    return np.array(out)
+
+
+def test_told_its_own_commands_a_teacher_plays_as_it_flies():
+    occ, pulses, eq = [PRESET_MASS_KG["5F"], PRESET_MASS_KG["95M"]], ["far27", "tri45g45fps"], [0.0, 20.0]
+    own = _commands(MPCCE(replan_s=(0.01,), **CHEAP), _env(occ, pulses, eq), 14)
+    told = _labelled(MPCCE(replan_s=(0.01,), **CHEAP), _env(occ, pulses, eq), 14)
+    np.testing.assert_array_equal(told, own)
+
+
+def test_a_teacher_plans_from_the_commands_another_policy_played():
+    occ, pulses, eq = [PRESET_MASS_KG["50M"]] * 2, ["far27"] * 2, [0.0, 0.0]
+    teacher = MPCCE(replan_s=(0.01,), **CHEAP)
+    flown = np.array([1000.0, 15000.0])        # system 0 leaves the teacher's 15 kN hold; system 1 follows it
+    labels = _labelled(teacher, _env(occ, pulses, eq), 11, flown=lambda j: flown)
+    np.testing.assert_array_equal(labels[:5], 15000.0)                 # the hold, whatever was played
+    # the first plan (at 5 ms) pinned the knots at 0 and 5 ms to what was played: system 0 commands the 1 kN it
+    # played at 5 ms, system 1 its own 15 kN hold; the windows they identified from held those commands, so both
+    # found the crash (read with the teacher's 15 kN in place of the 1 kN played, system 0's window matches 20 kg
+    # of equipment and a 51 kg occupant instead of 0 kg and 77 kg)
+    np.testing.assert_allclose(labels[5], flown, rtol=1e-9)
+    first = [ident for now, idx, ident in teacher.identifications if abs(now - 0.005) < 1e-9][0]
+    np.testing.assert_allclose(first.equipment_kg, [0.0, 0.0])
+    np.testing.assert_allclose(first.occupant_kg, PRESET_MASS_KG["50M"], rtol=1e-3)
+    np.testing.assert_allclose(first.peak_g, get_pulse("far27").peak_g, rtol=1e-3)
+
+
+def test_a_teacher_plans_no_system_that_left_its_labelled_episode():
+    occ, pulses, eq = [PRESET_MASS_KG["50M"]] * 3, ["far27"] * 3, [0.0, 10.0, 20.0]
+    teacher = MPCCE(replan_s=(0.01,), **CHEAP)
+    alive = np.array([True, False, True])
+    _labelled(teacher, _env(occ, pulses, eq), 12, alive=lambda j: alive)
+    assert [m for _, m, _ in teacher.plan_seconds] == [2, 2]         # the first plan and the re-plan: 0 and 2
+    assert all(list(idx) == [0, 2] for _, idx, _ in teacher.identifications)
+    with pytest.raises(ValueError, match="played needs 3 finite forces"):
+        teacher.played(np.zeros(2))
