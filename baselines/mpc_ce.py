@@ -510,12 +510,7 @@ class MPCCE(Policy):
         t0 = time.perf_counter()
         now = step * dt
         first = step == int(round(self.identify_s / dt))
-        ident = identify(self._hist[idx, :step + 1], self._cmds[idx, :step], dt, equipment=self.equipment_kg,
-                         lags=self.lags_s,
-                         plausible_chi2=self.plausible_chi2, dv_z=self.dv_z)
-        objective = {"heaviest": ident.guard_params, "median-guard": ident.median_params,
-                     "light-guard": ident.light_params}.get(self.hedge, ident.params)
-        guard = objective if self.hedge in ("none", "heaviest") else ident.guard_params
+        ident, objective, guard = self._identify(idx, step, dt)
         pinned = knot_times(self.settings) <= now + 1e-12
         fixed = np.full((idx.size, self.settings.knots), np.nan)
         fixed[:, pinned] = self._forces[idx][:, pinned]
@@ -542,7 +537,18 @@ class MPCCE(Policy):
             self.plan_seconds.append((time.perf_counter() - t0, len(todo), now))
         self._forces[idx] = np.array([self._memo[key] for key in keys])
         self._planned[idx] = True
-        self.identifications.append((now, idx.copy(), ident))
+        if ident is not None:
+            self.identifications.append((now, idx.copy(), ident))
+
+    def _identify(self, idx: np.ndarray, step: int, dt: float):
+        """The identification of the systems ``idx`` from their window of ``step`` steps, and the crashes the
+        plan is for (the objective's and the guard's model rows, by the hedge)."""
+        ident = identify(self._hist[idx, :step + 1], self._cmds[idx, :step], dt, equipment=self.equipment_kg,
+                         lags=self.lags_s, plausible_chi2=self.plausible_chi2, dv_z=self.dv_z)
+        objective = {"heaviest": ident.guard_params, "median-guard": ident.median_params,
+                     "light-guard": ident.light_params}.get(self.hedge, ident.params)
+        guard = objective if self.hedge in ("none", "heaviest") else ident.guard_params
+        return ident, objective, guard
 
 
 #: The knobs ``python -m crashseat_env.baselines.tune_mpc_ce`` chose (on crashes drawn from the training ranges).
@@ -691,3 +697,42 @@ def format_timing(r: dict) -> str:
 
 if __name__ == "__main__":
     raise SystemExit(main())
+
+
+
+
+#: The decision times (s) of :class:`Labeller`: mpc-ce's, then every 15 ms from 60 to 120 ms, re-planned from
+#: the crash identified at 45 ms.
+LABEL_REPLAN_S = REPLAN_S + (0.06, 0.075, 0.09, 0.105, 0.12)
+
+
+class Labeller(MPCCE):
+    """``mpc-ce`` with its tuned knobs as a DAgger teacher (``imitation_teacher =
+    "crashseat_env.baselines.mpc_ce:Labeller"``).  It keeps ``stroke_margin_m`` (default 9 mm against mpc-ce's
+    tuned 6 mm; the planner allows under 10 mm) off the end-stop, room for a clone's error, and re-plans also at
+    the decisions of :data:`LABEL_REPLAN_S` past ``identify_until_s`` (45 ms) from the crash identified then (not
+    identified again), the knots up to now fitted to what was played (:meth:`MPCCE.played`): so a clone that
+    drifts late in the stroke gets labels that answer its drift instead of mpc-ce's 45 ms plan played open loop.
+
+    On the 48 validation crashes of agents/configs/dagger-mpc-ce.toml (the training ranges), flying itself with
+    mpc-ce's decision times, it scored 1.006 mean / 1.013 worst peak over the oracle with 2 end-stop hits (the
+    oracle's 2), against mpc-ce's 1.002 / 1.009 and 2 hits.  Identifying again at the late decisions (mpc-ce's
+    re-identification) made it hit the end-stop in 37 of those 48 crashes (1.16 mean, 1.66 worst) with decisions
+    every 15 ms from 60 to 120 ms, and in 5 (worst 1.70) with one more at 60 ms: the late windows' identification
+    is what fails there."""
+
+    name = "mpc-ce-labeller"
+
+    def __init__(self, identify_until_s: float = 0.045, **overrides):
+        super().__init__(**{**tuned_params(), "stroke_margin_m": 0.009, "replan_s": LABEL_REPLAN_S, **overrides})
+        self.identify_until_s = float(identify_until_s)
+        self._rows: dict = {}
+
+    def _identify(self, idx, step, dt):
+        if step * dt <= self.identify_until_s + 1e-12 or not all(int(i) in self._rows for i in idx):
+            ident, objective, guard = super()._identify(idx, step, dt)
+            for j, i in enumerate(idx):
+                self._rows[int(i)] = (objective.select([j]), guard.select([j]))
+            return ident, objective, guard
+        return (None, concat_params([self._rows[int(i)][0] for i in idx]),
+                concat_params([self._rows[int(i)][1] for i in idx]))
