@@ -257,6 +257,7 @@ def _labelled(teacher, env, steps, flown=None, alive=None):
     return np.array(out)
 
 
+@pytest.mark.slow          # two plans of a crash, or a torch import: outside the inner loop
 def test_told_its_own_commands_a_teacher_plays_as_it_flies():
     occ, pulses, eq = [PRESET_MASS_KG["5F"], PRESET_MASS_KG["95M"]], ["far27", "tri45g45fps"], [0.0, 20.0]
     own = _commands(MPCCE(replan_s=(0.01,), **CHEAP), _env(occ, pulses, eq), 14)
@@ -290,3 +291,19 @@ def test_a_teacher_plans_no_system_that_left_its_labelled_episode():
     assert all(list(idx) == [0, 2] for _, idx, _ in teacher.identifications)
     with pytest.raises(ValueError, match="played needs 3 finite forces"):
         teacher.played(np.zeros(2))
+
+
+@pytest.mark.slow          # two plans of a crash, or a torch import: outside the inner loop
+def test_the_labeller_replans_late_from_the_crash_it_identified_by_then():
+    from crashseat_env.agents.config import TrainConfig
+    from crashseat_env.agents.warmstart import teacher
+    from crashseat_env.baselines.mpc_ce import Labeller
+
+    occ, pulses, eq = [PRESET_MASS_KG["50M"]] * 2, ["far27"] * 2, [0.0, 20.0]
+    lab = Labeller(identify_until_s=0.01, replan_s=(0.01, 0.015), **CHEAP)
+    assert lab.settings.stroke_margin_m == pytest.approx(0.009)
+    _labelled(lab, _env(occ, pulses, eq), 17)
+    assert [now for now, _, _ in lab.identifications] == pytest.approx([0.005, 0.01])    # none at 15 ms
+    assert [now for _, _, now in lab.plan_seconds] == pytest.approx([0.005, 0.01, 0.015])  # but a plan there
+    spec = "crashseat_env.baselines.mpc_ce:Labeller"
+    assert teacher(TrainConfig(imitation_teacher=spec, imitation_scenarios=2)).name == "mpc-ce-labeller"
