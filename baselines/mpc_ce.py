@@ -4,7 +4,8 @@ plausible; the tuned knobs do not).
 
 This module owns the identification of a crash from the basic observation so far (:func:`identify`), the hedged
 planner (:func:`solve_hedged`), the :class:`MPCCE` policy that plays its plans, its tuned knobs
-(:func:`tuned`, ``mpc_ce_tuned.json``) and its timing command.
+(:func:`tuned`, ``mpc_ce_tuned.json``), its timing command, and :class:`Labeller`, mpc-ce as a DAgger teacher (told
+what a clone played by :meth:`MPCCE.played`).
 
 **What it knows.**  Only the past: the basic observation (stroke, stroke rate, seat acceleration, floor
 acceleration, damper force, the seat-pan weight measured before impact and the sink rate latched at impact), the
