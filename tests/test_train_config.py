@@ -89,9 +89,12 @@ def test_the_schema_is_the_defaults_and_round_trips():
 
 
 def test_the_shipped_recipes_are_valid_configs():
-    for name in ("pretrained", "robust"):
+    for name in ("pretrained", "robust", "dagger-mpc-ce"):
         path = ROOT / "agents" / "configs" / f"{name}.toml"
         assert TrainConfig.from_dict(train.read_config_file(path)).select_by == "validation"
+    # the DAgger recipe's teacher is mpc-ce's labeller, which the warm start accepts (causal, basic, MREA)
+    dagger = TrainConfig.from_dict(train.read_config_file(ROOT / "agents" / "configs" / "dagger-mpc-ce.toml"))
+    assert train.teacher(dagger).name == "mpc-ce-labeller" and dagger.imitation_rounds > 1
 
 
 @pytest.fixture
