@@ -4,7 +4,8 @@ oracle's optimiser, and re-identify and re-plan as the crash unfolds, hedging ov
 
 This module owns the identification of a crash from the basic observation so far (:func:`identify`), the hedged
 planner (:func:`solve_hedged`), the :class:`MPCCE` policy that plays its plans, its tuned knobs
-(:func:`tuned`, ``mpc_ce_tuned.json``) and its timing command.
+(:func:`tuned`, ``mpc_ce_tuned.json``), its timing command, and :class:`Labeller`, mpc-ce as a DAgger teacher (told
+what a clone played by :meth:`MPCCE.played`).
 
 **What it knows.**  Only the past: the basic observation (stroke, stroke rate, seat acceleration, floor
 acceleration, damper force, the seat-pan weight measured before impact and the sink rate latched at impact), the
@@ -503,12 +504,50 @@ class MPCCE(Policy):
         """Forget every system (the next :meth:`act` starts them afresh)."""
         self._n = None
 
+    def played(self, force_N, alive=None) -> None:
+        """The labelling hook of a DAgger teacher (agents/imitation.py): after an :meth:`act`, the commands
+        ``force_N`` (N,) the flown policy (another one than this) actually played at that step, and ``alive``
+        (N,) the systems still in their first episode.  The played commands replace this policy's own in the
+        window it identifies from, and a system whose played commands left its plan (by more than 1 N) is
+        planned from the pinned knots that best fit (least squares) what was played, so that the planner's past
+        is the flown one, not its own plan's; a system no longer alive is not planned again until
+        :meth:`reset` (its episodes after an autoreset are not labelled).  Without calls to it (this policy
+        flying) nothing changes."""
+        if self._n is None:
+            raise ValueError(f"{self.name}.played needs an act first")
+        force = np.asarray(force_N, dtype=np.float64).reshape(-1)
+        if force.shape != (self._n,) or not np.isfinite(force).all():
+            raise ValueError(f"{self.name}.played needs {self._n} finite forces, got shape {force.shape}")
+        k = self._step - 1                          # the step the last act commanded
+        last = self._cmds.shape[1]
+        rows = np.nonzero((k >= 0) & (k < last))[0]
+        own = self._cmds[rows, k[rows]]
+        self._deviated[rows] |= np.abs(force[rows] - own) > 1.0
+        self._cmds[rows, k[rows]] = np.clip(force[rows], 0.0, MR_MAX_FORCE_N)
+        if alive is not None:
+            alive = np.asarray(alive, dtype=bool).reshape(-1)
+            if alive.shape != (self._n,):
+                raise ValueError(f"{self.name}.played needs alive of shape ({self._n},), got {alive.shape}")
+            self._retired |= ~alive
+
+    def _fitted_knots(self, idx: np.ndarray, step: int, dt: float, pinned: np.ndarray) -> np.ndarray:
+        """The pinned knot values (len(idx), pinned.sum()) whose piecewise-linear schedule best fits (least
+        squares, within the device's range) the commands played by the systems ``idx`` over their first
+        ``step`` steps."""
+        t = np.arange(step) * dt
+        basis = np.eye(self.settings.knots)[np.nonzero(pinned)[0]]           # (P, K): one pinned knot at 1
+        design = np.stack([schedule_force(self.settings.span_s, np.tile(b, (t.size, 1)), t) for b in basis],
+                          axis=1)                                             # (S, P): each knot's hat at t
+        sol, *_ = np.linalg.lstsq(design, self._cmds[idx, :step].T, rcond=None)
+        return np.clip(sol.T, 0.0, MR_MAX_FORCE_N)
+
     def _begin(self, idx: np.ndarray) -> None:
         self._step[idx] = 0
         self._hist[idx] = 0.0
         self._cmds[idx] = 0.0
         self._forces[idx] = self.hold_N
         self._planned[idx] = False
+        self._deviated[idx] = False
 
     def act(self, obs, scenario=None):
         obs = np.asarray(obs, dtype=np.float64)
@@ -526,6 +565,8 @@ class MPCCE(Policy):
             self._cmds = np.zeros((n, last))
             self._forces = np.zeros((n, self.settings.knots))
             self._planned = np.zeros(n, dtype=bool)
+            self._deviated = np.zeros(n, dtype=bool)
+            self._retired = np.zeros(n, dtype=bool)
             self._begin(np.arange(n))
         fresh = clock < 0.5 * dt                   # a new episode's first observation (t = 0)
         if fresh.any():
@@ -534,7 +575,7 @@ class MPCCE(Policy):
         rows = np.nonzero(k <= last)[0]
         self._hist[rows, k[rows]] = obs[rows, :_NB]
         for d in decisions:
-            due = np.nonzero(k == d)[0]
+            due = np.nonzero((k == d) & ~self._retired)[0]
             if due.size:
                 self._plan(due, d, dt)
         cmd = np.clip(np.where(self._planned, schedule_force(self.settings.span_s, self._forces, k * dt),
@@ -550,16 +591,13 @@ class MPCCE(Policy):
         t0 = time.perf_counter()
         now = step * dt
         first = step == int(round(self.identify_s / dt))
-        ident = identify(self._hist[idx, :step + 1], self._cmds[idx, :step], dt, equipment=self.equipment_kg,
-                         lags=self.lags_s,
-                         plausible_chi2=self.plausible_chi2, dv_z=self.dv_z)
-        objective = {"heaviest": ident.guard_params, "median-guard": ident.median_params,
-                     "light-guard": ident.light_params}.get(self.hedge, ident.params)
-        guard = objective if self.hedge in ("none", "heaviest", "regret") else ident.guard_params
-        others = (ident.light_params, ident.guard_params) if self.hedge.startswith("regret") else ()
+        ident, objective, guard, others = self._identify(idx, step, dt)
         pinned = knot_times(self.settings) <= now + 1e-12
         fixed = np.full((idx.size, self.settings.knots), np.nan)
         fixed[:, pinned] = self._forces[idx][:, pinned]
+        off = np.nonzero(self._deviated[idx])[0]
+        if off.size:                    # the flown policy left the plan: pin the knots that fit what it played
+            fixed[off[:, None], np.nonzero(pinned)[0][None, :]] = self._fitted_knots(idx[off], step, dt, pinned)
         start = None if first else self._forces[idx]
         keys = []
         for j in range(idx.size):
@@ -588,7 +626,20 @@ class MPCCE(Policy):
             self.plan_seconds.append((time.perf_counter() - t0, len(todo), now))
         self._forces[idx] = np.array([self._memo[key] for key in keys])
         self._planned[idx] = True
-        self.identifications.append((now, idx.copy(), ident))
+        if ident is not None:
+            self.identifications.append((now, idx.copy(), ident))
+
+    def _identify(self, idx: np.ndarray, step: int, dt: float):
+        """The identification of the systems ``idx`` from their window of ``step`` steps, and the crashes the
+        plan is for (the objective's and the guard's model rows, and the regret hedges' other candidates: the
+        lightest and heaviest plausible, by the hedge)."""
+        ident = identify(self._hist[idx, :step + 1], self._cmds[idx, :step], dt, equipment=self.equipment_kg,
+                         lags=self.lags_s, plausible_chi2=self.plausible_chi2, dv_z=self.dv_z)
+        objective = {"heaviest": ident.guard_params, "median-guard": ident.median_params,
+                     "light-guard": ident.light_params}.get(self.hedge, ident.params)
+        guard = objective if self.hedge in ("none", "heaviest", "regret") else ident.guard_params
+        others = (ident.light_params, ident.guard_params) if self.hedge.startswith("regret") else ()
+        return ident, objective, guard, others
 
 
 #: The knobs ``python -m crashseat_env.baselines.tune_mpc_ce`` chose (on crashes drawn from the training ranges).
@@ -697,6 +748,44 @@ def format_measure(m: dict) -> str:
                  + ", ".join(f"{1e3 * t:g}: {x / k:.2f}" for x, k, t in full)
                  + f"; {len(m['plan_batches']) - len(full)} smaller batches (episodes after an autoreset)")
     return "\n".join(lines)
+
+
+#: The decision times (s) of :class:`Labeller`: mpc-ce's, then every 15 ms from 60 to 120 ms, re-planned from
+#: the crash identified at 45 ms.
+LABEL_REPLAN_S = REPLAN_S + (0.06, 0.075, 0.09, 0.105, 0.12)
+
+
+class Labeller(MPCCE):
+    """``mpc-ce`` with its tuned knobs as a DAgger teacher (``imitation_teacher =
+    "crashseat_env.baselines.mpc_ce:Labeller"``).  It keeps ``stroke_margin_m`` (default 9 mm against mpc-ce's
+    tuned 6 mm; the planner allows under 10 mm) off the end-stop, room for a clone's error, and re-plans also at
+    the decisions of :data:`LABEL_REPLAN_S` past ``identify_until_s`` (45 ms) from the crash identified then (not
+    identified again), the knots up to now fitted to what was played (:meth:`MPCCE.played`): so a clone that
+    drifts late in the stroke gets labels that answer its drift instead of mpc-ce's 45 ms plan played open loop.
+
+    On the 48 validation crashes of agents/configs/dagger-mpc-ce.toml (the training ranges), flying itself with
+    mpc-ce's decision times, it scored 1.006 mean / 1.013 worst peak over the oracle with 2 end-stop hits (the
+    oracle's 2), against mpc-ce's 1.002 / 1.009 and 2 hits.  Identifying again at the late decisions (mpc-ce's
+    re-identification) made it hit the end-stop in 37 of those 48 crashes (1.16 mean, 1.66 worst) with decisions
+    every 15 ms from 60 to 120 ms, and in 5 (worst 1.70) with one more at 60 ms: the late windows' identification
+    is what fails there."""
+
+    name = "mpc-ce-labeller"
+
+    def __init__(self, identify_until_s: float = 0.045, **overrides):
+        super().__init__(**{**tuned_params(), "stroke_margin_m": 0.009, "replan_s": LABEL_REPLAN_S, **overrides})
+        self.identify_until_s = float(identify_until_s)
+        self._rows: dict = {}
+
+    def _identify(self, idx, step, dt):
+        if step * dt <= self.identify_until_s + 1e-12 or not all(int(i) in self._rows for i in idx):
+            ident, objective, guard, others = super()._identify(idx, step, dt)
+            for j, i in enumerate(idx):
+                self._rows[int(i)] = (objective.select([j]), guard.select([j])) + tuple(o.select([j]) for o in others)
+            return ident, objective, guard, others
+        rows = [self._rows[int(i)] for i in idx]
+        stacked = [concat_params([r[m] for r in rows]) for m in range(len(rows[0]))]
+        return None, stacked[0], stacked[1], tuple(stacked[2:])
 
 
 def main(argv=None) -> int:
