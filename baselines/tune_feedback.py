@@ -108,6 +108,29 @@ def main(argv=None) -> int:
     return write_tuned(tune(quick=args.quick), "tune_feedback", args.out, TUNED_FILE, args.quick)
 
 
+def staged_sweep(stages, score, resolved, log=print, width: int = 50, digits: int = 4) -> tuple[dict, list[dict]]:
+    """A staged coordinate sweep (tune_mpc, tune_mpc_ce): for each ``(key, values)`` of ``stages`` in turn, every
+    value on top of the best knots so far, scored by ``score(params) -> dict`` (with ``params``, ``score``,
+    ``mean_iarv_ratio``, ``worst_iarv_ratio`` and ``hit_rate``), the lowest ``score`` kept; a knot set that
+    ``resolved`` maps to one already played is not played again.  Returns the best result and every result played."""
+    t0 = time.perf_counter()
+    best_params, tried, best = {}, [], None
+    for key, values in stages:
+        results = []
+        for v in values:
+            params = {**best_params, key: v}
+            hit = next((r for r in tried if resolved(r["params"]) == resolved(params)), None)
+            r = hit or score(params)
+            if hit is None:
+                tried.append(r)
+                log(f"{json.dumps(params):>{width}}: mean/IARV {r['mean_iarv_ratio']:.{digits}f}, worst "
+                    f"{r['worst_iarv_ratio']:.{digits}f}, hit rate {r['hit_rate']:.3f} ({time.perf_counter() - t0:.0f} s)")
+            results.append(r)
+        best = min(results, key=lambda r: r["score"])
+        best_params = dict(best["params"])
+    return best, tried
+
+
 def write_tuned(result: dict, tool: str, out, shipped, quick: bool) -> int:
     """Write a tuning command's ``result`` (with the command that made it) to ``out``; 2 on a bad path."""
     result["command"] = f"python -m crashseat_env.baselines.{tool}" + (" --quick" if quick else "") + \

@@ -16,7 +16,6 @@ tests.  A full run takes a few minutes on one core.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -25,7 +24,7 @@ import numpy as np
 from crashseat_env.evaluate import run_policy
 
 from .mpc import MPC, PARAMETERS, TUNED_FILE, timing
-from .tune_feedback import TUNING_SEED, tuning_crashes, write_tuned
+from .tune_feedback import TUNING_SEED, staged_sweep, tuning_crashes, write_tuned
 
 TUNING_CRASHES = 16
 MARGINS = (0.003, 0.01, 0.02)
@@ -49,23 +48,9 @@ def tune(quick: bool = False, log=print) -> dict:
     stages = [("margin_m", MARGINS[:2] if quick else MARGINS)]
     if not quick:
         stages += [("penalty", PENALTIES), ("forecast", FORECASTS), ("equipment_kg", EQUIPMENT_KG)]
-    best_params = {}
-    tried = []
-    best = None
-    for key, values in stages:
-        results = []
-        for v in values:
-            params = {**best_params, key: v}
-            # a set that resolves to one already played (e.g. a value equal to the default) is not replayed
-            hit = next((r for r in tried if MPC(**r["params"]).params == MPC(**params).params), None)
-            r = hit or score(params, crashes)
-            if hit is None:
-                tried.append(r)
-                log(f"{json.dumps(params):>70}: mean/IARV {r['mean_iarv_ratio']:.3f}, worst "
-                    f"{r['worst_iarv_ratio']:.3f}, hit rate {r['hit_rate']:.3f} ({time.perf_counter() - t0:.0f} s)")
-            results.append(r)
-        best = min(results, key=lambda r: r["score"])
-        best_params = dict(best["params"])
+    best, tried = staged_sweep(stages, lambda params: score(params, crashes),
+                               lambda params: MPC(**params).params, log, width=70, digits=3)
+    best_params = dict(best["params"])
     defaults = {k: d for k, (d, _) in PARAMETERS.items()}
     final = MPC(**best_params).params
     return {"crashes": {"count": len(crashes), "seed": TUNING_SEED,

@@ -15,7 +15,6 @@ loaded cores before the regret hedge and the starts stage were added (see its ``
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 
@@ -25,7 +24,7 @@ from crashseat_env.evaluate import run_policy
 from crashseat_env.suites import condition
 
 from .mpc_ce import TUNED_FILE, MPCCE
-from .tune_feedback import TUNING_SEED, tuning_crashes, write_tuned
+from .tune_feedback import TUNING_SEED, staged_sweep, tuning_crashes, write_tuned
 
 TUNING_CRASHES = 8
 HEDGES = ("guard", "none", "regret")
@@ -57,22 +56,8 @@ def tune(quick: bool = False, log=print) -> dict:
     crashes = tuning_crashes(2 if quick else TUNING_CRASHES)
     stages = [("hedge", HEDGES)] + ([] if quick else [("stroke_margin_m", MARGINS), ("starts", STARTS)])
     fixed = QUICK if quick else None
-    best_params, tried = {}, []
-    best = None
-    for key, values in stages:
-        results = []
-        for v in values:
-            params = {**best_params, key: v}
-            # a set that resolves to one already played (e.g. a value equal to the default) is not replayed
-            hit = next((r for r in tried if _resolved(r["params"]) == _resolved(params)), None)
-            r = hit or score(params, crashes, fixed)
-            if hit is None:
-                tried.append(r)
-                log(f"{json.dumps(params):>50}: mean/IARV {r['mean_iarv_ratio']:.4f}, worst "
-                    f"{r['worst_iarv_ratio']:.4f}, hit rate {r['hit_rate']:.3f} ({time.perf_counter() - t0:.0f} s)")
-            results.append(r)
-        best = min(results, key=lambda r: r["score"])
-        best_params = dict(best["params"])
+    best, tried = staged_sweep(stages, lambda params: score(params, crashes, fixed), _resolved, log)
+    best_params = dict(best["params"])
     return {"crashes": {"count": len(crashes), "seed": TUNING_SEED,
                         "from": "crashseat_env.baselines.tune_feedback.tuning_crashes"},
             "condition": "robust", "score": "mean peak/IARV + end-stop hit rate", "quick": quick,
