@@ -89,7 +89,7 @@ from crashseat_env.task import BASIC_OBS
 
 from .base import Policy, decode
 from .oracle import (FREE_STROKE_LIMIT_M, START_SHAPES, OracleSettings, _as_mrea, _constant_ideal, _Problem, _rank,
-                     _shaped_starts, _simulate, knot_times,
+                     _shaped_starts, _simulate, knot_times, run_rounds,
                      scenario_digest, schedule_force)
 
 #: The equipment masses the identification chooses from (kg): the training range (0-20 kg) in 2.5 kg steps.
@@ -375,27 +375,17 @@ def solve_hedged(objective: SimParams, guard: SimParams, dt: float, settings: Or
             shaped = _shaped_starts(cands[0], settings, dt, name)
             problems += [_Problem(i, cands[0].select([i]), settings, cis[i][0], cis[i][1], shaped[i], fixed[i])
                          for i in range(n) if cis[i][1]["feasible"]]
-    model, model_ids = None, None
-    while True:
-        active = [p for p in problems if not p.done]
-        if not active:
-            break
-        ids = tuple((p.index, p.mode == "feasible") for p in active)
-        if ids != model_ids:
-            idx = np.concatenate([np.repeat(member[p.index], k + 1) for p in active])
-            free = np.concatenate([np.full(len(member[p.index]) * (k + 1), p.mode == "feasible") for p in active])
-            q = rows.select(idx)
-            q = dataclasses.replace(q, stroke_limit_m=np.where(free, FREE_STROKE_LIMIT_M, q.stroke_limit_m))
-            model, model_ids = dyn.build_model(q, dt), ids
-        forces = [p.rows() for p in active]
-        out = _simulate(model, np.concatenate([np.tile(f, (len(member[p.index]), 1)) for p, f in zip(active, forces)]),
-                        settings.span_s, settings.horizon_s)
-        at = 0
-        for p, f in zip(active, forces):
-            ms = member[p.index]
-            block = {key: v[at:at + len(ms) * (k + 1)] for key, v in out.items()}
-            at += len(ms) * (k + 1)
-            p.update(f, _combine(block, k + 1, list(range(len(ms))), limits[ms], *combine_args[p.index]), 0)
+
+    def model_for(active):
+        idx = np.concatenate([np.repeat(member[p.index], k + 1) for p in active])
+        free = np.concatenate([np.full(len(member[p.index]) * (k + 1), p.mode == "feasible") for p in active])
+        q = rows.select(idx)
+        return dyn.build_model(dataclasses.replace(q, stroke_limit_m=np.where(free, FREE_STROKE_LIMIT_M,
+                                                                               q.stroke_limit_m)), dt)
+
+    run_rounds(problems, model_for, settings, copies=lambda p: len(member[p.index]),
+               combine=lambda p, block: _combine(block, k + 1, list(range(len(member[p.index]))),
+                                                 limits[member[p.index]], *combine_args[p.index]))
     best = {}
     for p in problems:      # each row's best start (ties: the first)
         if p.index not in best or _rank(p, p.result()) < _rank(best[p.index], best[p.index].result()):

@@ -673,6 +673,37 @@ def _rank(problem: _Problem, res: dict) -> tuple:
     return (1, o["impact"], o["peak"])
 
 
+def run_rounds(problems: list, model_for, settings: OracleSettings, copies=None, combine=None, bar=None) -> None:
+    """The optimiser's rounds for every problem in lockstep, until all are done: each round simulates every active
+    problem's rows (:meth:`_Problem.rows`) in one batch, ``copies(p)`` times each (default once: one copy per
+    candidate crash the problem's schedule is played on), on ``model_for(active)`` (built again only when the active
+    set or a stage's mode changes), then feeds each problem its block, through ``combine(p, block)`` when given
+    (several crashes made one outcome, :func:`crashseat_env.baselines.mpc_ce.solve_hedged`)."""
+    model, model_ids = None, None
+    while True:
+        active = [p for p in problems if not p.done]
+        if not active:
+            break
+        ids = tuple((p.index, p.mode == "feasible") for p in active)
+        if ids != model_ids:
+            model, model_ids = model_for(active), ids
+        forces = [p.rows() for p in active]
+        reps = [1 if copies is None else copies(p) for p in active]
+        out = _simulate(model, np.concatenate([np.tile(f, (r, 1)) for f, r in zip(forces, reps)]),
+                        settings.span_s, settings.horizon_s)
+        at = 0
+        for p, f, r in zip(active, forces, reps):
+            size = r * len(f)
+            if combine is None:
+                p.update(f, out, at)
+            else:
+                p.update(f, combine(p, {key: v[at:at + size] for key, v in out.items()}), 0)
+            at += size
+        if bar is not None:
+            bar.update(1)
+            bar.set_postfix(active=sum(not p.done for p in problems))
+
+
 def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, bar, fixed=None) -> list[dict]:
     n = params.n
     k = settings.knots
@@ -690,21 +721,7 @@ def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, 
     starts_of = {i: [] for i in range(n)}
     for j, p in enumerate(problems):
         starts_of[p.index].append((names[0] if j < n else names[1 + (j - n) // len(shaped)], p))
-    model, model_ids = None, None
-    while True:
-        active = [p for p in problems if not p.done]
-        if not active:
-            break
-        ids = tuple((p.index, p.mode == "feasible") for p in active)
-        if ids != model_ids:
-            model, model_ids = _batch_model(params, active, k + 1, dt), ids
-        forces = np.concatenate([p.rows() for p in active])
-        out = _simulate(model, forces, settings.span_s, settings.horizon_s)
-        for j, p in enumerate(active):
-            p.update(forces[j * (k + 1):(j + 1) * (k + 1)], out, j * (k + 1))
-        if bar is not None:
-            bar.update(1)
-            bar.set_postfix(active=sum(not p.done for p in problems))
+    run_rounds(problems, lambda active: _batch_model(params, active, k + 1, dt), settings, bar=bar)
     # each scenario's best start; verification: its schedule once more, with the end-stop in place; constant-ideal
     # as the fallback
     chosen, start_peaks = [], []
