@@ -52,7 +52,9 @@ match *and* the guard within the stroke limit less ``stroke_margin_m`` (3 mm by 
 end-stop); ``"heaviest"`` plans for the guard alone; ``"regret"`` minimises the largest ratio, over the best match
 and the lightest and heaviest plausible equipment, of that candidate's peak to its own certainty-equivalent plan's
 (:func:`_regret_weights`: a min-max-regret plan, the best match held to the stroke limit), ``"regret-guard"`` the
-same with the heaviest held too (``"regret"`` is the tuned choice).  Without noise only the best match is
+same with the heaviest held too; ``"light"`` plans for the lightest plausible equipment alone, held to the stroke
+limit: braking too hard early makes a peak no later decision can take back, braking too little early is corrected
+by the next decision while the stroke is still unused (the tuned choice: docs/MODEL.md).  Without noise only the best match is
 plausible, so every hedge plans the same.
 
 **Closed loop.**  The first plan (at ``identify_s``) runs the oracle's settings (its start: :data:`FIRST_PLAN_STARTS`); at each later decision of
@@ -111,7 +113,10 @@ FIRST_PLAN_STARTS = "constant-ideal"
 #: and keeps the heaviest off the end-stop; ``regret`` minimises the largest ratio, over the best match and the
 #: lightest and heaviest plausible equipment, of that candidate's peak to its own certainty-equivalent plan's (a
 #: min-max-regret plan), the best match held to the stroke limit; ``regret-guard`` the same with the heaviest held too.
-HEDGES = ("none", "guard", "median-guard", "light-guard", "heaviest", "regret", "regret-guard")
+#: ``light`` plans for the lightest plausible equipment alone (at its best-matching lag): over-braking early is
+#: irreversible (the peak it makes stays), braking too little early is not (a later decision, with the longer window,
+#: brakes harder while the stroke is unused), so it plans for the least energy the window still allows.
+HEDGES = ("none", "guard", "median-guard", "light-guard", "heaviest", "regret", "regret-guard", "light")
 #: The floor of the noise level the plausibility test assumes (scaled units): far below any sensor's, so that
 #: without noise only the best-matching candidates (and exact ties) are plausible.
 NOISE_FLOOR = 1e-6
@@ -626,8 +631,8 @@ class MPCCE(Policy):
         ident = identify(self._hist[idx, :step + 1], self._cmds[idx, :step], dt, equipment=self.equipment_kg,
                          lags=self.lags_s, plausible_chi2=self.plausible_chi2, dv_z=self.dv_z)
         objective = {"heaviest": ident.guard_params, "median-guard": ident.median_params,
-                     "light-guard": ident.light_params}.get(self.hedge, ident.params)
-        guard = objective if self.hedge in ("none", "heaviest", "regret") else ident.guard_params
+                     "light-guard": ident.light_params, "light": ident.light_params}.get(self.hedge, ident.params)
+        guard = objective if self.hedge in ("none", "heaviest", "regret", "light") else ident.guard_params
         others = (ident.light_params, ident.guard_params) if self.hedge.startswith("regret") else ()
         return ident, objective, guard, others
 

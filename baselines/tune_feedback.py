@@ -123,8 +123,11 @@ def staged_sweep(stages, score, resolved, log=print, width: int = 50, digits: in
             r = hit or score(params)
             if hit is None:
                 tried.append(r)
+                oracle = (f"over the oracle {r['mean_oracle_ratio']:.{digits}f} / {r['worst_oracle_ratio']:.{digits}f}, "
+                          if "mean_oracle_ratio" in r else "")
                 log(f"{json.dumps(params):>{width}}: mean/IARV {r['mean_iarv_ratio']:.{digits}f}, worst "
-                    f"{r['worst_iarv_ratio']:.{digits}f}, hit rate {r['hit_rate']:.3f} ({time.perf_counter() - t0:.0f} s)")
+                    f"{r['worst_iarv_ratio']:.{digits}f}, {oracle}hit rate {r['hit_rate']:.3f} "
+                    f"({time.perf_counter() - t0:.0f} s)")
             results.append(r)
         best = min(results, key=lambda r: r["score"])
         best_params = dict(best["params"])

@@ -274,13 +274,36 @@ def test_first_plan_starts_default_to_the_tuned_constant_ideal():
 
 
 @pytest.mark.slow
-def test_regret_hedge_without_noise_plans_as_certainty_equivalence():
+@pytest.mark.parametrize("hedge", ["regret", "light"])
+def test_hedges_without_noise_plan_as_certainty_equivalence(hedge):
     """Without noise only the best match is plausible, so the lightest and heaviest candidates are the best match
-    and the min-max-regret plan is the certainty-equivalent one, command for command."""
+    and the min-max-regret plan and the lightest candidate's plan are the certainty-equivalent one, command for
+    command."""
     env = _env(["50M", "5F"], ["far27", "paper"], [0.0, 20.0])
-    regret = _commands(MPCCE(hedge="regret", **CHEAP), env, 40)
+    hedged = _commands(MPCCE(hedge=hedge, **CHEAP), env, 40)
     plain = _commands(MPCCE(hedge="none", **CHEAP), env, 40)
-    np.testing.assert_array_equal(regret, plain)
+    np.testing.assert_array_equal(hedged, plain)
+
+
+def test_the_light_candidate_is_the_lightest_plausible_equipment():
+    """Under sensor noise the plausible set spans several equipment masses early on; the light hedge's candidate is
+    its lightest, the guard its heaviest, and the best match lies between them."""
+    cases = [("5F", "far27", 0.0), ("50M", "paper", 20.0), ("95M", "sled", 10.0)]
+    env = CrashSeatVectorEnv(len(cases), occupant=[c[0] for c in cases], pulse=[c[1] for c in cases],
+                             equipment_kg=[c[2] for c in cases], absorber="mrea", action_space="newtons", dt=DT,
+                             sensor_noise_std=0.01)
+    obs, _ = env.reset(seed=0)
+    hist = [obs]
+    for _ in range(10):
+        obs, *_ = env.step(np.full((len(cases), 1), 15e3))
+        hist.append(obs)
+    ident = identify(np.stack(hist, axis=1), np.full((len(cases), 10), 15e3), DT)
+    plausible_kg = [ident.candidates[ident.plausible[i], 0] for i in range(len(cases))]
+    np.testing.assert_array_equal(ident.light_equipment_kg, [p.min() for p in plausible_kg])
+    np.testing.assert_array_equal(ident.guard_equipment_kg, [p.max() for p in plausible_kg])
+    assert np.all(ident.light_equipment_kg <= ident.equipment_kg)
+    assert np.all(ident.equipment_kg <= ident.guard_equipment_kg)
+    assert any(p.size > 1 for p in plausible_kg)          # the noise leaves more than one candidate plausible
 
 # ----------------------------------------------------------------------------- as a DAgger teacher
 def _labelled(teacher, env, steps, flown=None, alive=None):
