@@ -1,6 +1,6 @@
 """``mpc-ce``: the causal reference -- identify the crash from the seat's own sensors, plan the rest of it with the
 oracle's optimiser, and re-identify and re-plan as the crash unfolds, hedging over the candidates still plausible
-(the tuned knobs: a min-max-regret plan).
+(the tuned knobs: the plan of the lightest plausible equipment, the first plan from the oracle's four starts).
 
 This module owns the identification of a crash from the basic observation so far (:func:`identify`), the hedged
 planner (:func:`solve_hedged`), the :class:`MPCCE` policy that plays its plans, its tuned knobs
@@ -42,8 +42,8 @@ force it reads tells the lag).
 
 **Planning** (:func:`solve_hedged`): the oracle's optimiser (:class:`~crashseat_env.baselines.oracle._Problem`:
 its SLP trust-region rounds, stages, acceptance and objective, unchanged; a first plan from the constant-ideal
-start, or from each of the oracle's start shapes with the best kept when ``starts`` names them: not the default,
-see :data:`FIRST_PLAN_STARTS`), with the knots at or before the decision pinned to the commands already played
+start, or from each of the oracle's start shapes with the best kept when ``starts`` names them: the tuned knobs do,
+the constructor does not, see :data:`FIRST_PLAN_STARTS`), with the knots at or before the decision pinned to the commands already played
 (``fixed``).  With ``hedge`` =
 ``"guard"`` (the constructor's default) it minimises the best match's peak lumbar load while keeping the best
 match *and* the guard within the stroke limit less ``stroke_margin_m`` (3 mm by default; tuned: 6 mm);
@@ -102,9 +102,9 @@ LAG_CANDIDATES_S = (0.0, 0.005, 0.01, 0.02)
 MATCH_COLUMNS = (0, 1, 3, 6)
 #: The default decision times (s) after the first plan at ``identify_s``: re-identify and re-plan there.
 REPLAN_S = (0.01, 0.02, 0.03, 0.045)
-#: The oracle start shapes of a first plan by default (``starts`` of its OracleSettings): constant-ideal alone, the
-#: planner ``tune_mpc_ce`` tuned.  All four (the oracle's) planned the nominal grids a little closer to the bound and the
-#: robust default grid worse (docs/MODEL.md); they were not tuned, so they are an option (``starts=...``), not the default.
+#: The oracle start shapes of a first plan for the constructor (``starts`` of its OracleSettings): constant-ideal alone,
+#: the cheap planner.  The tuned knobs (``mpc_ce_tuned.json``, which ``mpc-ce`` plays) name all four of the oracle's:
+#: ``tune_mpc_ce`` chose them on its training-range crashes (docs/MODEL.md), at about five times a first plan's cost.
 FIRST_PLAN_STARTS = "constant-ideal"
 #: How a plan hedges over the plausible candidates: ``none`` plans for the best match alone (certainty
 #: equivalence); ``guard`` minimises the best match's peak while keeping the heaviest plausible candidate off the
@@ -458,7 +458,7 @@ class MPCCE(Policy):
                  dt_s: float = dyn.DEFAULT_DT, **setting_overrides):
         if stroke_margin_m is not None:
             setting_overrides["stroke_margin_m"] = float(stroke_margin_m)
-        if settings is None:        # the tuned planner's start: constant-ideal alone (FIRST_PLAN_STARTS)
+        if settings is None:        # the constructor's start: constant-ideal alone (FIRST_PLAN_STARTS)
             setting_overrides.setdefault("starts", FIRST_PLAN_STARTS)
         self.settings = dataclasses.replace(settings or OracleSettings(), **setting_overrides)
         spacing = self.settings.span_s / (self.settings.knots - 1)

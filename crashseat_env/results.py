@@ -230,6 +230,17 @@ def learned_reference_rows(data: dict, name: str, measured: dict, robust: bool) 
              bool(ratios.mean() <= (1 + above) * ref))]
 
 
+def knobs_note() -> str:
+    """The knobs ``mpc-ce`` was measured with (its tuned file's, the constructor's defaults for the rest)."""
+    from .baselines.mpc_ce import TUNED_FILE, tuned
+
+    pol = tuned()
+    starts = ", ".join(pol.settings.start_names)
+    return (f"Measured with the knobs of `baselines/{TUNED_FILE.name}` (`python -m crashseat_env.baselines.tune_mpc_ce`): "
+            f"hedge `{pol.hedge}`, stroke margin {1e3 * pol.settings.stroke_margin_m:g} mm, first plan from "
+            f"{starts}; decisions at {', '.join(f'{1e3 * t:g}' for t in (pol.identify_s,) + tuple(pol.replan_s))} ms.")
+
+
 def reference_section(robust: bool, learned: tuple | None = None) -> list[str]:
     """``mpc-ce`` beside the oracle on both grids (``python -m crashseat_env.baselines.mpc_ce --measure``, which
     reports a peak below the bound instead of refusing it), with ``learned`` (``(data, policy name)``) the learned
@@ -238,7 +249,7 @@ def reference_section(robust: bool, learned: tuple | None = None) -> list[str]:
 
     measured = {g: measure_reference(g, "robust" if robust else "nominal") for g in ("default", "held-out")}
     head = "### The causal reference with noise and lag" if robust else "## The causal reference: `mpc-ce`"
-    L = [head, "", REFERENCE_NOTE, "", "| target (`mpc-ce`) | measured | met |", "|---|---|---|"]
+    L = [head, "", REFERENCE_NOTE, "", knobs_note(), "", "| target (`mpc-ce`) | measured | met |", "|---|---|---|"]
     for t, m, ok in reference_rows(measured, robust):
         L.append(f"| {t} | {m} | {'yes' if ok else '**no**'} |")
     if learned is not None:

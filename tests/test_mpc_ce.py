@@ -265,8 +265,11 @@ def test_regret_weights_are_each_candidates_bound_over_the_best_matchs():
     np.testing.assert_array_equal(_regret_weights([rows[0], rows[0]], DT, settings, fixed), np.ones((1, 2)))
 
 
-def test_first_plan_starts_default_to_the_tuned_constant_ideal():
+def test_first_plan_starts_default_to_constant_ideal_and_the_tuned_knobs_name_theirs():
+    from crashseat_env.baselines.mpc_ce import tuned_params
     assert MPCCE().settings.start_names == ("constant-ideal",)
+    tuned = tuned_params().get("starts", "constant-ideal").split(",")
+    assert get_policy("mpc-ce").settings.start_names == tuple(tuned)
     four = MPCCE(starts="constant-ideal,hold-25ms,hold-45ms,spike-ramp")
     assert four.settings.start_names[1:] == ("hold-25ms", "hold-45ms", "spike-ramp")
     with pytest.raises(ValueError, match="starts"):
