@@ -711,16 +711,22 @@ MODEL_REFERENCE_FLIGHTS = 24
 MODEL_CRASH_ONLY = ("soft-landing-feedback", "pretrained")
 #: The switched controller of the yardstick table (the clipped-optimal ride part, the shipped crash part).
 MODEL_SWITCHED = "ride-crash-switched-co+pretrained"
+#: The switched controller with the tuned skyhook as its ride part and the shipped crash part (yardstick table).
+MODEL_SWITCHED_SKY = "ride-crash-switched-sky+pretrained"
+#: The yardstick table's controllers whose targets it states (:func:`targets`; the clipped-optimal law's ride
+#: targets only), in this order: the learned one (:data:`LEARNED_RIDE_POLICY`, trained on ``tones``) among them.
+MODEL_TARGETED = ("ride-clipped-optimal", MODEL_SWITCHED, MODEL_SWITCHED_SKY, LEARNED_RIDE_POLICY)
 
 
 def model_yardsticks() -> list:
     """The ride yardsticks of MODEL.md's table: the continuous skyhook at its tuned gain, the on-off skyhook, the
-    hybrid, balance logic, the clipped-optimal law and :data:`MODEL_SWITCHED`."""
+    hybrid, balance logic, the clipped-optimal law, :data:`MODEL_SWITCHED`, :data:`MODEL_SWITCHED_SKY` and the
+    shipped learned controller :data:`LEARNED_RIDE_POLICY` (left out by :func:`measure` where not installed)."""
     from .baselines.ride import TUNED_RIDE_GAINS, RideSkyhook
 
     gain = TUNED_RIDE_GAINS["ride-skyhook"]["gain_Ns_per_m"]
     return [RideSkyhook(gain, name=f"ride-skyhook@{gain:g}"), "ride-skyhook-onoff", "ride-hybrid", "ride-balance",
-            "ride-clipped-optimal", MODEL_SWITCHED]
+            "ride-clipped-optimal", MODEL_SWITCHED, MODEL_SWITCHED_SKY, LEARNED_RIDE_POLICY]
 
 
 def format_device_presets() -> str:
@@ -796,7 +802,8 @@ def yardstick_data(flight_systems: int = MODEL_FLIGHTS, devices=("ideal", "mr-yi
 
 def format_yardsticks(by_device: dict) -> str:
     """:func:`yardstick_data` as MODEL.md's tables: a_w per device against both references, VDV and SEAT % for the
-    first device, and the clipped-optimal law's and the switched controller's targets."""
+    first device, every controller's crash figures and false alarms (first device) beside the crash-only
+    controllers', and the targets of :data:`MODEL_TARGETED` (those measured)."""
     devices = list(by_device)
     first = by_device[devices[0]]
     gains = {d: {g["controller"]: g for g in reference_gains(data)} for d, data in by_device.items()}
@@ -823,9 +830,20 @@ def format_yardsticks(by_device: dict) -> str:
               f"({flight_s:.0f} s of settled flight), `helicopter` vibration; the references' a_w: {refs}. The gains "
               f"were tuned for the `ideal` device and are not retuned for another.", "",
           f"VDV and SEAT % as well, `{devices[0]}` device:", "", format_references(first)]
+    L += ["", f"Crash figures and false alarms, `{devices[0]}` device (the 24 crashes of the default grid, each at a "
+              f"random moment; false alarms: crash-level commands in the {flight_s:.0f} s of settled flight above):",
+          "", "| controller | crash peak / IARV mean (worst) | end-stop hits | false alarms |", "|---|---:|---:|---:|"]
+    for r in first["controllers"]:
+        if r["controller"] in ("ride-passive", BEST_PASSIVE):
+            continue
+        L.append(f"| `{r['controller']}` | {r['crash_lumbar_iarv_mean']:.3f} ({r['crash_lumbar_iarv_worst']:.3f}) | "
+                 f"{r['crash_end_stop_hits']} | {r['false_alarms']} |")
+    for spec, r in first["crash_only"].items():
+        L.append(f"| `{spec}` (crash task, impact at t = 0) | {r['crash_lumbar_iarv_mean']:.3f} "
+                 f"({r['crash_lumbar_iarv_worst']:.3f}) | {r['crash_end_stop_hits']} | n/a |")
     names = {r["controller"] for r in first["controllers"]}
     lines = []
-    for spec in ("ride-clipped-optimal", MODEL_SWITCHED):
+    for spec in MODEL_TARGETED:
         if spec not in names:
             continue
         for t, m, ok in targets(first, spec):
@@ -841,11 +859,12 @@ def format_yardsticks(by_device: dict) -> str:
 
 def model_tables(quick: bool = False, progress: bool = True) -> dict:
     """The text of each of :data:`MODEL_SECTIONS`, measured now (about 10 minutes on 2 shared cores; ``quick``, for
-    tests: 2 flights per figure, the ``helicopter`` vibration, the ``ideal`` device, ``ride-clipped-optimal`` only
-    and the off-state c0 only in the device sweep)."""
+    tests: 2 flights per figure, the ``helicopter`` vibration, the ``ideal`` device, ``ride-clipped-optimal``,
+    :data:`MODEL_SWITCHED_SKY` and :data:`LEARNED_RIDE_POLICY` only among the yardsticks, and the off-state c0 only
+    in the device sweep)."""
     n_ref = 2 if quick else MODEL_REFERENCE_FLIGHTS
     n = 2 if quick else MODEL_FLIGHTS
-    yard_kw = {"devices": ("ideal",), "controllers": ["ride-clipped-optimal"],
+    yard_kw = {"devices": ("ideal",), "controllers": ["ride-clipped-optimal", MODEL_SWITCHED_SKY, LEARNED_RIDE_POLICY],
                "crash_only": ("soft-landing-feedback",)} if quick else {}
     note = f"Written by `{MODEL_COMMAND}`" + (" (quick: 2 flights per figure, not for the docs)" if quick else "")
     sweep_kw = {"c0s": (300.0,), "yields": (0.0,), "flight_systems": 2} if quick else {}

@@ -426,19 +426,52 @@ def test_model_tables_replace_only_their_marked_sections(tmp_path):
     assert doc.read_text() == text                                   # refused before anything was written
 
 
+def _yardstick_row(name, aw, crash=1.0, hits=0, alarms=0):
+    return {"controller": name, "ride_aw_mps2": aw, "ride_vdv": aw, "ride_seat_pct": 100 * aw, "flight_s": 300.0,
+            "false_alarms": alarms, "crash_lumbar_iarv_mean": crash, "crash_lumbar_iarv_worst": 2 * crash,
+            "crash_end_stop_hits": hits}
+
+
 def test_yardstick_table_reads_both_references():
-    def row(name, aw):
-        return {"controller": name, "ride_aw_mps2": aw, "ride_vdv": aw, "ride_seat_pct": 100 * aw, "flight_s": 300.0,
-                "false_alarms": 0, "crash_lumbar_iarv_mean": 1.0}
-    data = {"controllers": [row("ride-passive", 0.4), row("law", 0.304), row(rr.BEST_PASSIVE, 0.32)],
+    data = {"controllers": [_yardstick_row("ride-passive", 0.4), _yardstick_row("law", 0.304),
+                            _yardstick_row(rr.BEST_PASSIVE, 0.32)],
             "best_passive": {"c_Ns_per_m": 977.0}, "flight_systems": 48,
-            "crash_only": {"pretrained": {"crash_lumbar_iarv_mean": 1.0}}}
+            "crash_only": {"pretrained": {"crash_lumbar_iarv_mean": 1.0, "crash_lumbar_iarv_worst": 2.0,
+                                          "crash_end_stop_hits": 5}}}
     text = rr.format_yardsticks({"ideal": data})
     assert "| `law` | 0.3040 | +24.0 % | +5.0 % |" in text
     assert "off-state 0.4000, best passive 0.3200 m/s² (c = 977 N s/m without yield)" in text
 
 
-@pytest.mark.slow          # ~40 s: every table's measurement on 2 flights (five batches of the 24 crashes)
+def test_yardstick_table_states_the_switched_and_learned_controllers_crash_figures_and_targets():
+    """The skyhook-switched and the learned controller get a_w rows, a crash row (mean and worst peak / IARV,
+    end-stop hits, false alarms) beside the crash-only controllers', and their targets against the best one."""
+    sky, learned = rr.MODEL_SWITCHED_SKY, rr.LEARNED_RIDE_POLICY
+    assert sky in rr.model_yardsticks() and learned in rr.model_yardsticks()
+    data = {"controllers": [_yardstick_row("ride-passive", 0.4, crash=2.5, hits=24),
+                            _yardstick_row(sky, 0.304, crash=1.12, hits=1),
+                            _yardstick_row(learned, 0.464, crash=1.05, hits=2, alarms=29),
+                            _yardstick_row(rr.BEST_PASSIVE, 0.32, crash=2.5, hits=24)],
+            "best_passive": {"c_Ns_per_m": 977.0}, "flight_systems": 48,
+            "crash_only": {"soft-landing-feedback": {"crash_lumbar_iarv_mean": 1.2, "crash_lumbar_iarv_worst": 2.0,
+                                                     "crash_end_stop_hits": 5},
+                           "pretrained": {"crash_lumbar_iarv_mean": 1.1, "crash_lumbar_iarv_worst": 1.9,
+                                          "crash_end_stop_hits": 4}}}
+    text = rr.format_yardsticks({"ideal": data})
+    assert f"| `{sky}` | 0.3040 | +24.0 % | +5.0 % |" in text
+    assert f"| `{learned}` | 0.4640 | -16.0 % | -45.0 % |" in text
+    assert f"| `{sky}` | 1.120 (2.240) | 1 | 0 |" in text
+    assert f"| `{learned}` | 1.050 (2.100) | 2 | 29 |" in text
+    assert "| `pretrained` (crash task, impact at t = 0) | 1.100 (1.900) | 4 | n/a |" in text
+    assert (f"| `{sky}` | crash mean peak / IARV within 3 % of the best crash-only controller (`pretrained`) | "
+            "1.120 vs 1.100 (1.018x) | yes |") in text
+    assert f"| `{learned}` | no false alarm in 300 flight seconds without a crash | 29 | **no** |" in text
+    assert (f"| `{learned}` | a_w at least 15 % below the device's off-state (`ride-passive`) | "
+            "0.4640 vs 0.4000 m/s^2 (-16.0 %) | **no** |") in text
+    assert "| `ride-passive` | 2.500" not in text                 # the references have no crash row
+
+
+@pytest.mark.slow          # minutes: every table's measurement on 2 flights (seven batches of the 24 crashes)
 def test_model_tables_command_quick(tmp_path, capsys):
     doc = tmp_path / "MODEL.md"
     doc.write_text("".join(f"<!-- begin:{n} -->\n<!-- end:{n} -->\n" for n in rr.MODEL_SECTIONS))
@@ -447,6 +480,9 @@ def test_model_tables_command_quick(tmp_path, capsys):
     for name in rr.MODEL_SECTIONS:
         assert f"<!-- begin:{name} -->\n|" in text
     assert "`ride-clipped-optimal`" in text and "quick: 2 flights" in text
+    yardsticks = text.split("<!-- begin:ride-yardsticks -->")[1].split("<!-- end:ride-yardsticks -->")[0]
+    for spec in (rr.MODEL_SWITCHED_SKY, rr.LEARNED_RIDE_POLICY):     # an a_w row, a crash row, its targets
+        assert yardsticks.count(f"| `{spec}` |") >= 3 + 4
 
 
 def test_clipped_optimal_commands_stay_in_the_devices_range():
