@@ -858,7 +858,7 @@ def format_yardsticks(by_device: dict) -> str:
 
 
 def model_tables(quick: bool = False, progress: bool = True) -> dict:
-    """The text of each of :data:`MODEL_SECTIONS`, measured now (about 10 minutes on 2 shared cores; ``quick``, for
+    """The text of each of :data:`MODEL_SECTIONS`, measured now (some 4 to 10 minutes on 2 shared cores; ``quick``, for
     tests: 2 flights per figure, the ``helicopter`` vibration, the ``ideal`` device, ``ride-clipped-optimal``,
     :data:`MODEL_SWITCHED_SKY` and :data:`LEARNED_RIDE_POLICY` only among the yardsticks, and the off-state c0 only
     in the device sweep)."""
