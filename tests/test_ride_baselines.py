@@ -471,7 +471,7 @@ def test_yardstick_table_states_the_switched_and_learned_controllers_crash_figur
     assert "| `ride-passive` | 2.500" not in text                 # the references have no crash row
 
 
-@pytest.mark.slow          # 1-8 min: every table on 2 flights (seven batches of the 24 crashes; the torch policies are slow on a loaded machine)
+@pytest.mark.slow          # 1-8 min: every table on 2 flights (torch policies are slow on a loaded machine)
 def test_model_tables_command_quick(tmp_path, capsys):
     doc = tmp_path / "MODEL.md"
     doc.write_text("".join(f"<!-- begin:{n} -->\n<!-- end:{n} -->\n" for n in rr.MODEL_SECTIONS))
