@@ -5,8 +5,16 @@ there puts it on ``sys.path``; the insert below makes plain ``pytest`` work too)
 """
 from __future__ import annotations
 
+import os
 import sys
 from pathlib import Path
+
+# Under pytest-xdist every worker is a process of its own on a 2-core machine: one torch (OpenMP) and BLAS thread
+# each, set before numpy or torch loads, so that two workers do not run four threads on two cores.  An explicit
+# setting wins.
+if os.environ.get("PYTEST_XDIST_WORKER"):
+    for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(_var, "1")
 
 import pytest
 
