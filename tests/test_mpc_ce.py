@@ -391,3 +391,26 @@ def test_results_state_the_learned_targets_against_the_reference():
     far = rows([1.00, 1.07], [1.0, 1.0], robust=False)        # mean 1.035, worst 1.07, 3.5 % above
     assert [ok for *_, ok in far] == [False, False, False]
     assert [ok for *_, ok in rows([1.00, 1.07], [1.0, 1.0], robust=True)] == [True, True, False]
+
+
+@pytest.mark.slow          # two planner runs per hedge (about 15 s)
+def test_tuning_command_quick_scores_against_the_oracle(tmp_path):
+    """``tune_mpc_ce --quick`` writes its choice and every run's figures; each score is the mean plus the worst peak
+    over the lag-aware oracle bound plus the hit rate, and the choice is the lowest."""
+    import json
+
+    from crashseat_env.baselines import tune_mpc_ce
+
+    out = tmp_path / "tuned.json"
+    assert tune_mpc_ce.main(["--quick", "--out", str(out)]) == 0
+    doc = json.loads(out.read_text())
+    assert doc["quick"] and doc["crashes"]["count"] == 2 and len(doc["oracle_peak_lumbar_N"]) == 2
+    runs = doc["sweep"]
+    assert {r["params"]["hedge"] for r in runs} == set(tune_mpc_ce.HEDGES)
+    for r in runs:
+        assert r["score"] == pytest.approx(r["mean_oracle_ratio"] + r["worst_oracle_ratio"] + r["hit_rate"])
+        assert r["worst_oracle_ratio"] >= r["mean_oracle_ratio"] > 0
+    assert doc["score_value"] == min(r["score"] for r in runs)
+    assert doc["params"]["hedge"] in tune_mpc_ce.HEDGES
+    with pytest.raises(SystemExit):
+        tune_mpc_ce.main(["--crashes", "0", "--out", str(out)])
