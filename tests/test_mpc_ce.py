@@ -18,9 +18,19 @@ CHEAP = dict(CHEAP_ORACLE, replan_rounds=2)
 DT = 1e-3
 
 
-def _env(occupants, pulses, equipment):
+def _env(occupants, pulses, equipment, **kwargs):
     return CrashSeatVectorEnv(len(occupants), occupant=occupants, pulse=pulses, equipment_kg=equipment,
-                              absorber="mrea", action_space="newtons", dt=DT)
+                              absorber="mrea", action_space="newtons", dt=DT, **kwargs)
+
+
+def _held_window(env, steps, force_N):
+    """The observations (N, steps + 1, d) of ``env`` from reset under a constant command, and the commands (N, steps)."""
+    obs, _ = env.reset(seed=0)
+    hist = [obs]
+    for _ in range(steps):
+        obs, *_ = env.step(np.full((env.num_envs, 1), force_N))
+        hist.append(obs)
+    return np.stack(hist, axis=1), np.full((env.num_envs, steps), float(force_N))
 
 
 def _commands(policy, env, steps):
@@ -111,12 +121,7 @@ def test_runs_with_the_scenario_withheld_through_evaluate():
 def test_identification_recovers_default_grid_crashes():
     cases = [("95M", "far27", 20.0), ("5F", "severe", 0.0), ("50M", "paper", 20.0), ("50M", "sled", 0.0)]
     env = _env([c[0] for c in cases], [c[1] for c in cases], [c[2] for c in cases])
-    obs, _ = env.reset(seed=0)
-    hist = [obs]
-    for _ in range(5):
-        obs, *_ = env.step(np.zeros((len(cases), 1)))
-        hist.append(obs)
-    ident = identify(np.stack(hist, axis=1), np.zeros((len(cases), 5)), DT)
+    ident = identify(*_held_window(env, 5, 0.0), DT)
     for i, (occ, pulse, eq) in enumerate(cases):
         p = get_pulse(pulse)
         assert abs(ident.peak_g[i] - p.peak_g) < 0.1          # g
@@ -128,15 +133,8 @@ def test_identification_recovers_default_grid_crashes():
 def test_identification_finds_the_lag_and_the_equipment_under_a_held_command():
     """The 15 kN hold makes the damper force tell the MR lag: 0 and 10 ms found, with the equipment, noise-free."""
     cases = [("50M", "far27", 20.0, 0.0), ("5F", "severe", 0.0, 0.01), ("95M", "paper", 10.0, 0.01)]
-    env = CrashSeatVectorEnv(len(cases), occupant=[c[0] for c in cases], pulse=[c[1] for c in cases],
-                             equipment_kg=[c[2] for c in cases], absorber="mrea", action_space="newtons", dt=DT,
-                             mr_lag_s=[c[3] for c in cases])
-    obs, _ = env.reset(seed=0)
-    hist = [obs]
-    for _ in range(5):
-        obs, *_ = env.step(np.full((len(cases), 1), 15e3))
-        hist.append(obs)
-    ident = identify(np.stack(hist, axis=1), np.full((len(cases), 5), 15e3), DT, lags=(0.0, 0.005, 0.01, 0.02))
+    env = _env([c[0] for c in cases], [c[1] for c in cases], [c[2] for c in cases], mr_lag_s=[c[3] for c in cases])
+    ident = identify(*_held_window(env, 5, 15e3), DT, lags=(0.0, 0.005, 0.01, 0.02))
     np.testing.assert_array_equal(ident.lag_s, [c[3] for c in cases])
     np.testing.assert_array_equal(ident.equipment_kg, [c[2] for c in cases])
     # without noise only the best match (and exact ties) is plausible, so the guard is the best match
@@ -292,15 +290,8 @@ def test_the_light_candidate_is_the_lightest_plausible_equipment():
     """Under sensor noise the plausible set spans several equipment masses early on; the light hedge's candidate is
     its lightest, the guard its heaviest, and the best match lies between them."""
     cases = [("5F", "far27", 0.0), ("50M", "paper", 20.0), ("95M", "sled", 10.0)]
-    env = CrashSeatVectorEnv(len(cases), occupant=[c[0] for c in cases], pulse=[c[1] for c in cases],
-                             equipment_kg=[c[2] for c in cases], absorber="mrea", action_space="newtons", dt=DT,
-                             sensor_noise_std=0.01)
-    obs, _ = env.reset(seed=0)
-    hist = [obs]
-    for _ in range(10):
-        obs, *_ = env.step(np.full((len(cases), 1), 15e3))
-        hist.append(obs)
-    ident = identify(np.stack(hist, axis=1), np.full((len(cases), 10), 15e3), DT)
+    env = _env([c[0] for c in cases], [c[1] for c in cases], [c[2] for c in cases], sensor_noise_std=0.01)
+    ident = identify(*_held_window(env, 10, 15e3), DT)
     plausible_kg = [ident.candidates[ident.plausible[i], 0] for i in range(len(cases))]
     np.testing.assert_array_equal(ident.light_equipment_kg, [p.min() for p in plausible_kg])
     np.testing.assert_array_equal(ident.guard_equipment_kg, [p.max() for p in plausible_kg])
