@@ -20,22 +20,27 @@ from pathlib import Path
 # (module __getattr__ below), so that the registry, the baselines and the command line start without them.
 
 PRETRAINED_DIR = Path(__file__).with_name("pretrained")
-#: Shipped crash controllers by name: ``pretrained`` (nominal training) and ``pretrained-robust`` (trained with
-#: sensor noise and MR lag) are the current versions, v2, trained by backpropagation through the torch twin
-#: (agents/twin_train.py; agents/pretrained/twin/ and twin-robust/); each earlier version stays loadable under
-#: its version's name: ``pretrained-v1`` and ``pretrained-robust-v1``, the PPO models of
-#: agents/configs/pretrained.toml and robust.toml (agents/pretrained/README.md).
-PRETRAINED_MODELS = {"pretrained": PRETRAINED_DIR / "twin" / "model.zip",
+#: Shipped crash controllers by name: ``pretrained`` (nominal training; v3, agents/pretrained/twin-edge/) and
+#: ``pretrained-robust`` (trained with sensor noise and MR lag; v2, twin-robust/) are the current versions,
+#: trained by backpropagation through the torch twin (agents/twin_train.py; v3 with the edge pools); each earlier
+#: version stays loadable under its version's name: ``pretrained-v2`` (twin/), and ``pretrained-v1`` and
+#: ``pretrained-robust-v1``, the PPO models of agents/configs/pretrained.toml and robust.toml
+#: (agents/pretrained/README.md).
+PRETRAINED_MODELS = {"pretrained": PRETRAINED_DIR / "twin-edge" / "model.zip",
                      "pretrained-robust": PRETRAINED_DIR / "twin-robust" / "model.zip",
+                     "pretrained-v2": PRETRAINED_DIR / "twin" / "model.zip",
                      "pretrained-v1": PRETRAINED_DIR / "model.zip",
                      "pretrained-robust-v1": PRETRAINED_DIR / "robust" / "model.zip"}
-#: The version each plain name means now (its earlier versions are ``<name>-v<k>``).
-PRETRAINED_VERSIONS = {"pretrained": 2, "pretrained-robust": 2}
+#: The version each plain name means now (its earlier versions are ``<name>-v<k>``), crash and ride controllers.
+PRETRAINED_VERSIONS = {"pretrained": 3, "pretrained-robust": 2, "pretrained-ride": 2}
 PRETRAINED = PRETRAINED_MODELS["pretrained"]
-#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v0): ``pretrained-ride`` (cloned from
-#: ``ride-crash-switched+pretrained``, then PPO; agents/pretrained/README.md).  They read the ride observation,
-#: so ``crashseat ride`` measures them, not ``crashseat evaluate``.
-RIDE_PRETRAINED_MODELS = {"pretrained-ride": PRETRAINED_DIR / "ride" / "model.zip"}
+#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v0): ``pretrained-ride`` (v2, trained on the
+#: ``helicopter`` vibration preset: cloned from ``ride-crash-switched-co+pretrained``, then PPO;
+#: agents/configs/ride-crash-helicopter.toml) and ``pretrained-ride-v1`` (the ``tones`` preset, cloned from
+#: ``ride-crash-switched+pretrained``; agents/configs/ride-crash.toml).  They read the ride observation, so
+#: ``crashseat ride`` measures them, not ``crashseat evaluate`` (agents/pretrained/README.md).
+RIDE_PRETRAINED_MODELS = {"pretrained-ride": PRETRAINED_DIR / "ride-helicopter" / "model.zip",
+                          "pretrained-ride-v1": PRETRAINED_DIR / "ride" / "model.zip"}
 
 
 def evaluation_condition(config: dict) -> dict | None:

@@ -52,8 +52,9 @@ def parse_args(argv=None, prog: str | None = None):
     ap.add_argument("--device", choices=("cpu", "cuda", "auto"))
     ap.add_argument("--no-final-eval", action="store_true", help="skip the final evaluation table")
     ap.add_argument("--export-pretrained", nargs="?", const="pretrained",
-                    choices=("pretrained", "pretrained-robust", "pretrained-ride"),
-                    help="copy the best model into agents/pretrained/ (or pretrained/robust/ for "
-                         "pretrained-robust, pretrained/ride/ for pretrained-ride, a ride-crash run): how the "
-                         "shipped policies are made")
+                    choices=("pretrained", "pretrained-robust", "pretrained-ride", "pretrained-v2", "pretrained-v1",
+                             "pretrained-robust-v1", "pretrained-ride-v1"),
+                    help="copy the best model into the folder of that shipped policy under agents/pretrained/ (a "
+                         "plain name: its current version; pretrained-ride and pretrained-ride-v1 take a "
+                         "ride-crash run): how the shipped policies are made")
     return ap.parse_args(argv)

@@ -118,22 +118,37 @@ def final_report(model_path: Path, run: Path, grid_name: str, crashes: int, summ
     return "\n".join(lines)
 
 
-def final_ride_evaluation(model_path: Path, run: Path, flight_systems: int,
-                          baselines=("ride-passive", "ride-crash-switched", "ride-crash-switched+pretrained"),
-                          crash_only=("soft-landing-feedback", "pretrained")) -> dict:
+#: The ride_env keys of a run that make its flight physics (the vibration, the suspension, the device): the final
+#: table flies these; the crash window and the settling are the evaluation's own (crashseat_env.ride_results).
+RIDE_PHYSICS_KEYS = ("vibration", "suspension_stiffness_N_per_m", "suspension_travel_m", "suspension_preload_fraction",
+                     "device")
+RIDE_BASELINES = ("ride-passive", "ride-crash-switched", "ride-crash-switched+pretrained")
+
+
+def ride_physics(config: TrainConfig) -> dict:
+    """The run's ride physics (:data:`RIDE_PHYSICS_KEYS` of its ``ride_env``), for the final table's envs."""
+    return {k: v for k, v in config.ride_env.items() if k in RIDE_PHYSICS_KEYS}
+
+
+def final_ride_evaluation(model_path: Path, run: Path, flight_systems: int, baselines=RIDE_BASELINES,
+                          crash_only=("soft-landing-feedback", "pretrained"), env_kwargs: dict | None = None) -> dict:
     """ride-crash: the trained controller beside the ride baselines (crashseat_env.ride_results), on the 24 crashes
     of the default grid (each at a random moment of a 3 s segment) and a REDUCED flight set of ``flight_systems``
-    10 s segments (docs/RESULTS.md: 1053), so that it takes a minute, not half an hour.  Written to
+    10 s segments (docs/RESULTS.md: 1053), so that it takes a minute, not half an hour, flown with ``env_kwargs``
+    (the run's vibration and device, :func:`ride_physics`; None: the task's defaults).  Written to
     evaluation_ride.json."""
     learned = load_sb3_policy(model_path)
     learned.name = "learned"
+    where = f", {env_kwargs}" if env_kwargs else ""
     print(f"ride-and-crash evaluation: {flight_systems} flight segments of {ride_results.FLIGHT_SEGMENT_S:g} s (a "
           f"REDUCED set: docs/RESULTS.md uses {ride_results.FLIGHT_SYSTEMS}), 24 crashes at random moments of 3 s "
-          "segments")
-    rows = [ride_results.measure_controller(spec, flight_systems=flight_systems) for spec in (learned, *baselines)]
+          f"segments{where}")
+    rows = [ride_results.measure_controller(spec, flight_systems=flight_systems, env_kwargs=env_kwargs)
+            for spec in (learned, *baselines)]
     data = {"controllers": rows, "crash_only": ride_results.crash_only_reference(crash_only),
             "flight_systems": flight_systems, "flight_segment_s": ride_results.FLIGHT_SEGMENT_S,
-            "response_force_N": ride_results.RESPONSE_FORCE_N, "reduced_flight_set": True}
+            "response_force_N": ride_results.RESPONSE_FORCE_N, "reduced_flight_set": True,
+            "env_kwargs": dict(env_kwargs or {})}
     print(ride_results.format_table(data))
     print(f"(ride figures over {rows[0]['flight_s']:.0f} s of settled flight: the reduced set, not the RESULTS.md one)")
     atomic_write_text(run / "evaluation_ride.json", ride_results.to_json(data) + "\n")

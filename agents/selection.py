@@ -33,19 +33,26 @@ VALIDATION_SEED = 20261215
 VALIDATION_RANGES = ("occupant_mass_kg", "equipment_kg", "dv_ftps", "peak_g")
 
 
-def validation_grid(config: dict, n: int | None = None, seed: int = VALIDATION_SEED) -> list[dict]:
+def validation_grid(config: dict, n: int | None = None, seed: int = VALIDATION_SEED,
+                    sampling: str = "uniform") -> list[dict]:
     """``n`` scenarios (default ``config["validation_scenarios"]``) on a Latin hypercube over the run's
     occupant mass, equipment, velocity-change and peak-g ranges: every range is cut into ``n`` equal strata
-    and each stratum is used once, so the edges of the training box are always represented."""
+    and each stratum is used once, so the edges of the training box are always represented.  With
+    ``sampling="arcsine"`` each coordinate is mapped through the arcsine law (``sin(pi u / 2) ** 2``, as the
+    env's ``range_sampling``): the strata crowd near both ends of every range, the corners of the box."""
     from crashseat_env.pulses import FT, triangle
 
     n = int(config["validation_scenarios"] if n is None else n)
     if n < 1:
         raise ValueError(f"validation_scenarios must be a positive integer, got {n!r}")
+    if sampling not in ("uniform", "arcsine"):
+        raise ValueError(f"sampling must be 'uniform' or 'arcsine', got {sampling!r}")
     rng = np.random.default_rng(seed)
     lo = np.array([config[k][0] for k in VALIDATION_RANGES], dtype=float)
     hi = np.array([config[k][1] for k in VALIDATION_RANGES], dtype=float)
     u = np.stack([(rng.permutation(n) + rng.random(n)) / n for _ in VALIDATION_RANGES], axis=1)
+    if sampling == "arcsine":
+        u = np.sin(0.5 * np.pi * u) ** 2
     grid = []
     for mass_kg, equipment_kg, dv_ftps, peak_g in lo + u * (hi - lo):
         mass_kg, equipment_kg = round(float(mass_kg), 1), round(float(equipment_kg), 1)

@@ -96,7 +96,7 @@ def open_run(args) -> tuple[TrainConfig, Path, RunLock]:
         config = resume.resume_config(run, cli_overrides(args), args.force, args.config)
         return config, run, RunLock(run).acquire()
     config = load_config(args)
-    want = "ride-crash" if args.export_pretrained == "pretrained-ride" else "crash"
+    want = "ride-crash" if (args.export_pretrained or "").startswith("pretrained-ride") else "crash"
     if args.export_pretrained and config.task != want:
         raise ValueError(f"--export-pretrained {args.export_pretrained} ships a policy of task {want!r}; "
                          f"this run's task is {config.task!r}" + (" (use --export-pretrained pretrained-ride)"
@@ -232,7 +232,10 @@ def main(argv=None, callbacks=(), prog: str = "train.py") -> int:
         chosen = best if best.is_file() else run / "final_model.zip"
         summary = None
         if not args.no_final_eval and not config.task_spec.starts_at_impact:
-            summary = final.ride_summary(final.final_ride_evaluation(chosen, run, config.final_eval_flight_systems))
+            teacher = config.imitation_teacher
+            baselines = final.RIDE_BASELINES + ((teacher,) if teacher and teacher not in final.RIDE_BASELINES else ())
+            summary = final.ride_summary(final.final_ride_evaluation(chosen, run, config.final_eval_flight_systems,
+                                                                     baselines, env_kwargs=final.ride_physics(config)))
         elif not args.no_final_eval:
             summary = final.final_evaluation(chosen, run, config.final_eval_grid, prefetch=prefetch)["summary"]
     if args.export_pretrained:

@@ -2,6 +2,8 @@
 
 This module owns the twin-trained recipe: the training pool (crashes drawn from the training ranges, never
 the scored grids, each with its oracle bound as the per-crash normaliser, solved once and kept in a file),
+the optional edge pool (more crashes of the same ranges, only where a constant command keeps the stroke
+within its limit near the device limit: the feasibility edge, which a uniform draw barely samples),
 the policy (the shipped PPO policy's network: basic observation and its history 2, 5, 10 and 20 ms back,
 normalised with the shipped statistics, 50 -> 64 -> 64 -> 1, tanh; warm-started from ``pretrained``'s
 weights), the loss (a smooth maximum over the episode of the lumbar load over the crash's bound, plus a
@@ -10,6 +12,7 @@ the trained network as an SB3 PPO zip with the shipped statistics and manifest, 
 (``crashseat score PATH.zip``, agents/policy.py) plays it in the real simulator.
 
     python -m crashseat_env.agents.twin_train --out runs/twin            # train, then evaluate on validation
+    python -m crashseat_env.agents.twin_train --out runs/edge --edge 64  # with 64 edge crashes (32 select)
 """
 from __future__ import annotations
 
@@ -38,16 +41,22 @@ PRETRAINED_DIR = Path(__file__).resolve().parent / "pretrained"
 POOL_SEED = 777
 
 
-def draw_crashes(n: int, seed: int = POOL_SEED, ranges: dict = RANGES) -> list[dict]:
-    """``n`` scenarios drawn uniformly from ``ranges`` (occupant mass, equipment, triangle dv and peak)."""
+def draw_crashes(n: int, seed: int = POOL_SEED, ranges: dict = RANGES, sampling: str = "uniform") -> list[dict]:
+    """``n`` scenarios drawn from ``ranges`` (occupant mass, equipment, triangle dv and peak): uniformly, or with
+    ``sampling="arcsine"`` more near both ends of each range (as the env's ``range_sampling``)."""
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
+    if sampling not in ("uniform", "arcsine"):
+        raise ValueError(f"sampling must be 'uniform' or 'arcsine', got {sampling!r}")
     rng = np.random.default_rng(seed)
     keys = ("occupant_mass_kg", "equipment_kg", "dv_ftps", "peak_g")
     lo = np.array([ranges[k][0] for k in keys])
     hi = np.array([ranges[k][1] for k in keys])
+    u = rng.random((n, 4))
+    if sampling == "arcsine":               # density 1 / (pi sqrt(x (1 - x))), as crashseat_env.scenarios
+        u = np.sin(0.5 * np.pi * u) ** 2
     out = []
-    for mass, eq, dv, pk in lo + rng.random((n, 4)) * (hi - lo):
+    for mass, eq, dv, pk in lo + u * (hi - lo):
         mass, eq, dv, pk = round(float(mass), 1), round(float(eq), 1), round(float(dv), 2), round(float(pk), 2)
         out.append({"occupant": mass, "equipment_kg": eq,
                     "pulse": triangle(peak_g=pk, dv_mps=dv * FT, name=f"tri{pk:g}g{dv:g}fps")})
@@ -62,11 +71,51 @@ def scenario_params(scenarios: list[dict]):
 
 def pool(n: int, path: Path, seed: int = POOL_SEED) -> dict:
     """The training pool: ``n`` crashes of :func:`draw_crashes` and their oracle bounds (the oracle with its
-    constant-ideal start only, ``OracleSettings(starts="constant-ideal")``, about 0.3 s a crash), read from
+    constant-ideal start only, ``OracleSettings(starts="constant-ideal")``, about 0.5 s a crash), read from
     ``path`` when it holds the same draw, else solved and written there."""
+    return _bounds(draw_crashes(n, seed), path, seed, "pool")
+
+
+#: The edge pool's seed and its band of constant-ideal forces (N): crashes that a constant MREA command can still
+#: keep off the end-stop, but only near the device limit (13 kN up to just below 15 kN).
+EDGE_SEED = 778
+EDGE_BAND_N = (13e3, 14.95e3)
+#: The edge pools :func:`edge_pool` draws: ``band`` (uniform draws inside :data:`EDGE_BAND_N`) and ``corners``
+#: (arcsine draws, more near the ends of every range, any a constant command keeps off the end-stop).
+EDGE_KINDS = {"band": {"band_N": EDGE_BAND_N, "sampling": "uniform"},
+              "corners": {"band_N": (0.0, EDGE_BAND_N[1]), "sampling": "arcsine"}}
+
+
+def draw_edge_crashes(n: int, seed: int = EDGE_SEED, band_N=EDGE_BAND_N, ranges: dict = RANGES,
+                      max_draws: int = 200_000, sampling: str = "uniform") -> list[dict]:
+    """``n`` crashes of the training ranges at the feasibility edge: drawn (seed ``seed``, in rounds of 2048;
+    ``sampling`` as :func:`draw_crashes`) and kept, in draw order, where the constant MREA command that just
+    uses the whole stroke (rollout.full_stroke_constant_force) lies in ``band_N``.  A uniform pool holds few of
+    them (4 of 256 above 13.5 kN), although that is where the stroke limit binds and a policy grazes the
+    end-stop."""
+    from crashseat_env.rollout import full_stroke_constant_force
+
+    if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    if not (0 <= band_N[0] < band_N[1]):
+        raise ValueError(f"band_N must be (low, high) with 0 <= low < high, got {band_N!r}")
+    out, drawn, round_ = [], 0, 0
+    while len(out) < n:
+        if drawn >= max_draws:
+            raise ValueError(f"only {len(out)} of {n} edge crashes in {drawn} draws: band_N {band_N!r} is too narrow")
+        batch = draw_crashes(2048, seed=seed + 1000 * round_, ranges=ranges, sampling=sampling)
+        force, _, ok = full_stroke_constant_force(scenario_params(batch), "mrea", dt=1e-3)
+        inside = np.asarray(ok, bool) & (np.asarray(force) >= band_N[0]) & (np.asarray(force) < band_N[1])
+        out += [s for s, keep in zip(batch, inside) if keep]
+        drawn, round_ = drawn + 2048, round_ + 1
+    return out[:n]
+
+
+def _bounds(scen: list[dict], path: Path, seed: int, what: str) -> dict:
+    """``scen`` with their oracle bounds (constant-ideal start), read from ``path`` when it holds the same draw,
+    else solved and written there."""
     from crashseat_env.baselines.oracle import OracleSettings, solve_batch
 
-    scen = draw_crashes(n, seed)
     key = [[s["occupant"], s["equipment_kg"], s["pulse"].name] for s in scen]
     path = Path(path)
     if path.exists():
@@ -77,11 +126,26 @@ def pool(n: int, path: Path, seed: int = POOL_SEED) -> dict:
     res = solve_batch(scenario_params(scen), settings=OracleSettings(starts="constant-ideal"), progress=True)
     bound = np.array([r["peak_lumbar_N"] for r in res])
     hit = np.array([bool(r["end_stop_hit"]) for r in res])
-    print(f"pool: {n} oracle bounds in {time.perf_counter() - t0:.0f} s ({int(hit.sum())} with an end-stop hit)",
-          flush=True)
+    print(f"{what}: {len(scen)} oracle bounds in {time.perf_counter() - t0:.0f} s ({int(hit.sum())} with an "
+          "end-stop hit)", flush=True)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps({"key": key, "seed": seed, "bound_N": bound.tolist(), "hit": hit.tolist()}))
     return {"scenarios": scen, "bound_N": bound, "hit": hit}
+
+
+def edge_pool(n: int, path: Path, seed: int = EDGE_SEED, kind: str = "band") -> dict:
+    """The edge pool: ``n`` crashes of :func:`draw_edge_crashes` of one of :data:`EDGE_KINDS` and their oracle
+    bounds, cached as :func:`pool`'s."""
+    if kind not in EDGE_KINDS:
+        raise ValueError(f"kind must be one of {sorted(EDGE_KINDS)}, got {kind!r}")
+    return _bounds(draw_edge_crashes(n, seed, **EDGE_KINDS[kind]), path, seed, f"edge pool ({kind})")
+
+
+def merge_pools(main: dict, edge: dict) -> dict:
+    """One pool of ``main``'s crashes followed by ``edge``'s, with ``n_main`` = len(main's)."""
+    return {"scenarios": list(main["scenarios"]) + list(edge["scenarios"]),
+            "bound_N": np.concatenate([main["bound_N"], edge["bound_N"]]),
+            "hit": np.concatenate([main["hit"], edge["hit"]]), "n_main": len(main["scenarios"])}
 
 
 class TwinPolicy(torch.nn.Module):
@@ -182,7 +246,7 @@ def train(pool_doc: dict, iterations: int = 1000, batch_size: int = 32, steps: i
           tau=(0.02, 0.003), margin_m: float = 0.003, worst_weight: float = 0.0, seed: int = 0, policy=None,
           leak: float = 0.02, leg_grad: bool = True, log_every: int = 20, clip_grad: float = 1.0,
           time_limit_s: float | None = None, eval_every: int = 25, eval_size: int = 64, lr_end: float | None = None,
-          noise_std: float = 0.0, lag_range=(0.0, 0.0)):
+          noise_std: float = 0.0, lag_range=(0.0, 0.0), eval_edge: int = 0):
     """Adam on the twin's loss over batches drawn from the pool; returns (policy, history of dicts).
 
     Every ``eval_every`` iterations the policy is played in the twin (no gradient) on ``eval_size`` fixed crashes
@@ -190,7 +254,9 @@ def train(pool_doc: dict, iterations: int = 1000, batch_size: int = 32, steps: i
     limit, averaged); the best weights seen are the ones returned (``history`` marks the evaluations).
     ``noise_std`` and ``lag_range`` train for the robust condition: sensor noise on what the policy sees and an MR
     lag drawn per crash and iteration from the range (the evaluation then uses the range's middle and the noise,
-    with a fixed noise draw)."""
+    with a fixed noise draw).  A pool merged with an edge pool (:func:`merge_pools`, ``n_main``) is trained on
+    whole; its evaluation crashes are the first ``eval_size`` of the main pool and the first ``eval_edge`` of the
+    edge pool, so that the kept iterate is scored where the stroke limit binds too."""
     torch.manual_seed(seed)
     rng = np.random.default_rng(seed)
     policy = policy or pretrained_policy()
@@ -204,7 +270,10 @@ def train(pool_doc: dict, iterations: int = 1000, batch_size: int = 32, steps: i
     full = tw.TwinBatch.from_params(scenario_params(scen), steps)
     opt = torch.optim.Adam(policy.parameters(), lr=lr)
     history = []
-    eval_idx = np.arange(min(eval_size, len(scen)))
+    n_main = int(np.sum(keep < pool_doc.get("n_main", len(pool_doc["scenarios"]))))
+    if eval_edge < 0 or eval_edge > len(scen) - n_main:
+        raise ValueError(f"eval_edge must be in [0, {len(scen) - n_main}] (the edge crashes kept), got {eval_edge}")
+    eval_idx = np.concatenate([np.arange(min(eval_size, n_main)), n_main + np.arange(eval_edge)])
     eval_batch = full.select(eval_idx)
     robust = bool(noise_std) or lag_range[1] > 0
     if robust:
@@ -292,17 +361,26 @@ def export(policy: TwinPolicy, out_zip, extra: dict | None = None, base: Path = 
     return out_zip
 
 
-def validation_score(model_zip, env_kwargs: dict | None = None) -> dict:
+#: The seed of the corners validation set (:func:`validation_score` with ``sampling="arcsine"``): not the
+#: validation set's, not a pool's.
+CORNERS_VALIDATION_SEED = 20261216
+
+
+def validation_score(model_zip, env_kwargs: dict | None = None, sampling: str = "uniform") -> dict:
     """The validation score (agents/selection.py: mean + worst peak / bound plus hits on the 48 validation
     crashes of the shipped ranges) of a model unit, played in the real simulator (under ``env_kwargs``' noise and
-    lag, against the oracle bound under them, as train.py's robust runs are selected)."""
+    lag, against the oracle bound under them, as train.py's robust runs are selected).  ``sampling="arcsine"``:
+    the same score on the corners validation set, an arcsine Latin hypercube of the ranges (seed
+    :data:`CORNERS_VALIDATION_SEED`), where the ranges' ends meet; the shipped v3 was kept by the sum of the two."""
     from crashseat_env import evaluate as ev
 
     from .policy import load_sb3_policy
     from .prefetch import oracle_peaks
-    from .selection import selection_score, validation_grid
+    from .selection import VALIDATION_SEED, selection_score, validation_grid
 
-    grid = validation_grid({**{k: list(v) for k, v in RANGES.items()}, "validation_scenarios": 48})
+    seed = CORNERS_VALIDATION_SEED if sampling == "arcsine" else VALIDATION_SEED
+    grid = validation_grid({**{k: list(v) for k, v in RANGES.items()}, "validation_scenarios": 48}, seed=seed,
+                           sampling=sampling)
     bound = oracle_peaks(grid, env_kwargs)
     records = ev.run_policy(load_sb3_policy(model_zip), grid, env_kwargs=env_kwargs)["records"]
     return selection_score("validation", records, bound)
@@ -326,6 +404,14 @@ def main(argv=None) -> int:
     ap.add_argument("--noise", type=float, default=0.0, help="sensor noise std (scaled units) the policy sees")
     ap.add_argument("--lag", type=float, nargs=2, default=(0.0, 0.0), help="MR lag range (s), drawn per crash")
     ap.add_argument("--time-limit", type=float, default=None, help="stop training after this many seconds")
+    ap.add_argument("--edge", type=int, default=0,
+                    help="crashes at the feasibility edge added to the pool (draw_edge_crashes; default none)")
+    ap.add_argument("--edge-file", type=Path, default=None, help="the edge pool's bounds file (default OUT/edge.json)")
+    ap.add_argument("--edge-kind", choices=sorted(EDGE_KINDS), default="band",
+                    help="band: uniform draws whose constant-ideal force is 13-14.95 kN; corners: arcsine draws, "
+                         "more near the ends of every range (default band)")
+    ap.add_argument("--eval-edge", type=int, default=None,
+                    help="edge crashes among the evaluation crashes that pick the kept iterate (default half of --edge)")
     ap.add_argument("--init", type=Path, default=None,
                     help="start from the unit in this folder (model.zip, model.obs_stats.json; default: pretrained)")
     a = ap.parse_args(argv)
@@ -338,6 +424,11 @@ def main(argv=None) -> int:
     for name, v in (("--lr", a.lr), ("--lr-end", a.lr if a.lr_end is None else a.lr_end)):
         if not (v > 0 and math.isfinite(v)):
             ap.error(f"{name} must be a positive number, got {v}")
+    if a.edge < 0:
+        ap.error(f"--edge must be at least 0, got {a.edge}")
+    eval_edge = a.edge // 2 if a.eval_edge is None else a.eval_edge
+    if not 0 <= eval_edge <= a.edge:
+        ap.error(f"--eval-edge must be in [0, --edge ({a.edge})], got {eval_edge}")
     if not 0 <= a.margin_mm < 50:
         ap.error(f"--margin-mm must be in [0, 50), got {a.margin_mm}")
     if not 0 <= a.noise <= 1:
@@ -348,6 +439,10 @@ def main(argv=None) -> int:
         ap.error(f"--tau must be two positive numbers, start >= end, got {a.tau}")
     torch.set_num_threads(1)
     doc = pool(a.pool, a.pool_file or a.out / "pool.json")
+    if a.edge:
+        edge = edge_pool(a.edge, a.edge_file or a.out / "edge.json", kind=a.edge_kind)
+        eval_edge = min(eval_edge, int(np.sum(~edge["hit"])))
+        doc = merge_pools(doc, edge)
     init = None
     if a.init is not None:
         if not ((a.init / "model.zip").is_file() and (a.init / "model.obs_stats.json").is_file()):
@@ -356,7 +451,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     policy, history = train(doc, a.iterations, a.batch, a.steps, a.lr, tuple(a.tau), a.margin_mm / 1000.0,
                             a.worst_weight, a.seed, init, leg_grad=not a.no_leg_grad, time_limit_s=a.time_limit,
-                            lr_end=a.lr_end, noise_std=a.noise, lag_range=tuple(a.lag))
+                            lr_end=a.lr_end, noise_std=a.noise, lag_range=tuple(a.lag), eval_edge=eval_edge)
     seconds = time.perf_counter() - t0
     out_zip = export(policy, a.out / "model.zip", {"trained_by": "agents/twin_train.py (BPTT through the twin)"},
                      base=a.init or PRETRAINED_DIR)
@@ -367,9 +462,12 @@ def main(argv=None) -> int:
     if a.noise or a.lag[1] > 0:             # as agents.evaluation_condition: the noise, the lag range's middle
         condition = {"sensor_noise_std": a.noise, "mr_lag_s": 0.5 * (a.lag[0] + a.lag[1])}
     val = validation_score(out_zip, condition)
-    (a.out / "validation.json").write_text(json.dumps(val))
-    print(f"validation (real simulator): score {val['score']:.3f}  mean {val['mean_peak_over_bound']:.4f}  worst "
-          f"{val['worst_peak_over_bound']:.4f}  hits {val['end_stop_hits']}", flush=True)
+    corners = validation_score(out_zip, condition, sampling="arcsine")
+    (a.out / "validation.json").write_text(json.dumps({**val, "corners": corners}))
+    for what, v in (("validation", val), ("corners validation", corners)):
+        print(f"{what} (real simulator): score {v['score']:.4f}  mean {v['mean_peak_over_bound']:.4f}  worst "
+              f"{v['worst_peak_over_bound']:.4f}  hits {v['end_stop_hits']}", flush=True)
+    print(f"sum of the two: {val['score'] + corners['score']:.4f} (the rule that kept the shipped v3)", flush=True)
     return 0
 
 

@@ -676,7 +676,9 @@ def _learned_note(data: dict) -> list[str]:
             f"segments drawn from the training ranges) is the one after {step:,} PPO steps"
             + (": the clone itself, before any PPO update." if step == 0 else "."))
     cloned = meta.get("imitation") or {}
-    return [f"`{LEARNED_RIDE_POLICY}` was trained by `{meta.get('command')}` on {meta.get('machine')}: "
+    vibration = (config.get("ride_env") or {}).get("vibration") or {}
+    flown = f" on the `{vibration['preset']}` vibration preset" if "preset" in vibration else ""
+    return [f"`{LEARNED_RIDE_POLICY}` was trained{flown} by `{meta.get('command')}` on {meta.get('machine')}: "
             f"{meta.get('num_timesteps'):,} PPO steps in {meta.get('wall_s', 0):.0f} s, after cloning "
             f"`{config.get('imitation_teacher')}` in {config.get('imitation_rounds')} DAgger rounds of "
             f"{config.get('imitation_scenarios')} segments (agents/imitation.py"

@@ -24,13 +24,14 @@ def test_pretrained_policy_loads_and_evaluates(name):
 
 
 def test_each_earlier_version_stays_loadable_under_its_name():
-    from crashseat_env.agents import PRETRAINED_VERSIONS
+    from crashseat_env.agents import PRETRAINED_VERSIONS, RIDE_PRETRAINED_MODELS
 
+    shipped = {**PRETRAINED_MODELS, **RIDE_PRETRAINED_MODELS}
     for name, version in PRETRAINED_VERSIONS.items():
-        assert version >= 2 and PRETRAINED_MODELS[name].is_file()
+        assert version >= 2 and shipped[name].is_file()
         for k in range(1, version):
-            old = PRETRAINED_MODELS[f"{name}-v{k}"]
-            assert old.is_file() and old != PRETRAINED_MODELS[name]
+            old = shipped[f"{name}-v{k}"]
+            assert old.is_file() and old != shipped[name]
 
 
 def test_unknown_pretrained_name_is_a_clear_error():
@@ -51,10 +52,18 @@ def test_evaluate_cli_accepts_pretrained(tmp_path):
 #: Compared to float32 round-off, not bit for bit, so that another torch build (a CUDA one, another version)
 #: passes while a change of the pipeline (a lost lag, other statistics, a wrong scale) fails by far.
 #: ``pretrained-robust``'s were recorded again when it was retrained on CrashSeat-v1 (a new model).  The v1 models
-#: keep their records under their version names; ``pretrained`` and ``pretrained-robust`` (v2, trained through the
-#: torch twin) were recorded when they were shipped.
+#: keep their records under their version names; ``pretrained-robust`` (v2, trained through the torch twin) and
+#: ``pretrained`` (v3, the same with the edge pools; its v2 record kept as ``pretrained-v2``) were recorded when
+#: they were shipped.
 PINNED_ACTIONS = {
     "pretrained": [
+        ["0x1.5c09462150000p+13", "0x0.0p+0", "0x0.0p+0"],
+        ["0x1.46987e1be0000p+13", "0x0.0p+0", "0x1.fc32444000000p+7"],
+        ["0x1.32706156e0000p+13", "0x0.0p+0", "0x0.0p+0"],
+        ["0x1.d4c0000000000p+13", "0x0.0p+0", "0x1.44c3445800000p+9"],
+        ["0x1.8523c39b60000p+13", "0x0.0p+0", "0x0.0p+0"],
+        ["0x1.6e5be059a0000p+13", "0x0.0p+0", "0x0.0p+0"]],
+    "pretrained-v2": [
         ["0x1.57a60359e0000p+13", "0x0.0p+0", "0x0.0p+0"],
         ["0x1.406f3e2b40000p+13", "0x0.0p+0", "0x1.036f718400000p+9"],
         ["0x1.26ce1f9000000p+13", "0x0.0p+0", "0x0.0p+0"],

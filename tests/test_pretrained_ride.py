@@ -1,4 +1,4 @@
-"""The shipped ride-and-crash controller (agents/pretrained/ride/) loads as a ride policy, is measured by the
+"""The shipped ride-and-crash controller (agents/pretrained/ride-helicopter/; v1 in ride/) loads as a ride policy, is measured by the
 ride commands and is refused by the crash task's."""
 import json
 
@@ -23,8 +23,19 @@ def test_it_is_installed_with_its_recipe_and_is_not_a_crash_task_model():
     meta = json.loads(path.with_name("training_summary.json").read_text())
     assert meta["command"].startswith("python train.py") and "--export-pretrained pretrained-ride" in meta["command"]
     assert meta["env_id"] == RIDE_ENV_ID and meta["config"]["task"] == "ride-crash"
-    assert meta["config"]["imitation_teacher"] == "ride-crash-switched+pretrained"
+    assert meta["config"]["imitation_teacher"] == "ride-crash-switched-co+pretrained"
+    assert meta["config"]["ride_env"] == {"vibration": {"preset": "helicopter"}}
     assert meta["selection"]["select_by"] == "validation" and meta["selection"]["num_timesteps"] >= 0
+
+
+def test_its_first_version_stays_loadable_as_the_tones_presets_controller():
+    old = RIDE_PRETRAINED_MODELS[NAME + "-v1"]
+    assert old.is_file() and old != RIDE_PRETRAINED_MODELS[NAME]
+    meta = json.loads(old.with_name("training_summary.json").read_text())
+    assert meta["config"]["imitation_teacher"] == "ride-crash-switched+pretrained"
+    assert not (meta["config"].get("ride_env") or {}).get("vibration")
+    policy = resolve(NAME + "-v1")
+    assert policy.observe == "ride" and policy.obs_rms.mean.shape == (60,)
 
 
 def test_it_loads_as_a_ride_policy_by_every_route():

@@ -26,6 +26,22 @@ def test_validation_grid_is_a_latin_hypercube_of_the_training_ranges():
         assert lo <= ordered[0] and ordered[-1] <= hi, key
 
 
+def test_the_arcsine_validation_grid_is_the_latin_hypercube_mapped_to_the_corners():
+    """Each coordinate's k-th smallest lies in the arcsine image of the k-th stratum, so the strata crowd near both
+    ends of every range: a quarter of the points within 5 % of an end on each axis, against 10 % uniformly."""
+    x = _values(validation_grid(CONFIG, sampling="arcsine"))
+    k = np.arange(48)
+    for j, (key, rounding) in enumerate(zip(VALIDATION_RANGES, (0.05, 0.05, 0.005, 0.005))):
+        lo, hi = CONFIG[key]
+        ordered = np.sort(x[:, j])
+        edges = lo + (hi - lo) * np.sin(0.5 * np.pi * np.arange(49) / 48) ** 2
+        assert np.all(ordered >= edges[k] - rounding - 1e-9) and np.all(ordered <= edges[k + 1] + rounding + 1e-9), key
+        near = np.mean((ordered - lo < 0.05 * (hi - lo)) | (hi - ordered < 0.05 * (hi - lo)))
+        assert near >= 0.25, key
+    with pytest.raises(ValueError, match="sampling"):
+        validation_grid(CONFIG, sampling="corners")
+
+
 def test_validation_grid_is_fixed_and_follows_the_ranges_not_the_seed():
     a, b = validation_grid(CONFIG), validation_grid({**CONFIG, "seed": 7})
     assert [(s["occupant"], s["equipment_kg"], s["pulse"].name) for s in a] == \

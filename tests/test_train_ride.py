@@ -71,6 +71,10 @@ def test_task_from_the_command_line_and_the_shipped_config(tmp_path):
     shipped = train.load_config(train.parse_args(["--config", str(ROOT / "agents" / "configs" / "ride-crash.toml")]))
     assert shipped.task == "ride-crash" and isinstance(shipped.env_config(), RideConfig)
     assert 0.995 <= shipped.algo_kwargs["gamma"] < 1.0 and shipped.normalize_obs
+    heli = train.load_config(train.parse_args(["--config", str(ROOT / "agents" / "configs" /
+                                                            "ride-crash-helicopter.toml")]))
+    assert heli.env_config().vibration == {"preset": "helicopter"}
+    assert heli.imitation_teacher == "ride-crash-switched-co+pretrained"
     cfg = tmp_path / "c.toml"
     cfg.write_text('task = "ride-crash"\nsegment_s = 0.6\n[reward_weights]\nride = 4.0\n')
     c = train.load_config(train.parse_args(["--config", str(cfg)]))
@@ -269,8 +273,27 @@ def test_final_ride_table_says_it_is_the_reduced_set(tmp_path, capsys):
     c = TrainConfig(**SHORT, num_envs=2)
     model = sb3.PPO("MlpPolicy", train.make_env(c), n_steps=8, batch_size=16, seed=0)
     c.pipeline.save(model, tmp_path / "m.zip")
-    data = final_ride_evaluation(tmp_path / "m.zip", tmp_path, 6, baselines=("ride-passive",), crash_only=())
+    from crashseat_env import ride_results
+
+    heli = {"vibration": {"preset": "helicopter"}}
+    data = final_ride_evaluation(tmp_path / "m.zip", tmp_path, 6, baselines=("ride-passive",), crash_only=(),
+                                 env_kwargs=heli)
     out = capsys.readouterr().out
-    assert "REDUCED" in out and "| `learned` |" in out and "| `ride-passive` |" in out
+    assert "REDUCED" in out and "| `learned` |" in out and "| `ride-passive` |" in out and "helicopter" in out
     assert [r["controller"] for r in data["controllers"]] == ["learned", "ride-passive"]
-    assert json.loads((tmp_path / "evaluation_ride.json").read_text())["flight_systems"] == 6
+    written = json.loads((tmp_path / "evaluation_ride.json").read_text())
+    assert written["flight_systems"] == 6 and written["env_kwargs"] == heli
+    # the table flies the run's vibration, not the task's default
+    passive = data["controllers"][1]["ride_aw_mps2"]
+    assert passive == pytest.approx(ride_results.measure_controller("ride-passive", flight_systems=6,
+                                                                    env_kwargs=heli)["ride_aw_mps2"], rel=1e-12)
+    assert passive > 2.0 * ride_results.measure_controller("ride-passive", flight_systems=6)["ride_aw_mps2"]
+
+
+def test_the_final_ride_table_flies_the_runs_physics_not_its_protocol():
+    from crashseat_env.agents.final import ride_physics
+
+    c = TrainConfig(task="ride-crash", ride_env={"vibration": {"preset": "helicopter"}, "ride_settle_s": 1.0,
+                                                 "crash_time_range_s": [0.5, 1.0], "device": "mr-yield"})
+    assert ride_physics(c) == {"vibration": {"preset": "helicopter"}, "device": "mr-yield"}
+    assert ride_physics(TrainConfig(task="ride-crash")) == {}

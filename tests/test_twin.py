@@ -145,7 +145,7 @@ def test_training_keeps_the_best_evaluated_weights():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("folder", ["twin", "twin-robust", "twin-stage5"])
+@pytest.mark.parametrize("folder", ["twin-edge", "twin", "twin-robust", "twin-stage5"])
 def test_shipped_twin_unit_loads_and_plays(folder):
     """agents/pretrained/twin/ (the BPTT-trained network) is a loadable unit: its manifest, statistics and
     weights check, and it plays a crash in the real simulator."""
@@ -159,3 +159,42 @@ def test_shipped_twin_unit_loads_and_plays(folder):
     pol = load_sb3_policy(unit)
     rec = ev.run_policy(pol, [{"occupant": "50M", "pulse": "paper", "equipment_kg": 0.0}])["records"][0]
     assert np.isfinite(rec["peak_lumbar_N"]) and 0 < rec["stroke_max_m"]
+
+
+@pytest.mark.slow
+def test_edge_crashes_lie_in_their_band_of_constant_forces():
+    """The edge pool's crashes are those a constant MREA command keeps off the end-stop only near the device limit."""
+    from crashseat_env.agents import twin_train as tt
+    from crashseat_env.rollout import full_stroke_constant_force
+
+    band = (12e3, 14.95e3)
+    scen = tt.draw_edge_crashes(5, band_N=band)
+    force, _, ok = full_stroke_constant_force(tt.scenario_params(scen), "mrea", dt=1e-3)
+    assert len(scen) == 5 and np.all(ok)
+    assert np.all((np.asarray(force) >= band[0]) & (np.asarray(force) < band[1]))
+    with pytest.raises(ValueError, match="band_N"):
+        tt.draw_edge_crashes(5, band_N=(15e3, 14e3))
+
+
+@pytest.mark.slow
+def test_training_scores_the_kept_iterate_on_the_edge_crashes_too():
+    """With a merged pool the evaluation crashes are the main pool's first ``eval_size`` and the edge pool's first
+    ``eval_edge``: the recorded score is the one of exactly those crashes."""
+    from crashseat_env.agents import twin_train as tt
+
+    main = {"scenarios": tt.draw_crashes(4, seed=2), "bound_N": np.full(4, 6000.0), "hit": np.zeros(4, bool)}
+    edge = {"scenarios": tt.draw_crashes(3, seed=5), "bound_N": np.full(3, 7000.0), "hit": np.zeros(3, bool)}
+    doc = tt.merge_pools(main, edge)
+    pol, history = tt.train(doc, iterations=2, batch_size=3, steps=30, lr=1e-3, eval_every=2, eval_size=2,
+                            eval_edge=2, log_every=100)
+    scen = main["scenarios"][:2] + edge["scenarios"][:2]
+    bound = torch.tensor([6000.0, 6000.0, 7000.0, 7000.0], dtype=torch.float64)
+    batch = tw.TwinBatch.from_params(tt.scenario_params(scen), 30)
+    with torch.no_grad():
+        loads, strokes, _ = tt.rollout(pol, batch)
+    peak = (loads / bound[None]).max(dim=0).values
+    past = (strokes.max(dim=0).values > batch.stroke_limit).double()
+    best = min(h["eval_score"] for h in history if "eval_score" in h)
+    assert float((peak + past).mean() + peak.max()) == pytest.approx(best, rel=1e-12)
+    with pytest.raises(ValueError, match="eval_edge"):
+        tt.train(doc, iterations=1, batch_size=2, steps=10, eval_edge=4)
