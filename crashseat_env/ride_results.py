@@ -57,9 +57,10 @@ TARGET_FLIGHT_S = 10_000.0
 MAX_FLIGHT_SYSTEMS = 10_000
 RESPONSE_FORCE_N = 2000.0
 #: The controllers of the RESULTS section: the ride yardsticks, then the switched one with the shipped learned
-#: crash controller as its crash part.
+#: crash controller as its crash part, the learned ride controller and its first version (trained on this,
+#: the ``tones`` preset; version 2 was trained on ``helicopter``).
 RIDE_CONTROLLERS = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched", "ride-crash-switched",
-                    "ride-crash-switched+pretrained", "pretrained-ride")
+                    "ride-crash-switched+pretrained", "pretrained-ride", "pretrained-ride-v1")
 #: The second ride table of RESULTS: the controllers measured again on the ``helicopter`` vibration preset (the
 #: rotor with a 1/rev tone and manoeuvre content, where semi-active control can win; docs/MODEL.md), the
 #: clipped-optimal law (tuned there) and its switched controller among them.
