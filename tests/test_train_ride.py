@@ -297,3 +297,15 @@ def test_the_final_ride_table_flies_the_runs_physics_not_its_protocol():
                                                  "crash_time_range_s": [0.5, 1.0], "device": "mr-yield"})
     assert ride_physics(c) == {"vibration": {"preset": "helicopter"}, "device": "mr-yield"}
     assert ride_physics(TrainConfig(task="ride-crash")) == {}
+
+
+def test_a_versioned_ride_export_is_still_refused_for_a_crash_run():
+    """--export-pretrained takes versioned names (an old recipe exports into its own folder); the task check
+    holds for them too."""
+    args = train.parse_args(["--export-pretrained", "pretrained-ride-v1"])
+    assert args.export_pretrained == "pretrained-ride-v1"
+    with pytest.raises(ValueError, match="ships a policy of task 'ride-crash'"):
+        train.open_run(args)
+    assert train.parse_args(["--export-pretrained", "pretrained-v1"]).export_pretrained == "pretrained-v1"
+    with pytest.raises(SystemExit):
+        train.parse_args(["--export-pretrained", "pretrained-v9"])
