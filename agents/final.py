@@ -130,6 +130,12 @@ def ride_physics(config: TrainConfig) -> dict:
     return {k: v for k, v in config.ride_env.items() if k in RIDE_PHYSICS_KEYS}
 
 
+def ride_baselines(config: TrainConfig) -> tuple:
+    """The final ride table's baselines: :data:`RIDE_BASELINES` and the run's imitation teacher, if it has one."""
+    teacher = config.imitation_teacher
+    return RIDE_BASELINES + ((teacher,) if teacher and teacher not in RIDE_BASELINES else ())
+
+
 def final_ride_evaluation(model_path: Path, run: Path, flight_systems: int, baselines=RIDE_BASELINES,
                           crash_only=("soft-landing-feedback", "pretrained"), env_kwargs: dict | None = None) -> dict:
     """ride-crash: the trained controller beside the ride baselines (crashseat_env.ride_results), on the 24 crashes

@@ -25,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from crashseat_env.scenarios import RANDOMIZE_SAMPLINGS, range_fraction
+
 SELECT_BY = ("iarv", "oracle", "validation")
 #: The validation draw is the same for every run with the same ranges (it does not follow the run's seed),
 #: so runs of different seeds are selected on the same scenarios.
@@ -45,14 +47,13 @@ def validation_grid(config: dict, n: int | None = None, seed: int = VALIDATION_S
     n = int(config["validation_scenarios"] if n is None else n)
     if n < 1:
         raise ValueError(f"validation_scenarios must be a positive integer, got {n!r}")
-    if sampling not in ("uniform", "arcsine"):
-        raise ValueError(f"sampling must be 'uniform' or 'arcsine', got {sampling!r}")
+    if sampling not in RANDOMIZE_SAMPLINGS:
+        raise ValueError(f"sampling must be one of {RANDOMIZE_SAMPLINGS}, got {sampling!r}")
     rng = np.random.default_rng(seed)
     lo = np.array([config[k][0] for k in VALIDATION_RANGES], dtype=float)
     hi = np.array([config[k][1] for k in VALIDATION_RANGES], dtype=float)
-    u = np.stack([(rng.permutation(n) + rng.random(n)) / n for _ in VALIDATION_RANGES], axis=1)
-    if sampling == "arcsine":
-        u = np.sin(0.5 * np.pi * u) ** 2
+    u = range_fraction(np.stack([(rng.permutation(n) + rng.random(n)) / n for _ in VALIDATION_RANGES], axis=1),
+                       sampling)
     grid = []
     for mass_kg, equipment_kg, dv_ftps, peak_g in lo + u * (hi - lo):
         mass_kg, equipment_kg = round(float(mass_kg), 1), round(float(equipment_kg), 1)

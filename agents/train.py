@@ -232,10 +232,9 @@ def main(argv=None, callbacks=(), prog: str = "train.py") -> int:
         chosen = best if best.is_file() else run / "final_model.zip"
         summary = None
         if not args.no_final_eval and not config.task_spec.starts_at_impact:
-            teacher = config.imitation_teacher
-            baselines = final.RIDE_BASELINES + ((teacher,) if teacher and teacher not in final.RIDE_BASELINES else ())
-            summary = final.ride_summary(final.final_ride_evaluation(chosen, run, config.final_eval_flight_systems,
-                                                                     baselines, env_kwargs=final.ride_physics(config)))
+            summary = final.ride_summary(final.final_ride_evaluation(
+                chosen, run, config.final_eval_flight_systems, final.ride_baselines(config),
+                env_kwargs=final.ride_physics(config)))
         elif not args.no_final_eval:
             summary = final.final_evaluation(chosen, run, config.final_eval_grid, prefetch=prefetch)["summary"]
     if args.export_pretrained:

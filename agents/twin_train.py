@@ -28,6 +28,7 @@ import torch
 
 from crashseat_env.params import make_params
 from crashseat_env.pulses import FT, triangle
+from crashseat_env.scenarios import range_fraction
 
 from . import twin as tw
 
@@ -46,17 +47,12 @@ def draw_crashes(n: int, seed: int = POOL_SEED, ranges: dict = RANGES, sampling:
     ``sampling="arcsine"`` more near both ends of each range (as the env's ``range_sampling``)."""
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
-    if sampling not in ("uniform", "arcsine"):
-        raise ValueError(f"sampling must be 'uniform' or 'arcsine', got {sampling!r}")
     rng = np.random.default_rng(seed)
     keys = ("occupant_mass_kg", "equipment_kg", "dv_ftps", "peak_g")
     lo = np.array([ranges[k][0] for k in keys])
     hi = np.array([ranges[k][1] for k in keys])
-    u = rng.random((n, 4))
-    if sampling == "arcsine":               # density 1 / (pi sqrt(x (1 - x))), as crashseat_env.scenarios
-        u = np.sin(0.5 * np.pi * u) ** 2
     out = []
-    for mass, eq, dv, pk in lo + u * (hi - lo):
+    for mass, eq, dv, pk in lo + range_fraction(rng.random((n, 4)), sampling) * (hi - lo):
         mass, eq, dv, pk = round(float(mass), 1), round(float(eq), 1), round(float(dv), 2), round(float(pk), 2)
         out.append({"occupant": mass, "equipment_kg": eq,
                     "pulse": triangle(peak_g=pk, dv_mps=dv * FT, name=f"tri{pk:g}g{dv:g}fps")})

@@ -27,6 +27,15 @@ from .pulses import FT, Pulse, make_pulse, stack_tables, triangle_tables
 SCENARIO_KEYS = ("occupant", "equipment_kg", "seat_mass_kg", "pulse", "absorber", "leg", "mr_lag_s")
 #: How a randomised value is drawn within its range (``randomize_sampling``).
 RANDOMIZE_SAMPLINGS = ("uniform", "arcsine")
+
+
+def range_fraction(u, sampling: str = "uniform"):
+    """Where in its range a value with uniform draw ``u`` in [0, 1) lies under ``sampling`` (one of
+    :data:`RANDOMIZE_SAMPLINGS`): ``u`` itself, or for ``arcsine`` ``sin(pi u / 2) ** 2`` (density
+    1 / (pi sqrt(x (1 - x))): more near both ends)."""
+    if sampling not in RANDOMIZE_SAMPLINGS:
+        raise ValueError(f"sampling must be one of {RANDOMIZE_SAMPLINGS}, got {sampling!r}")
+    return np.sin(0.5 * np.pi * u) ** 2 if sampling == "arcsine" else u
 #: Default randomisation ranges (uniform), used by ``randomize=True`` and as train.py's defaults (one place):
 #: the scored pulses sit at least 3 ft/s and 3 g inside the pulse ranges.
 DEFAULT_RANDOMIZATION = {
@@ -114,10 +123,7 @@ def draw(specs: list, seeds: np.ndarray, episodes: np.ndarray, randomize: dict, 
     for row, k in enumerate(counters):
         key = RANDOMIZABLE[k]
         lo, hi = randomize[key]
-        u = draws[row]
-        if sampling == "arcsine":     # density 1 / (pi sqrt(x (1 - x))): more near both ends
-            u = np.sin(0.5 * np.pi * u) ** 2
-        vals = lo + (hi - lo) * u
+        vals = lo + (hi - lo) * range_fraction(draws[row], sampling)
         step = (resolution or {}).get(key, 0.0)
         if step > 0:
             vals = np.clip(np.round(vals / step) * step, lo, hi)

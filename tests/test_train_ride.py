@@ -297,6 +297,11 @@ def test_the_final_ride_table_flies_the_runs_physics_not_its_protocol():
                                                  "crash_time_range_s": [0.5, 1.0], "device": "mr-yield"})
     assert ride_physics(c) == {"vibration": {"preset": "helicopter"}, "device": "mr-yield"}
     assert ride_physics(TrainConfig(task="ride-crash")) == {}
+    from crashseat_env.agents.final import RIDE_BASELINES, ride_baselines
+
+    assert ride_baselines(TrainConfig(task="ride-crash")) == RIDE_BASELINES
+    co = TrainConfig(task="ride-crash", imitation_teacher="ride-crash-switched-co+pretrained", imitation_scenarios=8)
+    assert ride_baselines(co) == RIDE_BASELINES + ("ride-crash-switched-co+pretrained",)
 
 
 def test_a_versioned_ride_export_is_still_refused_for_a_crash_run():
