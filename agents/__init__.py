@@ -34,7 +34,7 @@ PRETRAINED_MODELS = {"pretrained": PRETRAINED_DIR / "twin-edge" / "model.zip",
 #: The version each plain name means now (its earlier versions are ``<name>-v<k>``), crash and ride controllers.
 PRETRAINED_VERSIONS = {"pretrained": 3, "pretrained-robust": 2, "pretrained-ride": 2}
 PRETRAINED = PRETRAINED_MODELS["pretrained"]
-#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v0): ``pretrained-ride`` (v2, trained on the
+#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v1): ``pretrained-ride`` (v2, trained on the
 #: ``helicopter`` vibration preset: cloned from ``ride-crash-switched-co+pretrained``, then PPO;
 #: agents/configs/ride-crash-helicopter.toml) and ``pretrained-ride-v1`` (the ``tones`` preset, cloned from
 #: ``ride-crash-switched+pretrained``; agents/configs/ride-crash.toml).  They read the ride observation, so

@@ -26,7 +26,7 @@ def parse_args(argv=None, prog: str | None = None):
                                      "are restored; the episodes in progress, PPO's partial rollout (SAC/TD3: "
                                      "the replay buffer) and the RNG state are not (agents/resume.py)")
     ap.add_argument("--force", action="store_true", help="start an existing run directory again (it is emptied)")
-    ap.add_argument("--task", choices=TASKS, help=f"crash (CrashSeat-v1) or ride-crash (CrashSeatRide-v0); "
+    ap.add_argument("--task", choices=TASKS, help=f"crash (CrashSeat-v1) or ride-crash (CrashSeatRide-v1); "
                                                   f"default: {DEFAULT_CONFIG['task']}")
     ap.add_argument("--algo", choices=ALGORITHMS)
     for flag, kind in (("num-envs", int), ("total-timesteps", int), ("seed", int), ("sensor-noise-std", float),

@@ -7,7 +7,7 @@ value of the wrong type or outside its range with a one-line ``ValueError`` nami
 :data:`SECTIONS` (``[env]``, ``[model]``, ``[selection]``, ``[imitation]``, ``[run]``) or give them flat; the
 config itself stores them flat and gives them grouped (:meth:`TrainConfig.section`, :meth:`TrainConfig.to_nested`).  A config also knows the env it trains on
 (:meth:`TrainConfig.env_kwargs`) and the control pipeline of its model (:attr:`TrainConfig.pipeline`).
-``task`` picks the env: ``crash`` (CrashSeat-v1, the default) or ``ride-crash`` (CrashSeatRide-v0: its
+``task`` picks the env: ``crash`` (CrashSeat-v1, the default) or ``ride-crash`` (CrashSeatRide-v1: its
 :class:`~crashseat_env.ride_task.RideConfig`, the ``ride`` observation, the ``ride`` reward weight and the
 ride keys ``segment_s``, ``crash_probability`` and ``ride_env``).
 """
@@ -26,7 +26,7 @@ from .pipeline import ControlPipeline
 from .selection import SELECT_BY
 
 #: The tasks a run trains on (crashseat_env.tasks.TASKS): the crash task (CrashSeat-v1) or the ride-and-crash
-#: task (CrashSeatRide-v0).
+#: task (CrashSeatRide-v1).
 TASKS = tuple(tasks.TASKS)
 #: The observation each task's default ``observe`` follows (its env's default).
 TASK_OBSERVE = {name: t.default_observe for name, t in tasks.TASKS.items()}
@@ -160,7 +160,7 @@ def flatten_sections(data, where: str = "config") -> dict:
 class TrainConfig:
     """A train.py run.  The defaults are train.py's; agents/hyperparams.py has each algorithm's own."""
 
-    task: str = "crash"                 # crash (CrashSeat-v1) | ride-crash (CrashSeatRide-v0: flight, then maybe a crash)
+    task: str = "crash"                 # crash (CrashSeat-v1) | ride-crash (CrashSeatRide-v1: flight, then maybe a crash)
     algo: str = "ppo"                   # ppo | sac | td3
     num_envs: int = 256                 # systems in the one batched simulator (rollouts of 256 x 128 steps)
     total_timesteps: int = 6_000_000    # decisions over all systems (x action_repeat = system-steps of 1 ms)

@@ -429,11 +429,14 @@ def check_env_version(manifest: dict, where: str, allow_other_env: bool = False)
     ride-crash model, by its ``task`` or ``observe``, :data:`RIDE_ENV_ID`) is refused: what it saw or was scored
     on has changed since (the env's version history says how).  ``allow_other_env`` loads it anyway, for a
     deliberate comparison across versions.  A manifest without ``env_id`` (saved before manifests recorded it)
-    is not checked."""
+    is not checked, and one of an earlier version with the same observation, action and physics
+    (:attr:`crashseat_env.tasks.Task.compatible_env_ids`: only its episodes or scoring changed) loads."""
     trained = manifest.get("env_id")
     task = manifest.get("task") or task_of(manifest.get("observe", "basic"))
     expected = TASK_ENV_IDS.get(task, ENV_ID)
     if trained is None or trained == expected or allow_other_env:
+        return
+    if trained in tasks.TASKS.get(task, tasks.CRASH).compatible_env_ids:
         return
     history = "env.CrashSeatVectorEnv" if tasks.TASKS.get(task, tasks.CRASH).starts_at_impact \
         else "ride_env.CrashSeatRideVectorEnv"

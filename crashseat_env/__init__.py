@@ -7,7 +7,7 @@
     envs = gymnasium.make_vec("CrashSeat-v1", num_envs=1024, randomize=True)
     vec = crashseat_env.make_sb3_vec_env(1024, randomize=True)   # for Stable-Baselines3
 
-and ``CrashSeatRide-v0``, the ride-and-crash task (flight vibration on a seat suspension, a crash at an
+and ``CrashSeatRide-v1``, the ride-and-crash task (flight vibration on a seat suspension, a crash at an
 unknown moment; ``make_sb3_vec_env(256, task="ride-crash")``).
 """
 __version__ = "0.2.0"
@@ -62,15 +62,24 @@ _gym.register(
 
 
 #: The registered id of the ride-and-crash task: flight on a seat suspension, then maybe a crash
-#: (:class:`crashseat_env.ride_env.CrashSeatRideVectorEnv`); its registered length is the default 3 s segment.
-RIDE_ENV_ID = "CrashSeatRide-v0"
-RIDE_MAX_EPISODE_STEPS = 3000
+#: (:class:`crashseat_env.ride_env.CrashSeatRideVectorEnv`); its registered length is the default 6 s segment.
+RIDE_ENV_ID = "CrashSeatRide-v1"
+RIDE_MAX_EPISODE_STEPS = 6000
+#: The previous version (3 s segments, records from a fixed 0.5 s), kept registered for the runs made on it.
+RIDE_ENV_ID_V0 = "CrashSeatRide-v0"
 
 _gym.register(
     id=RIDE_ENV_ID,
     entry_point="crashseat_env.ride_env:CrashSeatRideEnv",
     vector_entry_point="crashseat_env.ride_env:CrashSeatRideVectorEnv",
     max_episode_steps=RIDE_MAX_EPISODE_STEPS,
+)
+_gym.register(
+    id=RIDE_ENV_ID_V0,
+    entry_point="crashseat_env.ride_env:CrashSeatRideEnv",
+    vector_entry_point="crashseat_env.ride_env:CrashSeatRideVectorEnv",
+    max_episode_steps=3000,
+    kwargs={"segment_s": 3.0, "ride_settle_s": 0.5},     # ride_task.V0_SEGMENT_S, V0_RIDE_SETTLE_S
 )
 
 

@@ -461,7 +461,7 @@ COMMAND_HELP = {
     "simulate": "Run crash simulations with a passive or constant-force absorber and print the injury table.",
     "score": "Score a policy on the versioned benchmark suites against the oracle bound and the yardsticks.",
     "results": "Regenerate docs/RESULTS.md, which measures a learned policy against the training targets.",
-    "ride": "Measure ride controllers on the ride-and-crash task (CrashSeatRide-v0): ride comfort in flight, "
+    "ride": "Measure ride controllers on the ride-and-crash task (CrashSeatRide-v1): ride comfort in flight, "
             "crash protection, false alarms and response latency.",
     "validate": "Regenerate docs/VALIDATION.md and its figures, the checks of the model.",
     "evaluate": "Compare controllers across occupants, crash pulses and equipment masses.",

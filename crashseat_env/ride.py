@@ -478,29 +478,44 @@ def device_params(device) -> dict:
 
 
 # ------------------------------------------------------------------------------ the seat suspension
-def _suspension_linear(params):
+def _suspension_linear(params, model=None, rows=None):
     """The linear model within the ride travel (the suspension's spring in it, the absorber free: MR at 0 N, its
     viscous term kept), of every system of ``params``: (A (N, 12, 12), b (N, 12)) of the mechanical states
-    (positions, velocities) and the floor acceleration's input."""
+    (positions, velocities) and the floor acceleration's input.  With ``model`` (a built
+    :class:`~crashseat_env.dynamics.SimModel`, ``params`` then unused), of its systems ``rows`` (default all),
+    from the model's own leg and device constants, without building another model."""
     # imported here: the ride metrics alone need no simulator
     from . import dynamics as dyn
-    model = dyn.build_model(params)
-    A, B = dyn.linear_system(model.params, model.leg_k0, model.leg_c0, model.mr_viscous, False, ride=True)
+    if model is None:
+        model = dyn.build_model(params)
+        p, k0, c0, visc = model.params, model.leg_k0, model.leg_c0, model.mr_viscous
+    else:
+        rows = np.arange(model.n) if rows is None else np.atleast_1d(np.asarray(rows, dtype=np.intp))
+        p, k0, c0, visc = model.params.select(rows), model.leg_k0[rows], model.leg_c0[rows], model.mr_viscous[rows]
+    A, B = dyn.linear_system(p, k0, c0, visc, False, ride=True)
     m = 2 * dyn.NDOF
     return A[:, :m, :m], B[:, :m, 0]
 
 
-def suspension_modes(params) -> dict:
+def _stiffness(params, model=None, rows=None) -> np.ndarray:
+    """The suspension stiffness (N/m) of the systems :func:`_suspension_linear` takes."""
+    k = np.asarray((params if model is None else model.params).suspension_stiffness_N_per_m)
+    return k if model is None or rows is None else k[np.atleast_1d(np.asarray(rows, dtype=np.intp))]
+
+
+def suspension_modes(params, *, model=None, rows=None) -> dict:
     """The flight suspension's mode of each system of ``params`` (a :class:`~crashseat_env.params.SimParams`),
     from the eigenvalues of the linear model within the ride travel (MR at 0 N, its viscous term kept; the leg
     linearised at 1 g): its undamped and damped natural frequencies (Hz) and damping ratio, each (N,), those of
-    the lowest oscillatory mode.  Without a spring (stiffness 0) the seat has no mode of its own: NaN."""
-    A, _ = _suspension_linear(params)
+    the lowest oscillatory mode.  Without a spring (stiffness 0) the seat has no mode of its own: NaN.  With
+    ``model`` (``params`` None): of the built model's systems ``rows`` (default all)."""
+    A, _ = _suspension_linear(params, model, rows)
+    stiffness = _stiffness(params, model, rows)
     lam = np.linalg.eigvals(A)                                    # (N, 12)
     lam = np.where(lam.imag > 1e-9, lam, np.nan + 0j)             # one of each oscillatory pair
     i = np.nanargmin(np.abs(lam), axis=1)
     low = lam[np.arange(lam.shape[0]), i]
-    has = np.asarray(params.suspension_stiffness_N_per_m) > 0
+    has = stiffness > 0
     wn = np.abs(low)
     return {"f_n_hz": np.where(has, wn / (2 * math.pi), np.nan),
             "f_d_hz": np.where(has, low.imag / (2 * math.pi), np.nan),
@@ -520,7 +535,8 @@ def wk_decay_rate() -> float:
     return float(min(rates))
 
 
-def settle_time_s(params, fraction: float = SETTLE_FRACTION, *, weighting: bool = True) -> np.ndarray:
+def settle_time_s(params, fraction: float = SETTLE_FRACTION, *, weighting: bool = True, model=None,
+                  rows=None, strict: bool = True) -> np.ndarray:
     """Seconds after the 1 g start at which the start-up transient has decayed to ``fraction`` (2 %) of its
     initial amplitude, per system of ``params`` (N,): ``ln(1/fraction) / (zeta w_n)`` of the suspension's
     mode (:func:`suspension_modes`: the lowest oscillatory mode of the linear model within the ride travel, the
@@ -529,18 +545,22 @@ def settle_time_s(params, fraction: float = SETTLE_FRACTION, *, weighting: bool 
     from a filter started at rest.  2 % gives ``ln(50) / (zeta w_n)``.
 
     The linear mode ignores an off-state yield (friction), which only shortens the decay (to a stop), so the
-    time is an upper bound there.  A system without a spring has no mode: ``ValueError``."""
+    time is an upper bound there.  A system without a spring has no mode: ``ValueError``, or with ``strict``
+    False the W_k filter's time alone (0 without ``weighting``).  With ``model`` (``params`` None): of the built
+    model's systems ``rows`` (default all; the ride task's per-episode settling, ``ride_settle_s="auto"``)."""
     frac = finite_number("fraction", fraction, strictly_positive=True)
     if frac >= 1.0:
         raise ValueError(f"fraction must be in (0, 1), got {fraction!r}")
-    modes = suspension_modes(params)
+    modes = suspension_modes(params, model=model, rows=rows)
     rate = modes["zeta"] * 2.0 * math.pi * modes["f_n_hz"]
-    if np.any(~np.isfinite(rate)) or np.any(rate <= 0.0):
-        i = int(np.argmax(~np.isfinite(rate) | (rate <= 0.0)))
+    no_mode = ~np.isfinite(rate) | (rate <= 0.0)
+    if strict and np.any(no_mode):
+        i = int(np.argmax(no_mode))
+        stiffness = _stiffness(params, model, rows)
         raise ValueError(f"system {i} has no damped suspension mode (suspension_stiffness_N_per_m = "
-                         f"{float(np.asarray(params.suspension_stiffness_N_per_m)[i])!r}); its settling time is "
-                         "undefined")
-    t = math.log(1.0 / frac) / rate
+                         f"{float(stiffness[i])!r}); its settling time is undefined")
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(no_mode, 0.0, math.log(1.0 / frac) / np.where(no_mode, 1.0, rate))
     if weighting:
         t = np.maximum(t, math.log(1.0 / frac) / wk_decay_rate())
     return t

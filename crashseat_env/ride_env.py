@@ -22,7 +22,7 @@ class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
     ## Description
     The crash seat of :class:`~crashseat_env.env.CrashSeatVectorEnv` on a flight suspension: a spring with
     preload (16 kN/m, ~2 Hz with the 50th-percentile male; 40 mm ride travel) in parallel with the MREA
-    (docs/MODEL.md, "Seat suspension for flight").  An episode is a flight segment of ``segment_s`` (3 s) with
+    (docs/MODEL.md, "Seat suspension for flight").  An episode is a flight segment of ``segment_s`` (6 s) with
     rotor-harmonic floor vibration (4/rev of a four-blade rotor at 17.2 Hz with two harmonics, plus broadband
     content; ``vibration`` changes it, or replaces it with a user time history).  With probability
     ``crash_probability`` (0.5) the scenario's crash pulse arrives at a random control step between
@@ -64,7 +64,11 @@ class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
     The crash task's three terms (``reward_peak``, ``reward_iarv``, ``reward_end_stop``; its weights) plus
     ``reward_ride``: ``-ride * a_w(t)^2 * dt`` in each flight step, ``a_w`` the W_k-weighted seat acceleration
     (m/s^2, ISO 2631-1) and ``ride`` (default 1) its weight, so a segment's ride terms sum to ``-ride x`` its
-    flight seconds ``x`` a_w(RMS)^2.  Flight is from ``ride_settle_s`` (0.5 s) to the crash's onset.
+    flight seconds ``x`` a_w(RMS)^2.  Flight is from ``ride_settle_s`` to the crash's onset: by default
+    (``"auto"``) each system's own settling time, once the start-up transient from the 1 g rest has decayed to
+    2 % (:func:`crashseat_env.ride.settle_time_s`: its suspension's mode and the W_k filter's start-up; 2.2 s
+    for 5F without equipment to 3.5 s for 95M with 20 kg), so the records and the reward see the ride, not the
+    start; a number sets one time for every system.
 
     ## Starting state
     1 g static equilibrium on the suspension at the ride position (stroke 0), the spring carrying the weight,
@@ -75,7 +79,8 @@ class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
     length).  Terminated by the crash task's rest test once the crash pulse is over, or, with
     ``terminate_on_end_stop_mps``, at a fast end-stop entry.  The last step's info holds the crash task's
     summary (``peak_lumbar_N``, ``lumbar_iarv_ratio``, ``end_stop_hit``, ...: over the whole episode) and the
-    ride summary: ``crash``, ``crash_time_s`` (NaN without a crash), ``flight_s`` (settled flight), ``ride_aw_mps2``,
+    ride summary: ``crash``, ``crash_time_s`` (NaN without a crash), ``ride_settle_s`` (when the records
+    started), ``flight_s`` (settled flight), ``ride_aw_mps2``,
     ``ride_vdv`` (m/s^1.75), ``ride_floor_aw_mps2``, ``ride_seat_pct`` (SEAT %), ``ride_travel_max_m`` and
     ``ride_travel_exceeded`` (the stroke left the ride travel in flight).
 
@@ -100,6 +105,12 @@ class CrashSeatRideVectorEnv(CrashSeatVectorEnv):
     depends neither on the batch nor on when it reset.
 
     ## Version history
+    * v1: the records and the ride reward start once each system has settled (``ride_settle_s="auto"``, was
+      a fixed 0.5 s, which left 43-51 % of the mode's start-up amplitude), and segments last 6 s (were 3 s) so
+      that every system of the default ranges flies 2 s or more settled; ``ride_settle_s`` in the summary.
+      Observation, action and physics are v0's, so a controller trained on v0 loads
+      (:attr:`crashseat_env.tasks.Task.compatible_env_ids`).  ``CrashSeatRide-v0`` stays registered with its
+      defaults (``segment_s=3.0, ride_settle_s=0.5``).
     * v0: initial release.
     """
 

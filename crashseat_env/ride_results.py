@@ -578,7 +578,7 @@ def format_report(data: dict) -> str:
     references (``ride-passive``, the best crash-only controller), then each controller's targets met or
     missed against them."""
     flight_s = data["controllers"][0]["flight_s"] if data["controllers"] else 0.0
-    L = [f"Ride and crash (CrashSeatRide-v0): {data['flight_systems']} flight segments ({flight_s:.0f} s of "
+    L = [f"Ride and crash (CrashSeatRide-v1): {data['flight_systems']} flight segments ({flight_s:.0f} s of "
          "settled flight) and the 24 crashes of the default grid, each at an unknown moment.", ""]
     L += [f"  {note}" for note in COLUMN_NOTES] + ["", format_table(data), ""]
     rows = {r["controller"] for r in data["controllers"]}
@@ -630,7 +630,7 @@ def section(data: dict, title: str = "Ride and crash") -> list[str]:
     flight_s = data["controllers"][0]["flight_s"] if data["controllers"] else 0.0
     preset = ((data.get("env_kwargs") or {}).get("vibration") or {}).get("preset", "tones")
     L = [f"## {title}", "",
-         f"`CrashSeatRide-v0`: the seat on its flight suspension (16 kN/m, 40 mm ride travel), rotor vibration at "
+         f"`CrashSeatRide-v1`: the seat on its flight suspension (16 kN/m, 40 mm ride travel), rotor vibration at "
          f"the floor (the `{preset}` preset), a crash at an unknown moment (docs/MODEL.md). Ride figures: {data['flight_systems']} flight "
          f"segments of {data['flight_segment_s']:g} s without a crash ({flight_s:.0f} s of settled flight, "
          f"occupants and equipment of the default grid). Crash figures: the crash task's default grid (24 "

@@ -19,7 +19,8 @@ fields of a ride system, ``pulse_dv_mps`` is the segment's descent rate, ``pulse
 without a crash) and ``pulse_duration_s`` the time the crash pulse ends (after the segment without one).
 
 **The ride metrics** of ISO 2631-1 (:mod:`crashseat_env.ride`) are taken over the segment's flight, from
-``ride_settle_s`` (the suspension's start-up from the 1 g rest) to the crash's onset or the segment's end:
+``ride_settle_s`` (by default ``"auto"``: each system's own settling time, :func:`episode_settle_s`, once the
+start-up transient from the 1 g rest is down to 2 %) to the crash's onset or the segment's end:
 the W_k-weighted RMS seat acceleration ``ride_aw_mps2``, the vibration dose value ``ride_vdv``, SEAT %
 ``ride_seat_pct`` (seat over floor, both weighted), the largest suspension travel ``ride_travel_max_m`` and
 whether the stroke left the ride travel in flight (``ride_travel_exceeded``).  The weighting runs as a causal
@@ -49,11 +50,20 @@ from .pulses import G, pulse_accel
 
 #: Stream id of the segment draws (whether and when the crash comes; registered in :mod:`crashseat_env.rng`).
 STREAM_FLIGHT = rng.STREAM_FLIGHT
-DEFAULT_SEGMENT_S = 3.0
+#: The segment (episode) length of CrashSeatRide-v1, s: long enough for every system of the default ranges to
+#: settle (``ride_settle_s="auto"``: up to about 3.7 s, 110 kg with 20 kg of equipment) and fly 2 s or more.
+DEFAULT_SEGMENT_S = 6.0
 DEFAULT_CRASH_PROBABILITY = 0.5
-#: Seconds of flight before the ride metrics and the ride reward start (the suspension's start-up from rest:
-#: its ~2 Hz mode, damped ~13 %, has decayed to a few per cent by then).
-DEFAULT_RIDE_SETTLE_S = 0.5
+#: When the ride metrics and the ride reward start: ``"auto"``, per system and episode, once the start-up
+#: transient from the 1 g rest has decayed to 2 % (:func:`crashseat_env.ride.settle_time_s`: the suspension's
+#: mode and the W_k filter's own start-up, 2.2-3.7 s over the default ranges), or a number of seconds.
+DEFAULT_RIDE_SETTLE_S = "auto"
+#: CrashSeatRide-v0's fixed settling (s) and segment (s), kept registered under that id: 0.5 s left 43-51 % of
+#: the mode's start-up amplitude (issue 31).
+V0_RIDE_SETTLE_S = 0.5
+V0_SEGMENT_S = 3.0
+#: The earliest crash onset (s) of the default crash window when the settling is ``"auto"``.
+AUTO_CRASH_EARLIEST_S = 0.5
 #: Seconds the segment keeps after the latest crash onset (the crash task's 0.25 s episode).
 CRASH_TAIL_S = 0.25
 
@@ -70,7 +80,7 @@ _RIDE_SCALE = np.array([s for _, s in RIDE_OBS])
 #: The reward term the ride task adds to the crash task's (task.REWARD_TERMS).
 RIDE_REWARD_TERMS = ("reward_ride",)
 #: The ride summary keys added to the crash task's (task.SUMMARY_FIELDS) at an episode's end.
-RIDE_SUMMARY_FIELDS = ("crash", "crash_time_s", "flight_s", "ride_aw_mps2", "ride_vdv", "ride_floor_aw_mps2",
+RIDE_SUMMARY_FIELDS = ("crash", "crash_time_s", "ride_settle_s", "flight_s", "ride_aw_mps2", "ride_vdv", "ride_floor_aw_mps2",
                        "ride_seat_pct", "ride_travel_max_m", "ride_travel_exceeded")
 
 
@@ -98,8 +108,8 @@ class RideConfig(EnvConfig):
     observe: str = "ride"
     segment_s: float = DEFAULT_SEGMENT_S
     crash_probability: float = DEFAULT_CRASH_PROBABILITY
-    crash_time_range_s: Any = None          # (earliest, latest) onset; None: (ride_settle_s, segment_s - 0.25)
-    ride_settle_s: float = DEFAULT_RIDE_SETTLE_S
+    crash_time_range_s: Any = None          # (earliest, latest) onset; None: (settle or 0.5 s, segment_s - 0.25)
+    ride_settle_s: Any = DEFAULT_RIDE_SETTLE_S   # "auto" (per system: ride.settle_time_s) or seconds
     vibration: Any = None                   # dict of rotor_vibration arguments (ride.VIBRATION_ARGS)
     suspension_stiffness_N_per_m: float = SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M
     suspension_travel_m: float = SUSPENSION_TRAVEL_M
@@ -116,9 +126,13 @@ class RideConfig(EnvConfig):
         p = self.crash_probability
         if isinstance(p, bool) or finite_number("crash_probability", p) < 0 or p > 1:
             raise ValueError(f"crash_probability must be a number in [0, 1], got {p!r}")
-        settle = finite_number("ride_settle_s", self.ride_settle_s, non_negative=True)
-        if settle >= seg:
-            raise ValueError(f"ride_settle_s must be shorter than segment_s = {seg:g} s, got {settle!r}")
+        if isinstance(self.ride_settle_s, str):
+            if self.ride_settle_s != "auto":
+                raise ValueError(f"ride_settle_s must be 'auto' or a number of seconds, got {self.ride_settle_s!r}")
+        else:
+            settle = finite_number("ride_settle_s", self.ride_settle_s, non_negative=True)
+            if settle >= seg:
+                raise ValueError(f"ride_settle_s must be shorter than segment_s = {seg:g} s, got {settle!r}")
         lo, hi = self.crash_window()
         if not (0.0 <= lo <= hi <= seg):
             raise ValueError(f"crash_time_range_s must be (earliest, latest) with 0 <= earliest <= latest <= "
@@ -154,11 +168,18 @@ class RideConfig(EnvConfig):
             return min(float(self.segment_s), int(self.max_episode_steps) * float(self.dt))
         return float(self.segment_s)
 
+    @property
+    def auto_settle(self) -> bool:
+        """Whether each system's records start at its own settling time (``ride_settle_s="auto"``)."""
+        return isinstance(self.ride_settle_s, str)
+
     def crash_window(self) -> tuple[float, float]:
-        """The (earliest, latest) crash onset (s from the segment's start)."""
+        """The (earliest, latest) crash onset (s from the segment's start); by default from the settling (a
+        number) or :data:`AUTO_CRASH_EARLIEST_S` (``"auto"``) to :data:`CRASH_TAIL_S` before the segment's end."""
         r = self.crash_time_range_s
         if r is None:
-            return float(self.ride_settle_s), max(float(self.ride_settle_s), float(self.segment_s) - CRASH_TAIL_S)
+            lo = AUTO_CRASH_EARLIEST_S if self.auto_settle else float(self.ride_settle_s)
+            return lo, max(lo, float(self.segment_s) - CRASH_TAIL_S)
         try:
             lo, hi = (float(x) for x in r)
         except (TypeError, ValueError):
@@ -301,6 +322,7 @@ class RideState:
     """Per-system running quantities of a segment's flight (n,), owned and updated in place by the env."""
 
     onset_s: np.ndarray          # crash onset (s; inf without a crash)
+    settle_s: np.ndarray         # when the records start (s)
     aw2_sum: np.ndarray          # sum of weighted seat acceleration^2 over the flight steps
     aw4_sum: np.ndarray
     floor_aw2_sum: np.ndarray
@@ -311,22 +333,24 @@ class RideState:
     @classmethod
     def new(cls, n: int) -> "RideState":
         z = np.zeros(n)
-        return cls(np.full(n, np.inf), z.copy(), z.copy(), z.copy(), np.zeros(n, np.int64), z.copy(),
+        return cls(np.full(n, np.inf), z.copy(), z.copy(), z.copy(), z.copy(), np.zeros(n, np.int64), z.copy(),
                    np.zeros(n, bool))
 
-    def reset_rows(self, idx, onset_s) -> None:
+    def reset_rows(self, idx, onset_s, settle_s) -> None:
         for f in dataclasses.fields(self):
             getattr(self, f.name)[idx] = 0
         self.onset_s[idx] = onset_s
+        self.settle_s[idx] = settle_s
 
 
-def ride_step(rs: RideState, wk: WkStream, model: dyn.SimModel, out: dyn.StepOutputs, settle_s: float):
+def ride_step(rs: RideState, wk: WkStream, model: dyn.SimModel, out: dyn.StepOutputs):
     """Weight this step's seat and floor accelerations, fold the flight steps into ``rs`` (in place) and return
-    the weighted seat acceleration (n,) and the flight mask (n,) (settled, before the crash's onset)."""
+    the weighted seat acceleration (n,) and the flight mask (n,) (settled, from ``rs.settle_s``, and before the
+    crash's onset)."""
     n = model.n
     aw = wk.step(np.concatenate([out.seat_acc_mps2, out.floor_acc_mps2]))
     seat_aw, floor_aw = aw[:n], aw[n:]
-    flight = (out.t_s >= settle_s - 1e-12) & (out.t_s <= rs.onset_s + 1e-12)
+    flight = (out.t_s >= rs.settle_s - 1e-12) & (out.t_s <= rs.onset_s + 1e-12)
     sq = seat_aw * seat_aw
     rs.aw2_sum += np.where(flight, sq, 0.0)
     rs.aw4_sum += np.where(flight, sq * sq, 0.0)
@@ -348,7 +372,8 @@ def ride_summary(rs: RideState, dt: float) -> dict:
     with np.errstate(divide="ignore", invalid="ignore"):
         seat_pct = np.where(some & (floor_aw > 0), 100.0 * aw / floor_aw, np.nan)
     crash = np.isfinite(rs.onset_s)
-    return {"crash": crash, "crash_time_s": np.where(crash, rs.onset_s, np.nan), "flight_s": steps * dt,
+    return {"crash": crash, "crash_time_s": np.where(crash, rs.onset_s, np.nan), "ride_settle_s": rs.settle_s.copy(),
+            "flight_s": steps * dt,
             "ride_aw_mps2": aw, "ride_vdv": np.where(some, (rs.aw4_sum * dt) ** 0.25, np.nan),
             "ride_floor_aw_mps2": floor_aw, "ride_seat_pct": seat_pct,
             "ride_travel_max_m": rs.travel_max_m.copy(), "ride_travel_exceeded": rs.travel_exceeded.copy()}
@@ -366,13 +391,14 @@ class RideTaskState:
     ride: RideState
     wk: WkStream
     onset_s: np.ndarray          # crash onset in the current segment (s; inf without a crash)
+    settle_s: np.ndarray         # when the current segment's records start (s)
     crash_pulses: dict           # the scenarios' crash pulses, as crash_pulse_fields gives them
 
 
 def new_state(cfg: RideConfig, model: dyn.SimModel) -> RideTaskState:
     n = model.n
     return RideTaskState(task.new_task_state(model), RideState.new(n), WkStream(2 * n, 1.0 / model.dt),
-                         np.full(n, np.inf), crash_pulse_fields(model.params, np.arange(n)))
+                         np.full(n, np.inf), np.zeros(n), crash_pulse_fields(model.params, np.arange(n)))
 
 
 def keep_crash_pulses(st: RideTaskState, fields, idx: np.ndarray, rows: np.ndarray) -> None:
@@ -411,13 +437,24 @@ def prepare_episode(st: RideTaskState, cfg: RideConfig, model: dyn.SimModel, sam
     fields, onset_s = flight_fields(crash, seeds, episodes, cfg)
     dyn.update_systems_from(model, parts, [(idx, fields, np.arange(idx.size))], copy=getattr(sampler, "row_copy", None))
     st.onset_s[idx] = onset_s
+    st.settle_s[idx] = episode_settle_s(cfg, model, idx)
     return bool(parts or episode)
+
+
+def episode_settle_s(cfg: RideConfig, model: dyn.SimModel, idx: np.ndarray) -> np.ndarray:
+    """When the records of systems ``idx`` start (s, (len(idx),)): ``ride_settle_s``, or with ``"auto"`` each
+    system's :func:`crashseat_env.ride.settle_time_s` (its suspension's mode and the W_k filter's start-up down to
+    2 %; a system without a spring, the W_k filter's alone), from the model's rows of this episode."""
+    if not cfg.auto_settle:
+        return np.full(np.size(idx), float(cfg.ride_settle_s))
+    from . import ride
+    return ride.settle_time_s(None, model=model, rows=idx, strict=False)
 
 
 def reset_rows(st: RideTaskState, cfg: RideConfig, model: dyn.SimModel, idx: np.ndarray) -> None:
     """Put systems ``idx`` of ``st`` at the start of their segment, in place."""
     task.reset_task_rows(st.crash, model, idx)
-    st.ride.reset_rows(idx, st.onset_s[idx])
+    st.ride.reset_rows(idx, st.onset_s[idx], st.settle_s[idx])
     st.wk.reset(np.concatenate([idx, idx + model.n]))
 
 
@@ -431,7 +468,7 @@ def reward(st: RideTaskState, weights: RideRewardWeights, cfg: RideConfig, model
     """This step's reward (n,): the crash task's terms (:func:`crashseat_env.task.reward`) plus
     ``reward_ride``, ``-ride * a_w^2 * dt`` in the flight steps; its terms; and ``st`` advanced."""
     rew, terms, st.crash = task.reward(weights, model, st.crash, out)
-    seat_aw, flight = ride_step(st.ride, st.wk, model, out, float(cfg.ride_settle_s))
+    seat_aw, flight = ride_step(st.ride, st.wk, model, out)
     r_ride = np.where(flight, -weights.ride * seat_aw * seat_aw * model.dt, 0.0)
     terms["reward_ride"] = r_ride
     return rew + r_ride, terms, st

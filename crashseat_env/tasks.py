@@ -61,6 +61,9 @@ class Task:
     reward: Callable
     terminate: Callable
     summary: Callable
+    #: earlier registered ids whose controllers load on this one: the same observation, action and physics (their
+    #: episodes or scoring differ: the env's version history says how)
+    compatible_env_ids: tuple = ()
 
     @property
     def weights_type(self) -> type:
@@ -199,9 +202,10 @@ CRASH = Task(
     model_params=_no_model_params, new_state=_crash_new_state, prepare=task.prepare_episode,
     reset_rows=_crash_reset_rows, reward=_crash_reward, terminate=_crash_terminate, summary=_crash_summary)
 
-#: The ride-and-crash task (``CrashSeatRide-v0``): flight on the seat suspension, then maybe a crash.
+#: The ride-and-crash task (``CrashSeatRide-v1``): flight on the seat suspension, then maybe a crash.  v0 (3 s
+#: segments, records from a fixed 0.5 s) had the same observation, action and physics, so its controllers load.
 RIDE_CRASH = Task(
-    name="ride-crash", env_id="CrashSeatRide-v0", config_type=RideConfig,
+    name="ride-crash", env_id="CrashSeatRide-v1", compatible_env_ids=("CrashSeatRide-v0",), config_type=RideConfig,
     reward_terms=task.REWARD_TERMS + ride_task.RIDE_REWARD_TERMS,
     summary_fields=task.SUMMARY_FIELDS + ride_task.RIDE_SUMMARY_FIELDS, starts_at_impact=False,
     observation=_ride_observation,

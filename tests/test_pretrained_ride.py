@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from crashseat_env import RIDE_ENV_ID
+from crashseat_env.tasks import RIDE_CRASH
 from crashseat_env.agents import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_pretrained
 from crashseat_env.agents.pipeline import settings_path
 from crashseat_env.agents.registry import resolve_policy
@@ -22,7 +23,7 @@ def test_it_is_installed_with_its_recipe_and_is_not_a_crash_task_model():
     assert manifest["task"] == "ride-crash" and manifest["observe"] == "ride" and manifest["normalize_obs"] is True
     meta = json.loads(path.with_name("training_summary.json").read_text())
     assert meta["command"].startswith("python train.py") and "--export-pretrained pretrained-ride" in meta["command"]
-    assert meta["env_id"] == RIDE_ENV_ID and meta["config"]["task"] == "ride-crash"
+    assert meta["env_id"] in (RIDE_ENV_ID, *RIDE_CRASH.compatible_env_ids) and meta["config"]["task"] == "ride-crash"
     assert meta["config"]["imitation_teacher"] == "ride-crash-switched-co+pretrained"
     assert meta["config"]["ride_env"] == {"vibration": {"preset": "helicopter"}}
     assert meta["selection"]["select_by"] == "validation" and meta["selection"]["num_timesteps"] >= 0

@@ -387,8 +387,9 @@ def test_peak_lumbar_of_a_ride_crash_against_the_crash_task(stiffness):
     (dict(crash_probability=True), "crash_probability"), (dict(crash_probability="half"), "crash_probability"),
     (dict(crash_time_range_s=(2, 1)), "crash_time_range_s"), (dict(crash_time_range_s=(0, 99)), "crash_time_range_s"),
     (dict(crash_time_range_s="x"), "crash_time_range_s"), (dict(crash_time_range_s=(0.5, math.inf)), "crash_time_range_s"),
-    (dict(ride_settle_s=3.0), "ride_settle_s"), (dict(segment_s=1.0, ride_settle_s=1.5), "ride_settle_s"),
-    (dict(ride_settle_s=-0.1), "ride_settle_s"),
+    (dict(ride_settle_s=6.0), "ride_settle_s"), (dict(segment_s=1.0, ride_settle_s=1.5), "ride_settle_s"),
+    (dict(ride_settle_s=-0.1), "ride_settle_s"), (dict(ride_settle_s="settled"), "ride_settle_s"),
+    (dict(ride_settle_s=None), "ride_settle_s"),
     (dict(vibration={"bogus": 1}), "bogus"), (dict(vibration=[1]), "vibration"),
     (dict(vibration={"harmonic_g": (-1.0,)}), "harmonic_g"),
     (dict(suspension_stiffness_N_per_m=-5), "suspension_stiffness_N_per_m"),
@@ -405,10 +406,11 @@ def test_bad_arguments_are_value_errors_naming_the_parameter(kw, name):
 
 def test_accepted_edge_values():
     assert RideConfig(suspension_stiffness_N_per_m=0.0).suspension_stiffness_N_per_m == 0.0
-    assert RideConfig(ride_settle_s=0.0).crash_window() == (0.0, 2.75)
+    assert RideConfig(ride_settle_s=0.0).crash_window() == (0.0, 5.75)
+    assert RideConfig().crash_window() == (ride_task.AUTO_CRASH_EARLIEST_S, 5.75)     # "auto": from 0.5 s
     assert RideConfig(crash_time_range_s=(1.0, 1.0)).crash_window() == (1.0, 1.0)
-    with pytest.raises(ValueError, match="ride_settle_s"):       # the default settle 0.5 s >= segment 0.2 s
-        RideConfig(segment_s=0.2)
+    with pytest.raises(ValueError, match="ride_settle_s"):       # a settle of 0.5 s >= segment 0.2 s
+        RideConfig(segment_s=0.2, ride_settle_s=0.5)
     with pytest.raises(TypeError, match="bogus"):
         CrashSeatRideVectorEnv(1, bogus=1)
 
@@ -424,9 +426,9 @@ def test_crash_window_without_a_grid_point_is_refused():
 def test_gym_make_and_check_env():
     from gymnasium.utils.env_checker import check_env
 
-    env = gym.make("CrashSeatRide-v0")
-    assert env.spec.max_episode_steps == crashseat_env.RIDE_MAX_EPISODE_STEPS == 3000
-    assert env.unwrapped.config.episode_s == 3.0
+    env = gym.make("CrashSeatRide-v1")
+    assert env.spec.max_episode_steps == crashseat_env.RIDE_MAX_EPISODE_STEPS == 6000
+    assert env.unwrapped.config.episode_s == 6.0 and env.unwrapped.config.ride_settle_s == "auto"
     obs, info = env.reset(seed=0)
     assert obs.shape == (12,) and obs.dtype == np.float32 and env.observation_space.contains(obs)
     obs, r, te, tr, info = env.step(env.action_space.sample())
@@ -437,8 +439,12 @@ def test_gym_make_and_check_env():
 
 
 def test_make_vec_honours_segment_s():
-    envs = gym.make_vec("CrashSeatRide-v0", num_envs=2, segment_s=1.0)
+    envs = gym.make_vec("CrashSeatRide-v1", num_envs=2, segment_s=1.0)
     assert envs.config.episode_s == 1.0
+    with pytest.warns(DeprecationWarning, match="upgrading to version `v1`"):   # Gymnasium says v1 exists
+        old = gym.make_vec("CrashSeatRide-v0", num_envs=2)      # the previous version keeps its defaults
+        assert gym.make("CrashSeatRide-v0").spec.max_episode_steps == 3000
+    assert (old.config.episode_s, old.config.ride_settle_s) == (3.0, 0.5)
     # max_episode_steps only cuts a segment short; max_episode_s wins over both
     assert RideConfig(segment_s=2.0, max_episode_steps=500).episode_s == 0.5
     assert RideConfig(segment_s=2.0, max_episode_steps=500, max_episode_s=1.5).episode_s == 1.5
@@ -482,3 +488,37 @@ def test_summary_fields_appear_in_the_final_info():
     for key in ride_task.RIDE_SUMMARY_FIELDS:
         assert f"``{key}``" in doc, key
     assert "reward_ride" in CrashSeatRideVectorEnv.REWARD_TERMS
+
+
+def test_auto_settle_starts_each_record_at_its_systems_settling_time():
+    """``ride_settle_s="auto"`` (the v1 default): each system's records start at ride.settle_time_s of its own
+    suspension, occupant and equipment (made here from make_params, apart from the env), and the summary's
+    figures are the offline metrics of the record from there."""
+    from crashseat_env.params import make_params
+
+    occupants, equipment = ["5F", "95M"], [0.0, 20.0]
+    cfg = RideConfig(segment_s=4.0, crash_probability=0.0)
+    assert cfg.ride_settle_s == "auto"
+    env = CrashSeatRideVectorEnv(2, config=cfg, occupant=occupants, equipment_kg=equipment)
+    env.reset(seed=7)
+    rec, end, final = _episode(env, lambda k: np.full(2, -1.0))
+    p = make_params(occupant=occupants, equipment_kg=equipment, pulse="paper", absorber="mrea",
+                    seat_mass_kg=cfg.seat_mass_kg, leg=cfg.leg, **cfg.model_params())
+    expected = ride.settle_time_s(p)
+    assert expected[1] > expected[0] + 1.0          # the heavier system's mode is slower, lighter damped
+    for i in range(2):
+        f = final[i]
+        assert f["ride_settle_s"] == pytest.approx(expected[i], rel=1e-9)
+        fl = _flight_slice(math.inf, end[i], math.ceil(expected[i] / DT - 1e-9) * DT)
+        assert f["flight_s"] == pytest.approx((fl.stop - fl.start) * DT, rel=1e-12)
+        assert np.all(rec["t"][fl, i] >= expected[i] - 1e-12) and rec["t"][fl.start - 1, i] < expected[i]
+        disc = rec["t"][fl.start - 1, i]
+        seat = rec["seat"][:fl.stop, i]
+        assert f["ride_aw_mps2"] == pytest.approx(float(ride.weighted_rms(seat, FS, discard_s=disc)), rel=1e-11)
+    # a fixed number keeps its meaning, and a system without a spring settles by the W_k filter alone
+    fixed = CrashSeatRideVectorEnv(1, segment_s=1.0, ride_settle_s=0.3, crash_probability=0.0)
+    fixed.reset(seed=1)
+    assert fixed.task_state.settle_s[0] == 0.3
+    free = CrashSeatRideVectorEnv(1, segment_s=3.0, suspension_stiffness_N_per_m=0.0, crash_probability=0.0)
+    free.reset(seed=1)
+    assert free.task_state.settle_s[0] == pytest.approx(math.log(50.0) / ride.wk_decay_rate(), rel=1e-12)

@@ -42,7 +42,7 @@ def test_ride_crash_env_config_is_a_ride_config_reading_ride():
     assert cfg.segment_s == 1.5 and cfg.crash_probability == 0.8
     assert cfg.weights.ride == 2.0 and cfg.weights.peak == 3.0
     assert c.pipeline.obs_shape == (12 * 5,)          # 12 ride values, now and 4 lags
-    assert TrainConfig(task="ride-crash").env_config().segment_s == 3.0     # RideConfig's default
+    assert TrainConfig(task="ride-crash").env_config().segment_s == 6.0     # RideConfig's default (v1)
 
 
 @pytest.mark.parametrize("kwargs, words", [
@@ -57,7 +57,7 @@ def test_ride_crash_env_config_is_a_ride_config_reading_ride():
     ({"task": "ride-crash", "action_mapping": "relative"}, "action_mapping"),
     ({"task": "ride-crash", "ride_env": {"segment": 1}}, "unknown config ride_env"),
     ({"task": "ride-crash", "crash_probability": 1.5}, "crash_probability"),
-    ({"task": "ride-crash", "segment_s": 0.4}, "ride_settle_s"),          # RideConfig's own check
+    ({"task": "ride-crash", "segment_s": 0.4, "ride_env": {"ride_settle_s": 0.5}}, "ride_settle_s"),  # RideConfig's check
 ])
 def test_bad_ride_settings_are_clear_errors(kwargs, words):
     with pytest.raises(ValueError, match="config") as err:
@@ -106,7 +106,7 @@ def test_a_saved_ride_model_records_its_task_and_loads_as_a_ride_policy(tmp_path
     model = sb3.PPO("MlpPolicy", venv, n_steps=8, batch_size=16, seed=0)
     c.pipeline.save(model, tmp_path / "m.zip")
     manifest = json.loads((tmp_path / "m.crashseat.json").read_text())
-    assert manifest["task"] == "ride-crash" and manifest["env_id"] == "CrashSeatRide-v0"
+    assert manifest["task"] == "ride-crash" and manifest["env_id"] == "CrashSeatRide-v1"
     assert manifest["observe"] == "ride"
     pipeline, stats, _ = read_unit(tmp_path / "m.zip")
     assert pipeline.observe == "ride" and stats.mean.shape == (60,)
@@ -122,8 +122,13 @@ def test_a_saved_ride_model_records_its_task_and_loads_as_a_ride_policy(tmp_path
     # a ride manifest naming the crash task's env id is another task's model: refused
     manifest["env_id"] = "CrashSeat-v1"
     (tmp_path / "m.crashseat.json").write_text(json.dumps(manifest))
-    with pytest.raises(ValueError, match="CrashSeatRide-v0"):
+    with pytest.raises(ValueError, match="CrashSeatRide-v1"):
         read_unit(tmp_path / "m.zip")
+    # one trained on the previous version (same observation, action and physics; 3 s segments) loads
+    from crashseat_env.agents.pipeline import check_env_version
+    check_env_version({"task": "ride-crash", "env_id": "CrashSeatRide-v0"}, "m")
+    with pytest.raises(ValueError, match="trained on CrashSeatRide-v9"):
+        check_env_version({"task": "ride-crash", "env_id": "CrashSeatRide-v9"}, "m")
     # a task that disagrees with its observation
     manifest.update(env_id="CrashSeat-v1", task="crash")
     (tmp_path / "m.crashseat.json").write_text(json.dumps(manifest))
