@@ -129,6 +129,12 @@ class RideConfig(EnvConfig):
         if isinstance(self.ride_settle_s, str):
             if self.ride_settle_s != "auto":
                 raise ValueError(f"ride_settle_s must be 'auto' or a number of seconds, got {self.ride_settle_s!r}")
+            from .ride import SETTLE_FRACTION, wk_decay_rate      # scipy.signal: imported by the ride task alone
+            least = math.log(1.0 / SETTLE_FRACTION) / wk_decay_rate()
+            if seg <= least:
+                raise ValueError(f"ride_settle_s = 'auto' settles no system before {least:.2f} s (the W_k filter's "
+                                 f"start-up), so segment_s = {seg:g} s holds no settled flight: give a longer "
+                                 "segment_s, or ride_settle_s in seconds")
         else:
             settle = finite_number("ride_settle_s", self.ride_settle_s, non_negative=True)
             if settle >= seg:

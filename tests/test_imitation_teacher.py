@@ -24,7 +24,8 @@ from crashseat_env.ride_env import CrashSeatRideVectorEnv  # noqa: E402
 from crashseat_env.task import action_to_force_N  # noqa: E402
 
 #: 0.6 s segments, every one with a crash at 0.5-0.55 s: a few hundred steps each.
-SHORT_RIDE = {"segment_s": 0.6, "crash_probability": 1.0, "crash_time_range_s": (0.5, 0.55), "randomize": True}
+SHORT_RIDE = {"segment_s": 0.6, "crash_probability": 1.0, "crash_time_range_s": (0.5, 0.55), "randomize": True,
+              "ride_settle_s": 0.2}
 
 
 def _detector():
@@ -146,7 +147,7 @@ def test_teacher_settings_are_kept_and_oracle_means_no_teacher():
     ("crash", "constant-ideal", "not causal"),
 ])
 def test_a_teacher_the_run_cannot_clone_is_refused(task, teacher, words):
-    extra = {"segment_s": 0.6} if task == "ride-crash" else {}
+    extra = {"segment_s": 0.6, "ride_env": {"ride_settle_s": 0.2}} if task == "ride-crash" else {}
     c = TrainConfig(task=task, imitation_scenarios=2, imitation_teacher=teacher, **extra)
     with pytest.raises(ValueError, match=words):
         warmstart.teacher(c)
@@ -164,6 +165,7 @@ def test_train_py_clones_a_teacher_in_dagger_rounds_and_keeps_the_clone_as_a_can
     cfg.write_text('task = "ride-crash"\nsegment_s = 0.6\nvalidation_scenarios = 4\nimitation_scenarios = 4\n'
                    'imitation_rounds = 2\nimitation_epochs = 2\nimitation_teacher = "ride-crash-switched"\n'
                    'history_lags = [2]\nnormalize_obs = true\n[ride_env]\ncrash_time_range_s = [0.5, 0.55]\n'
+                   'ride_settle_s = 0.2\n'
                    '[algo_kwargs]\nn_steps = 64\nbatch_size = 256\n')
     rc = train.main(["--config", str(cfg), "--total-timesteps", "512", "--num-envs", "4", "--eval-every",
                      "100000", "--checkpoint-every", "100000", "--out", str(tmp_path), "--name", "dagger",

@@ -48,7 +48,7 @@ def test_it_loads_as_a_ride_policy_by_every_route():
 def test_it_flies_soft_and_responds_to_a_crash():
     scenarios = [{"occupant": "50M", "pulse": "paper"}, {"occupant": "5F", "pulse": "paper", "equipment_kg": 20.0}]
     out = run_ride(resolve(NAME), scenarios, crash_probability=1.0, segment_s=1.0, seed=3,
-                   env_kwargs={"crash_time_range_s": (0.6, 0.7)})
+                   env_kwargs={"crash_time_range_s": (0.6, 0.7), "ride_settle_s": 0.3})
     assert not out["false_alarm"].any()
     assert np.all(np.isfinite(out["response_s"])) and np.all(out["response_s"] < 0.02)
     assert np.all(np.isfinite(out["lumbar_iarv_ratio"]))

@@ -417,8 +417,8 @@ def test_accepted_edge_values():
 
 def test_crash_window_without_a_grid_point_is_refused():
     with pytest.raises(ValueError, match="crash_time_range_s .* holds no control step"):
-        RideConfig(segment_s=1.0, crash_probability=1.0, crash_time_range_s=(0.5004, 0.5008))
-    cfg = RideConfig(segment_s=1.0, crash_probability=1.0, crash_time_range_s=(0.5004, 0.5018))
+        RideConfig(segment_s=1.0, ride_settle_s=0.3, crash_probability=1.0, crash_time_range_s=(0.5004, 0.5008))
+    cfg = RideConfig(segment_s=1.0, ride_settle_s=0.3, crash_probability=1.0, crash_time_range_s=(0.5004, 0.5018))
     _, k = ride_task.crash_draws(np.arange(50, dtype=np.uint64), np.zeros(50, int), cfg)
     assert np.all(k == 501)                  # the one step in the window
 
@@ -439,15 +439,15 @@ def test_gym_make_and_check_env():
 
 
 def test_make_vec_honours_segment_s():
-    envs = gym.make_vec("CrashSeatRide-v1", num_envs=2, segment_s=1.0)
+    envs = gym.make_vec("CrashSeatRide-v1", num_envs=2, segment_s=1.0, ride_settle_s=0.3)
     assert envs.config.episode_s == 1.0
     with pytest.warns(DeprecationWarning, match="upgrading to version `v1`"):   # Gymnasium says v1 exists
         old = gym.make_vec("CrashSeatRide-v0", num_envs=2)      # the previous version keeps its defaults
         assert gym.make("CrashSeatRide-v0").spec.max_episode_steps == 3000
     assert (old.config.episode_s, old.config.ride_settle_s) == (3.0, 0.5)
     # max_episode_steps only cuts a segment short; max_episode_s wins over both
-    assert RideConfig(segment_s=2.0, max_episode_steps=500).episode_s == 0.5
-    assert RideConfig(segment_s=2.0, max_episode_steps=500, max_episode_s=1.5).episode_s == 1.5
+    assert RideConfig(segment_s=2.0, ride_settle_s=0.3, max_episode_steps=500).episode_s == 0.5
+    assert RideConfig(segment_s=2.0, ride_settle_s=0.3, max_episode_steps=500, max_episode_s=1.5).episode_s == 1.5
 
 
 @pytest.mark.slow          # ~6 s, most of it importing stable_baselines3 (torch)

@@ -78,7 +78,7 @@ def test_summaries_are_each_systems_last_step_and_no_second_episode():
 
 
 def test_the_ride_env_runs_too_with_its_own_summary():
-    env = CrashSeatRideVectorEnv(2, action_space="newtons", segment_s=1.0, crash_probability=1.0,
+    env = CrashSeatRideVectorEnv(2, action_space="newtons", segment_s=1.0, ride_settle_s=0.3, crash_probability=1.0,
                                  autoreset_mode=AutoresetMode.NEXT_STEP)
     obs, _ = env.reset(seed=3)
     played = play(env, CallablePolicy(lambda o: np.zeros(o.shape[0])), obs, clip_to_device=True)
@@ -151,14 +151,15 @@ class RidePeek(Peek):
     observe = "ride"
 
 
-SHORT_RIDE = {"segment_s": 0.6, "crash_time_range_s": (0.5, 0.55)}
+SHORT_RIDE = {"segment_s": 0.6, "crash_time_range_s": (0.5, 0.55), "ride_settle_s": 0.2}
 
 
 def _ride_validation(policy):
     from crashseat_env.agents.callbacks import ride_validation
     from crashseat_env.agents.config import TrainConfig
 
-    return ride_validation(policy, TrainConfig(task="ride-crash", segment_s=0.6, validation_scenarios=2))
+    return ride_validation(policy, TrainConfig(task="ride-crash", segment_s=0.6, validation_scenarios=2,
+                                                       ride_env={"ride_settle_s": 0.2}))
 
 
 def _teacher(policy, student=None):
@@ -169,7 +170,8 @@ def _teacher(policy, student=None):
 
 @pytest.mark.parametrize("loop", [
     lambda p: __import__("crashseat_env.ride_results", fromlist=["run_ride"]).run_ride(
-        p, [{"occupant": "50M", "pulse": "paper"}], crash_probability=1.0, segment_s=0.6, seed=0),
+        p, [{"occupant": "50M", "pulse": "paper"}], crash_probability=1.0, segment_s=0.6, seed=0,
+        env_kwargs={"ride_settle_s": 0.2}),
     _ride_validation,
     _teacher,
     lambda p: _teacher(p, student=CallablePolicy(lambda o: np.zeros(o.shape[0]), name="zero")),

@@ -73,7 +73,7 @@ def test_one_env_runs_the_ride_task_as_its_named_constructor_does(kw):
         _same(_play(CrashSeatVectorEnv(3, task=task, **ride), 450), named)
     # the task follows the config's type when no task is named
     _same(_play(CrashSeatVectorEnv(3, RideConfig(**ride)), 450), named)
-    single = CrashSeatEnv(task="ride-crash", segment_s=0.6)
+    single = CrashSeatEnv(task="ride-crash", segment_s=0.6, ride_settle_s=0.2)
     assert isinstance(CrashSeatRideEnv(), CrashSeatEnv) and single.task is tasks.RIDE_CRASH
     assert single.observation_space.shape == (12,)
 
@@ -107,7 +107,7 @@ def test_the_env_default_reward_is_the_training_default(name):
     expected_peak = {"crash": 3.0, "ride-crash": 1.0}[name]       # docs/TRAINING_STUDY.md; the ride task's own
     assert t.default_weights.peak == expected_peak
     # what the agent is paid: the default env's rewards are the training env's, step by step
-    kw = {"randomize": True} if name == "crash" else {"segment_s": 0.6, "crash_probability": 1.0}
+    kw = {"randomize": True} if name == "crash" else {"segment_s": 0.6, "ride_settle_s": 0.2, "crash_probability": 1.0}
     default = _play(CrashSeatVectorEnv(2, task=t, **kw), 650)
     trained = _play(CrashSeatVectorEnv(2, task=t, reward_weights=train.reward_weights, **kw), 650)
     _same(default, trained)

@@ -18,7 +18,7 @@ from crashseat_env.config import EnvConfig  # noqa: E402
 from crashseat_env.ride_task import RideConfig  # noqa: E402
 
 #: A short segment keeps the tiny runs quick: 0.6 s = 600 steps, crash onsets from 0.5 s to the end.
-SHORT = {"task": "ride-crash", "segment_s": 0.6, "ride_env": {"crash_time_range_s": [0.5, 0.55]}}
+SHORT = {"task": "ride-crash", "segment_s": 0.6, "ride_env": {"crash_time_range_s": [0.5, 0.55], "ride_settle_s": 0.2}}
 
 
 # ----------------------------------------------------------------------------- config
@@ -36,7 +36,8 @@ def test_the_crash_task_is_unchanged_by_default():
 
 
 def test_ride_crash_env_config_is_a_ride_config_reading_ride():
-    c = TrainConfig(task="ride-crash", segment_s=1.5, crash_probability=0.8, reward_weights={"ride": 2.0, "peak": 3.0})
+    c = TrainConfig(task="ride-crash", segment_s=1.5, crash_probability=0.8, reward_weights={"ride": 2.0, "peak": 3.0},
+                    ride_env={"ride_settle_s": 0.5})
     cfg = c.env_config()
     assert isinstance(cfg, RideConfig) and cfg.observe == "ride" and c.observe == "ride"
     assert cfg.segment_s == 1.5 and cfg.crash_probability == 0.8
@@ -76,7 +77,7 @@ def test_task_from_the_command_line_and_the_shipped_config(tmp_path):
     assert heli.env_config().vibration == {"preset": "helicopter"}
     assert heli.imitation_teacher == "ride-crash-switched-co+pretrained"
     cfg = tmp_path / "c.toml"
-    cfg.write_text('task = "ride-crash"\nsegment_s = 0.6\n[reward_weights]\nride = 4.0\n')
+    cfg.write_text('task = "ride-crash"\nsegment_s = 0.6\n[ride_env]\nride_settle_s = 0.2\n[reward_weights]\nride = 4.0\n')
     c = train.load_config(train.parse_args(["--config", str(cfg)]))
     assert c.env_config().segment_s == 0.6 and c.env_config().weights.ride == 4.0
     assert TrainConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c     # config.json round trip
@@ -115,7 +116,7 @@ def test_a_saved_ride_model_records_its_task_and_loads_as_a_ride_policy(tmp_path
     obs = np.zeros((3, 12))
     from crashseat_env.policy import ScenarioView
 
-    env = CrashSeatRideVectorEnv(3, segment_s=0.6)
+    env = CrashSeatRideVectorEnv(3, segment_s=0.6, ride_settle_s=0.2)
     env.reset(seed=0)
     force = policy.act(obs, ScenarioView(env.model.params, env.time_s, env.dt))
     assert force.shape == (3,) and np.all((force >= 0) & (force <= 15000))
@@ -209,7 +210,7 @@ def test_a_saved_cubic_model_applies_the_mapping_when_loaded(tmp_path):
     pipeline, _, _ = read_unit(tmp_path / "m.zip")
     assert pipeline.action_mapping == "cubic"
     policy = resolve_policy(str(tmp_path / "m.zip"))
-    env = CrashSeatRideVectorEnv(3, segment_s=0.6)
+    env = CrashSeatRideVectorEnv(3, segment_s=0.6, ride_settle_s=0.2)
     obs, _ = env.reset(seed=0)
     view = ScenarioView(env.model.params, env.time_s, env.dt)
     policy.reset(view)
@@ -250,7 +251,7 @@ def test_tiny_ride_crash_run_saves_a_ride_model_that_ride_results_measures(tmp_p
     from crashseat_env.agents.registry import resolve_policy
 
     cfg = tmp_path / "ride.toml"
-    cfg.write_text('segment_s = 0.6\nvalidation_scenarios = 4\n[ride_env]\ncrash_time_range_s = [0.5, 0.55]\n')
+    cfg.write_text('segment_s = 0.6\nvalidation_scenarios = 4\n[ride_env]\ncrash_time_range_s = [0.5, 0.55]\nride_settle_s = 0.2\n')
     rc = train.main(["--task", "ride-crash", "--config", str(cfg), "--total-timesteps", "2048", "--num-envs", "8",
                      "--eval-every", "1024", "--checkpoint-every", "1024", "--out", str(tmp_path), "--name", "r",
                      "--no-final-eval"])
