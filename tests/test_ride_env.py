@@ -390,6 +390,7 @@ def test_peak_lumbar_of_a_ride_crash_against_the_crash_task(stiffness):
     (dict(ride_settle_s=6.0), "ride_settle_s"), (dict(segment_s=1.0, ride_settle_s=1.5), "ride_settle_s"),
     (dict(ride_settle_s=-0.1), "ride_settle_s"), (dict(ride_settle_s="settled"), "ride_settle_s"),
     (dict(ride_settle_s=None), "ride_settle_s"),
+    (dict(segment_s=2.0), "ride_settle_s = 'auto' settles no system before 2.20 s"),   # no settled flight
     (dict(vibration={"bogus": 1}), "bogus"), (dict(vibration=[1]), "vibration"),
     (dict(vibration={"harmonic_g": (-1.0,)}), "harmonic_g"),
     (dict(suspension_stiffness_N_per_m=-5), "suspension_stiffness_N_per_m"),
