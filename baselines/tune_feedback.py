@@ -134,10 +134,11 @@ def staged_sweep(stages, score, resolved, log=print, width: int = 50, digits: in
     return best, tried
 
 
-def write_tuned(result: dict, tool: str, out, shipped, quick: bool) -> int:
-    """Write a tuning command's ``result`` (with the command that made it) to ``out``; 2 on a bad path."""
+def write_tuned(result: dict, tool: str, out, shipped, quick: bool, flags: str = "") -> int:
+    """Write a tuning command's ``result`` (with the command that made it, its other ``flags`` included) to
+    ``out``; 2 on a bad path."""
     result["command"] = f"python -m crashseat_env.baselines.{tool}" + (" --quick" if quick else "") + \
-        ("" if str(out) == str(shipped) else f" --out {out}")
+        (f" {flags}" if flags else "") + ("" if str(out) == str(shipped) else f" --out {out}")
     try:
         atomic_write_text(out, json.dumps(result, indent=2) + "\n")
     except ValueError as exc:

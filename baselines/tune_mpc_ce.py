@@ -1,7 +1,7 @@
 """Tune the causal reference (:mod:`crashseat_env.baselines.mpc_ce`): ``python -m crashseat_env.baselines.tune_mpc_ce``.
 
 Every decision of ``mpc-ce`` is an optimiser run, so its knobs are chosen by a small documented sweep, never on
-the scored grids: on the first :data:`TUNING_CRASHES` (32) crashes of
+the scored grids: on the first :data:`TUNING_CRASHES` (64) crashes of
 :func:`crashseat_env.baselines.tune_feedback.tuning_crashes` (fixed-seed draws from the training randomisation
 ranges, none on the scored grids), under the robust condition's sensor noise and MR lag (without noise the hedge
 has nothing to hedge: only the best match is plausible), it tries the hedge (:data:`HEDGES`), then the planner's
@@ -11,7 +11,8 @@ oracle bound (the oracle played under the same condition) plus the end-stop hit 
 selection score and the two figures issue 30's targets are stated in.  (Before the light hedge the score was the
 mean peak over IARV plus the hit rate on 8 crashes, as for the other tuned laws: a figure blind to the worst crash,
 whose hit rate could not tell two margins apart; on 16 crashes with this score one grazing end-stop hit, 1/16,
-decided the starts stage.)  The result is written to ``mpc_ce_tuned.json`` beside this module
+decided the starts stage; on 32, one hit of 32 did, and 64 crashes chose the same knobs at every stage, so 64 is
+the default.)  The result is written to ``mpc_ce_tuned.json`` beside this module
 (``--out`` elsewhere), which ``mpc-ce`` reads.  ``--quick`` (2 crashes, the hedge only, fewer optimiser rounds) is
 for tests.  A full run's wall-clock is its ``tuning_s``.
 """
@@ -29,7 +30,7 @@ from crashseat_env.suites import condition
 from .mpc_ce import TUNED_FILE, MPCCE
 from .tune_feedback import TUNING_SEED, staged_sweep, tuning_crashes, write_tuned
 
-TUNING_CRASHES = 32
+TUNING_CRASHES = 64
 HEDGES = ("guard", "none", "regret", "light")
 MARGINS = (0.001, 0.003, 0.006)
 #: The first plan's oracle start shapes: constant-ideal alone, or all four (crashseat_env.baselines.oracle.START_SHAPES).
@@ -98,7 +99,9 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     if args.crashes < 1:
         ap.error(f"--crashes must be at least 1, got {args.crashes}")
-    return write_tuned(tune(quick=args.quick, count=args.crashes), "tune_mpc_ce", args.out, TUNED_FILE, args.quick)
+    flags = "" if args.quick or args.crashes == TUNING_CRASHES else f"--crashes {args.crashes}"
+    return write_tuned(tune(quick=args.quick, count=args.crashes), "tune_mpc_ce", args.out, TUNED_FILE, args.quick,
+                       flags)
 
 
 if __name__ == "__main__":

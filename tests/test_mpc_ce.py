@@ -405,3 +405,17 @@ def test_tuning_command_quick_scores_against_the_oracle(tmp_path):
     assert doc["params"]["hedge"] in tune_mpc_ce.HEDGES
     with pytest.raises(SystemExit):
         tune_mpc_ce.main(["--crashes", "0", "--out", str(out)])
+
+
+def test_the_shipped_knobs_come_from_a_full_tuning_on_the_default_set():
+    """mpc_ce_tuned.json is a full run of the documented command on its default crashes (not --quick), so
+    ``python -m crashseat_env.baselines.tune_mpc_ce`` reproduces it; its choice is its sweep's lowest score."""
+    import json
+
+    from crashseat_env.baselines import tune_mpc_ce
+    from crashseat_env.baselines.mpc_ce import TUNED_FILE
+
+    doc = json.loads(TUNED_FILE.read_text())
+    assert not doc["quick"] and doc["crashes"]["count"] == tune_mpc_ce.TUNING_CRASHES
+    assert len(doc["oracle_peak_lumbar_N"]) == tune_mpc_ce.TUNING_CRASHES
+    assert doc["score_value"] == min(r["score"] for r in doc["sweep"])
