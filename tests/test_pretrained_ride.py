@@ -1,12 +1,17 @@
-"""The shipped ride-and-crash controller (agents/pretrained/ride-helicopter/; v1 in ride/) loads as a ride policy, is measured by the
+"""The shipped ride-and-crash controller (agents/pretrained/ride-settled/; v2 in ride-helicopter/, v1 in ride/) loads as a ride policy, is measured by the
 ride commands and is refused by the crash task's."""
 import json
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from crashseat_env import RIDE_ENV_ID
 from crashseat_env.tasks import RIDE_CRASH
+from crashseat_env.ride_task import RideConfig
+from crashseat_env.agents.config import TrainConfig
+from crashseat_env import agents as agents_package
 from crashseat_env.agents import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_pretrained
 from crashseat_env.agents.pipeline import settings_path
 from crashseat_env.agents.registry import resolve_policy
@@ -23,10 +28,27 @@ def test_it_is_installed_with_its_recipe_and_is_not_a_crash_task_model():
     assert manifest["task"] == "ride-crash" and manifest["observe"] == "ride" and manifest["normalize_obs"] is True
     meta = json.loads(path.with_name("training_summary.json").read_text())
     assert meta["command"].startswith("python train.py") and "--export-pretrained pretrained-ride" in meta["command"]
-    assert meta["env_id"] in (RIDE_ENV_ID, *RIDE_CRASH.compatible_env_ids) and meta["config"]["task"] == "ride-crash"
+    assert meta["env_id"] == RIDE_ENV_ID and meta["config"]["task"] == "ride-crash"
     assert meta["config"]["imitation_teacher"] == "ride-crash-switched-co+pretrained"
     assert meta["config"]["ride_env"] == {"vibration": {"preset": "helicopter"}}
     assert meta["selection"]["select_by"] == "validation" and meta["selection"]["num_timesteps"] >= 0
+    # trained on v1's settled segments: its config is the shipped recipe's, every key but the run folder
+    assert meta["config"]["segment_s"] == 6.0 and "ride_settle_s" not in meta["config"]["ride_env"]
+    assert RideConfig().ride_settle_s == "auto"
+    recipe_file = Path(agents_package.__file__).parent / "configs" / "ride-crash-settled.toml"
+    assert "agents/configs/ride-crash-settled.toml" in meta["command"]
+    recipe = TrainConfig.from_dict(tomllib.loads(recipe_file.read_text())).to_dict()
+    assert {k: v for k, v in recipe.items() if k != "out"} == {k: v for k, v in meta["config"].items() if k != "out"}
+
+
+def test_its_second_version_stays_loadable_and_was_made_on_v0():
+    old = RIDE_PRETRAINED_MODELS[NAME + "-v2"]
+    assert old.is_file() and old != RIDE_PRETRAINED_MODELS[NAME]
+    meta = json.loads(old.with_name("training_summary.json").read_text())
+    assert meta["env_id"] in RIDE_CRASH.compatible_env_ids and meta["config"]["segment_s"] == 3.0
+    assert meta["config"]["ride_env"] == {"vibration": {"preset": "helicopter"}}
+    policy = resolve(NAME + "-v2")
+    assert policy.observe == "ride" and policy.obs_rms.mean.shape == (60,)
 
 
 def test_its_first_version_stays_loadable_as_the_tones_presets_controller():
