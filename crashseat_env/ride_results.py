@@ -58,13 +58,15 @@ MAX_FLIGHT_SYSTEMS = 10_000
 RESPONSE_FORCE_N = 2000.0
 #: The controllers of the RESULTS section: the ride yardsticks, then the switched one with the shipped learned
 #: crash controller as its crash part, the learned ride controller and its first version (trained on this,
-#: the ``tones`` preset; version 2 was trained on ``helicopter``).
+#: the ``tones`` preset; versions 2 and 3 were trained on ``helicopter``).
 RIDE_CONTROLLERS = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched", "ride-crash-switched",
                     "ride-crash-switched+pretrained", "pretrained-ride", "pretrained-ride-v1")
 #: The second ride table of RESULTS: the controllers measured again on the ``helicopter`` vibration preset (the
 #: rotor with a 1/rev tone and manoeuvre content, where semi-active control can win; docs/MODEL.md), the
-#: clipped-optimal law (tuned there) and its switched controller among them.
-HELICOPTER_CONTROLLERS = ("ride-skyhook", "ride-clipped-optimal", "ride-crash-switched-co+pretrained", "pretrained-ride")
+#: clipped-optimal law (tuned there) and its switched controller among them, and the learned controller's
+#: current version (v1's settled segments) beside its second (v0's 3 s segments), both trained there.
+HELICOPTER_CONTROLLERS = ("ride-skyhook", "ride-clipped-optimal", "ride-crash-switched-co+pretrained", "pretrained-ride",
+                          "pretrained-ride-v2")
 HELICOPTER_ENV = {"vibration": {"preset": "helicopter"}}
 #: The controllers whose targets a RESULTS ride table states (those it measured).
 TARGET_CONTROLLERS = ("pretrained-ride", "ride-crash-switched+pretrained", "ride-crash-switched",
