@@ -79,7 +79,7 @@ _gym.register(
     entry_point="crashseat_env.ride_env:CrashSeatRideEnv",
     vector_entry_point="crashseat_env.ride_env:CrashSeatRideVectorEnv",
     max_episode_steps=3000,
-    kwargs={"segment_s": 3.0, "ride_settle_s": 0.5},     # ride_task.V0_SEGMENT_S, V0_RIDE_SETTLE_S
+    kwargs={"segment_s": 3.0, "ride_settle_s": 0.5},     # v0's defaults (ride_env's version history)
 )
 
 

@@ -58,10 +58,6 @@ DEFAULT_CRASH_PROBABILITY = 0.5
 #: transient from the 1 g rest has decayed to 2 % (:func:`crashseat_env.ride.settle_time_s`: the suspension's
 #: mode and the W_k filter's own start-up, 2.2-3.7 s over the default ranges), or a number of seconds.
 DEFAULT_RIDE_SETTLE_S = "auto"
-#: CrashSeatRide-v0's fixed settling (s) and segment (s), kept registered under that id: 0.5 s left 43-51 % of
-#: the mode's start-up amplitude (issue 31).
-V0_RIDE_SETTLE_S = 0.5
-V0_SEGMENT_S = 3.0
 #: The earliest crash onset (s) of the default crash window when the settling is ``"auto"``.
 AUTO_CRASH_EARLIEST_S = 0.5
 #: Seconds the segment keeps after the latest crash onset (the crash task's 0.25 s episode).
@@ -80,8 +76,8 @@ _RIDE_SCALE = np.array([s for _, s in RIDE_OBS])
 #: The reward term the ride task adds to the crash task's (task.REWARD_TERMS).
 RIDE_REWARD_TERMS = ("reward_ride",)
 #: The ride summary keys added to the crash task's (task.SUMMARY_FIELDS) at an episode's end.
-RIDE_SUMMARY_FIELDS = ("crash", "crash_time_s", "ride_settle_s", "flight_s", "ride_aw_mps2", "ride_vdv", "ride_floor_aw_mps2",
-                       "ride_seat_pct", "ride_travel_max_m", "ride_travel_exceeded")
+RIDE_SUMMARY_FIELDS = ("crash", "crash_time_s", "ride_settle_s", "flight_s", "ride_aw_mps2", "ride_vdv",
+                       "ride_floor_aw_mps2", "ride_seat_pct", "ride_travel_max_m", "ride_travel_exceeded")
 
 
 # ------------------------------------------------------------------------------------------ configuration
