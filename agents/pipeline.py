@@ -434,12 +434,10 @@ def check_env_version(manifest: dict, where: str, allow_other_env: bool = False)
     trained = manifest.get("env_id")
     task = manifest.get("task") or task_of(manifest.get("observe", "basic"))
     expected = TASK_ENV_IDS.get(task, ENV_ID)
-    if trained is None or trained == expected or allow_other_env:
+    spec = tasks.TASKS.get(task, tasks.CRASH)
+    if trained is None or trained == expected or allow_other_env or trained in spec.compatible_env_ids:
         return
-    if trained in tasks.TASKS.get(task, tasks.CRASH).compatible_env_ids:
-        return
-    history = "env.CrashSeatVectorEnv" if tasks.TASKS.get(task, tasks.CRASH).starts_at_impact \
-        else "ride_env.CrashSeatRideVectorEnv"
+    history = "env.CrashSeatVectorEnv" if spec.starts_at_impact else "ride_env.CrashSeatRideVectorEnv"
     raise ValueError(f"{where} was trained on {trained}, but this is {expected} (see the version history in "
                      f"crashseat_env.{history}): retrain it, or pass allow_other_env=True to compare "
                      "across versions on purpose")

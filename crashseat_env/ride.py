@@ -43,6 +43,7 @@ scored against.  The MR device's ride presets (:data:`DEVICE_PRESETS`: its visco
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import numpy as np
@@ -526,9 +527,11 @@ def suspension_modes(params, *, model=None, rows=None) -> dict:
 SETTLE_FRACTION = 0.02
 
 
+@functools.lru_cache(maxsize=None)
 def wk_decay_rate() -> float:
     """The slowest decay rate (1/s) of the W_k filter's own start-up: min over its analogue poles of -Re(p)
-    (the 0.4 Hz band-limiting high pass, zeta w = w1 / (2 Q1) = 1.78 /s)."""
+    (the 0.4 Hz band-limiting high pass, zeta w = w1 / (2 Q1) = 1.78 /s); a constant, computed once (the ride
+    task's settling reads it at every reset)."""
     rates = []
     for _, a, _ in _sections():
         rates.extend(-np.roots(np.trim_zeros(np.array(a, dtype=float), "f")).real)
