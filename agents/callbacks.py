@@ -17,11 +17,11 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.callbacks import BaseCallback
 
-from crashseat_env import evaluate as ev
-from crashseat_env.io import atomic_write_text
-from crashseat_env.progress import progress_bar, write
-from crashseat_env.ride_env import CrashSeatRideVectorEnv
-from crashseat_env.runner import play
+from crashseat_env.evaluation import evaluate as ev
+from crashseat_env.common.io import atomic_write_text
+from crashseat_env.common.progress import progress_bar, write
+from crashseat_env.envs.ride_env import CrashSeatRideVectorEnv
+from crashseat_env.evaluation.runner import play
 
 from . import evaluation_condition
 from .checkpoints import save_checkpoint
@@ -97,7 +97,8 @@ def ride_validation(policy, c: TrainConfig, seed: int = VALIDATION_SEED) -> dict
     the training env (its ranges, crash probability, noise; one segment per system, drawn from a fixed seed that
     does not follow the run's, so every evaluation and every run sees the same segments).  The score (lower is
     better) is minus the mean episode return, the training objective itself: crash terms plus the ride term.
-    Played by :func:`crashseat_env.runner.play`: the policy's calls are checked and it sees the clock, not the
+    Played by :func:`crashseat_env.evaluation.runner.play`: the policy's calls are checked and it sees the clock, not
+    the
     scenario's parameters (a learned policy declares no ``uses_scenario``)."""
     n = c.validation_scenarios
     env = CrashSeatRideVectorEnv(n, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **c.env_kwargs())

@@ -8,7 +8,7 @@ manifest); a save
 2. writes the new unit over ``checkpoint.*`` (its manifest last);
 3. with ``keep_checkpoints``, writes it again as ``checkpoints/step<N>.*``.
 
-Every write is atomic (crashseat_env/io.py), and at every moment one unit is complete: during 1,
+Every write is atomic (crashseat_env/common/io.py), and at every moment one unit is complete: during 1,
 ``checkpoint.*`` is untouched; during 2, ``checkpoint.prev.*`` holds the previous checkpoint.  A unit is
 complete when its manifest hashes its model and every file matches it (:func:`complete_unit`).
 :func:`latest_checkpoint` is the unit a resume continues from: ``checkpoint.zip`` when complete, else the
@@ -24,7 +24,7 @@ import json
 import sys
 from pathlib import Path
 
-from crashseat_env.io import atomic_write_text
+from crashseat_env.common.io import atomic_write_text
 
 from .pipeline import ControlPipeline, ObsStats, copy_unit, read_unit, settings_path
 

@@ -5,10 +5,11 @@ its default, and its check.  ``TrainConfig.from_dict`` refuses unknown keys, and
 value of the wrong type or outside its range with a one-line ``ValueError`` naming the key and the value
 (train.py prints it and stops before anything runs).  A config file may group its keys in the sections of
 :data:`SECTIONS` (``[env]``, ``[model]``, ``[selection]``, ``[imitation]``, ``[run]``) or give them flat; the
-config itself stores them flat and gives them grouped (:meth:`TrainConfig.section`, :meth:`TrainConfig.to_nested`).  A config also knows the env it trains on
+config itself stores them flat and gives them grouped (:meth:`TrainConfig.section`, :meth:`TrainConfig.to_nested`).  A
+config also knows the env it trains on
 (:meth:`TrainConfig.env_kwargs`) and the control pipeline of its model (:attr:`TrainConfig.pipeline`).
 ``task`` picks the env: ``crash`` (CrashSeat-v1, the default) or ``ride-crash`` (CrashSeatRide-v1: its
-:class:`~crashseat_env.ride_task.RideConfig`, the ``ride`` observation, the ``ride`` reward weight and the
+:class:`~crashseat_env.tasks.ride_task.RideConfig`, the ``ride`` observation, the ``ride`` reward weight and the
 ride keys ``segment_s``, ``crash_probability`` and ``ride_env``).
 """
 from __future__ import annotations
@@ -17,15 +18,15 @@ import inspect
 import math
 from dataclasses import asdict, dataclass, field, fields
 
-from crashseat_env import tasks
-from crashseat_env.config import EnvConfig
-from crashseat_env.scenarios import DEFAULT_RANDOMIZATION, RANDOMIZE_SAMPLINGS
+from crashseat_env.tasks import registry as tasks
+from crashseat_env.tasks.config import EnvConfig
+from crashseat_env.tasks.scenarios import DEFAULT_RANDOMIZATION, RANDOMIZE_SAMPLINGS
 
 from .hyperparams import ALGORITHMS, hyperparams
 from .pipeline import ControlPipeline
 from .selection import SELECT_BY
 
-#: The tasks a run trains on (crashseat_env.tasks.TASKS): the crash task (CrashSeat-v1) or the ride-and-crash
+#: The tasks a run trains on (crashseat_env.tasks.registry.TASKS): the crash task (CrashSeat-v1) or the ride-and-crash
 #: task (CrashSeatRide-v1).
 TASKS = tuple(tasks.TASKS)
 #: The observation each task's default ``observe`` follows (its env's default).
@@ -173,7 +174,7 @@ class TrainConfig:
     range_sampling: str = "uniform"     # uniform | arcsine (draws the ends of every range more often)
     mr_lag_s: list = field(default_factory=lambda: [0.0, 0.0])   # e.g. [0.0, 0.02] for robustness training
     sensor_noise_std: float = 0.0       # scaled observation units
-    reward_weights: dict | None = None  # any of crashseat_env.task.RewardWeights (None: the task's defaults)
+    reward_weights: dict | None = None  # any of crashseat_env.tasks.task.RewardWeights (None: the task's defaults)
     action_repeat: int = 1              # control steps each decision is held for (1 = decide every 1 ms)
     normalize_obs: bool = True          # VecNormalize on observations (statistics saved with the model)
     observe: str | None = None          # crash task: basic (what a seat senses, its default) | stopping
@@ -208,7 +209,7 @@ class TrainConfig:
     out: str = "runs"                   # parent folder of run directories
     name: str | None = None             # run directory name (default: <algo>-seed<seed>)
     device: str = "cpu"                 # cpu | cuda | auto
-    # ride-crash only (crashseat_env.ride_task.RideConfig; None / empty: its defaults)
+    # ride-crash only (crashseat_env.tasks.ride_task.RideConfig; None / empty: its defaults)
     segment_s: float | None = None      # flight segment (episode) length, s (RideConfig: 3.0)
     crash_probability: float | None = None   # chance a segment ends in a crash (RideConfig: 0.5)
     ride_env: dict = field(default_factory=dict)   # other RideConfig arguments (RIDE_ENV_KEYS)
@@ -219,7 +220,7 @@ class TrainConfig:
 
     @property
     def task_spec(self) -> tasks.Task:
-        """The run's task as a value (:data:`crashseat_env.tasks.TASKS`)."""
+        """The run's task as a value (:data:`crashseat_env.tasks.registry.TASKS`)."""
         return tasks.get(self.task)
 
     def __post_init__(self):
@@ -444,8 +445,8 @@ class TrainConfig:
                                normalize_obs=self.normalize_obs, clip_obs=10.0)
 
     def env_config(self) -> EnvConfig:
-        """The training env's :class:`~crashseat_env.config.EnvConfig` (validated): for task ride-crash a
-        :class:`~crashseat_env.ride_task.RideConfig`."""
+        """The training env's :class:`~crashseat_env.tasks.config.EnvConfig` (validated): for task ride-crash a
+        :class:`~crashseat_env.tasks.ride_task.RideConfig`."""
         return self.task_spec.make_config(**self.env_kwargs())
 
     def env_kwargs(self) -> dict:

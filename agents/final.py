@@ -3,9 +3,9 @@
 This module owns what a run evaluates after training: the crash task's table of the learned model beside
 :data:`FINAL_BASELINES` and the oracle on the final grid (the code path of ``crashseat evaluate``; evaluation.txt,
 evaluation.json, plots/), the report that ends the run (:data:`FINAL_TARGETS` met or missed), the ride-crash
-task's reduced table (``crashseat_env.ride_results``), the policy-independent rows submitted to the run's
+task's reduced table (``crashseat_env.reports.ride_results``), the policy-independent rows submitted to the run's
 :class:`~crashseat_env.agents.prefetch.Prefetch` before training (:func:`submit_evaluations`) and
-``--export-pretrained`` (:func:`export_pretrained`).  It sits above ``crashseat_env.ride_results``.
+``--export-pretrained`` (:func:`export_pretrained`).  It sits above ``crashseat_env.reports.ride_results``.
 """
 from __future__ import annotations
 
@@ -15,9 +15,9 @@ import platform
 import sys
 from pathlib import Path
 
-from crashseat_env import evaluate as ev
-from crashseat_env import ride_results
-from crashseat_env.io import atomic_write_text
+from crashseat_env.evaluation import evaluate as ev
+from crashseat_env.reports import ride_results
+from crashseat_env.common.io import atomic_write_text
 
 from . import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, evaluation_condition, load_sb3_policy
 from .callbacks import BOUND_JOB, selection_grid
@@ -119,7 +119,7 @@ def final_report(model_path: Path, run: Path, grid_name: str, crashes: int, summ
 
 
 #: The ride_env keys of a run that make its flight physics (the vibration, the suspension, the device): the final
-#: table flies these; the crash window and the settling are the evaluation's own (crashseat_env.ride_results).
+#: table flies these; the crash window and the settling are the evaluation's own (crashseat_env.reports.ride_results).
 RIDE_PHYSICS_KEYS = ("vibration", "suspension_stiffness_N_per_m", "suspension_travel_m", "suspension_preload_fraction",
                      "device")
 RIDE_BASELINES = ("ride-passive", "ride-crash-switched", "ride-crash-switched+pretrained")
@@ -138,7 +138,8 @@ def ride_baselines(config: TrainConfig) -> tuple:
 
 def final_ride_evaluation(model_path: Path, run: Path, flight_systems: int, baselines=RIDE_BASELINES,
                           crash_only=("soft-landing-feedback", "pretrained"), env_kwargs: dict | None = None) -> dict:
-    """ride-crash: the trained controller beside the ride baselines (crashseat_env.ride_results), on the 24 crashes
+    """ride-crash: the trained controller beside the ride baselines (crashseat_env.reports.ride_results), on the 24
+    crashes
     of the default grid (each at a random moment of a 3 s segment) and a REDUCED flight set of ``flight_systems``
     10 s segments (docs/RESULTS.md: 1053), so that it takes a minute, not half an hour, flown with ``env_kwargs``
     (the run's vibration and device, :func:`ride_physics`; None: the task's defaults).  Written to

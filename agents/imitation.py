@@ -29,8 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from crashseat_env.params import MR_MAX_FORCE_N
-from crashseat_env.task import force_to_action
+from crashseat_env.physics.params import MR_MAX_FORCE_N
+from crashseat_env.tasks.task import force_to_action
 
 #: How far beyond the action's bound a teacher's 0 N or 15 kN command is cloned (see the module docstring).
 BOUND_MARGIN = 0.25
@@ -44,18 +44,19 @@ def oracle_demonstrations(env_kwargs: dict, n_scenarios: int, seed: int, gamma: 
     """Observations (M, d), normalised actions (M,) and returns to go (M,) of the oracle on
     ``n_scenarios`` scenarios drawn with ``env_kwargs``'s randomisation (sensor noise off);
     ``oracle_settings`` overrides :class:`crashseat_env.baselines.oracle.OracleSettings` fields (tests use a cheap one);
-    ``action_mapping`` says how the actions are expressed (see :class:`crashseat_env.agents.wrappers.RelativeAction`)."""
+    ``action_mapping`` says how the actions are expressed (see
+    :class:`crashseat_env.agents.wrappers.RelativeAction`)."""
     from gymnasium.vector import AutoresetMode
 
     from crashseat_env.baselines.oracle import Oracle
-    from crashseat_env.env import CrashSeatVectorEnv
-    from crashseat_env.runner import play
+    from crashseat_env.envs.env import CrashSeatVectorEnv
+    from crashseat_env.evaluation.runner import play
     from .wrappers import RELATIVE_CENTER, RELATIVE_SPAN, ObsHistory, reference_force_N
 
     kwargs = {k: v for k, v in env_kwargs.items() if k != "sensor_noise_std"}
     env = CrashSeatVectorEnv(n_scenarios, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **kwargs)
     obs, _ = env.reset(seed=seed)
-    # the oracle's own tqdm bar only on a terminal (crashseat_env.progress)
+    # the oracle's own tqdm bar only on a terminal (crashseat_env.common.progress)
     oracle = Oracle(progress=progress, **(oracle_settings or {}))
     params = env.model.params
     history = ObsHistory(history_lags) if history_lags else None
@@ -128,9 +129,9 @@ def teacher_demonstrations(teacher, env_kwargs: dict, n_systems: int, seed: int,
     then drift away from the clone's inputs as soon as PPO starts)."""
     from gymnasium.vector import AutoresetMode
 
-    from crashseat_env.env import CrashSeatVectorEnv
-    from crashseat_env.policy import call_policy, call_reset, policy_view, readonly_params
-    from crashseat_env.runner import play
+    from crashseat_env.envs.env import CrashSeatVectorEnv
+    from crashseat_env.evaluation.policy import call_policy, call_reset, policy_view, readonly_params
+    from crashseat_env.evaluation.runner import play
 
     from .wrappers import ObsHistory
 
@@ -205,7 +206,7 @@ def pretrain(model, obs: np.ndarray, actions: np.ndarray, returns: np.ndarray, e
     Returns the final mean squared errors."""
     import torch
 
-    from crashseat_env.progress import progress_bar
+    from crashseat_env.common.progress import progress_bar
 
     policy = model.policy
     device = policy.device

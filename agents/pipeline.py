@@ -39,11 +39,12 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from crashseat_env import ENV_ID, tasks
-from crashseat_env.io import atomic_write, atomic_write_bytes, atomic_write_text
-from crashseat_env.params import MR_MAX_FORCE_N
-from crashseat_env.policy import Policy
-from crashseat_env.task import OBS_BOUND, action_to_force_N, force_to_action
+from crashseat_env import ENV_ID
+from crashseat_env.tasks import registry as tasks
+from crashseat_env.common.io import atomic_write, atomic_write_bytes, atomic_write_text
+from crashseat_env.physics.params import MR_MAX_FORCE_N
+from crashseat_env.evaluation.policy import Policy
+from crashseat_env.tasks.task import OBS_BOUND, action_to_force_N, force_to_action
 
 from .transforms import (ObsHistory, check_history_lags, cubic_force_N, force_to_cubic_action,  # noqa: F401
                          reference_force_N, relative_force_N)
@@ -68,7 +69,7 @@ def task_of(observe: str) -> str:
 
 
 def observation_size(observe: str) -> int:
-    """The values of one observation of mode ``observe`` (12 for ``ride``, crashseat_env.ride_task.RIDE_OBS)."""
+    """The values of one observation of mode ``observe`` (12 for ``ride``, crashseat_env.tasks.ride_task.RIDE_OBS)."""
     return tasks.for_observe(observe).observation_size(observe)
 
 
@@ -208,7 +209,7 @@ def convert_vecnormalize_pickle(pkl, out=None) -> Path:
 class ControlPipeline:
     """What a model sees and how its action becomes a force (see the module docstring for the order)."""
 
-    observe: str = "basic"              # basic | stopping | full (crashseat_env.task.OBSERVE_MODES) | ride
+    observe: str = "basic"              # basic | stopping | full (crashseat_env.tasks.task.OBSERVE_MODES) | ride
     action_mapping: str = "absolute"    # absolute | relative | cubic
     action_repeat: int = 1              # control steps each decision is held for
     history_lags: tuple = ()            # also the observations this many decisions ago
@@ -296,7 +297,7 @@ class ControlPipeline:
         return venv
 
     def policy(self, model, stats: ObsStats | None = None, name: str = "sb3") -> "SB3Policy":
-        """The evaluation adapter: ``model`` as a :class:`crashseat_env.policy.Policy` through this pipeline.
+        """The evaluation adapter: ``model`` as a :class:`crashseat_env.evaluation.policy.Policy` through this pipeline.
         ``stats`` default to the model's own ``VecNormalize`` when it has one (a model in training)."""
         from stable_baselines3.common.vec_env import VecNormalize
 
@@ -430,7 +431,7 @@ def check_env_version(manifest: dict, where: str, allow_other_env: bool = False)
     on has changed since (the env's version history says how).  ``allow_other_env`` loads it anyway, for a
     deliberate comparison across versions.  A manifest without ``env_id`` (saved before manifests recorded it)
     is not checked, and one of an earlier version with the same observation, action and physics
-    (:attr:`crashseat_env.tasks.Task.compatible_env_ids`: only its episodes or scoring changed) loads."""
+    (:attr:`crashseat_env.tasks.registry.Task.compatible_env_ids`: only its episodes or scoring changed) loads."""
     trained = manifest.get("env_id")
     task = manifest.get("task") or task_of(manifest.get("observe", "basic"))
     expected = TASK_ENV_IDS.get(task, ENV_ID)

@@ -1,4 +1,4 @@
-"""A trained Stable-Baselines3 model file as a :class:`crashseat_env.policy.Policy`.
+"""A trained Stable-Baselines3 model file as a :class:`crashseat_env.evaluation.policy.Policy`.
 
 This module owns loading a ``.zip`` model (PPO, SAC or TD3 as train.py makes them, or A2C / DDPG trained
 elsewhere) with the unit saved beside it (its pipeline, statistics and manifest:
@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import stable_baselines3 as sb3
 
-from crashseat_env.params import MR_MAX_FORCE_N
+from crashseat_env.physics.params import MR_MAX_FORCE_N
 
 from .hyperparams import ALGORITHMS
 from .pipeline import (ACTION_MAPPINGS, PIPELINE_OBSERVE_MODES, ControlPipeline, SB3Policy, read_unit, settings_path,

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env import evaluate as ev
+from crashseat_env.evaluation import evaluate as ev
 
 from .registry import resolve_policy
 

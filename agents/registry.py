@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 
 from crashseat_env import baselines
-from crashseat_env.checks import did_you_mean
+from crashseat_env.common.checks import did_you_mean
 
 from . import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_pretrained
 
@@ -53,13 +53,14 @@ def is_user_spec(spec: str) -> bool:
 
 def load_user_policy(spec: str):
     """The controller ``name`` of a Python file or module, as a policy: a
-    :class:`~crashseat_env.policy.Policy` subclass (instantiated without arguments) or instance, or a function
+    :class:`~crashseat_env.evaluation.policy.Policy` subclass (instantiated without arguments) or instance, or a
+    function
     ``f(obs) -> force_N`` of the observation batch (N, d) returning MREA commands in newtons (N,)."""
     import importlib
     import importlib.util
     from pathlib import Path
 
-    from crashseat_env.policy import CallablePolicy, Policy
+    from crashseat_env.evaluation.policy import CallablePolicy, Policy
 
     where, _, attr = spec.rpartition(":")
     if where.endswith(".py"):

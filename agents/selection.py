@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from crashseat_env.scenarios import RANDOMIZE_SAMPLINGS, range_fraction
+from crashseat_env.tasks.scenarios import RANDOMIZE_SAMPLINGS, range_fraction
 
 SELECT_BY = ("iarv", "oracle", "validation")
 #: The validation draw is the same for every run with the same ranges (it does not follow the run's seed),
@@ -42,7 +42,7 @@ def validation_grid(config: dict, n: int | None = None, seed: int = VALIDATION_S
     and each stratum is used once, so the edges of the training box are always represented.  With
     ``sampling="arcsine"`` each coordinate is mapped through the arcsine law (``sin(pi u / 2) ** 2``, as the
     env's ``range_sampling``): the strata crowd near both ends of every range, the corners of the box."""
-    from crashseat_env.pulses import FT, triangle
+    from crashseat_env.physics.pulses import FT, triangle
 
     n = int(config["validation_scenarios"] if n is None else n)
     if n < 1:
@@ -66,7 +66,7 @@ def validation_grid(config: dict, n: int | None = None, seed: int = VALIDATION_S
 def selection_score(select_by: str, records: list[dict], bound_N: np.ndarray | None = None) -> dict:
     """The score (lower is better) of one evaluation and the figures it is made of.
 
-    ``records`` are :func:`crashseat_env.evaluate.run_policy` records; ``bound_N`` the oracle's peak lumbar
+    ``records`` are :func:`crashseat_env.evaluation.evaluate.run_policy` records; ``bound_N`` the oracle's peak lumbar
     load of each scenario (needed by ``oracle`` and ``validation``).
     """
     if select_by not in SELECT_BY:
@@ -134,7 +134,8 @@ class Selector:
         return Verdict(int(num_timesteps), result, best, self.select_by, token, late)
 
     def records(self, num_timesteps: int, records: list[dict]) -> Verdict:
-        """The verdict on an evaluation's :func:`crashseat_env.evaluate.run_policy` records (``ValueError`` while
+        """The verdict on an evaluation's :func:`crashseat_env.evaluation.evaluate.run_policy` records (``ValueError``
+        while
         :attr:`waiting`: :meth:`hold` them)."""
         if self.waiting:
             raise ValueError(f"select_by {self.select_by!r} scores an evaluation with the oracle bound, which has "

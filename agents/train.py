@@ -32,7 +32,7 @@ import torch
 from stable_baselines3.common.utils import set_random_seed
 
 import crashseat_env
-from crashseat_env.io import atomic_write_text
+from crashseat_env.common.io import atomic_write_text
 
 from . import final, resume
 from .arguments import parse_args

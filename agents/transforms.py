@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from crashseat_env.params import MR_MAX_FORCE_N
+from crashseat_env.physics.params import MR_MAX_FORCE_N
 
 
 def check_history_lags(lags) -> tuple[int, ...]:
@@ -74,8 +74,8 @@ def reference_force_N(obs) -> np.ndarray:
     ``W * (1 + dv**2 / (2 g L))`` with ``W`` the seat-pan weight, ``dv`` the descent rate and
     ``L`` = :data:`REFERENCE_TRAVEL_M`.  The oracle's forces on the evaluation grids lie between
     about 0.9 and 2.2 times it."""
-    from crashseat_env.policy import decode
-    from crashseat_env.pulses import G
+    from crashseat_env.evaluation.policy import decode
+    from crashseat_env.physics.pulses import G
 
     d = decode(np.asarray(obs)[:, :10])
     dv = d["impact_floor_velocity_mps"]

@@ -4,7 +4,8 @@ through time (agents/twin_train.py).
 This module owns the twin: :class:`TwinBatch` (a batch of crashes' propagators and constants, made once with
 the simulator's own ``dynamics.build_model`` and turned into float64 tensors), :func:`twin_step` (one control
 step of every system of the batch) and :func:`initial` / :func:`observation` (the basic observation,
-``crashseat_env.task.BASIC_OBS``).  It re-implements, in torch and batched, what ``crashseat_env.dynamics.step``
+``crashseat_env.tasks.task.BASIC_OBS``).  It re-implements, in torch and batched, what
+``crashseat_env.physics.dynamics.step``
 does off the end-stop, for the crash task's MREA (no off-state yield, no suspension, the foot held with exact
 kinematics: the default leg; the MR lag is modelled; sensor noise is the caller's, added to the observations it
 hands the policy):
@@ -12,7 +13,8 @@ hands the policy):
 * the linear part: the model's own exact free propagator over ``dt`` (``SimModel.prop``: state, floor
   acceleration with its first-order hold, the constant seat force, the leg's held remainder and its ramp);
 * the absorber: the command clipped to ``0 .. mr_max_force_N`` (with ``mr_lag_s`` > 0, the yield force following
-  it with that first-order lag, averaged exactly over the step, as ``dynamics._capacity``); the Coulomb force that would stop the stroke at
+  it with that first-order lag, averaged exactly over the step, as ``dynamics._capacity``); the Coulomb force that would
+  stop the stroke at
   the end of the step, clipped to that capacity and to the device limit (``dynamics.limit_law``, the MR viscous
   term's), added through its propagator column; sticking (the clipped force equal to the one that stops the
   stroke) sets the stroke rate to exactly 0 and keeps a stuck seat's stroke, as the simulator does;
@@ -35,11 +37,11 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import leg as leg_mod
-from crashseat_env.params import HIP_EXT_LINEAR, HIP_FLEX, KNEE_EXT, KNEE_FLEX, MR_MAX_FORCE_N, SimParams
-from crashseat_env.pulses import pulse_accel
-from crashseat_env.task import BASIC_OBS, OBS_BOUND
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import leg as leg_mod
+from crashseat_env.physics.params import HIP_EXT_LINEAR, HIP_FLEX, KNEE_EXT, KNEE_FLEX, MR_MAX_FORCE_N, SimParams
+from crashseat_env.physics.pulses import pulse_accel
+from crashseat_env.tasks.task import BASIC_OBS, OBS_BOUND
 
 _OBS_SCALE = torch.tensor([s for _, s in BASIC_OBS], dtype=torch.float64)
 PELVIS, ABDOMEN, FOOT, SEAT, VS = dyn.PELVIS, dyn.ABDOMEN, dyn.FOOT, dyn.SEAT, dyn.VS
@@ -166,7 +168,7 @@ class TwinState:
 
 
 def held_force(leg: dict, delta, delta_dot, foot_x):
-    """``crashseat_env.leg.held_force`` in torch (the same kinematics, laws and saturation)."""
+    """``crashseat_env.physics.leg.held_force`` in torch (the same kinematics, laws and saturation)."""
     d = foot_x
     r2 = d * d
     hl = torch.sqrt(torch.clamp(leg["rsat_sq"] - r2, min=0.0))
@@ -203,7 +205,7 @@ def initial(batch: TwinBatch) -> tuple[TwinState, torch.Tensor]:
 
 def observation(batch: TwinBatch, k: int, x: torch.Tensor, f_coulomb: torch.Tensor) -> torch.Tensor:
     """The basic observation (B, 10) at the end of step ``k`` (0: the start) of state ``x`` and the Coulomb force
-    ``f_coulomb`` acting then: ``crashseat_env.task.observe`` of ``dynamics._outputs``, off the end-stop."""
+    ``f_coulomb`` acting then: ``crashseat_env.tasks.task.observe`` of ``dynamics._outputs``, off the end-stop."""
     stroke = -x[:, SEAT]
     rate = -x[:, VS]
     f_butt = batch.k_buttocks * (x[:, SEAT] - x[:, PELVIS]) + batch.c_buttocks * (x[:, VS] - x[:, NDOF + PELVIS])

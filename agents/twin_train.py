@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from crashseat_env.params import make_params
-from crashseat_env.pulses import FT, triangle
-from crashseat_env.scenarios import range_fraction
+from crashseat_env.physics.params import make_params
+from crashseat_env.physics.pulses import FT, triangle
+from crashseat_env.tasks.scenarios import range_fraction
 
 from . import twin as tw
 
@@ -89,7 +89,7 @@ def draw_edge_crashes(n: int, seed: int = EDGE_SEED, band_N=EDGE_BAND_N, ranges:
     uses the whole stroke (rollout.full_stroke_constant_force) lies in ``band_N``.  A uniform pool holds few of
     them (4 of 256 above 13.5 kN), although that is where the stroke limit binds and a policy grazes the
     end-stop."""
-    from crashseat_env.rollout import full_stroke_constant_force
+    from crashseat_env.physics.rollout import full_stroke_constant_force
 
     if not isinstance(n, (int, np.integer)) or isinstance(n, bool) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
@@ -206,7 +206,7 @@ def rollout(policy: TwinPolicy, batch: tw.TwinBatch, leak: float = 0.0, leg_grad
     """Play ``policy`` in the twin over the batch's steps: lumbar loads and strokes (steps, B), commands (N).
     With ``noise_std`` the policy sees every observation with Gaussian noise of that standard deviation (scaled
     units, clipped to the bound, as the env's ``sensor_noise_std``)."""
-    from crashseat_env.task import OBS_BOUND
+    from crashseat_env.tasks.task import OBS_BOUND
 
     def sensed(o):
         if not noise_std:
@@ -368,7 +368,7 @@ def validation_score(model_zip, env_kwargs: dict | None = None, sampling: str = 
     lag, against the oracle bound under them, as train.py's robust runs are selected).  ``sampling="arcsine"``:
     the same score on the corners validation set, an arcsine Latin hypercube of the ranges (seed
     :data:`CORNERS_VALIDATION_SEED`), where the ranges' ends meet; the shipped v3 was kept by the sum of the two."""
-    from crashseat_env import evaluate as ev
+    from crashseat_env.evaluation import evaluate as ev
 
     from .policy import load_sb3_policy
     from .prefetch import oracle_peaks

@@ -4,7 +4,7 @@ teacher in DAgger rounds.
 This module owns the warm start's order of work and its summary (imitation.json): which teacher a run may
 clone (:func:`teacher`, checked before the run folder is made), the observation statistics set from the
 first demonstrations (so the model sees them normalised as in training) and the fits.  The demonstrations and
-the fit themselves are agents/imitation.py's.  It sits above ``crashseat_env.ride_results``, whose resolver
+the fit themselves are agents/imitation.py's.  It sits above ``crashseat_env.reports.ride_results``, whose resolver
 names a ride-crash teacher.
 """
 from __future__ import annotations
@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 from stable_baselines3.common.vec_env import VecNormalize
 
-from crashseat_env.io import atomic_write_text
+from crashseat_env.common.io import atomic_write_text
 
 from . import imitation
 from .config import TrainConfig
@@ -60,7 +60,7 @@ def teacher(c: TrainConfig):
     """The run's imitation teacher as a policy: causal, reading the observation the run's policy reads."""
     spec = c.imitation_teacher
     if not c.task_spec.starts_at_impact:
-        from crashseat_env.ride_results import resolve
+        from crashseat_env.reports.ride_results import resolve
         found = resolve(spec)
     else:
         found = resolve_policy(spec)

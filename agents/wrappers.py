@@ -116,7 +116,7 @@ class RelativeAction(VecEnvWrapper):
         return obs
 
     def step_async(self, actions) -> None:
-        from crashseat_env.task import force_to_action
+        from crashseat_env.tasks.task import force_to_action
 
         force = relative_force_N(actions, self._reference)
         self.venv.step_async(force_to_action(force).astype(np.float32)[:, None])
@@ -137,7 +137,7 @@ class CubicAction(VecEnvWrapper):
         return self.venv.reset()
 
     def step_async(self, actions) -> None:
-        from crashseat_env.task import force_to_action
+        from crashseat_env.tasks.task import force_to_action
 
         force = cubic_force_N(np.asarray(actions).reshape(self.num_envs, -1)[:, 0])
         self.venv.step_async(force_to_action(force).astype(np.float32)[:, None])

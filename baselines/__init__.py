@@ -63,7 +63,7 @@ def get_policy(spec) -> Policy:
         return ConstantIdeal()
     if spec == "oracle":
         from .oracle import Oracle
-        # a bar on a terminal, plain lines every few seconds on a pipe or a file (crashseat_env.progress)
+        # a bar on a terminal, plain lines every few seconds on a pipe or a file (crashseat_env.common.progress)
         return Oracle(progress=True)
     raise ValueError(f"unknown policy {spec!r}; valid names: {', '.join(POLICY_NAMES)} (or 'pretrained', or a path to a .zip model)")
 

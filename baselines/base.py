@@ -1,9 +1,9 @@
-"""Re-exports the policy interface (:mod:`crashseat_env.policy`) and holds the ``passive`` baseline."""
+"""Re-exports the policy interface (:mod:`crashseat_env.evaluation.policy`) and holds the ``passive`` baseline."""
 from __future__ import annotations
 
 import numpy as np
 
-from crashseat_env.policy import CallablePolicy, Policy, ScenarioView, decode
+from crashseat_env.evaluation.policy import CallablePolicy, Policy, ScenarioView, decode
 
 __all__ = ["CallablePolicy", "Policy", "ScenarioView", "decode", "Passive"]
 

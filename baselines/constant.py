@@ -1,7 +1,7 @@
 """``constant-ideal``: the scenario-aware constant MREA command that just uses the whole stroke."""
 from __future__ import annotations
 
-from crashseat_env.rollout import full_stroke_constant_force
+from crashseat_env.physics.rollout import full_stroke_constant_force
 
 from .base import Policy, ScenarioView
 

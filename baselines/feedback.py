@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env.params import DEFAULT_SEAT_MASS_KG, MR_MAX_FORCE_N, STROKE_LIMIT_M
-from crashseat_env.pulses import G
+from crashseat_env.physics.params import DEFAULT_SEAT_MASS_KG, MR_MAX_FORCE_N, STROKE_LIMIT_M
+from crashseat_env.physics.pulses import G
 
 from .base import Policy, decode
 

@@ -3,8 +3,8 @@
 **Causal.**  ``mpc`` reads only the basic observation (seat stroke, stroke rate, seat acceleration, delivered
 damper force, floor velocity and acceleration, the seat-pan weight measured before impact and the sink rate
 latched at impact), never the scenario (``uses_scenario = False``).  At each system's first decision it builds
-its internal model with the project's own :func:`~crashseat_env.params.make_params` and
-:func:`~crashseat_env.dynamics.build_model` (no second simulator): the occupant is the one whose seat-pan weight
+its internal model with the project's own :func:`~crashseat_env.physics.params.make_params` and
+:func:`~crashseat_env.physics.dynamics.build_model` (no second simulator): the occupant is the one whose seat-pan weight
 at 1 g equals the measured one, given an assumed equipment mass on the thorax (``equipment_kg``, default 0 kg:
 whatever the pan carries is taken as occupant; the equipment is not separable from the occupant by that sensor),
 on the nominal 20 kg seat, with the default leg and an ideal (lag-free) MREA.  These are its documented model
@@ -12,7 +12,7 @@ assumptions; the true occupant, equipment split, MR lag and sensor noise are mod
 
 **Observer** (a steady-state Kalman filter on the linear part).  The internal state (the 16 states of the
 simulator: six relative positions and velocities and the two DRI oscillators, plus the leg's force) is
-propagated one control step by :func:`~crashseat_env.dynamics.step` of the internal model, driven by the floor
+propagated one control step by :func:`~crashseat_env.physics.dynamics.step` of the internal model, driven by the floor
 acceleration the seat senses (the two samples at the step's ends, so the floor input is exact to the sensor) and
 by the command the controller gave.  It is then corrected from three measurements, ``y = C x``: the stroke, the
 stroke rate, and the buttocks force the seat-pan acceleration implies
@@ -37,7 +37,8 @@ stroke needed, a conservative forecast).  Other pulse shapes are forecast as if 
 system times every candidate one system of one batch, no loop over systems).  The candidates are ramps from the
 present command to one of ``levels`` targets equally spaced over 0-15 kN, each reached over one of the ``ramps_s``
 times (0: at once), and to nine targets refined around the system's previous best one (from an eighth to half
-of the levels' spacing either side), so ``(levels + 9) x len(ramps_s)`` profiles per system.  A candidate's cost is the predicted peak
+of the levels' spacing either side), so ``(levels + 9) x len(ramps_s)`` profiles per system.  A candidate's cost is the
+predicted peak
 lumbar load (the larger of the one already estimated and the predicted future one), in units of the estimated
 static lumbar load, plus ``penalty`` per full stroke (381 mm) by which the predicted stroke (at the end of the
 horizon plus the stopping distance at the candidate's final force) exceeds the stroke less ``margin_m``, plus a
@@ -70,12 +71,12 @@ from pathlib import Path
 import numpy as np
 from scipy.linalg import solve_discrete_are
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import leg as leg_mod
-from crashseat_env.params import (DEFAULT_SEAT_MASS_KG, MR_MAX_FORCE_N, OCCUPANT_MASS_RANGE_KG, STROKE_LIMIT_M,
-                                  make_params, segment_masses)
-from crashseat_env.pulses import G, Pulse
-from crashseat_env.task import BASIC_OBS, FULL_EXTRA_OBS
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import leg as leg_mod
+from crashseat_env.physics.params import (DEFAULT_SEAT_MASS_KG, MR_MAX_FORCE_N, OCCUPANT_MASS_RANGE_KG,
+                                              STROKE_LIMIT_M, make_params, segment_masses)
+from crashseat_env.physics.pulses import G, Pulse
+from crashseat_env.tasks.task import BASIC_OBS, FULL_EXTRA_OBS
 
 from .base import Policy, decode
 
@@ -534,7 +535,7 @@ def tuned(name: str = "mpc", path=TUNED_FILE, **overrides) -> MPC:
 def timing(policy: MPC | None = None, batch=(1, 24), decisions: int = 60, pulse="paper") -> dict:
     """Wall-clock seconds of :meth:`MPC.act` per decision per system, for each batch size in ``batch``: the
     mean over ``decisions`` decisions of a crash (occupants cycled through the presets) and the worst decision."""
-    from crashseat_env.env import CrashSeatVectorEnv
+    from crashseat_env.envs.env import CrashSeatVectorEnv
 
     out = {}
     for n in batch:

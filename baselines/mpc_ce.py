@@ -10,7 +10,8 @@ what a clone played by :meth:`MPCCE.played`).
 **What it knows.**  Only the past: the basic observation (stroke, stroke rate, seat acceleration, floor
 acceleration, damper force, the seat-pan weight measured before impact and the sink rate latched at impact), the
 commands it played and the clock.  It does not declare ``uses_scenario``, so the scenario's parameters are
-withheld from it (:mod:`crashseat_env.policy`); the oracle knows the future, ``mpc-ce`` knows only the past, and
+withheld from it (:mod:`crashseat_env.evaluation.policy`); the oracle knows the future, ``mpc-ce`` knows only the past,
+and
 the gap between them is what that information costs.
 
 **Hold.**  For the first ``identify_s`` (5 ms, one knot spacing of the oracle's schedule) it commands ``hold_N``
@@ -43,7 +44,8 @@ force it reads tells the lag).
 **Planning** (:func:`solve_hedged`): the oracle's optimiser (:class:`~crashseat_env.baselines.oracle._Problem`:
 its SLP trust-region rounds, stages, acceptance and objective, unchanged; a first plan from the constant-ideal
 start, or from each of the oracle's start shapes with the best kept when ``starts`` names them: the tuned knobs do,
-the constructor does not, see :data:`FIRST_PLAN_STARTS`), with the knots at or before the decision pinned to the commands already played
+the constructor does not, see :data:`FIRST_PLAN_STARTS`), with the knots at or before the decision pinned to the
+commands already played
 (``fixed``).  With ``hedge`` =
 ``"guard"`` (the constructor's default) it minimises the best match's peak lumbar load while keeping the best
 match *and* the guard within the stroke limit less ``stroke_margin_m`` (3 mm by default; tuned: 6 mm);
@@ -54,10 +56,12 @@ and the lightest and heaviest plausible equipment, of that candidate's peak to i
 (:func:`_regret_weights`: a min-max-regret plan, the best match held to the stroke limit), ``"regret-guard"`` the
 same with the heaviest held too; ``"light"`` plans for the lightest plausible equipment alone, held to the stroke
 limit: braking too hard early makes a peak no later decision can take back, braking too little early is corrected
-by the next decision while the stroke is still unused (the tuned choice: docs/MODEL.md).  Without noise only the best match is
+by the next decision while the stroke is still unused (the tuned choice: docs/MODEL.md).  Without noise only the best
+match is
 plausible, so every hedge plans the same.
 
-**Closed loop.**  The first plan (at ``identify_s``) runs the oracle's settings (its start: :data:`FIRST_PLAN_STARTS`); at each later decision of
+**Closed loop.**  The first plan (at ``identify_s``) runs the oracle's settings (its start: :data:`FIRST_PLAN_STARTS`);
+at each later decision of
 ``replan_s`` (10, 20, 30 and 45 ms) the crash is identified again from the longer window and the plan is
 re-optimised from the last one (``replan_rounds`` = 10 rounds, no restart), the elapsed knots pinned.  The past the
 planner simulates is the identified model's fit to the measured past (the fitted triangle, not the raw noisy
@@ -83,11 +87,11 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env import dynamics as dyn
-from crashseat_env.params import (DEFAULT_SEAT_MASS_KG, MR_MAX_FORCE_N, OCCUPANT_MASS_RANGE_KG, SimParams,
-                                  concat_params, make_params, segment_masses)
-from crashseat_env.pulses import G, triangle
-from crashseat_env.task import BASIC_OBS
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.params import (DEFAULT_SEAT_MASS_KG, MR_MAX_FORCE_N, OCCUPANT_MASS_RANGE_KG,
+                                              SimParams, concat_params, make_params, segment_masses)
+from crashseat_env.physics.pulses import G, triangle
+from crashseat_env.tasks.task import BASIC_OBS
 
 from .base import Policy, decode
 from .oracle import (FREE_STROKE_LIMIT_M, START_SHAPES, OracleSettings, _as_mrea, _constant_ideal, _Problem, _rank,
@@ -670,11 +674,11 @@ class Unhedged(MPCCE):
 
 def timing(scenarios=None, env_kwargs=None) -> dict:
     """Wall-clock of the plans of ``scenarios`` (default: every fourth crash of the ``default`` suite, 6) played at
-    once through :func:`crashseat_env.evaluate.run_policy` under ``env_kwargs``: the first plan and the mean
+    once through :func:`crashseat_env.evaluation.evaluate.run_policy` under ``env_kwargs``: the first plan and the mean
     re-plan, each per crash of its batch, the decisions per crash and the planning time per crash in all (the
     episodes of systems that ended early and started again are left out)."""
-    from crashseat_env.evaluate import run_policy
-    from crashseat_env.suites import suite
+    from crashseat_env.evaluation.evaluate import run_policy
+    from crashseat_env.evaluation.suites import suite
 
     scenarios = list(scenarios or suite("default")[::4])
     pol = tuned()
@@ -693,12 +697,13 @@ def timing(scenarios=None, env_kwargs=None) -> dict:
 
 def measure(suite_name: str = "default", condition_name: str = "nominal", **knobs) -> dict:
     """``mpc-ce`` (its tuned knobs, then ``knobs``) and the oracle on the suite ``suite_name`` under the condition
-    ``condition_name`` (:mod:`crashseat_env.suites`), through :func:`crashseat_env.evaluate.run_policy` as
+    ``condition_name`` (:mod:`crashseat_env.evaluation.suites`), through
+    :func:`crashseat_env.evaluation.evaluate.run_policy` as
     ``crashseat evaluate`` plays them, without refusing a peak below the bound: per crash the peak over the
     oracle's, both end-stop outcomes and the identification at each decision, and the summary."""
     from crashseat_env.baselines.oracle import Oracle
-    from crashseat_env.evaluate import run_policy
-    from crashseat_env.suites import condition, suite
+    from crashseat_env.evaluation.evaluate import run_policy
+    from crashseat_env.evaluation.suites import condition, suite
 
     grid = suite(suite_name)
     env_kwargs = condition(condition_name) or None
@@ -796,7 +801,7 @@ def main(argv=None) -> int:
     ap.add_argument("--starts", help=f"the first plan's oracle start shapes, comma-separated (default "
                     f"{FIRST_PLAN_STARTS!r}; all: {','.join(START_SHAPES)!r})")
     args = ap.parse_args(argv)
-    from crashseat_env.suites import condition
+    from crashseat_env.evaluation.suites import condition
 
     if args.measure:
         knobs = {"hedge": args.hedge} if args.hedge else {}

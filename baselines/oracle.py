@@ -1,6 +1,6 @@
 """``oracle``: the lower bound -- per scenario, an MREA force history optimised with full knowledge.
 
-The oracle knows the pulse and the occupant (the whole :class:`~crashseat_env.params.SimParams`
+The oracle knows the pulse and the occupant (the whole :class:`~crashseat_env.physics.params.SimParams`
 row) and searches, by numerical optimisation on the simulator itself, the force history that
 minimises the peak lumbar load subject to the stroke limit (381 mm, no end-stop contact) and the
 semi-active limits (0-15 kN command).  Every controller's quality is stated against it.
@@ -15,7 +15,7 @@ Method (documented in docs/MODEL.md, section 11):
 * **Starts.**  The minimax problem has local optima, so every feasible scenario is optimised from each
   start shape of ``starts`` (:data:`START_SHAPES`) and the lowest peak is kept (``start_peaks_N`` records
   each start's).  ``constant-ideal`` is the constant-ideal command
-  (:func:`~crashseat_env.rollout.full_stroke_constant_force`, all knots equal), so the result is never
+  (:func:`~crashseat_env.physics.rollout.full_stroke_constant_force`, all knots equal), so the result is never
   worse than ``constant-ideal``: the best admissible candidate ever simulated is kept and returned, and the
   start is one of them.  The others are shapes with one free level ``c``, set by bisection so the free
   stroke just fits (as constant-ideal's): ``hold-25ms`` and ``hold-45ms`` command the MR limit up to 25 or
@@ -42,8 +42,8 @@ Method (documented in docs/MODEL.md, section 11):
   with the end-stop in place (the reported numbers are that simulation's).
 * **Batching.**  A round simulates, for every scenario still being optimised, the candidate and
   its ``knots`` finite-difference perturbations -- all scenarios in one batch of systems, one
-  :func:`~crashseat_env.rollout.rollout_loads` under each system's own schedule, evaluated once for
-  the whole horizon at the step times (the same numbers as :func:`~crashseat_env.rollout.rollout`
+  :func:`~crashseat_env.physics.rollout.rollout_loads` under each system's own schedule, evaluated once for
+  the whole horizon at the step times (the same numbers as :func:`~crashseat_env.physics.rollout.rollout`
   with a controller evaluating the schedule each step; tests/test_oracle_fast.py).
 * **Infeasible scenarios.**  Where even constant-ideal (then 15 kN) hits the end-stop, the same
   scheme first minimises the end-stop impact velocity (stage ``impact``), then the peak lumbar
@@ -75,10 +75,10 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env import dynamics as dyn
-from crashseat_env.io import atomic_write_text, sha256_json
-from crashseat_env.params import SimParams
-from crashseat_env.rollout import DEFAULT_HORIZON_S, full_stroke_constant_force, rollout_loads
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.common.io import atomic_write_text, sha256_json
+from crashseat_env.physics.params import SimParams
+from crashseat_env.physics.rollout import DEFAULT_HORIZON_S, full_stroke_constant_force, rollout_loads
 
 from .base import Policy, ScenarioView
 
@@ -88,9 +88,9 @@ METHOD_VERSION = 2
 #: Modules whose source text is the physics fingerprint of a cache key (the simulator, its compiled kernel -- the
 #: default backend, which the oracle runs --, the parameter tables, the pulses, the injury summary, the rollout loop,
 #: and this module).
-PHYSICS_MODULES = ("crashseat_env.dynamics", "crashseat_env.kernel", "crashseat_env.leg", "crashseat_env.params",
-                   "crashseat_env.pulses", "crashseat_env.injury", "crashseat_env.rollout",
-                   "crashseat_env.baselines.oracle")
+PHYSICS_MODULES = ("crashseat_env.physics.dynamics", "crashseat_env.physics.kernel", "crashseat_env.physics.leg",
+                   "crashseat_env.physics.params", "crashseat_env.physics.pulses", "crashseat_env.physics.injury",
+                   "crashseat_env.physics.rollout", "crashseat_env.baselines.oracle")
 
 #: How far below the bound a causal controller may score (a fraction of the oracle's peak) before the score is
 #: refused as broken: the bound is a local optimum, and refining its schedule class moved single scenarios by at
@@ -212,7 +212,7 @@ START_SHAPES = {
 
 
 def _step_times(model: dyn.SimModel, horizon_s: float) -> np.ndarray:
-    """The times at which :func:`crashseat_env.rollout.rollout` asks a controller for each step's command: 0,
+    """The times at which :func:`crashseat_env.physics.rollout.rollout` asks a controller for each step's command: 0,
     then each step's end time ``t + dt`` summed in sequence as the step sums it (every system starts at 0)."""
     n_steps = int(round(horizon_s / model.dt))
     times = np.empty(n_steps)
@@ -240,8 +240,8 @@ def _simulate(model: dyn.SimModel, forces: np.ndarray, span_s: float, horizon_s:
     """Run every system of ``model`` under its own schedule (row of ``forces``); per-step lumbar loads.
 
     The schedules are evaluated once for the whole horizon (:func:`_schedule_commands`) and run by
-    :func:`crashseat_env.rollout.rollout_loads` (no Python controller, only the outputs read here): the same
-    numbers as :func:`crashseat_env.rollout.rollout` with a controller evaluating :func:`schedule_force` each
+    :func:`crashseat_env.physics.rollout.rollout_loads` (no Python controller, only the outputs read here): the same
+    numbers as :func:`crashseat_env.physics.rollout.rollout` with a controller evaluating :func:`schedule_force` each
     step (tests/test_oracle_fast.py)."""
     horizon_s = float(horizon_s)
     if not 0 < horizon_s <= 10.0 or horizon_s < model.dt * (1 - 1e-9):
@@ -788,7 +788,7 @@ def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleS
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
     bar = None
     if progress:        # a tqdm bar on a terminal, else a plain line every few seconds
-        from crashseat_env.progress import progress_bar
+        from crashseat_env.common.progress import progress_bar
 
         bar = progress_bar(desc=f"oracle: {n} scenario{'s' if n != 1 else ''}", unit="round", leave=False)
     t0 = time.perf_counter()
@@ -816,7 +816,7 @@ def solve(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSetting
     ``constant_ideal_peak_lumbar_N`` (and the constant-ideal force, feasibility and impact),
     ``settings``, ``iterations`` (optimiser rounds), ``evaluations`` (simulated candidates),
     ``stages``, ``converged`` and ``message``.  All outcomes are those of the schedule simulated
-    with the end-stop in place, as :func:`crashseat_env.evaluate.run_policy` plays it.
+    with the end-stop in place, as :func:`crashseat_env.evaluation.evaluate.run_policy` plays it.
     """
     if params.n != 1:
         raise ValueError(f"solve takes one system, got {params.n}; use solve_batch")
@@ -828,7 +828,7 @@ def played_dt() -> float:
     the shipped bounds are solved at."""
     import inspect
 
-    from crashseat_env.evaluate import run_policy
+    from crashseat_env.evaluation.evaluate import run_policy
 
     return float(inspect.signature(run_policy).parameters["dt"].default)
 
@@ -923,7 +923,8 @@ class Oracle(Policy):
 
     ``reset`` loads every system's schedule from ``cache_dir`` (default :func:`default_cache_dir`) or
     the package's shipped bounds (``shipped_dir``, default :data:`SHIPPED_DIR`; ``None``: none),
-    or computes the missing ones together (progress with ``progress``: :func:`crashseat_env.progress.progress_bar`); ``act`` returns
+    or computes the missing ones together (progress with ``progress``:
+    :func:`crashseat_env.common.progress.progress_bar`); ``act`` returns
     each system's schedule at ``scenario.t_s``.  ``knots``, ``max_rounds`` and any other
     :class:`OracleSettings` field may be given as keywords.  After ``reset``, ``results`` holds one
     :func:`solve` dict per system (with ``from_cache``) and ``feasible`` their flags.

@@ -1,6 +1,6 @@
 """Yardsticks of the ride-and-crash task: the seat suspension's passive, skyhook and switched controllers.
 
-Every controller here reads the ride observation (``observe = "ride"``, :data:`crashseat_env.ride_task.RIDE_OBS`)
+Every controller here reads the ride observation (``observe = "ride"``, :data:`crashseat_env.tasks.ride_task.RIDE_OBS`)
 and nothing else: not the scenario, not the crash's onset.  The switched ones keep their own clock (control
 steps since the episode's start) and latch their crash mode.
 
@@ -35,7 +35,7 @@ steps since the episode's start) and latch their crash mode.
     The classical semi-active ride laws: on-off skyhook (a fixed on-force while the device can oppose the seat's
     motion), the hybrid skyhook-groundhook (continuous skyhook at ``alpha`` 1), and balance logic (cancel part
     of the spring's force while the seat returns to its ride position).  Pure ride laws: no crash mode.  Their
-    gains (:data:`TUNED_RIDE_GAINS`) are tuned by :func:`crashseat_env.ride_results.tune_yardsticks`.
+    gains (:data:`TUNED_RIDE_GAINS`) are tuned by :func:`crashseat_env.reports.ride_results.tune_yardsticks`.
 
 ``ride-clipped-optimal``
     Clipped-optimal semi-active ride control (Dyke, Spencer, Sain & Carlson, Smart Mater. Struct. 5(5), 1996; the
@@ -44,7 +44,7 @@ steps since the episode's start) and latch their crash mode.
     passive damping term on the stroke rate, an acceleration-feedback term (a virtual mass) and a stiffness term
     on the stroke, then clipped to what the device can deliver: a force that opposes the stroke rate and is no
     less than the device's off-state viscous force.  Gains tuned by
-    :func:`crashseat_env.ride_results.tune_clipped_optimal` (:data:`TUNED_RIDE_GAINS`).  A pure ride law: no
+    :func:`crashseat_env.reports.ride_results.tune_clipped_optimal` (:data:`TUNED_RIDE_GAINS`).  A pure ride law: no
     crash mode.
 
 ``ride-crash-switched-co``
@@ -56,7 +56,7 @@ steps since the episode's start) and latch their crash mode.
 
 ``ride-skyhook``'s gain is the textbook one for the suspension's nominal mode, ``c_sky = 2 zeta sqrt(k m)`` with
 ``zeta`` = 0.7 and the 50M stroking mass on the suggested 16 kN/m spring (1.63 kN s/m);
-:func:`crashseat_env.ride_results.skyhook_sweep` measures a_w against the gain on flight segments drawn apart
+:func:`crashseat_env.reports.ride_results.skyhook_sweep` measures a_w against the gain on flight segments drawn apart
 from the scored ones.
 """
 from __future__ import annotations
@@ -65,22 +65,23 @@ import math
 
 import numpy as np
 
-from crashseat_env.params import (MR_MAX_FORCE_N, MR_VISCOUS_NS_PER_M, SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M,
-                                  SUSPENSION_TRAVEL_M)
-from crashseat_env.pulses import G
-from crashseat_env.ride_task import RIDE_OBS
-from crashseat_env.task import BASIC_OBS
+from crashseat_env.physics.params import (MR_MAX_FORCE_N, MR_VISCOUS_NS_PER_M,
+                                              SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M, SUSPENSION_TRAVEL_M)
+from crashseat_env.physics.pulses import G
+from crashseat_env.tasks.ride_task import RIDE_OBS
+from crashseat_env.tasks.task import BASIC_OBS
 
 from .base import Policy
 
 RIDE_POLICY_NAMES = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched", "ride-crash-switched",
                      "ride-skyhook-onoff", "ride-hybrid", "ride-balance", "ride-crash-switched-sky",
                      "ride-clipped-optimal", "ride-crash-switched-co")
-#: The classical ride yardsticks and their gains, tuned by :func:`crashseat_env.ride_results.tune_yardsticks` on the
+#: The classical ride yardsticks and their gains, tuned by :func:`crashseat_env.reports.ride_results.tune_yardsticks` on
+#: the
 #: ``helicopter`` vibration with the ``ideal`` device, on flights drawn apart from the scored ones (docs/MODEL.md,
 #: "Ride yardsticks"): the on-off skyhook's on-force (N), the hybrid's gain (N s/m) and skyhook share, the balance
 #: logic's share of the spring force; the clipped-optimal law's gains by
-#: :func:`crashseat_env.ride_results.tune_clipped_optimal` (same flights and device).
+#: :func:`crashseat_env.reports.ride_results.tune_clipped_optimal` (same flights and device).
 #: ``ride-skyhook``'s entry is its tuned gain there (its default stays the textbook 1.63 kN s/m of RESULTS.md).
 TUNED_RIDE_GAINS = {"ride-skyhook": {"gain_Ns_per_m": 450.0},
                     "ride-skyhook-onoff": {"force_N": 20.0},
@@ -107,7 +108,7 @@ _CLOCK_SCALE = dict(BASIC_OBS)["time_since_impact"]
 
 
 def decode_ride(obs: np.ndarray) -> dict:
-    """The ride observation in SI units, by name (:data:`crashseat_env.ride_task.RIDE_OBS`)."""
+    """The ride observation in SI units, by name (:data:`crashseat_env.tasks.ride_task.RIDE_OBS`)."""
     obs = np.asarray(obs, dtype=np.float64)
     return {name: obs[:, j] * scale for j, (name, scale) in enumerate(RIDE_OBS)}
 

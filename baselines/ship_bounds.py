@@ -3,9 +3,11 @@
 This module owns the package data in ``baselines/oracle_bounds/`` (installed as
 ``crashseat_env/baselines/oracle_bounds/``): the oracle's cache entries -- the very documents of the user's
 cache, :mod:`crashseat_env.baselines.oracle`, as compact JSON -- of every scenario of the named suites of
-:mod:`crashseat_env.suites` (``default`` and ``held-out``) under both conditions (``nominal``; ``robust``, whose
+:mod:`crashseat_env.evaluation.suites` (``default`` and ``held-out``) under both conditions (``nominal``; ``robust``,
+whose
 MR lag is part of the scenario the oracle solves, so its bounds are the lag-aware ones), solved with the default
-:class:`~crashseat_env.baselines.oracle.OracleSettings` on the systems :func:`crashseat_env.evaluate.run_policy`
+:class:`~crashseat_env.baselines.oracle.OracleSettings` on the systems
+:func:`crashseat_env.evaluation.evaluate.run_policy`
 builds, as ``crashseat score`` and ``crashseat evaluate`` play them; and :data:`INDEX`, which names the physics
 fingerprint, the oracle settings, ``dt``, the suites' digest and every entry.
 
@@ -28,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env.io import atomic_write_text
+from crashseat_env.common.io import atomic_write_text
 
 from . import oracle as orc
 from .base import Policy
@@ -85,8 +87,8 @@ def start_gains(results: list[dict], labels: list[str]) -> str:
 def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict:
     """Solve every named suite under every condition and replace the entries in ``out_dir`` with them; returns
     the index written."""
-    from crashseat_env import suites as sv
-    from crashseat_env.evaluate import run_policy
+    from crashseat_env.evaluation import suites as sv
+    from crashseat_env.evaluation.evaluate import run_policy
 
     settings = orc.OracleSettings()
     out_dir = Path(out_dir)
@@ -120,8 +122,8 @@ def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict
             # compact JSON: the same document (and content digest) as the user's cache file, without the indent
             doc = json.loads((Path(tmp) / name).read_text())
             atomic_write_text(out_dir / name, json.dumps(doc, separators=(",", ":")) + "\n")
-    index = {"about": "oracle bounds of the named suites (crashseat_env.suites), read by oracle.solve_cached on a "
-                      "miss in the user's cache; made by " + COMMAND,
+    index = {"about": "oracle bounds of the named suites (crashseat_env.evaluation.suites), read by oracle.solve_cached "
+                      "on a miss in the user's cache; made by " + COMMAND,
              "physics_fingerprint": orc.physics_fingerprint(), "settings": settings.as_dict(),
              "method_version": orc.METHOD_VERSION, "dt": orc.played_dt(), "suite_sha256": sv.suite_digest(),
              "suite_version": sv.suite_version(), "entries": entries}
@@ -135,8 +137,8 @@ def stale(shipped_dir=orc.SHIPPED_DIR) -> list[str]:
     and the default oracle settings (one reason a line; empty when they do).  Every scenario's entry is looked
     up, checked and re-simulated as :func:`~crashseat_env.baselines.oracle.solve_cached` would; nothing is
     solved."""
-    from crashseat_env import suites as sv
-    from crashseat_env.evaluate import run_policy
+    from crashseat_env.evaluation import suites as sv
+    from crashseat_env.evaluation.evaluate import run_policy
 
     shipped_dir = Path(shipped_dir)
     settings = orc.OracleSettings()

@@ -40,8 +40,8 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env.params import MR_MAX_FORCE_N, PRESET_NAMES, SKYHOOK_TABLE3, STROKE_LIMIT_M, make_params
-from crashseat_env.dynamics import build_model
+from crashseat_env.physics.params import MR_MAX_FORCE_N, PRESET_NAMES, SKYHOOK_TABLE3, STROKE_LIMIT_M, make_params
+from crashseat_env.physics.dynamics import build_model
 
 from .base import Policy, decode
 
@@ -107,7 +107,8 @@ def skyhook_paper(form: str = "printed", d_seat: str = "stroke") -> Skyhook:
 
 
 def skyhook_tuned(path=TUNED_GAINS_FILE) -> Skyhook:
-    """The law with the gains found by ``python -m crashseat_env.baselines.tune_skyhook`` (stored in skyhook_tuned.json)."""
+    """The law with the gains found by ``python -m crashseat_env.baselines.tune_skyhook`` (stored in
+    skyhook_tuned.json)."""
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"tuned skyhook gains {str(path)!r} not found; run `python -m crashseat_env.baselines.tune_skyhook`")

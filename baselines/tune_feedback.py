@@ -2,7 +2,7 @@
 ``python -m crashseat_env.baselines.tune_feedback``.
 
 Each law's parameters are searched on crashes drawn from the environment's randomisation ranges
-(:data:`crashseat_env.scenarios.DEFAULT_RANDOMIZATION`: occupant mass, equipment, sink rate and peak g of a
+(:data:`crashseat_env.tasks.scenarios.DEFAULT_RANDOMIZATION`: occupant mass, equipment, sink rate and peak g of a
 triangular pulse), by a counter-based draw with a fixed seed, so the set is the same every run and none of its
 crashes falls on the scored grids of docs/RESULTS.md.  The score of a parameter set is its mean peak lumbar load
 over IARV plus its end-stop hit rate (each hit costs one IARV), the same kind of score as train.py's ``iarv``
@@ -21,11 +21,11 @@ import time
 
 import numpy as np
 
-from crashseat_env import rng
-from crashseat_env.evaluate import run_policy
-from crashseat_env.io import atomic_write_text
-from crashseat_env.pulses import FT, triangle
-from crashseat_env.scenarios import DEFAULT_RANDOMIZATION
+from crashseat_env.common import rng
+from crashseat_env.evaluation.evaluate import run_policy
+from crashseat_env.common.io import atomic_write_text
+from crashseat_env.physics.pulses import FT, triangle
+from crashseat_env.tasks.scenarios import DEFAULT_RANDOMIZATION
 
 from .feedback import NAMES, PARAMETERS, TUNED_FILE, FeedbackLaw
 

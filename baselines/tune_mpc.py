@@ -7,7 +7,8 @@ over the horizon), so its few parameters are chosen by a small documented sweep,
 draws from the training randomisation ranges, none on the scored grids), it tries the stroke margin
 (:data:`MARGINS`), then the end-stop penalty (:data:`PENALTIES`) at the best margin, then the pulse forecast
 (:data:`FORECASTS`), then the equipment mass the internal model assumes on the thorax (:data:`EQUIPMENT_KG`: the
-seat-pan weight cannot tell equipment from occupant), keeping at each stage the value with the lowest score, the mean peak lumbar load over IARV
+seat-pan weight cannot tell equipment from occupant), keeping at each stage the value with the lowest score, the mean
+peak lumbar load over IARV
 plus the end-stop hit rate (each hit costs one IARV), as for the feedback laws.  The horizon, planning step,
 candidate set and observer are fixed design choices (docs/MODEL.md section 12), not tuned.  The result is written
 to ``mpc_tuned.json`` beside this module (``--out`` elsewhere).  ``--quick`` (4 crashes, two margins) is for
@@ -21,7 +22,7 @@ import time
 
 import numpy as np
 
-from crashseat_env.evaluate import run_policy
+from crashseat_env.evaluation.evaluate import run_policy
 
 from .mpc import MPC, PARAMETERS, TUNED_FILE, timing
 from .tune_feedback import TUNING_SEED, staged_sweep, tuning_crashes, write_tuned
@@ -64,7 +65,7 @@ def tune(quick: bool = False, log=print) -> dict:
 
 
 def print_timing(log=print, batch=(1, 24)) -> dict:
-    from crashseat_env import dynamics as dyn
+    from crashseat_env.physics import dynamics as dyn
 
     res = timing(batch=batch)
     for n, r in res.items():

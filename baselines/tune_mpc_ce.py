@@ -24,8 +24,8 @@ import time
 
 import numpy as np
 
-from crashseat_env.evaluate import run_policy
-from crashseat_env.suites import condition
+from crashseat_env.evaluation.evaluate import run_policy
+from crashseat_env.evaluation.suites import condition
 
 from .mpc_ce import TUNED_FILE, MPCCE
 from .tune_feedback import TUNING_SEED, staged_sweep, tuning_crashes, write_tuned
@@ -33,7 +33,8 @@ from .tune_feedback import TUNING_SEED, staged_sweep, tuning_crashes, write_tune
 TUNING_CRASHES = 64
 HEDGES = ("guard", "none", "regret", "light")
 MARGINS = (0.001, 0.003, 0.006)
-#: The first plan's oracle start shapes: constant-ideal alone, or all four (crashseat_env.baselines.oracle.START_SHAPES).
+#: The first plan's oracle start shapes: constant-ideal alone, or all four
+#: (crashseat_env.baselines.oracle.START_SHAPES).
 STARTS = ("constant-ideal", "constant-ideal,hold-25ms,hold-45ms,spike-ramp")
 #: The quick run's planner (a test of the command, not a tuning).
 QUICK = dict(max_rounds=5, restarts=0, replan_rounds=2, replan_s=(0.01,))

@@ -9,7 +9,7 @@ written to ``baselines/skyhook_tuned.json``, which
 baseline.
 
 The search is deterministic (no random numbers), and every stage plays many
-candidates at once: one :func:`crashseat_env.evaluate.run_policy` batch holds
+candidates at once: one :func:`crashseat_env.evaluation.evaluate.run_policy` batch holds
 N copies of each preset's scenario, and :class:`BatchedSkyhook` (the law of
 :class:`~crashseat_env.baselines.skyhook.Skyhook`, with per-system gains taken from the
 candidate list instead of interpolated from the seat-pan weight) drives them.
@@ -44,9 +44,9 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env.evaluate import run_policy
-from crashseat_env.io import atomic_write_text
-from crashseat_env.params import IARV_N, PRESET_NAMES, SKYHOOK_TABLE3, STROKE_LIMIT_M
+from crashseat_env.evaluation.evaluate import run_policy
+from crashseat_env.common.io import atomic_write_text
+from crashseat_env.physics.params import IARV_N, PRESET_NAMES, SKYHOOK_TABLE3, STROKE_LIMIT_M
 
 from .base import Passive
 from .skyhook import D_SEAT_READINGS, FORMS, TUNED_GAINS_FILE, Skyhook, skyhook_paper
@@ -260,7 +260,7 @@ def tune(quick: bool = False, log=print) -> dict:
 
 
 def write_json(payload: dict, out) -> Path:
-    """Write ``payload`` to ``out`` atomically (:func:`crashseat_env.io.atomic_write_text`)."""
+    """Write ``payload`` to ``out`` atomically (:func:`crashseat_env.common.io.atomic_write_text`)."""
     atomic_write_text(out, json.dumps(payload, indent=2) + "\n")
     return Path(out)
 

@@ -17,7 +17,7 @@ each file's ``[base]``), and its searches ``benchmarks/sweeps/search*.toml``; ``
     python -m benchmarks.train_study --results runs/sweeps/x benchmarks/train_study_results.jsonl   # printed
     python -m benchmarks.train_study --replay runs/sweeps/search-lr-gamma-peak benchmarks/sweeps/s.toml
 
-The document is written only by a full run from a source checkout (``crashseat_env.io.docs_folder``): with
+The document is written only by a full run from a source checkout (``crashseat_env.common.io.docs_folder``): with
 ``--results`` (other results than the kept ones) it is printed instead, unless ``--docs DIR`` says where.
 Single runs on one seed: differences of a few per cent between entries are within seed noise (the document
 shows the seed spread where an entry was repeated with other seeds).
@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
-from crashseat_env.io import atomic_write_text, docs_folder
-from crashseat_env.results import ROBUST_MR_LAG_S, ROBUST_NOISE_STD
+from crashseat_env.common.io import atomic_write_text, docs_folder
+from crashseat_env.reports.results import ROBUST_MR_LAG_S, ROBUST_NOISE_STD
 
 ROOT = Path(__file__).resolve().parents[1]
 #: The rows of the study recorded before its entries became sweep specs (read, never appended to).

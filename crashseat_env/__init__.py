@@ -43,7 +43,7 @@ if not (_here / "baselines").is_dir() and all((_here.parent / s / "__init__.py")
     _sys.meta_path.insert(0, _CheckoutFinder(_here.parent))
 
 #: The registered id of the crash task; its version changes whenever what an agent sees or is scored on
-#: changes (history in :class:`crashseat_env.env.CrashSeatVectorEnv`'s docstring).
+#: changes (history in :class:`crashseat_env.envs.env.CrashSeatVectorEnv`'s docstring).
 ENV_ID = "CrashSeat-v1"
 
 import gymnasium as _gym
@@ -55,14 +55,14 @@ MAX_EPISODE_STEPS = 250
 
 _gym.register(
     id=ENV_ID,
-    entry_point="crashseat_env.env:CrashSeatEnv",
-    vector_entry_point="crashseat_env.env:CrashSeatVectorEnv",
+    entry_point="crashseat_env.envs.env:CrashSeatEnv",
+    vector_entry_point="crashseat_env.envs.env:CrashSeatVectorEnv",
     max_episode_steps=MAX_EPISODE_STEPS,
 )
 
 
 #: The registered id of the ride-and-crash task: flight on a seat suspension, then maybe a crash
-#: (:class:`crashseat_env.ride_env.CrashSeatRideVectorEnv`); its registered length is the default 6 s segment.
+#: (:class:`crashseat_env.envs.ride_env.CrashSeatRideVectorEnv`); its registered length is the default 6 s segment.
 RIDE_ENV_ID = "CrashSeatRide-v1"
 RIDE_MAX_EPISODE_STEPS = 6000
 #: The previous version (3 s segments, records from a fixed 0.5 s), kept registered for the runs made on it.
@@ -70,31 +70,52 @@ RIDE_ENV_ID_V0 = "CrashSeatRide-v0"
 
 _gym.register(
     id=RIDE_ENV_ID,
-    entry_point="crashseat_env.ride_env:CrashSeatRideEnv",
-    vector_entry_point="crashseat_env.ride_env:CrashSeatRideVectorEnv",
+    entry_point="crashseat_env.envs.ride_env:CrashSeatRideEnv",
+    vector_entry_point="crashseat_env.envs.ride_env:CrashSeatRideVectorEnv",
     max_episode_steps=RIDE_MAX_EPISODE_STEPS,
 )
 _gym.register(
     id=RIDE_ENV_ID_V0,
-    entry_point="crashseat_env.ride_env:CrashSeatRideEnv",
-    vector_entry_point="crashseat_env.ride_env:CrashSeatRideVectorEnv",
+    entry_point="crashseat_env.envs.ride_env:CrashSeatRideEnv",
+    vector_entry_point="crashseat_env.envs.ride_env:CrashSeatRideVectorEnv",
     max_episode_steps=3000,
     kwargs={"segment_s": 3.0, "ride_settle_s": 0.5},     # v0's defaults (ride_env's version history)
 )
 
 
 def make_sb3_vec_env(num_envs: int = 1, **kwargs):
-    """A Stable-Baselines3 ``VecEnv`` over one native :class:`~crashseat_env.env.CrashSeatVectorEnv`
-    (``task="ride-crash"``: over one :class:`~crashseat_env.ride_env.CrashSeatRideVectorEnv`)."""
-    from .sb3 import CrashSeatSB3VecEnv
+    """A Stable-Baselines3 ``VecEnv`` over one native :class:`~crashseat_env.envs.env.CrashSeatVectorEnv`
+    (``task="ride-crash"``: over one :class:`~crashseat_env.envs.ride_env.CrashSeatRideVectorEnv`)."""
+    from crashseat_env.envs.sb3 import CrashSeatSB3VecEnv
 
     return CrashSeatSB3VecEnv(num_envs, **kwargs)
 
 
-def __getattr__(name: str):
-    """``crashseat_env.EnvConfig`` (the environments' typed arguments), imported on first use."""
-    if name == "EnvConfig":
-        from .config import EnvConfig
+#: Names of the package face imported on first use (so that ``import crashseat_env`` stays light).
+_LAZY_NAMES = ("EnvConfig", "CrashSeatVectorEnv", "CrashSeatEnv", "CrashSeatRideVectorEnv", "CrashSeatRideEnv",
+               "Policy", "make_params")
 
-        return EnvConfig
-    raise AttributeError(f"module 'crashseat_env' has no attribute {name!r}")
+
+def __getattr__(name: str):
+    """The face's names of :data:`_LAZY_NAMES`, imported on first use: the environments (``envs/``), their typed
+    arguments (``tasks/config.py``), the policy interface (``evaluation/policy.py``) and the parameter builder
+    (``physics/params.py``)."""
+    if name == "EnvConfig":
+        from crashseat_env.tasks.config import EnvConfig as value
+    elif name in ("CrashSeatVectorEnv", "CrashSeatEnv"):
+        from crashseat_env.envs import env as module
+        value = getattr(module, name)
+    elif name in ("CrashSeatRideVectorEnv", "CrashSeatRideEnv"):
+        from crashseat_env.envs import ride_env as module
+        value = getattr(module, name)
+    elif name == "Policy":
+        from crashseat_env.evaluation.policy import Policy as value
+    elif name == "make_params":
+        from crashseat_env.physics.params import make_params as value
+    else:
+        raise AttributeError(f"module 'crashseat_env' has no attribute {name!r}")
+    return value
+
+
+def __dir__():
+    return sorted(list(globals()) + list(_LAZY_NAMES))

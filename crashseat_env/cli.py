@@ -16,11 +16,12 @@ import numpy as np
 
 # Only light modules at the top (NumPy, the parameter tables, the file checks): ``crashseat --help`` and an
 # argument error must not pay for SciPy, torch, Stable-Baselines3 or matplotlib; each command imports what it runs.
-from .io import (atomic_write_text, check_creatable_folder, check_output_file, check_output_path, check_plot_path,
-                 make_output_file_folder, make_output_folder)
-from .params import (ABSORBER_NAMES, ELEMENT_SCALINGS, LEG_NAMES, MR_MAX_FORCE_N, PRESET_NAMES, STROKE_LIMIT_M,
-                     make_params)
-from .pulses import NAMED_PULSES, G
+from crashseat_env.common.io import (atomic_write_text, check_creatable_folder, check_output_file,
+                                         check_output_path, check_plot_path, make_output_file_folder,
+                                         make_output_folder)
+from crashseat_env.physics.params import (ABSORBER_NAMES, ELEMENT_SCALINGS, LEG_NAMES, MR_MAX_FORCE_N,
+                                              PRESET_NAMES, STROKE_LIMIT_M, make_params)
+from crashseat_env.physics.pulses import NAMED_PULSES, G
 
 
 def _split(value: str, option: str) -> list[str]:
@@ -60,8 +61,9 @@ def _simulate(args) -> int:
                          equipment_kg=[g[2] for g in grid], absorber=args.absorber, leg=args.leg,
                          equipment_thorax_fraction=EQUIPMENT_PLACES[args.equipment_on],
                          element_scaling=args.element_scaling)
-    from .injury import LBF, summary_records     # the simulator (SciPy) once the arguments are known good
-    from .rollout import rollout
+    # the simulator (SciPy) once the arguments are known good
+    from crashseat_env.physics.injury import LBF, summary_records
+    from crashseat_env.physics.rollout import rollout
 
     result = rollout(params, force_N=force, dt=args.dt, horizon_s=args.horizon, record=args.plot is not None)
     records = summary_records(result.summary, params, dt=result.model.dt)
@@ -92,7 +94,7 @@ def _simulate(args) -> int:
 EQUIPMENT_PLACES = {"thorax": 1.0, "seat": 0.0}
 
 
-#: Resolution of PNG plots when ``--dpi`` is not given (crashseat_env.evaluate.DEFAULT_DPI).
+#: Resolution of PNG plots when ``--dpi`` is not given (crashseat_env.evaluation.evaluate.DEFAULT_DPI).
 DEFAULT_DPI = 200
 
 
@@ -144,7 +146,8 @@ def _plot_histories(result, records, path, units: str = "kN", dpi: float = DEFAU
     import matplotlib.pyplot as plt
     from matplotlib.lines import Line2D
 
-    from .evaluate import FORCE_UNITS, TEXT_WIDTH_IN, figure_style, format_force, save_figure
+    from crashseat_env.evaluation.evaluate import (FORCE_UNITS, TEXT_WIDTH_IN, figure_style, format_force,
+                                                       save_figure)
 
     scale = FORCE_UNITS[units]
     h = result.history
@@ -203,7 +206,7 @@ def _plot_histories(result, records, path, units: str = "kN", dpi: float = DEFAU
 
 
 def _validate(args) -> int:
-    from .validate import render_markdown, run_validation
+    from crashseat_env.reports.validate import render_markdown, run_validation
 
     if args.json:
         check_output_path(args.json)
@@ -228,7 +231,7 @@ def _evaluate(args) -> int:
         check_output_file(path, option, create_folder=True)
     if args.plots:
         check_creatable_folder(args.plots, "--plots")
-    from . import evaluate as ev
+    from .evaluation import evaluate as ev
     from .agents.registry import resolve_policy
 
     _check_plot_flags(args, "--plots", args.plots, ("plot_case", "format", "units", "dpi"))
@@ -285,7 +288,7 @@ def _evaluate(args) -> int:
     print(ev.format_table(records, summary))
     ident = None
     if args.json or args.csv:
-        from .provenance import identity
+        from crashseat_env.reports.provenance import identity
 
         keys = dict.fromkeys((r["occupant"], r["pulse"], r["equipment_kg"]) for r in records)
         ident = identity("evaluate", specs, scenarios=grid, env_kwargs=env_kwargs,
@@ -332,7 +335,7 @@ def unique_policy_names(specs, policies):
 
 
 def _score(args) -> int:
-    from . import score as sc
+    from .reports import score as sc
 
     if args.json:
         check_output_path(args.json)
@@ -346,7 +349,7 @@ def _score(args) -> int:
 
 
 def _results(args) -> int:
-    from .results import write
+    from crashseat_env.reports.results import write
 
     out = write(args.docs, args.policy)
     print(f"wrote {out['document']}" if out["document"] else out["markdown"])
@@ -354,7 +357,7 @@ def _results(args) -> int:
 
 
 def _play(args) -> int:
-    from . import watch
+    from .reports import watch
 
     watch.check_out(args.out)                # the output first, before any policy loads
     if not (np.isfinite(args.every_ms) and 1.0 <= args.every_ms <= 50.0):
@@ -375,7 +378,7 @@ def _play(args) -> int:
 
 
 def _ride(args) -> int:
-    from . import ride_results as rr
+    from .reports import ride_results as rr
 
     if args.json:
         check_output_path(args.json)
@@ -405,7 +408,7 @@ def _soak(args) -> int:
 
 
 def _reproduce(args) -> int:
-    from .reproduce import run
+    from crashseat_env.reports.reproduce import run
 
     out = run(args.docs)
     if out["document"] is None:
@@ -516,7 +519,7 @@ def build_parser() -> argparse.ArgumentParser:
     sc = command("score")
     sc.add_argument("policy", help="a policy name, a model .zip, or file.py:function / module:function")
     sc.add_argument("--condition", choices=("nominal", "robust", "both"), default="both",
-                    help="nominal, robust (sensor noise and MR lag, crashseat_env.suites) or both (default)")
+                    help="nominal, robust (sensor noise and MR lag, crashseat_env.evaluation.suites) or both (default)")
     sc.add_argument("--suite", action="append", choices=("default", "held-out"),
                     help="score on this suite only (repeatable; default: every suite)")
     sc.add_argument("--json", help="write the score as JSON (with the suite, env and package versions)")
@@ -614,7 +617,8 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--equipment", type=float, default=0.0, help="body-worn equipment mass, kg")
     pp.add_argument("--out", required=True, help="the animation to write: .gif, or .mp4 with ffmpeg on the PATH")
     pp.add_argument("--every-ms", type=float, default=5.0, help="simulated milliseconds between frames (default 5)")
-    from .watch import DEFAULT_SLOWDOWN     # numpy only: the drawing is imported when a frame is drawn
+    # numpy only: the drawing is imported when a frame is drawn
+    from crashseat_env.reports.watch import DEFAULT_SLOWDOWN
 
     pp.add_argument("--slowdown", type=float, default=DEFAULT_SLOWDOWN,
                     help="playback this many times slower than real time (default %(default)g)")
@@ -630,8 +634,8 @@ def main(argv=None) -> int:
         return args.func(args)
     except (ValueError, FloatingPointError) as exc:
         # NonFiniteStateError (a FloatingPointError) is the simulator's; importing it here would load SciPy
-        # for every command, and it can only have been raised when crashseat_env.dynamics was imported
-        dyn = sys.modules.get(f"{__package__}.dynamics")
+        # for every command, and it can only have been raised when crashseat_env.physics.dynamics was imported
+        dyn = sys.modules.get(f"{__package__}.physics.dynamics")
         if not isinstance(exc, ValueError) and not (dyn is not None and isinstance(exc, dyn.NonFiniteStateError)):
             raise
         print(f"crashseat {args.command}: error: {exc}", file=sys.stderr)

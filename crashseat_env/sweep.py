@@ -66,7 +66,7 @@ import tomllib
 from pathlib import Path
 
 from .agents.config import DEFAULT_CONFIG, MAX_SEED, TrainConfig, flatten_sections
-from .io import atomic_write_text
+from crashseat_env.common.io import atomic_write_text
 
 SPEC_KEYS = ("name", "description", "base", "entries", "grid", "seeds", "search")
 SEARCH_KEYS = ("space", "num_samples", "metric", "scheduler", "algorithm", "grace_period", "reduction_factor",

@@ -22,7 +22,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
-from crashseat_env import dynamics as dyn  # noqa: E402
+from crashseat_env.physics import dynamics as dyn  # noqa: E402
 
 
 @pytest.fixture(autouse=True, scope="session")

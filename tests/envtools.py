@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv
 
 SUMMARY_KEYS = ("peak_lumbar_N", "iarv_N", "lumbar_iarv_ratio", "stroke_max_m", "end_stop_hit",
                 "end_stop_impact_mps", "dri_seat", "dri_pelvis", "energy_absorbed_J")

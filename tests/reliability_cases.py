@@ -34,8 +34,8 @@ if _HERE not in sys.path:              # run as `python -m tests.reliability_cas
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
-from crashseat_env import dynamics as dyn  # noqa: E402
-from crashseat_env import evaluate as ev  # noqa: E402
+from crashseat_env.physics import dynamics as dyn  # noqa: E402
+from crashseat_env.evaluation import evaluate as ev  # noqa: E402
 from crashseat_env import make_sb3_vec_env  # noqa: E402
 from crashseat_env import sweep  # noqa: E402
 from crashseat_env.agents import load_sb3_policy  # noqa: E402
@@ -44,10 +44,10 @@ from crashseat_env.baselines import get_policy  # noqa: E402
 from crashseat_env.baselines.oracle import BOUND_TOLERANCE  # noqa: E402
 from crashseat_env.baselines.feedback import FeedbackLaw  # noqa: E402
 from crashseat_env.bench import reliability_doc  # noqa: E402
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv  # noqa: E402
-from crashseat_env.params import make_params  # noqa: E402
-from crashseat_env.policy import Policy  # noqa: E402
-from crashseat_env.pulses import from_csv, from_samples, get_pulse, half_sine, trapezoid, triangle  # noqa: E402
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv  # noqa: E402
+from crashseat_env.physics.params import make_params  # noqa: E402
+from crashseat_env.evaluation.policy import Policy  # noqa: E402
+from crashseat_env.physics.pulses import from_csv, from_samples, get_pulse, half_sine, trapezoid, triangle  # noqa: E402
 from reliability_harness import AREAS, ROOT, Case, Workspace, run_cases  # noqa: E402
 
 nan, inf = float("nan"), float("inf")
@@ -785,37 +785,37 @@ def _():
 
 @api("env", "ride env: segment longer than 10 s", "segment_s", "20")
 def _():
-    from crashseat_env.ride_env import CrashSeatRideEnv
+    from crashseat_env.envs.ride_env import CrashSeatRideEnv
     return CrashSeatRideEnv(segment_s=20.0)
 
 @api("env", "ride env: crash probability above 1", "crash_probability", "1.5")
 def _():
-    from crashseat_env.ride_env import CrashSeatRideEnv
+    from crashseat_env.envs.ride_env import CrashSeatRideEnv
     return CrashSeatRideEnv(crash_probability=1.5)
 
 @api("env", "ride env: crash window reversed", "crash_time_range_s", "(2.0, 1.0)")
 def _():
-    from crashseat_env.ride_env import CrashSeatRideEnv
+    from crashseat_env.envs.ride_env import CrashSeatRideEnv
     return CrashSeatRideEnv(crash_time_range_s=(2.0, 1.0))
 
 @api("env", "ride env: crash window without a control step", "crash_time_range_s", "no control step")
 def _():
-    from crashseat_env.ride_env import CrashSeatRideEnv
+    from crashseat_env.envs.ride_env import CrashSeatRideEnv
     return CrashSeatRideEnv(crash_time_range_s=(1.0004, 1.0008))
 
 @api("env", "ride env: unknown vibration key", "vibration", "bogus", unknown_name=True)
 def _():
-    from crashseat_env.ride_env import CrashSeatRideEnv
+    from crashseat_env.envs.ride_env import CrashSeatRideEnv
     return CrashSeatRideEnv(vibration={"bogus": 1})
 
 @api("env", "ride env: negative suspension stiffness", "suspension_stiffness_N_per_m", "-5")
 def _():
-    from crashseat_env.ride_env import CrashSeatRideEnv
+    from crashseat_env.envs.ride_env import CrashSeatRideEnv
     return CrashSeatRideEnv(suspension_stiffness_N_per_m=-5.0)
 
 @api("env", "ride env: the crash task's observation mode", "observe", "basic")
 def _():
-    from crashseat_env.ride_env import CrashSeatRideEnv
+    from crashseat_env.envs.ride_env import CrashSeatRideEnv
     return CrashSeatRideEnv(observe="basic")
 
 
@@ -1466,7 +1466,7 @@ def main(argv=None) -> int:
     ``--quick`` run (the fast cases only: no subprocess, no SB3 model) prints its table and writes nothing unless
     ``--docs`` is given.  Exits 1 when a case is a PROBLEM (the document is written all the same), 2 on a bad
     option."""
-    from crashseat_env.io import docs_folder
+    from crashseat_env.common.io import docs_folder
 
     ap = argparse.ArgumentParser(prog="python -m tests.reliability_cases", description=__doc__.splitlines()[0])
     ap.add_argument("--docs", help="docs folder whose RELIABILITY.md gets the bad-input section (default: the "

@@ -10,7 +10,8 @@ The project standard being checked: bad input gets a clear error naming the
 parameter and the value, raised early -- never a NumPy traceback, silent NaN,
 a hang, or a half-written file.  A case is **OK** when it raises
 ``ValueError``, ``TypeError``, ``RuntimeError`` or ``NonFiniteStateError``
-(or the package's own subclass of one, such as ``PolicyError``) (the CLI: exits 2 with a one-line message and no traceback) whose message
+(or the package's own subclass of one, such as ``PolicyError``) (the CLI: exits 2 with a one-line message and no
+traceback) whose message
 contains every fragment the case expects (the parameter and, where it is
 printed verbatim, the value), raised from the package's own code (following
 the exception's cause chain), with no NumPy ``RuntimeWarning`` on the way, no
@@ -54,7 +55,7 @@ import numpy as np
 
 import crashseat_env
 from crashseat_env.bench.reliability_doc import OK, PROBLEM
-from crashseat_env.dynamics import NonFiniteStateError
+from crashseat_env.physics.dynamics import NonFiniteStateError
 
 #: The source checkout: the catalogue lives in its tests/ and runs its train.py.
 ROOT = Path(__file__).resolve().parents[1]

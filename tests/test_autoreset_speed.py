@@ -5,9 +5,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import injury, task
-from crashseat_env.env import CrashSeatVectorEnv
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import injury
+from crashseat_env.tasks import task
+from crashseat_env.envs.env import CrashSeatVectorEnv
 
 
 def _stepped_env(n=24, steps=60, **kw):

@@ -2,7 +2,7 @@
 import pytest
 
 from crashseat_env.baselines import get_policy
-from crashseat_env.evaluate import make_grid, run_policy
+from crashseat_env.evaluation.evaluate import make_grid, run_policy
 
 #: Minutes of subprocesses, oracle solves or training: outside the inner loop (`pytest -m "not slow"`).
 pytestmark = pytest.mark.slow

@@ -10,12 +10,12 @@ import time
 import numpy as np
 import pytest
 
-from crashseat_env.env import CrashSeatVectorEnv
+from crashseat_env.envs.env import CrashSeatVectorEnv
 
 SCRIPT = textwrap.dedent("""
     import json, sys
     import numpy as np
-    from crashseat_env.env import CrashSeatVectorEnv
+    from crashseat_env.envs.env import CrashSeatVectorEnv
     env = CrashSeatVectorEnv(3, randomize=True, sensor_noise_std=0.05, max_episode_s=0.05)
     obs, _ = env.reset(seed=99)
     gen = np.random.default_rng(1)
@@ -62,7 +62,7 @@ def test_system_trajectory_independent_of_batch_size_and_neighbours():
 
 WRITER = textwrap.dedent("""
     import sys, time
-    from crashseat_env.io import atomic_write_text
+    from crashseat_env.common.io import atomic_write_text
     path = sys.argv[1]
     chunk = "x" * 1_000_000
     # write a large payload many times; the test kills us in the middle

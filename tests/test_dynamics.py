@@ -7,13 +7,13 @@ import dataclasses
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import injury
-from crashseat_env import params as P
-from crashseat_env import pulses as pu
-from crashseat_env import reference as ref
-from crashseat_env import rollout as ro
-from crashseat_env.pulses import G
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import injury
+from crashseat_env.physics import params as P
+from crashseat_env.physics import pulses as pu
+from crashseat_env.physics import reference as ref
+from crashseat_env.physics import rollout as ro
+from crashseat_env.physics.pulses import G
 
 
 def stack(outs, name):

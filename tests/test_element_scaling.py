@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from crashseat_env.params import PRESET_MASS_KG, PRESET_NAMES, TABLE2, make_params
-from crashseat_env.validate import frequency_response
+from crashseat_env.physics.params import PRESET_MASS_KG, PRESET_NAMES, TABLE2, make_params
+from crashseat_env.reports.validate import frequency_response
 
 ELEMENTS = ("cervical", "thoracic", "lumbar", "buttocks")
 

@@ -11,8 +11,8 @@ from gymnasium import spaces
 from gymnasium.vector import AutoresetMode
 
 import crashseat_env  # noqa: F401  (registers CrashSeat-v1)
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
-from crashseat_env.params import OCCUPANT_PRESETS
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.physics.params import OCCUPANT_PRESETS
 
 from envtools import SHORT, unwrap_vec, run_constant, assert_trajectories_equal
 

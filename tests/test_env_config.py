@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import crashseat_env
-from crashseat_env.config import EnvConfig
-from crashseat_env.env import VALID_ENV_KWARGS, CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.tasks.config import EnvConfig
+from crashseat_env.envs.env import VALID_ENV_KWARGS, CrashSeatEnv, CrashSeatVectorEnv
 
 from envtools import SHORT, assert_trajectories_equal, run_single
 
@@ -46,6 +46,20 @@ def test_the_config_is_the_one_list_of_arguments():
         EnvConfig().replace(sensor_noise=0.1)
     with pytest.raises(TypeError, match="config must be an EnvConfig, got dict"):
         CrashSeatVectorEnv(1, {"occupant": "95M"}, occupant="5F")
+
+
+def test_the_package_face_names_the_objects_of_their_modules():
+    from crashseat_env.envs import env, ride_env
+    from crashseat_env.evaluation.policy import Policy
+    from crashseat_env.physics.params import make_params
+
+    assert crashseat_env.CrashSeatVectorEnv is env.CrashSeatVectorEnv and crashseat_env.CrashSeatEnv is env.CrashSeatEnv
+    assert crashseat_env.CrashSeatRideVectorEnv is ride_env.CrashSeatRideVectorEnv
+    assert crashseat_env.CrashSeatRideEnv is ride_env.CrashSeatRideEnv
+    assert crashseat_env.Policy is Policy and crashseat_env.make_params is make_params
+    assert set(crashseat_env._LAZY_NAMES) <= set(dir(crashseat_env))
+    with pytest.raises(AttributeError, match="no attribute 'dynamics_step'"):
+        crashseat_env.dynamics_step
 
 
 @pytest.mark.parametrize("kwargs, message", [

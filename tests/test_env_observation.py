@@ -9,8 +9,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import crashseat_env  # noqa: F401  (registers CrashSeat-v1)
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
-from crashseat_env.pulses import G
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.physics.pulses import G
 
 from envtools import SHORT, run_single
 
@@ -129,7 +129,7 @@ def test_dict_pulse_and_dt_set_the_episode_length():
 
 def test_impact_velocity_observation_is_latched_at_impact():
     """Basic observation 9 is the floor velocity at t = 0 (minus the pulse's velocity change), held all episode."""
-    from crashseat_env.pulses import FT
+    from crashseat_env.physics.pulses import FT
 
     env = CrashSeatVectorEnv(2, pulse=["paper", "far27"], max_episode_s=SHORT)
     obs, _ = env.reset(seed=0)
@@ -147,7 +147,7 @@ def test_the_docstring_observation_table_is_the_observation():
     """The env docstring's table lists every basic observation index with its name and scale (task.BASIC_OBS)."""
     import re
 
-    from crashseat_env.task import BASIC_OBS
+    from crashseat_env.tasks.task import BASIC_OBS
 
     rows = re.findall(r"^\s+(\d)\s+(\w+)\s+.*?\s{2,}([\d.]+) (m/s|m|g|N|s)\s*$", CrashSeatVectorEnv.__doc__, re.M)
     assert [int(i) for i, *_ in rows] == list(range(len(BASIC_OBS)))

@@ -1,4 +1,5 @@
-"""Seeding and randomised scenarios: counter-based streams, a system's trajectory independent of the batch, the drawn ranges and samplings."""
+"""Seeding and randomised scenarios: counter-based streams, a system's trajectory independent of the batch, the drawn
+ranges and samplings."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,8 +7,8 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import crashseat_env  # noqa: F401  (registers CrashSeat-v1)
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
-from crashseat_env.pulses import FT
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.physics.pulses import FT
 
 from envtools import SHORT, run_single
 

@@ -6,10 +6,10 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 import crashseat_env  # noqa: F401  (registers CrashSeat-v1)
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.params import DEFAULT_SEAT_MASS_KG, OCCUPANT_PRESETS
-from crashseat_env.pulses import G
-from crashseat_env.task import RewardWeights
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.physics.params import DEFAULT_SEAT_MASS_KG, OCCUPANT_PRESETS
+from crashseat_env.physics.pulses import G
+from crashseat_env.tasks.task import RewardWeights
 
 from envtools import SUMMARY_KEYS, TERM_KEYS, run_constant
 

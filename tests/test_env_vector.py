@@ -1,4 +1,5 @@
-"""The native vector env against Gymnasium's SyncVectorEnv in every autoreset mode, with and without noise and delay: the same step data and infos; masked resets."""
+"""The native vector env against Gymnasium's SyncVectorEnv in every autoreset mode, with and without noise and delay:
+the same step data and infos; masked resets."""
 from __future__ import annotations
 
 import numpy as np
@@ -6,7 +7,7 @@ import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
 import crashseat_env  # noqa: F401  (registers CrashSeat-v1)
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv
 
 from envtools import SUMMARY_KEYS, _stack, assert_infos_match
 

@@ -7,7 +7,7 @@ import pytest
 from crashseat_env import baselines
 from crashseat_env.baselines import get_policy
 from crashseat_env.cli import main
-from crashseat_env.evaluate import make_grid, run_policy, summarise
+from crashseat_env.evaluation.evaluate import make_grid, run_policy, summarise
 
 GRID = make_grid(pulses=["paper"], equipment=[0.0])
 
@@ -36,8 +36,8 @@ def test_constant_ideal_uses_the_stroke_and_beats_passive_where_passive_stays_of
 
 
 def test_passive_record_matches_simulate_rollout():
-    from crashseat_env.params import make_params
-    from crashseat_env.rollout import rollout
+    from crashseat_env.physics.params import make_params
+    from crashseat_env.physics.rollout import rollout
 
     rec = run_policy(get_policy("passive"), GRID)["records"]
     direct = rollout(make_params(occupant=["5F", "50M", "95M"])).summary
@@ -83,7 +83,7 @@ def test_evaluate_cli_writes_json_csv_and_plots(tmp_path, capsys):
 
 def test_evaluate_cli_figure_flags(tmp_path, capsys, monkeypatch):
     """--plot-case picks the per-occupant case, --format the file type, --units the force unit, --dpi."""
-    import crashseat_env.evaluate as ev
+    import crashseat_env.evaluation.evaluate as ev
 
     seen = {}
     real = ev.save_figure
@@ -131,7 +131,7 @@ SMALL = ["evaluate", "--policy", "passive", "--occupants", "50M", "--pulses", "p
 @pytest.fixture
 def no_work(monkeypatch):
     """Fail the test if evaluate loads a policy or simulates (a refusal must come before any of it)."""
-    from crashseat_env import evaluate as ev
+    from crashseat_env.evaluation import evaluate as ev
     from crashseat_env.agents import registry
 
     def work(*args, **kwargs):
@@ -220,7 +220,7 @@ def test_trained_sb3_model_loads_as_a_policy_and_mismatch_is_caught(tmp_path):
 
 
 def test_skyhook_readings_differ_and_respect_saturation():
-    from crashseat_env.params import MR_MAX_FORCE_N
+    from crashseat_env.physics.params import MR_MAX_FORCE_N
 
     peaks = {}
     for name in ("skyhook-paper", "skyhook-paper-text", "skyhook-paper-remaining", "skyhook-paper-switched"):
@@ -246,7 +246,7 @@ def test_skyhook_gains_interpolate_between_presets():
 
 @pytest.mark.slow
 def test_reproduce_writes_document(tmp_path):
-    from crashseat_env.reproduce import run
+    from crashseat_env.reports.reproduce import run
 
     out = run(tmp_path)
     text = (tmp_path / "REPRODUCTION.md").read_text()

@@ -7,9 +7,9 @@ import pytest
 from crashseat_env.baselines import SENSOR_FEEDBACK, get_policy
 from crashseat_env.baselines import feedback as fb
 from crashseat_env.baselines import tune_feedback as tf
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.params import MR_MAX_FORCE_N
-from crashseat_env.results import scored_grids
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.physics.params import MR_MAX_FORCE_N
+from crashseat_env.reports.results import scored_grids
 
 
 @pytest.mark.parametrize("name", fb.NAMES)
@@ -19,7 +19,7 @@ def test_laws_are_causal_they_act_on_observations_alone(name):
     obs, _ = env.reset(seed=0)
     law = get_policy(name)
     assert not law.uses_scenario
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.evaluation.policy import ScenarioView
 
     view = ScenarioView(env.model.params, env.time_s, env.dt)
     for _ in range(60):
@@ -82,7 +82,7 @@ def test_quick_tuning_writes_a_file_that_loads(tmp_path):
 
 
 def test_yardstick_targets_name_the_best_law_and_judge_each_row():
-    from crashseat_env.results import yardstick_targets
+    from crashseat_env.reports.results import yardstick_targets
 
     def recs(pol, ratios, hits):
         return [{"policy": pol, "oracle_ratio": v, "end_stop_hit": h} for v, h in zip(ratios, hits)]

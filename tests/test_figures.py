@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 from gymnasium.vector import SyncVectorEnv
 
-from crashseat_env import evaluate as ev
+from crashseat_env.evaluation import evaluate as ev
 from crashseat_env.cli import DEFAULT_DPI as CLI_DEFAULT_DPI, main
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
-from crashseat_env.injury import LBF
-from crashseat_env.params import MR_MAX_FORCE_N, STROKE_LIMIT_M
-from crashseat_env.policy import CallablePolicy
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.physics.injury import LBF
+from crashseat_env.physics.params import MR_MAX_FORCE_N, STROKE_LIMIT_M
+from crashseat_env.evaluation.policy import CallablePolicy
 
 
 @pytest.fixture(scope="module")

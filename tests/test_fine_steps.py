@@ -10,18 +10,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env.dynamics import (
-    COL_A0,
-    COL_DFLEG,
-    COL_FLEG,
-    COL_FSEAT,
-    NCOL,
-    NX,
-    SEAT,
-    VS,
-)
-from crashseat_env.params import make_params
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.dynamics import COL_A0, COL_DFLEG, COL_FLEG, COL_FSEAT, NCOL, NX, SEAT, VS
+from crashseat_env.physics.params import make_params
 
 OCCUPANTS = ("5F", "50M", "95M", 120.0)
 PULSES = ("paper", "severe", "far27", "sled")

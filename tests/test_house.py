@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 
 import crashseat_env
-from crashseat_env import io
+from crashseat_env.common import io
 from crashseat_env.agents.registry import is_path_spec, resolve_policy
 from crashseat_env.cli import main
 
@@ -26,8 +26,11 @@ def test_baselines_and_agents_are_subpackages_of_the_one_name():
 
 def test_pyproject_installs_one_top_level_name():
     text = (ROOT / "pyproject.toml").read_text()
-    assert 'packages = ["crashseat_env", "crashseat_env.baselines", "crashseat_env.agents", "crashseat_env.bench"]' \
-        in text
+    listed = text.split("packages = [", 1)[1].split("]", 1)[0]
+    packages = {name.strip().strip('"') for name in listed.split(",")}
+    folders = {"crashseat_env." + p.parent.relative_to(ROOT / "crashseat_env").as_posix().replace("/", ".")
+               for p in (ROOT / "crashseat_env").rglob("__init__.py") if p.parent != ROOT / "crashseat_env"}
+    assert packages == {"crashseat_env", "crashseat_env.baselines", "crashseat_env.agents"} | folders
     assert '"crashseat_env.baselines" = "baselines"' in text and '"crashseat_env.agents" = "agents"' in text
 
 
@@ -105,27 +108,33 @@ def test_installed_layout_from_an_empty_folder(tmp_path):
 
 
 # The floors of the house, lowest first (docs/ARCHITECTURE.md).  A module imports only from its own floor or below.
+# A folder's name stands for all its modules; "physics.dynamics" for one module of a folder.
 LAYERS = (
-    ("io", "checks", "rng", "progress"),
-    ("pulses",),
-    ("params",),
-    ("leg",),
-    ("dynamics",),
-    ("injury", "reference", "render", "task", "kernel"),
-    ("rollout", "policy", "scenarios", "config", "ride", "ride_task"),
-    ("tasks",),
-    ("env", "ride_env"),
-    ("sb3", "evaluate", "runner", ""),           # "" is the package face, crashseat_env/__init__.py
-    ("suites",),
+    ("common",),
+    ("physics.pulses",),
+    ("physics.params",),
+    ("physics.leg",),
+    ("physics.dynamics",),
+    ("physics.injury", "physics.reference", "physics.kernel", "envs.render", "tasks.task"),
+    ("physics.rollout", "physics.ride", "evaluation.policy", "tasks.scenarios", "tasks.config", "tasks.ride_task"),
+    ("tasks.registry",),
+    ("envs.env", "envs.ride_env"),
+    ("envs.sb3", "evaluation.evaluate", "evaluation.runner", ""),   # "" is the package face, crashseat_env/__init__.py
+    ("evaluation.suites",),
     ("baselines",),
     ("agents",),                                  # agents.twin and agents.twin_train (the torch twin) live here too
-    ("score", "provenance"),
-    ("validate", "reproduce", "results", "ride_results", "watch"),
+    ("reports.score", "reports.provenance"),
+    ("reports.validate", "reports.reproduce", "reports.results", "reports.ride_results", "reports.watch"),
     ("agents.warmstart", "agents.final", "agents.train"),      # train.py's script and the parts above ride_results
     ("bench", "sweep"),
     ("cli",),
     ("__main__",),
 )
+
+#: The lower house's folders, lowest first: a module in one imports only from its own folder or one below it.
+#: (Above them, agents/ and reports/ interleave: a report reads the shipped models' registry, and training's
+#: final evaluation writes a report's table; LAYERS orders their modules.)
+FOLDERS = ("common", "physics", "tasks", "envs", "evaluation")
 
 
 def _module_graph() -> dict:
@@ -178,6 +187,16 @@ def test_import_arrows_point_down_and_form_no_circle():
     for node in graph:
         if node not in state:
             visit(node, [node])
+
+
+def test_the_lower_folders_are_layers():
+    graph = _module_graph()
+    folder = {name: name.split(".")[1] for name in graph if name.count(".") >= 2}
+    rank = {f: i for i, f in enumerate(FOLDERS)}
+    for a, deps in graph.items():
+        if folder.get(a) in rank:
+            for b in deps:
+                assert folder.get(b) in rank and rank[folder[b]] <= rank[folder[a]], f"{a} imports {b}"
 
 
 def test_writes_follow_symlinks_and_write_devices_in_place(tmp_path):

@@ -19,9 +19,9 @@ from crashseat_env.agents.imitation import (BOUND_MARGIN, command_to_action, pha
                                             teacher_demonstrations)
 from crashseat_env.agents.pipeline import cubic_force_N  # noqa: E402
 from crashseat_env.baselines.ride import RideCrashSwitched, RidePassive  # noqa: E402
-from crashseat_env.policy import CallablePolicy  # noqa: E402
-from crashseat_env.ride_env import CrashSeatRideVectorEnv  # noqa: E402
-from crashseat_env.task import action_to_force_N  # noqa: E402
+from crashseat_env.evaluation.policy import CallablePolicy  # noqa: E402
+from crashseat_env.envs.ride_env import CrashSeatRideVectorEnv  # noqa: E402
+from crashseat_env.tasks.task import action_to_force_N  # noqa: E402
 
 #: 0.6 s segments, every one with a crash at 0.5-0.55 s: a few hundred steps each.
 SHORT_RIDE = {"segment_s": 0.6, "crash_probability": 1.0, "crash_time_range_s": (0.5, 0.55), "randomize": True,

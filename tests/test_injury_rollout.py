@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import injury
-from crashseat_env import params as P
-from crashseat_env import rollout as ro
-from crashseat_env.pulses import G
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import injury
+from crashseat_env.physics import params as P
+from crashseat_env.physics import rollout as ro
+from crashseat_env.physics.pulses import G
 
 FIELDS = ("peak_lumbar_N", "iarv_N", "stroke_max_m", "end_stop_hit", "dri_seat", "dri_pelvis", "peak_lumbar_lbf",
           "lumbar_iarv_ratio", "energy_absorbed_J", "end_stop_impact_mps", "seat_acc_peak_g", "head_acc_peak_g")
@@ -82,7 +82,7 @@ def test_dri_positive_finite_and_defined(cases):
 def test_dri_of_a_rigid_seat_follows_the_pulse():
     """With the seat locked (FLEA far above any load) the DRI oscillator is driven by the floor's
     triangle; a slow pulse gives close to the quasi-static value peak * g / g."""
-    from crashseat_env import pulses as pu
+    from crashseat_env.physics import pulses as pu
     slow = pu.triangle(peak_g=5.0, duration_s=1.0, name="slow")
     p = P.make_params(pulse=slow, flea_load_N=1e7)
     r = ro.rollout(p, horizon_s=1.2)

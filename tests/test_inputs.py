@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from crashseat_env import pulses as pu
+from crashseat_env.physics import pulses as pu
 from crashseat_env.cli import main
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.params import make_params
-from crashseat_env.pulses import FT, triangle
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.physics.params import make_params
+from crashseat_env.physics.pulses import FT, triangle
 
 
 @pytest.mark.parametrize("kw, name", [
@@ -90,8 +90,8 @@ def test_cli_refuses_early_with_one_line(argv, fragment, capsys):
 
 
 def test_a_non_finite_state_is_a_one_line_cli_error(monkeypatch, capsys):
-    from crashseat_env import dynamics as dyn
-    from crashseat_env import rollout as ro
+    from crashseat_env.physics import dynamics as dyn
+    from crashseat_env.physics import rollout as ro
 
     def boom(*a, **k):
         raise dyn.NonFiniteStateError("state became non-finite at step 3 in system 0")

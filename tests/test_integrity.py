@@ -13,15 +13,15 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from crashseat_env import evaluate as ev
-from crashseat_env import score as sc
-from crashseat_env import suites as sv
+from crashseat_env.evaluation import evaluate as ev
+from crashseat_env.reports import score as sc
+from crashseat_env.evaluation import suites as sv
 from crashseat_env.agents import registry
 from crashseat_env.baselines import oracle as orc
 from crashseat_env.cli import main
-from crashseat_env.env import MAX_NUM_ENVS, CrashSeatVectorEnv
-from crashseat_env.params import make_params
-from crashseat_env.policy import CallablePolicy, Policy, PolicyError
+from crashseat_env.envs.env import MAX_NUM_ENVS, CrashSeatVectorEnv
+from crashseat_env.physics.params import make_params
+from crashseat_env.evaluation.policy import CallablePolicy, Policy, PolicyError
 
 GRID = ev.make_grid(["50M"], ["paper"], [0.0])
 
@@ -119,7 +119,7 @@ def test_score_refuses_a_causal_policy_below_the_bound(monkeypatch):
 
 CHEATS = """
 import numpy as np
-from crashseat_env.policy import Policy
+from crashseat_env.evaluation.policy import Policy
 
 
 class Cheat(Policy):
@@ -209,7 +209,7 @@ def test_evaluate_refuses_a_repeated_policy_and_renames_a_shared_name(tmp_path, 
     for folder, force in (("a", 4000.0), ("b", 9000.0)):
         (tmp_path / folder).mkdir()
         (tmp_path / folder / "ctrl.py").write_text(
-            "import numpy as np\nfrom crashseat_env.policy import Policy\n\n"
+            "import numpy as np\nfrom crashseat_env.evaluation.policy import Policy\n\n"
             f"class Ctrl(Policy):\n    name = 'mine'\n\n    def act(self, obs, scenario):\n"
             f"        return np.full(obs.shape[0], {force})\n")
     specs = [f"{tmp_path / f}/ctrl.py:Ctrl" for f in ("a", "b")]
@@ -319,7 +319,7 @@ def test_a_tampered_cache_entry_is_recomputed_with_a_warning(cached, edit, redig
 def test_a_bad_schedule_with_a_consistent_peak_is_caught_by_constant_ideal(cached):
     """Every check but the last passes: the stored outcome is the tampered schedule's true one, yet its peak is
     above what constant-ideal reaches, so it cannot be the optimum."""
-    from crashseat_env import dynamics as dyn
+    from crashseat_env.physics import dynamics as dyn
 
     params, settings, folder, first = cached
     sim = orc._simulate(dyn.build_model(params, dyn.DEFAULT_DT), np.full((params.n, settings.knots), 3000.0),

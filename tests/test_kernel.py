@@ -1,4 +1,5 @@
-"""The compiled step (crashseat_env/kernel.py, backend="numba") equals the NumPy reference, dynamics.step, bit for bit.
+"""The compiled step (crashseat_env/physics/kernel.py, backend="numba") equals the NumPy reference, dynamics.step, bit
+for bit.
 
 Bitwise is tighter than the issue's relative 1e-12: every output and every final state field is compared with
 ``np.array_equal``.  The batches are made to take every path the kernel has or hands back: free flight and
@@ -18,12 +19,12 @@ from gymnasium.vector import AutoresetMode
 
 pytest.importorskip("numba")
 
-from crashseat_env import dynamics as dyn  # noqa: E402
-from crashseat_env import kernel  # noqa: E402
-from crashseat_env.env import CrashSeatVectorEnv  # noqa: E402
-from crashseat_env.params import make_params  # noqa: E402
-from crashseat_env.rollout import rollout, step_function  # noqa: E402
-from crashseat_env.task import OBSERVE_MODES  # noqa: E402
+from crashseat_env.physics import dynamics as dyn  # noqa: E402
+from crashseat_env.physics import kernel  # noqa: E402
+from crashseat_env.envs.env import CrashSeatVectorEnv  # noqa: E402
+from crashseat_env.physics.params import make_params  # noqa: E402
+from crashseat_env.physics.rollout import rollout, step_function  # noqa: E402
+from crashseat_env.tasks.task import OBSERVE_MODES  # noqa: E402
 
 
 def _assert_same(a, b, where):
@@ -166,15 +167,15 @@ def test_a_bad_backend_is_one_line_error():
 def test_the_kernel_is_the_default_and_the_numpy_backend_does_not_import_numba():
     """The kernel is the default of rollout, EnvConfig and the envs (which say which backend runs); the NumPy
     reference stays a choice that never imports Numba."""
-    from crashseat_env.config import EnvConfig
-    from crashseat_env.env import CrashSeatEnv
-    from crashseat_env.rollout import DEFAULT_BACKEND
+    from crashseat_env.tasks.config import EnvConfig
+    from crashseat_env.envs.env import CrashSeatEnv
+    from crashseat_env.physics.rollout import DEFAULT_BACKEND
 
     assert DEFAULT_BACKEND == "numba" and EnvConfig().backend == "numba"
     assert step_function() is kernel.step
     assert CrashSeatVectorEnv(2).backend == "numba" and CrashSeatEnv()._vec.backend == "numba"
-    code = ("import sys; from crashseat_env.env import CrashSeatVectorEnv; e = CrashSeatVectorEnv(2, backend='numpy'); "
-            "e.reset(seed=0); e.step(e.action_space.sample()); print(e.backend, 'numba' in sys.modules)")
+    code = ("import sys; from crashseat_env.envs.env import CrashSeatVectorEnv; "
+            "e = CrashSeatVectorEnv(2, backend='numpy'); e.reset(seed=0); e.step(e.action_space.sample()); print(e.backend, 'numba' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "numpy False"
 
@@ -212,9 +213,9 @@ def test_non_finite_and_huge_states_give_the_reference_result(field, value):
 
 @pytest.mark.slow          # inner-loop budget: CI runs it; a lighter sibling stays in the inner loop
 def test_the_validation_checks_hold_on_the_kernel():
-    """crashseat_env.validate's energy balance and Radau comparison run on the kernel (the default backend):
+    """crashseat_env.reports.validate's energy balance and Radau comparison run on the kernel (the default backend):
     the same figures as on the NumPy reference, bit for bit, and within the validation's targets."""
-    from crashseat_env import validate
+    from crashseat_env.reports import validate
 
     p, force = validate.energy_cases()
     e = {b: validate.energy_balance(p, force_N=force, dt=1e-4, horizon_s=0.12, backend=b) for b in ("numpy", "numba")}

@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from crashseat_env import leg
-from crashseat_env import params as P
+from crashseat_env.physics import leg
+from crashseat_env.physics import params as P
 
 DELTAS = np.linspace(-0.05, 0.35, 161)
 FD_STEP = 1e-6

@@ -7,10 +7,10 @@ import pytest
 
 from crashseat_env.baselines import POLICY_NAMES, SENSOR_FEEDBACK, get_policy
 from crashseat_env.baselines import mpc as mpc_mod
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.evaluate import run_policy
-from crashseat_env.params import MR_MAX_FORCE_N, make_params
-from crashseat_env.policy import ScenarioView
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.evaluation.evaluate import run_policy
+from crashseat_env.physics.params import MR_MAX_FORCE_N, make_params
+from crashseat_env.evaluation.policy import ScenarioView
 
 
 def _play(policies, steps, occupant=("5F", "95M"), pulse=("paper", "severe"), observe="basic", views=None):
@@ -137,7 +137,7 @@ def test_bad_construction_and_tuned_file_errors(tmp_path):
 
 
 def test_occupant_estimate_inverts_the_seat_pan_weight():
-    from crashseat_env.dynamics import build_model
+    from crashseat_env.physics.dynamics import build_model
 
     p = make_params(occupant=["5F", "50M", "95M", 65.0], equipment_kg=[0.0, 0.0, 0.0, 0.0])
     w = build_model(p).static_load_N[:, 3]
@@ -159,7 +159,7 @@ def test_shipped_parameters_come_from_the_command_and_load():
 def test_forecast_of_a_triangle_from_its_first_milliseconds():
     """Ten milliseconds into the paper pulse, the triangle forecast is that pulse to within a few g (whichever
     forecast the tuning chose)."""
-    from crashseat_env.pulses import get_pulse, pulse_accel
+    from crashseat_env.physics.pulses import get_pulse, pulse_accel
 
     from crashseat_env.baselines.base import decode
 

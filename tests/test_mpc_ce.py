@@ -7,10 +7,10 @@ import pytest
 from crashseat_env.baselines import POLICY_NAMES, SENSOR_FEEDBACK, get_policy
 from crashseat_env.baselines.mpc_ce import MPCCE, fit_triangle_peak, identify, solve_hedged
 from crashseat_env.baselines.oracle import OracleSettings, solve_batch
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.evaluate import run_policy
-from crashseat_env.params import PRESET_MASS_KG, make_params
-from crashseat_env.pulses import G, Pulse, get_pulse
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.evaluation.evaluate import run_policy
+from crashseat_env.physics.params import PRESET_MASS_KG, make_params
+from crashseat_env.physics.pulses import G, Pulse, get_pulse
 
 #: A planner cheap enough for the fast tests (the commands' causality does not depend on how well it plans).
 CHEAP_ORACLE = dict(max_rounds=3, restarts=0)
@@ -24,7 +24,8 @@ def _env(occupants, pulses, equipment, **kwargs):
 
 
 def _held_window(env, steps, force_N):
-    """The observations (N, steps + 1, d) of ``env`` from reset under a constant command, and the commands (N, steps)."""
+    """The observations (N, steps + 1, d) of ``env`` from reset under a constant command, and the commands (N,
+    steps)."""
     obs, _ = env.reset(seed=0)
     hist = [obs]
     for _ in range(steps):
@@ -35,7 +36,7 @@ def _held_window(env, steps, force_N):
 
 def _commands(policy, env, steps):
     """Play ``policy`` through ``env`` with the scenario withheld (the clock only); its commands (steps, N)."""
-    from crashseat_env.policy import policy_view
+    from crashseat_env.evaluation.policy import policy_view
     obs, _ = env.reset(seed=0)
     policy.reset(policy_view(policy, None, env.time_s, env.dt))
     out = []
@@ -194,7 +195,7 @@ def test_one_crash_close_to_the_oracle(tmp_path):
 
 def test_results_reference_rows_state_the_targets():
     """crashseat results' causal-reference rows and its below-the-bound list (plumbing: synthetic measurements)."""
-    from crashseat_env.results import below_bound, reference_rows
+    from crashseat_env.reports.results import below_bound, reference_rows
 
     def m(mean, worst, hits, oracle_hits, crashes=()):
         return {"mean_peak_over_oracle": mean, "worst_peak_over_oracle": worst, "end_stop_hits": hits,
@@ -215,7 +216,7 @@ def test_results_reference_rows_state_the_targets():
 @pytest.mark.slow          # an oracle solve, worker processes or a torch import: outside the inner loop
 def test_measure_command_reports_against_the_oracle(monkeypatch, capsys):
     """python -m crashseat_env.baselines.mpc_ce --measure: one crash (the suite cut), a cheap planner."""
-    import crashseat_env.suites as sv
+    import crashseat_env.evaluation.suites as sv
     from crashseat_env.baselines import mpc_ce
 
     monkeypatch.setattr(sv, "suite", lambda name: [{"occupant": "50M", "pulse": "far27", "equipment_kg": 20.0}])
@@ -304,7 +305,7 @@ def _labelled(teacher, env, steps, flown=None, alive=None):
     """Play ``flown`` (a function of the step: the forces (N,) played; None: the teacher's own commands) through
     ``env`` with ``teacher`` labelling and told what was played (its ``played`` hook, as agents/imitation.py
     tells it); the teacher's labels (steps, N)."""
-    from crashseat_env.policy import policy_view
+    from crashseat_env.evaluation.policy import policy_view
     obs, _ = env.reset(seed=0)
     teacher.reset(policy_view(teacher, None, env.time_s, env.dt))
     out = []
@@ -370,7 +371,7 @@ def test_the_labeller_replans_late_from_the_crash_it_identified_by_then():
 
 
 def test_results_state_the_learned_targets_against_the_reference():
-    from crashseat_env.results import learned_reference_rows
+    from crashseat_env.reports.results import learned_reference_rows
 
     def rows(learned, reference, robust):
         data = {g: {"records": [{"policy": "p", "oracle_ratio": x} for x in learned]} for g in ("default", "held-out")}

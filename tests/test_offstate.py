@@ -3,9 +3,9 @@ task's device presets (ride.DEVICE_PRESETS)."""
 import numpy as np
 import pytest
 
-from crashseat_env import params as P
-from crashseat_env import ride
-from crashseat_env import rollout as ro
+from crashseat_env.physics import params as P
+from crashseat_env.physics import ride
+from crashseat_env.physics import rollout as ro
 
 
 def _summary(r):
@@ -16,7 +16,7 @@ def _summary(r):
 def test_default_is_no_offstate_yield():
     p = P.make_params(occupant=["5F", "95M"], absorber="mrea")
     assert np.all(p.mr_offstate_yield_N == 0.0) and P.MR_OFFSTATE_YIELD_N == 0.0
-    from crashseat_env import dynamics as dyn
+    from crashseat_env.physics import dynamics as dyn
     assert not dyn.build_model(p).any_offstate                    # the crash task's path, untouched
 
 
@@ -39,7 +39,7 @@ def test_offstate_yield_floors_the_command(backend):
 def test_offstate_yield_holds_the_suspension_in_flight():
     """On the flight suspension a yield above the floor's inertial force sticks the seat to the floor: the seat's
     acceleration is then the floor's (SEAT near 100 %), while the ideal device isolates."""
-    from crashseat_env import ride_results as rr
+    from crashseat_env.reports import ride_results as rr
     from crashseat_env.baselines.ride import RidePassive
 
     scen = [{"occupant": "50M", "pulse": "paper"}] * 2

@@ -13,12 +13,12 @@ import pytest
 
 from crashseat_env.baselines import oracle as O
 from crashseat_env.baselines.constant import ConstantIdeal
-from crashseat_env import dynamics as dyn
-from crashseat_env.evaluate import run_policy
-from crashseat_env.params import MR_MAX_FORCE_N, STROKE_LIMIT_M, make_params
-from crashseat_env.policy import ScenarioView
-from crashseat_env.pulses import half_sine
-from crashseat_env.rollout import rollout
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.evaluation.evaluate import run_policy
+from crashseat_env.physics.params import MR_MAX_FORCE_N, STROKE_LIMIT_M, make_params
+from crashseat_env.evaluation.policy import ScenarioView
+from crashseat_env.physics.pulses import half_sine
+from crashseat_env.physics.rollout import rollout
 
 #: Minutes of subprocesses, oracle solves or training: outside the inner loop (`pytest -m "not slow"`).
 pytestmark = pytest.mark.slow
@@ -275,12 +275,12 @@ def test_fingerprint_covers_the_kernel_source_without_importing_it(tmp_path, mon
     assert out.strip() == "False"
     before = O.physics_fingerprint()
     fake = tmp_path / "kernel.py"
-    fake.write_text(open(importlib.util.find_spec("crashseat_env.kernel").origin).read() + "\n# changed\n")
+    fake.write_text(open(importlib.util.find_spec("crashseat_env.physics.kernel").origin).read() + "\n# changed\n")
     real = importlib.util.find_spec
 
     def find_spec(name, *a, **kw):
         spec = real(name, *a, **kw)
-        if name == "crashseat_env.kernel":
+        if name == "crashseat_env.physics.kernel":
             spec.origin = str(fake)
         return spec
 

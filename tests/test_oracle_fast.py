@@ -5,10 +5,10 @@ for bit, on schedules that hit the end-stop and schedules that do not, on both b
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
+from crashseat_env.physics import dynamics as dyn
 from crashseat_env.baselines import oracle as orc
-from crashseat_env.params import make_params
-from crashseat_env.rollout import rollout, rollout_loads
+from crashseat_env.physics.params import make_params
+from crashseat_env.physics.rollout import rollout, rollout_loads
 
 KEYS = ("lumbar", "peak", "stroke", "hit", "impact")
 
@@ -88,7 +88,7 @@ def test_full_stroke_bisection_equals_one_read_off_full_rollouts(device):
     the same force and summary, bit for bit."""
     import dataclasses
 
-    from crashseat_env.rollout import full_stroke_constant_force
+    from crashseat_env.physics.rollout import full_stroke_constant_force
     p = _params()
     n, iters = p.n, 12
     force, summ, ok = full_stroke_constant_force(p, device, iterations=iters)
@@ -116,7 +116,7 @@ def test_full_stroke_bisection_equals_one_read_off_full_rollouts(device):
 def test_a_model_with_mr_lag_steps_unfused_and_gives_the_same_numbers():
     """A model the fused loop does not take (MR lag) is stepped by kernel.step_loads: still the controller
     rollout's numbers, bit for bit."""
-    from crashseat_env import kernel
+    from crashseat_env.physics import kernel
     st = orc.OracleSettings()
     p = make_params(occupant=["5F", "95M", "50M"], pulse=["paper", "severe", "sled"], absorber="mrea",
                     mr_lag_s=0.01)

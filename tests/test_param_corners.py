@@ -4,7 +4,7 @@ oracle, on the heaviest and lightest occupants with no and the most equipment, a
 These used to raise ``NonFiniteStateError`` around step 75-130 (130 kg + 100 kg or 40 kg + 100 kg at 50 g /
 30.48 m/s; 100 g pulses): the seat bottomed, the occupant drove through the cushion, and the held-foot leg went
 past over centre to full extension, where its Jacobians diverged.  The leg now saturates short of full extension
-(crashseat_env/leg.py, docs/MODEL.md section 4, "Saturation")."""
+(crashseat_env/physics/leg.py, docs/MODEL.md section 4, "Saturation")."""
 from __future__ import annotations
 
 import itertools
@@ -13,11 +13,12 @@ import warnings
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import leg
-from crashseat_env.params import LEG_NAMES, MR_MAX_FORCE_N, OCCUPANT_MASS_RANGE_KG, UPPER_BOUNDS, make_params
-from crashseat_env.pulses import triangle
-from crashseat_env.rollout import rollout
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import leg
+from crashseat_env.physics.params import (LEG_NAMES, MR_MAX_FORCE_N, OCCUPANT_MASS_RANGE_KG, UPPER_BOUNDS,
+                                              make_params)
+from crashseat_env.physics.pulses import triangle
+from crashseat_env.physics.rollout import rollout
 
 EQUIPMENT_MAX = UPPER_BOUNDS["equipment_kg"]
 PEAK_MAX, DV_MAX = UPPER_BOUNDS["pulse_peak_g"], UPPER_BOUNDS["pulse_dv_mps"]
@@ -102,7 +103,7 @@ def test_mpc_shoots_again_when_a_candidate_goes_non_finite(monkeypatch):
     """A candidate forecast that goes non-finite no longer aborts the decision: the plan is shot again with the
     candidates that bottom the seat retired."""
     from crashseat_env.baselines import get_policy
-    from crashseat_env.env import CrashSeatVectorEnv
+    from crashseat_env.envs.env import CrashSeatVectorEnv
 
     pol = get_policy("mpc")
     env = CrashSeatVectorEnv(1, occupant=130.0, pulse="paper", action_space="newtons")
@@ -128,7 +129,7 @@ def test_mpc_runs_on_the_heaviest_occupant_without_equipment():
     """Its forecast went non-finite here (step 18 of a plan) where passive simulates: the 0 N candidates bottomed
     the 130 kg occupant's seat in the 5 ms planning model and took its leg past full extension."""
     from crashseat_env.baselines import get_policy
-    from crashseat_env.evaluate import run_policy
+    from crashseat_env.evaluation.evaluate import run_policy
 
     crash = [{"occupant": 130.0, "equipment_kg": 0.0, "pulse": {"shape": "triangle", "peak_g": 50.0, "dv_mps": DV_MAX}}]
     rec = run_policy(get_policy("mpc"), crash)["records"][0]

@@ -8,9 +8,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import params as P
-from crashseat_env.pulses import G
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import params as P
+from crashseat_env.physics.pulses import G
 
 SEGMENTS = ("m_head", "m_thorax", "m_abdomen", "m_pelvis", "m_thigh", "m_calf_foot")
 

@@ -3,12 +3,12 @@ the thigh split, equipment placement, the FAA lumbar limit, the leg's over-centr
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import params as P
-from crashseat_env.injury import summary_records
-from crashseat_env.pulses import G, triangle
-from crashseat_env.reference import solve_reference
-from crashseat_env.rollout import rollout
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import params as P
+from crashseat_env.physics.injury import summary_records
+from crashseat_env.physics.pulses import G, triangle
+from crashseat_env.physics.reference import solve_reference
+from crashseat_env.physics.rollout import rollout
 
 SHIPPED = ("paper", "sled", "severe", "far27")
 
@@ -122,7 +122,7 @@ def test_thigh_split_moves_mass_and_changes_the_lumbar_peak():
 
 
 def test_thigh_split_keeps_the_static_equilibrium():
-    from crashseat_env.pulses import from_samples
+    from crashseat_env.physics.pulses import from_samples
     still = from_samples([0.0, 0.1], [0.0, 0.0], name="still")
     r = rollout(P.make_params(occupant=list(P.PRESET_NAMES), pulse=still, thigh_pelvis_fraction=0.5),
                 horizon_s=0.1, record=True)

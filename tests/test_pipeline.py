@@ -19,7 +19,7 @@ from crashseat_env.agents import PRETRAINED_MODELS, load_pretrained, load_sb3_po
 from crashseat_env.agents.pipeline import (ControlPipeline, ObsStats, convert_vecnormalize_pickle, copy_unit,
                                            read_unit, settings_path, stats_path)
 from crashseat_env.agents.wrappers import ActionRepeat, History, RelativeAction
-from crashseat_env.policy import ScenarioView
+from crashseat_env.evaluation.policy import ScenarioView
 
 ROOT = Path(__file__).resolve().parents[1]
 PIPE = ControlPipeline(history_lags=(2,), normalize_obs=True)
@@ -217,8 +217,8 @@ def test_act_action_steps_the_default_env_as_act_steps_a_newton_env():
     import numpy as np
 
     from crashseat_env.agents import load_pretrained
-    from crashseat_env.env import CrashSeatVectorEnv
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.envs.env import CrashSeatVectorEnv
+    from crashseat_env.evaluation.policy import ScenarioView
 
     traces = {}
     for mode in ("normalized", "newtons"):

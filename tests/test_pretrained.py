@@ -5,7 +5,7 @@ import pytest
 
 from crashseat_env.agents import PRETRAINED, PRETRAINED_MODELS, load_pretrained
 from crashseat_env.cli import main
-from crashseat_env.evaluate import make_grid, run_policy
+from crashseat_env.evaluation.evaluate import make_grid, run_policy
 
 
 @pytest.mark.parametrize("name", sorted(PRETRAINED_MODELS))
@@ -98,7 +98,7 @@ PINNED_ACTIONS = {
 def test_shipped_models_give_their_recorded_actions(name):
     import numpy as np
 
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.evaluation.policy import ScenarioView
 
     pol = load_pretrained(name)
     pol.reset(None)

@@ -1,4 +1,5 @@
-"""The shipped ride-and-crash controller (agents/pretrained/ride-settled/; v2 in ride-helicopter/, v1 in ride/) loads as a ride policy, is measured by the
+"""The shipped ride-and-crash controller (agents/pretrained/ride-settled/; v2 in ride-helicopter/, v1 in ride/) loads as
+a ride policy, is measured by the
 ride commands and is refused by the crash task's."""
 import json
 import tomllib
@@ -8,15 +9,15 @@ import numpy as np
 import pytest
 
 from crashseat_env import RIDE_ENV_ID
-from crashseat_env.tasks import RIDE_CRASH
-from crashseat_env.ride_task import RideConfig
+from crashseat_env.tasks.registry import RIDE_CRASH
+from crashseat_env.tasks.ride_task import RideConfig
 from crashseat_env.agents.config import TrainConfig
 from crashseat_env import agents as agents_package
 from crashseat_env.agents import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_pretrained
 from crashseat_env.agents.pipeline import settings_path
 from crashseat_env.agents.registry import resolve_policy
 from crashseat_env.cli import main
-from crashseat_env.ride_results import resolve, run_ride
+from crashseat_env.reports.ride_results import resolve, run_ride
 
 NAME = "pretrained-ride"
 

@@ -3,7 +3,7 @@ import io
 
 import pytest
 
-from crashseat_env.progress import PlainProgress, progress_bar
+from crashseat_env.common.progress import PlainProgress, progress_bar
 
 
 class FakeClock:
@@ -89,7 +89,7 @@ def test_the_oracle_reports_plain_lines_off_a_terminal(monkeypatch):
 
     from crashseat_env.baselines import get_policy
     from crashseat_env.baselines.oracle import solve_batch
-    from crashseat_env.params import make_params
+    from crashseat_env.physics.params import make_params
 
     assert get_policy("oracle").progress is True            # the stream decides the form, not the caller
     stream = io.StringIO()

@@ -4,10 +4,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from crashseat_env import dynamics as dyn
-from crashseat_env.params import make_params
-from crashseat_env.pulses import half_sine, trapezoid, triangle
-from crashseat_env.validate import energy_balance
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.params import make_params
+from crashseat_env.physics.pulses import half_sine, trapezoid, triangle
+from crashseat_env.reports.validate import energy_balance
 
 SETTINGS = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

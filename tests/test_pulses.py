@@ -8,8 +8,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from crashseat_env import pulses as pu
-from crashseat_env.pulses import FT, G
+from crashseat_env.physics import pulses as pu
+from crashseat_env.physics.pulses import FT, G
 
 
 def accel(pulse, t):

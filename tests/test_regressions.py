@@ -6,10 +6,10 @@ by chance) and checks what the property test checks, plus the mechanism behind t
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env.params import make_params
-from crashseat_env.pulses import half_sine, trapezoid, triangle
-from crashseat_env.validate import energy_balance
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.params import make_params
+from crashseat_env.physics.pulses import half_sine, trapezoid, triangle
+from crashseat_env.reports.validate import energy_balance
 
 
 def _run(p, actions, n_steps=250):

@@ -3,11 +3,11 @@ shared (not copied again) in the env model's rare-propagator buffers, each bitwi
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import rng
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.pulses import FT, make_pulse, stack_tables, triangle, triangle_tables
-from crashseat_env.scenarios import draw, episode_fields
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.common import rng
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.physics.pulses import FT, make_pulse, stack_tables, triangle, triangle_tables
+from crashseat_env.tasks.scenarios import draw, episode_fields
 
 
 def test_triangle_tables_equal_stacked_triangles():
@@ -63,7 +63,7 @@ def test_compaction_keeps_the_shared_rows_right():
     """A model whose buffers fill and compact while it shares rows from its sources gives every system its row.
     The buffers take every row of the source they copy from (a library's rows are copied once), so here two
     sources take turns: each turn copies its rows anew, and the buffers fill and compact on the way."""
-    from crashseat_env.params import make_params
+    from crashseat_env.physics.params import make_params
 
     sources = [dyn.build_model(make_params(occupant=[45.0 + i + 0.5 * k for i in range(85)], pulse="paper"))
                for k in range(2)]

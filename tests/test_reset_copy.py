@@ -16,11 +16,11 @@ import pytest
 
 pytest.importorskip("numba")
 
-from crashseat_env import dynamics as dyn  # noqa: E402
-from crashseat_env import kernel  # noqa: E402
-from crashseat_env.env import CrashSeatVectorEnv  # noqa: E402
-from crashseat_env.params import make_params  # noqa: E402
-from crashseat_env.scenarios import episode_fields  # noqa: E402
+from crashseat_env.physics import dynamics as dyn  # noqa: E402
+from crashseat_env.physics import kernel  # noqa: E402
+from crashseat_env.envs.env import CrashSeatVectorEnv  # noqa: E402
+from crashseat_env.physics.params import make_params  # noqa: E402
+from crashseat_env.tasks.scenarios import episode_fields  # noqa: E402
 
 
 def _model_arrays(model) -> dict:

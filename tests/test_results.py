@@ -1,5 +1,5 @@
 """docs/RESULTS.md's generator: how it describes the robust policy's model selection."""
-from crashseat_env.results import _selection_note
+from crashseat_env.reports.results import _selection_note
 
 
 def test_selection_note_names_the_evaluation_condition_of_the_robust_run():
@@ -20,7 +20,7 @@ def test_selection_note_says_which_scenarios_the_best_model_was_kept_on():
 
 def test_the_causal_reference_section_names_the_knobs_it_was_measured_with():
     from crashseat_env.baselines.mpc_ce import tuned_params
-    from crashseat_env.results import knobs_note
+    from crashseat_env.reports.results import knobs_note
 
     note = knobs_note()
     knobs = tuned_params()

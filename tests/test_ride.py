@@ -1,11 +1,11 @@
-"""ISO 2631-1 W_k weighting, ride metrics and rotor-harmonic floor vibration (crashseat_env/ride.py)."""
+"""ISO 2631-1 W_k weighting, ride metrics and rotor-harmonic floor vibration (crashseat_env/physics/ride.py)."""
 import math
 
 import numpy as np
 import pytest
 
-from crashseat_env import ride
-from crashseat_env.rng import system_keys
+from crashseat_env.physics import ride
+from crashseat_env.common.rng import system_keys
 
 # ISO 2631-1:1997 Table 3, W_k (x 1000) at the nominal one-third-octave centres 0.5-400 Hz, as transcribed in
 # two independent public codes (0.5-80 Hz and 2.5-400 Hz; docs/SOURCES.md section 8); the two agree where they
@@ -240,7 +240,7 @@ def test_default_flight_vibration_is_a_little_to_fairly_uncomfortable():
 def test_settle_time_is_ln50_over_the_modes_decay_rate_and_the_transient_is_down_to_2_percent():
     from scipy.linalg import expm
 
-    from crashseat_env.params import make_params
+    from crashseat_env.physics.params import make_params
 
     p = make_params(occupant=["5F", "50M", "95M"], absorber="mrea", suspension_stiffness_N_per_m=16e3)
     modes = ride.suspension_modes(p)
@@ -278,7 +278,7 @@ def test_wk_start_up_is_down_to_2_percent_after_its_settling_time():
 
 
 def test_settle_time_refuses_a_seat_without_a_spring_and_bad_fractions():
-    from crashseat_env.params import make_params
+    from crashseat_env.physics.params import make_params
 
     with pytest.raises(ValueError, match="suspension_stiffness_N_per_m"):
         ride.settle_time_s(make_params(absorber="mrea"))
@@ -346,8 +346,8 @@ def test_floor_spectrum_integrates_to_the_set_levels():
 def test_linear_ride_aw_is_the_simulated_passive_seat(c):
     """The frequency-domain a_w of the linear suspension equals the env's measured a_w of the passive seat (a
     device of viscous term c, 0 command) on a deterministic floor (the tones alone), in steady state."""
-    from crashseat_env import ride_results as rr
-    from crashseat_env.params import make_params
+    from crashseat_env.reports import ride_results as rr
+    from crashseat_env.physics.params import make_params
 
     scen = [{"occupant": o, "pulse": "paper", "equipment_kg": e} for o in ("5F", "95M") for e in (0.0, 20.0)]
     vib = {"broadband_g_rms": 0.0}

@@ -1,18 +1,18 @@
-"""The ride task's yardsticks (baselines/ride.py) and its measurement (crashseat_env/ride_results.py)."""
+"""The ride task's yardsticks (baselines/ride.py) and its measurement (crashseat_env/reports/ride_results.py)."""
 import json
 
 import numpy as np
 import pytest
 
-from crashseat_env import ride_results as rr
+from crashseat_env.reports import ride_results as rr
 from crashseat_env.baselines.feedback import tuned
 from crashseat_env.baselines.ride import (RIDE_POLICY_NAMES, RideCrashSwitched, RideSkyhook, crash_observation,
                                           decode_ride, get_ride_policy, skyhook_command)
 from crashseat_env.cli import main
-from crashseat_env.params import make_params
-from crashseat_env.policy import ScenarioView
-from crashseat_env.ride_task import RIDE_OBS
-from crashseat_env.task import BASIC_OBS
+from crashseat_env.physics.params import make_params
+from crashseat_env.evaluation.policy import ScenarioView
+from crashseat_env.tasks.ride_task import RIDE_OBS
+from crashseat_env.tasks.task import BASIC_OBS
 
 SCENARIOS = [{"occupant": o, "pulse": p} for o in ("5F", "95M") for p in ("paper", "far27")]
 
@@ -108,7 +108,7 @@ def test_run_ride_measures_response_and_false_alarms():
                          env_kwargs={"ride_settle_s": 0.2})
     assert not flight["false_alarm"].any() and np.all(np.isnan(flight["detected_s"]))
     # a controller that commands 3 kN throughout: every flight step is a false alarm by the definition
-    from crashseat_env.policy import CallablePolicy
+    from crashseat_env.evaluation.policy import CallablePolicy
 
     stiff = CallablePolicy(lambda obs: np.full(obs.shape[0], 3000.0), name="stiff")
     stiff.observe = "ride"
@@ -173,7 +173,7 @@ def test_user_function_reads_the_ride_observation(tmp_path):
 
 
 def test_the_crash_tasks_evaluation_refuses_a_ride_controller():
-    from crashseat_env.evaluate import make_grid, run_policy
+    from crashseat_env.evaluation.evaluate import make_grid, run_policy
 
     with pytest.raises(ValueError, match="crashseat ride"):
         run_policy(get_ride_policy("ride-passive"), make_grid(["50M"], ["paper"], [0.0]))
@@ -182,8 +182,8 @@ def test_the_crash_tasks_evaluation_refuses_a_ride_controller():
 def test_flight_records_start_settled_and_the_table_counts_ten_thousand_seconds():
     """The flight batch's settling time is its slowest system's (ride.settle_time_s); the RESULTS table's
     FLIGHT_SYSTEMS segments then hold at least the target's 10^4 settled flight seconds."""
-    from crashseat_env import ride
-    from crashseat_env.params import make_params
+    from crashseat_env.physics import ride
+    from crashseat_env.physics.params import make_params
 
     scenarios = rr._flight_scenarios(rr.FLIGHT_SYSTEMS)
     settle = rr.flight_settle_s(scenarios)
@@ -231,7 +231,7 @@ def test_scores_against_both_ride_references():
 def test_classical_ride_laws_command_only_where_the_device_can_do_what_they_ask():
     from crashseat_env.baselines.ride import (RideBalance, RideHybrid, RideSkyhookOnOff, balance_command,
                                               hybrid_command, onoff_skyhook_command)
-    from crashseat_env.params import SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M as K
+    from crashseat_env.physics.params import SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M as K
 
     d = np.full(4, -12.8)                                  # the descent
     o = {"seat_velocity": d + [-0.1, 0.1, -0.1, 0.1], "floor_velocity": d + [0.2, 0.2, -0.2, -0.2],
@@ -298,7 +298,7 @@ def test_crash_switched_co_flies_the_clipped_optimal_law_until_it_detects_a_cras
 
 def test_clipping_delivers_the_desired_force_where_the_device_can():
     from crashseat_env.baselines.ride import clip_to_semiactive
-    from crashseat_env.params import MR_MAX_FORCE_N
+    from crashseat_env.physics.params import MR_MAX_FORCE_N
 
     c0 = 300.0
     r = np.array([0.01, 0.01, 0.01, -0.01, -0.01, 0.0, 1.0])       # stroke rate, positive down
@@ -381,7 +381,7 @@ def test_tune_clipped_optimal_quick_mode():
 
 def _seat_hf_rms(policy, seconds=2.5, skip_s=1.0):
     """RMS (m/s^2) above 100 Hz of the seat's acceleration on three helicopter flights (5F, 50M, 95M)."""
-    from crashseat_env.ride_env import CrashSeatRideVectorEnv
+    from crashseat_env.envs.ride_env import CrashSeatRideVectorEnv
 
     env = CrashSeatRideVectorEnv(3, occupant=["5F", "50M", "95M"], pulse="paper", action_space="newtons",
                                  segment_s=seconds + 0.1, crash_probability=0.0, vibration={"preset": "helicopter"})
@@ -487,7 +487,7 @@ def test_model_tables_command_quick(tmp_path, capsys):
 
 def test_clipped_optimal_commands_stay_in_the_devices_range():
     from crashseat_env.baselines.ride import RideClippedOptimal
-    from crashseat_env.params import MR_MAX_FORCE_N
+    from crashseat_env.physics.params import MR_MAX_FORCE_N
 
     rng = np.random.default_rng(7)
     params = make_params(occupant=["50M"] * 64, pulse="paper")

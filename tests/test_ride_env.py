@@ -1,6 +1,6 @@
-"""The ride-and-crash task: crashseat_env/ride_task.py and crashseat_env/ride_env.py.
+"""The ride-and-crash task: crashseat_env/tasks/ride_task.py and crashseat_env/envs/ride_env.py.
 
-Streaming W_k against scipy, the ride summary and reward against the offline metrics of crashseat_env/ride.py,
+Streaming W_k against scipy, the ride summary and reward against the offline metrics of crashseat_env/physics/ride.py,
 seeding and auto-reset, the crash pulse in the floor history, the crash part against the crash task, bad input,
 registration and the SB3 adapter."""
 import math
@@ -11,11 +11,12 @@ import pytest
 from scipy import signal
 
 import crashseat_env
-from crashseat_env import ride, ride_task, task
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.pulses import G
-from crashseat_env.ride_env import CrashSeatRideEnv, CrashSeatRideVectorEnv
-from crashseat_env.ride_task import RideConfig
+from crashseat_env.physics import ride
+from crashseat_env.tasks import ride_task, task
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.physics.pulses import G
+from crashseat_env.envs.ride_env import CrashSeatRideEnv, CrashSeatRideVectorEnv
+from crashseat_env.tasks.ride_task import RideConfig
 
 DT = 1e-3
 FS = 1.0 / DT
@@ -495,7 +496,7 @@ def test_auto_settle_starts_each_record_at_its_systems_settling_time():
     """``ride_settle_s="auto"`` (the v1 default): each system's records start at ride.settle_time_s of its own
     suspension, occupant and equipment (made here from make_params, apart from the env), and the summary's
     figures are the offline metrics of the record from there."""
-    from crashseat_env.params import make_params
+    from crashseat_env.physics.params import make_params
 
     occupants, equipment = ["5F", "95M"], [0.0, 20.0]
     cfg = RideConfig(segment_s=4.0, crash_probability=0.0)

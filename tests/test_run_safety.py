@@ -2,7 +2,7 @@
 
 * A kill at any write of a checkpoint save leaves a complete unit that ``--resume`` continues from
   (agents/checkpoints.py).  Kills are simulated in-process: every atomic write ends in one ``os.replace``
-  (crashseat_env/io.py), and a stand-in for ``os`` there lets the first ``k`` through and raises at the next,
+  (crashseat_env/common/io.py), and a stand-in for ``os`` there lets the first ``k`` through and raises at the next,
   for every ``k`` of the sequence.
 * A run folder in use is refused to a second run, naming the holder's pid; a stale lock is taken over
   (agents/runlock.py).
@@ -24,7 +24,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 from crashseat_env.agents import train  # noqa: E402 - the script's code (python train.py runs its main)
 
-import crashseat_env.io as io  # noqa: E402
+import crashseat_env.common.io as io  # noqa: E402
 from crashseat_env.agents import PRETRAINED_MODELS, RIDE_PRETRAINED_MODELS, load_sb3_policy  # noqa: E402
 from crashseat_env.agents.checkpoints import latest_checkpoint  # noqa: E402
 from crashseat_env.agents.config import TrainConfig  # noqa: E402
@@ -38,7 +38,7 @@ class Killed(BaseException):
 
 
 class KillAfter:
-    """Stands in for ``os`` inside crashseat_env.io: lets ``writes`` renames through (``None``: all), raises
+    """Stands in for ``os`` inside crashseat_env.common.io: lets ``writes`` renames through (``None``: all), raises
     :class:`Killed` at the next, and records the name of each file written."""
 
     def __init__(self, writes: int | None):

@@ -1,4 +1,5 @@
-"""The one episode runner (crashseat_env/runner.py): summaries from each system's last step, no second episode,
+"""The one episode runner (crashseat_env/evaluation/runner.py): summaries from each system's last step, no second
+episode,
 the hooks see every step, and a policy that does not declare ``uses_scenario`` never sees the parameters."""
 from __future__ import annotations
 
@@ -6,10 +7,10 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.policy import WITHHELD, CallablePolicy, Policy, PolicyError, ScenarioWithheld
-from crashseat_env.ride_env import CrashSeatRideVectorEnv
-from crashseat_env.runner import play
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.evaluation.policy import WITHHELD, CallablePolicy, Policy, PolicyError, ScenarioWithheld
+from crashseat_env.envs.ride_env import CrashSeatRideVectorEnv
+from crashseat_env.evaluation.runner import play
 
 #: 0 N on the severe pulse ends its episode at step 58; 9 kN from then on ends its second episode (another peak)
 #: some 85 steps later; 6 kN on the far27 pulse ends at step 149: the first system runs through a whole second
@@ -169,7 +170,7 @@ def _teacher(policy, student=None):
 
 
 @pytest.mark.parametrize("loop", [
-    lambda p: __import__("crashseat_env.ride_results", fromlist=["run_ride"]).run_ride(
+    lambda p: __import__("crashseat_env.reports.ride_results", fromlist=["run_ride"]).run_ride(
         p, [{"occupant": "50M", "pulse": "paper"}], crash_probability=1.0, segment_s=0.6, seed=0,
         env_kwargs={"ride_settle_s": 0.2}),
     _ride_validation,

@@ -12,8 +12,8 @@ from gymnasium.vector import AutoresetMode  # noqa: E402
 from stable_baselines3.common.vec_env import VecEnv  # noqa: E402
 
 import crashseat_env  # noqa: E402
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv  # noqa: E402
-from crashseat_env.sb3 import CrashSeatSB3VecEnv  # noqa: E402
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv  # noqa: E402
+from crashseat_env.envs.sb3 import CrashSeatSB3VecEnv  # noqa: E402
 
 SUMMARY_KEYS = ("peak_lumbar_N", "iarv_N", "lumbar_iarv_ratio", "stroke_max_m", "end_stop_hit",
                 "end_stop_impact_mps", "dri_seat", "dri_pelvis", "energy_absorbed_J")
@@ -261,7 +261,7 @@ def test_episode_reward_terms_sum_to_the_episode_return():
 
 
 def test_per_step_info_passes_through_and_can_be_turned_off():
-    from crashseat_env.sb3 import STEP_INFO_KEYS
+    from crashseat_env.envs.sb3 import STEP_INFO_KEYS
 
     vec = crashseat_env.make_sb3_vec_env(3, max_episode_s=0.01)
     vec.seed(0)
@@ -290,7 +290,7 @@ def test_per_step_info_passes_through_and_can_be_turned_off():
 def test_registered_spec_states_the_episode_length_the_env_truncates_at():
     import gymnasium as gym
 
-    from crashseat_env.env import DEFAULT_MAX_EPISODE_S
+    from crashseat_env.envs.env import DEFAULT_MAX_EPISODE_S
 
     env = gym.make(crashseat_env.ENV_ID)
     assert env.spec.max_episode_steps == crashseat_env.MAX_EPISODE_STEPS == round(DEFAULT_MAX_EPISODE_S / 1e-3)

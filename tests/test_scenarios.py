@@ -1,10 +1,10 @@
-"""Scenario choice (crashseat_env.scenarios): staged next-episode builds give exactly the trajectories of
+"""Scenario choice (crashseat_env.tasks.scenarios): staged next-episode builds give exactly the trajectories of
 builds at reset time, and the randomisation ranges are validated when they are set."""
 import numpy as np
 import pytest
 
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.scenarios import DEFAULT_RANDOMIZATION, check_randomize
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.tasks.scenarios import DEFAULT_RANDOMIZATION, check_randomize
 
 
 def _trajectory(stage_batch, n=48, steps=700, seed=3, sampling="uniform"):
@@ -59,8 +59,8 @@ def test_scenario_ranges_change_through_sb3_env_method():
 
 def test_library_rows_equal_fresh_builds_and_each_key_is_built_once():
     """After autoresets, every system's parameters and propagators are bitwise those of its scenario built alone."""
-    from crashseat_env import dynamics as dyn
-    from crashseat_env.scenarios import params_for, structure_key
+    from crashseat_env.physics import dynamics as dyn
+    from crashseat_env.tasks.scenarios import params_for, structure_key
 
     env = CrashSeatVectorEnv(24, randomize=True)
     env.reset(seed=5)
@@ -128,8 +128,8 @@ def test_matrix_exponentials_run_with_one_blas_thread(monkeypatch):
     """The propagator builds limit BLAS to one thread (threadpoolctl), so more BLAS threads cannot slow them."""
     from threadpoolctl import threadpool_info, threadpool_limits
 
-    from crashseat_env import dynamics as dyn
-    from crashseat_env.params import make_params
+    from crashseat_env.physics import dynamics as dyn
+    from crashseat_env.physics.params import make_params
 
     seen = []
     real = dyn.expm
@@ -147,8 +147,8 @@ def test_matrix_exponentials_run_with_one_blas_thread(monkeypatch):
 
 
 def test_episode_rows_must_hold_every_field():
-    from crashseat_env import dynamics as dyn
-    from crashseat_env.params import make_params
+    from crashseat_env.physics import dynamics as dyn
+    from crashseat_env.physics.params import make_params
 
     model = dyn.build_model(make_params(occupant=["5F", "95M"], absorber="mrea"))
     fields = {"pulse_name": ("x",), "pulse_table": np.zeros((1, 3))}

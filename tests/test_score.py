@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 
 import crashseat_env
-from crashseat_env import score as sc
-from crashseat_env import suites as sv
+from crashseat_env.reports import score as sc
+from crashseat_env.evaluation import suites as sv
 from crashseat_env.agents import registry
 from crashseat_env.cli import main
-from crashseat_env.pulses import get_pulse
+from crashseat_env.physics.pulses import get_pulse
 
 
 def test_suites_are_fixed_named_and_versioned():

@@ -51,14 +51,14 @@ def test_validation_grid_is_fixed_and_follows_the_ranges_not_the_seed():
 
 
 def test_validation_scenarios_are_not_on_the_scored_grids():
-    from crashseat_env.results import scored_grids
+    from crashseat_env.reports.results import scored_grids
 
     scored = {(s["occupant"], s["equipment_kg"]) for g in scored_grids().values() for s in g}
     assert not any((s["occupant"], s["equipment_kg"]) in scored for s in validation_grid(CONFIG))
 
 
 def test_validation_pulse_has_the_drawn_peak_and_velocity_change():
-    from crashseat_env.pulses import FT, G
+    from crashseat_env.physics.pulses import FT, G
 
     for s in validation_grid(CONFIG, n=3):
         p = s["pulse"]

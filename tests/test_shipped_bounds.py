@@ -8,12 +8,12 @@ import warnings
 import numpy as np
 import pytest
 
-from crashseat_env import suites as sv
+from crashseat_env.evaluation import suites as sv
 from crashseat_env.baselines import oracle as orc
 from crashseat_env.baselines import ship_bounds as sb
 from crashseat_env.baselines.base import Policy
 from crashseat_env.cli import main
-from crashseat_env.evaluate import run_policy
+from crashseat_env.evaluation.evaluate import run_policy
 
 
 class _Rows(Policy):

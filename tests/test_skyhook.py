@@ -14,8 +14,8 @@ import pytest
 from crashseat_env.baselines import get_policy
 from crashseat_env.baselines.skyhook import D_SEAT_READINGS, FORMS, TUNED_GAINS_FILE, Skyhook, skyhook_tuned
 from crashseat_env.baselines.tune_skyhook import BatchedSkyhook, write_json
-from crashseat_env.evaluate import run_policy
-from crashseat_env.params import IARV_N, PRESET_NAMES, STROKE_LIMIT_M
+from crashseat_env.evaluation.evaluate import run_policy
+from crashseat_env.physics.params import IARV_N, PRESET_NAMES, STROKE_LIMIT_M
 
 ROOT = Path(__file__).resolve().parents[1]
 PAPER = [{"occupant": p, "pulse": "paper", "equipment_kg": 0.0} for p in PRESET_NAMES]

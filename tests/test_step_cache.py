@@ -6,10 +6,10 @@ import dataclasses
 
 import numpy as np
 
-from crashseat_env import dynamics as dyn
+from crashseat_env.physics import dynamics as dyn
 from crashseat_env.bench import environment as bench_env
-from crashseat_env.env import CrashSeatVectorEnv
-from crashseat_env.ride_env import CrashSeatRideVectorEnv
+from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.envs.ride_env import CrashSeatRideVectorEnv
 
 
 def _expected_hot(model, contact, ride):

@@ -5,11 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from crashseat_env import dynamics as dyn
-from crashseat_env import params as P
-from crashseat_env import pulses, ride
-from crashseat_env import reference as ref
-from crashseat_env import rollout as ro
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics import params as P
+from crashseat_env.physics import pulses, ride
+from crashseat_env.physics import reference as ref
+from crashseat_env.physics import rollout as ro
 
 K = P.SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M
 

@@ -1,4 +1,5 @@
-"""The tasks as values (crashseat_env/tasks.py): one environment runs either task, the registry is the one list of
+"""The tasks as values (crashseat_env/tasks/registry.py): one environment runs either task, the registry is the one list
+of
 tasks, and an env's default reward is the one a training run optimises."""
 import inspect
 import pickle
@@ -8,12 +9,12 @@ import numpy as np
 import pytest
 
 import crashseat_env
-from crashseat_env import tasks
+from crashseat_env.tasks import registry as tasks
 from crashseat_env.agents.config import TASK_OBSERVE, TASKS, TrainConfig
-from crashseat_env.config import EnvConfig
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
-from crashseat_env.ride_env import CrashSeatRideEnv, CrashSeatRideVectorEnv
-from crashseat_env.ride_task import RideConfig
+from crashseat_env.tasks.config import EnvConfig
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.envs.ride_env import CrashSeatRideEnv, CrashSeatRideVectorEnv
+from crashseat_env.tasks.ride_task import RideConfig
 
 
 def _play(env, steps: int, seed: int = 5):

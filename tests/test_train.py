@@ -102,7 +102,7 @@ def test_interrupt_saves_checkpoint_and_resume_finishes_budget(tmp_path, monkeyp
 
 def test_saved_model_loads_through_the_policy_interface(tmp_path):
     from crashseat_env.agents import load_sb3_policy
-    from crashseat_env.evaluate import make_grid, run_policy
+    from crashseat_env.evaluation.evaluate import make_grid, run_policy
 
     assert train.main(TINY + ["--out", str(tmp_path), "--name", "m", "--no-final-eval"]) == 0
     pol = load_sb3_policy(tmp_path / "m" / "final_model.zip")
@@ -155,7 +155,7 @@ def test_config_file_unknown_key_and_wrong_type(text, fragment, tmp_path, capsys
     ("training", {"sensor_noise_std": 0.02, "mr_lag_s": 0.01}), ("nominal", None)])
 def test_grid_evaluations_run_under_the_training_noise_and_mean_lag(condition, expected, tmp_path, monkeypatch):
     """A robust run keeps its best model by how it does under its own noise and the middle of its lag range."""
-    import crashseat_env.evaluate as ev
+    import crashseat_env.evaluation.evaluate as ev
 
     seen = []
     real = ev.run_policy
@@ -190,7 +190,7 @@ def test_action_repeat_and_overrides_reach_the_model_and_its_policy(observe, wid
     import stable_baselines3 as sb3
 
     from crashseat_env.agents import load_sb3_policy
-    from crashseat_env.evaluate import make_grid, run_policy
+    from crashseat_env.evaluation.evaluate import make_grid, run_policy
 
     cfg = tmp_path / "c.json"
     cfg.write_text(json.dumps({"action_repeat": 4, "algo_kwargs": {"gamma": 0.97},
@@ -213,7 +213,8 @@ def test_action_repeat_and_overrides_reach_the_model_and_its_policy(observe, wid
 
 
 def test_log_std_schedule_sets_the_action_noise_before_each_rollout(tmp_path):
-    """8 systems x 128 steps per rollout, 2048 steps: rollouts start at 0, 1024 steps; the last gets -1.5 + (-1.5) / 2."""
+    """8 systems x 128 steps per rollout, 2048 steps: rollouts start at 0, 1024 steps; the last gets -1.5 + (-1.5) /
+    2."""
     import stable_baselines3 as sb3
 
     cfg = tmp_path / "c.json"
@@ -229,7 +230,7 @@ def test_sb3_policy_holds_its_command_for_action_repeat_steps():
     from gymnasium import spaces
 
     from crashseat_env.agents.policy import SB3Policy
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.evaluation.policy import ScenarioView
 
     class Echo:  # a stand-in model whose action is observation 0
         action_space = spaces.Box(-1.0, 1.0, (1,), np.float32)
@@ -256,7 +257,7 @@ def test_sb3_policy_holds_its_command_for_action_repeat_steps():
 def test_select_by_the_bound_keeps_the_best_model_on_its_grid(select_by, scenarios, tmp_path, monkeypatch):
     """``oracle`` scores the default grid against the bound; ``validation`` a small validation set drawn from
     the training ranges (mean + hit rate + worst of peak/bound)."""
-    import crashseat_env.evaluate as ev
+    import crashseat_env.evaluation.evaluate as ev
     from crashseat_env.baselines.oracle import Oracle
 
     from crashseat_env.agents import prefetch
@@ -280,7 +281,7 @@ def test_select_by_the_bound_keeps_the_best_model_on_its_grid(select_by, scenari
 
 def test_resume_keeps_the_best_score_and_evaluates_on_schedule(tmp_path, monkeypatch):
     """A resumed run neither forgets its best model's score nor catches up on missed evaluations in a burst."""
-    import crashseat_env.evaluate as ev
+    import crashseat_env.evaluation.evaluate as ev
 
     original = _interrupt_at(2048, monkeypatch)
     args = ["--total-timesteps", "4096", "--num-envs", "8", "--eval-every", "1024", "--checkpoint-every", "1024",

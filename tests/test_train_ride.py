@@ -12,10 +12,10 @@ from crashseat_env.agents import train  # noqa: E402 - the script's code (python
 
 from crashseat_env.agents.config import TrainConfig  # noqa: E402
 from crashseat_env.agents.final import final_ride_evaluation  # noqa: E402
-from crashseat_env.ride_env import CrashSeatRideVectorEnv  # noqa: E402
+from crashseat_env.envs.ride_env import CrashSeatRideVectorEnv  # noqa: E402
 from crashseat_env.agents.pipeline import ControlPipeline, read_unit  # noqa: E402
-from crashseat_env.config import EnvConfig  # noqa: E402
-from crashseat_env.ride_task import RideConfig  # noqa: E402
+from crashseat_env.tasks.config import EnvConfig  # noqa: E402
+from crashseat_env.tasks.ride_task import RideConfig  # noqa: E402
 
 #: A short segment keeps the tiny runs quick: 0.6 s = 600 steps, crash onsets from 0.5 s to the end.
 SHORT = {"task": "ride-crash", "segment_s": 0.6, "ride_env": {"crash_time_range_s": [0.5, 0.55], "ride_settle_s": 0.2}}
@@ -114,7 +114,7 @@ def test_a_saved_ride_model_records_its_task_and_loads_as_a_ride_policy(tmp_path
     policy = resolve_policy(str(tmp_path / "m.zip"))
     assert policy.observe == "ride"
     obs = np.zeros((3, 12))
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.evaluation.policy import ScenarioView
 
     env = CrashSeatRideVectorEnv(3, segment_s=0.6, ride_settle_s=0.2)
     env.reset(seed=0)
@@ -177,7 +177,7 @@ def test_cubic_mapping_values_inverse_and_monotonicity():
 
 def test_cubic_training_env_sends_the_cubic_force_for_either_task():
     from crashseat_env.agents.wrappers import CubicAction, cubic_force_N
-    from crashseat_env.task import action_to_force_N
+    from crashseat_env.tasks.task import action_to_force_N
 
     for c in (TrainConfig(**SHORT, num_envs=3, action_mapping="cubic"), TrainConfig(num_envs=3, action_mapping="cubic")):
         venv = train.make_env(c)
@@ -198,7 +198,7 @@ def test_a_saved_cubic_model_applies_the_mapping_when_loaded(tmp_path):
     import torch
 
     from crashseat_env.agents.registry import resolve_policy
-    from crashseat_env.policy import ScenarioView
+    from crashseat_env.evaluation.policy import ScenarioView
 
     c = TrainConfig(**SHORT, num_envs=2, action_mapping="cubic", initial_action_mean=-0.5)
     model = train.make_model(c, train.make_env(c), tmp_path)
@@ -247,7 +247,7 @@ def test_cubic_is_a_cli_flag_and_its_limits():
 # ----------------------------------------------------------------------------- end to end
 @pytest.mark.slow
 def test_tiny_ride_crash_run_saves_a_ride_model_that_ride_results_measures(tmp_path, capsys):
-    from crashseat_env import ride_results
+    from crashseat_env.reports import ride_results
     from crashseat_env.agents.registry import resolve_policy
 
     cfg = tmp_path / "ride.toml"
@@ -279,7 +279,7 @@ def test_final_ride_table_says_it_is_the_reduced_set(tmp_path, capsys):
     c = TrainConfig(**SHORT, num_envs=2)
     model = sb3.PPO("MlpPolicy", train.make_env(c), n_steps=8, batch_size=16, seed=0)
     c.pipeline.save(model, tmp_path / "m.zip")
-    from crashseat_env import ride_results
+    from crashseat_env.reports import ride_results
 
     heli = {"vibration": {"preset": "helicopter"}}
     data = final_ride_evaluation(tmp_path / "m.zip", tmp_path, 6, baselines=("ride-passive",), crash_only=(),

@@ -7,9 +7,9 @@ torch = pytest.importorskip("torch")
 from gymnasium.vector import AutoresetMode  # noqa: E402
 
 from crashseat_env.agents import twin as tw  # noqa: E402
-from crashseat_env.env import CrashSeatVectorEnv  # noqa: E402
-from crashseat_env.params import make_params  # noqa: E402
-from crashseat_env.pulses import FT, triangle  # noqa: E402
+from crashseat_env.envs.env import CrashSeatVectorEnv  # noqa: E402
+from crashseat_env.physics.params import make_params  # noqa: E402
+from crashseat_env.physics.pulses import FT, triangle  # noqa: E402
 
 SCENARIOS = [("5F", "paper", 0.0), ("50M", "severe", 20.0), ("95M", "far27", 10.0),
              (70.0, triangle(peak_g=40, dv_mps=40 * FT, name="t40"), 5.0)]
@@ -152,7 +152,7 @@ def test_shipped_twin_unit_loads_and_plays(folder):
     pytest.importorskip("stable_baselines3")
     from pathlib import Path
 
-    from crashseat_env import evaluate as ev
+    from crashseat_env.evaluation import evaluate as ev
     from crashseat_env.agents.policy import load_sb3_policy
 
     unit = Path(tw.__file__).with_name("pretrained") / folder / "model.zip"
@@ -165,7 +165,7 @@ def test_shipped_twin_unit_loads_and_plays(folder):
 def test_edge_crashes_lie_in_their_band_of_constant_forces():
     """The edge pool's crashes are those a constant MREA command keeps off the end-stop only near the device limit."""
     from crashseat_env.agents import twin_train as tt
-    from crashseat_env.rollout import full_stroke_constant_force
+    from crashseat_env.physics.rollout import full_stroke_constant_force
 
     band = (12e3, 14.95e3)
     scen = tt.draw_edge_crashes(5, band_N=band)

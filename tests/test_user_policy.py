@@ -7,11 +7,11 @@ import pytest
 from crashseat_env.agents.registry import is_user_spec, resolve_policy
 from crashseat_env.baselines import get_policy
 from crashseat_env.cli import main
-from crashseat_env.evaluate import make_grid, run_policy
+from crashseat_env.evaluation.evaluate import make_grid, run_policy
 
 CONTROLLER = '''
 import numpy as np
-from crashseat_env.policy import Policy, decode
+from crashseat_env.evaluation.policy import Policy, decode
 
 def constant_9kN(obs):
     return np.full(len(obs), 9000.0)

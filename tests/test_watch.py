@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from crashseat_env import watch
+from crashseat_env.reports import watch
 from crashseat_env.baselines import get_policy
 from crashseat_env.cli import main
 

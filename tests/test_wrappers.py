@@ -9,7 +9,7 @@ from crashseat_env.agents.policy import SB3Policy
 from crashseat_env.agents.wrappers import (RELATIVE_CENTER, RELATIVE_SPAN, History, ObsHistory, RelativeAction,
                              check_history_lags, reference_force_N)
 from crashseat_env import make_sb3_vec_env
-from crashseat_env.evaluate import run_policy
+from crashseat_env.evaluation.evaluate import run_policy
 
 LAGS = [2, 5]
 
@@ -91,7 +91,7 @@ def test_terminal_observation_carries_its_history():
 
 
 def test_reference_force_is_the_latched_weight_and_descent_rate_formula():
-    from crashseat_env.pulses import G
+    from crashseat_env.physics.pulses import G
 
     obs = np.zeros((2, 10))
     obs[:, 8] = [600.0 / 1500.0, 900.0 / 1500.0]

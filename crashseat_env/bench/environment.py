@@ -2,14 +2,15 @@
 
 This module owns the env-steps-per-second benchmark (``crashseat bench``):
 for each N it measures, in one run and side by side, the bare simulator step
-(the env's backend: :func:`crashseat_env.rollout.step_function`, the compiled kernel by default), the native
+(the env's backend: :func:`crashseat_env.physics.rollout.step_function`, the compiled kernel by default), the native
 vector env step, and
 Gymnasium's ``SyncVectorEnv`` over N single envs, all on the same scenario
 mix (occupant presets x named pulses, MREA at a constant mid-range action,
 auto-reset on), and the native env with scenario randomisation on
 (``randomize=True``, as every training run uses it), both as it runs after 300 warm-up steps (its row
 library still filling) and once the library has stopped growing (:func:`fill_library`), and, at the target's
-sizes, where the fixed and the randomised env's steps spend their time (:func:`split_step`).  It also measures training throughput: ``train.py``'s default PPO run for a
+sizes, where the fixed and the randomised env's steps spend their time (:func:`split_step`).  It also measures training
+throughput: ``train.py``'s default PPO run for a
 few rollouts, with the share of its wall time spent inside the env.  It
 writes its section of docs/BENCHMARKS.md and, with ``--json``,
 ``{"results": [{"num_envs", "randomize", "native_steps_per_s", ...}], "training": {...}}`` (one row per N and
@@ -27,10 +28,10 @@ import time
 
 import numpy as np
 
-from crashseat_env import dynamics as dyn
-from crashseat_env.env import CrashSeatEnv, CrashSeatVectorEnv
-from crashseat_env.params import PRESET_NAMES
-from crashseat_env.rollout import DEFAULT_BACKEND, step_function
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.envs.env import CrashSeatEnv, CrashSeatVectorEnv
+from crashseat_env.physics.params import PRESET_NAMES
+from crashseat_env.physics.rollout import DEFAULT_BACKEND, step_function
 
 DEFAULT_SIZES = (1, 64, 256, 1024, 4096)
 #: Randomised env at least this fraction of the fixed-scenario env's speed, at these N (the compiled step's issue).
@@ -204,7 +205,7 @@ def measure_training(rollouts: int = 10) -> dict:
     total_timesteps = rollouts * config["num_envs"] * kwargs["n_steps"]
     torch.set_num_threads(config["torch_threads"])
     venv = train.make_env(config)
-    from crashseat_env.sb3 import CrashSeatSB3VecEnv
+    from crashseat_env.envs.sb3 import CrashSeatSB3VecEnv
 
     base = venv                              # the adapter under SB3's wrappers: its step is the env's work
     while not isinstance(base, CrashSeatSB3VecEnv):
@@ -235,7 +236,7 @@ def measure_training(rollouts: int = 10) -> dict:
             "env_share": spent["env_s"] / wall}
 
 
-_BACKEND_WORDS = {"numba": "the compiled kernel, `crashseat_env/kernel.py`", "numpy": "the NumPy reference, "
+_BACKEND_WORDS = {"numba": "the compiled kernel, `crashseat_env/physics/kernel.py`", "numpy": "the NumPy reference, "
                   "`dynamics.step`"}
 
 
@@ -277,8 +278,8 @@ def render_section(rows: list[dict], command: str, training: dict | None = None,
         "",
         "The same env with every episode's occupant mass, equipment and pulse drawn (the default ranges), after "
         "300 warm-up steps so that systems autoreset at their own times; each autoreset takes its parameters and "
-        "propagators from a batch staged ahead (`crashseat_env.scenarios`). **The first randomised column includes "
-        "the row library's one-off fill**: a scenario whose structure (1 kg occupant x 1 kg equipment grid) no "
+        "propagators from a batch staged ahead (`crashseat_env.tasks.scenarios`). **The first randomised column "
+        "includes the row library's one-off fill**: a scenario whose structure (1 kg occupant x 1 kg equipment grid) no "
         "episode has drawn yet builds its propagators, which a training run does during its first few thousand "
         "episodes only. The *library filled* columns measure the same env afterwards, once its library has "
         f"stopped growing (no row built during the last {FILL_QUIET_STEPS} steps and {FILL_QUIET_EPISODES:,} "
@@ -360,8 +361,8 @@ def excess_sentence(rows: list[dict]) -> str:
 
 
 def write_section(path, name: str, text: str) -> None:
-    """This benchmark's section of docs/BENCHMARKS.md (see :func:`crashseat_env.io.write_section`)."""
-    from crashseat_env.io import write_section as _write
+    """This benchmark's section of docs/BENCHMARKS.md (see :func:`crashseat_env.common.io.write_section`)."""
+    from crashseat_env.common.io import write_section as _write
 
     _write(path, name, text, title="# Benchmarks")
 
@@ -383,7 +384,7 @@ def main(argv=None) -> int:
                     help="seconds (wall) at most of the randomised env's warm-up until its row library stops growing, "
                          "per N (default 60; 5 with --quick)")
     args = ap.parse_args(argv)
-    from crashseat_env.io import atomic_write_text, check_output_path, docs_folder
+    from crashseat_env.common.io import atomic_write_text, check_output_path, docs_folder
 
     if args.json:
         check_output_path(args.json)

@@ -1,7 +1,7 @@
 """Speed of the compiled step against the NumPy reference (``python -m crashseat_env.bench.kernel``).
 
 This module owns the kernel benchmark and the ``kernel`` section of ``docs/BENCHMARKS.md`` it writes (through
-:func:`crashseat_env.io.write_section`; no hand-typed figure).  It measures, in one run:
+:func:`crashseat_env.common.io.write_section`; no hand-typed figure).  It measures, in one run:
 
 * system-steps per second of ``dynamics.step`` (``backend="numpy"``) and ``kernel.step`` (``"numba"``) on the
   simulator benchmark's fixed-scenario batches (``bench.simulator.scenario_batch``: the passive set, and MREA
@@ -10,7 +10,7 @@ This module owns the kernel benchmark and the ``kernel`` section of ``docs/BENCH
   rates use the median episode (the best beside it), and the ratio, numba over numpy in speed, is the median over
   the rounds of each round's own ratio;
 * the JIT's first-use cost: a fresh interpreter with an empty ``NUMBA_CACHE_DIR`` (cold: compile and write
-  the cache) and a second one on the same folder (warm: load it), each timing ``import crashseat_env.kernel``
+  the cache) and a second one on the same folder (warm: load it), each timing ``import crashseat_env.physics.kernel``
   (Numba's own import included) and the first episode of a two-system model beyond a second one (a reset and
   250 steps that reach the end-stop: every compiled function of the step runs, so each is compiled or loaded).
 """
@@ -28,8 +28,8 @@ import time
 
 import numpy as np
 
-from crashseat_env import dynamics as dyn
-from crashseat_env.io import docs_folder
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.common.io import docs_folder
 
 from .simulator import EPISODE_STEPS, MREA_COMMAND_N, code_version, machine_info, scenario_batch
 
@@ -46,9 +46,9 @@ SETS = (("passive", "passive absorber", None), ("mrea_6kN", "MREA at 6 kN", MREA
 _JIT_PROBE = r"""
 import json, time
 t0 = time.perf_counter()
-from crashseat_env import dynamics as dyn, kernel
+from crashseat_env.physics import dynamics as dyn, kernel
 t1 = time.perf_counter()
-from crashseat_env.params import make_params
+from crashseat_env.physics.params import make_params
 m = dyn.build_model(make_params(occupant=["50M", "95M"], absorber=["mrea", "passive"]))
 new_row = make_params(occupant="5F", absorber="passive")
 def episode():
@@ -80,7 +80,7 @@ def _episode(step, model, cmd) -> float:
 
 def measure_throughput(n: int, command_N, min_time_s: float = MIN_TIME_S) -> dict:
     """Median system-steps/s of each backend on one fixed-scenario batch, episodes interleaved."""
-    from crashseat_env import kernel
+    from crashseat_env.physics import kernel
 
     absorber = "passive" if command_N is None else "mrea"
     params = scenario_batch(n, absorber)
@@ -144,7 +144,7 @@ def render_section(results: dict) -> str:
                      f"({_m(r['numba_best_system_steps_per_s'])}) | {r['ratio']:.2f} |")
     L += ["", "JIT (a fresh interpreter, a two-system model: its first episode's cost beyond a second episode, a "
           "reset and 250 steps reaching the end-stop, so that every compiled function runs):", "",
-          "| disk cache | import crashseat_env.kernel (s) | first use (s) |", "|---|---:|---:|"]
+          "| disk cache | import crashseat_env.physics.kernel (s) | first use (s) |", "|---|---:|---:|"]
     for key, label in (("cold", "cold (empty NUMBA_CACHE_DIR)"), ("warm", "warm (the same folder again)")):
         L.append(f"| {label} | {jit[key]['import_s']:.2f} | {jit[key]['first_call_s']:.2f} |")
     cold, warm = jit["cold"]["first_call_s"], jit["warm"]["first_call_s"]
@@ -214,7 +214,7 @@ def main(argv=None) -> int:
         write_section(docs / "BENCHMARKS.md", SECTION, text)
         _log(f"wrote the {SECTION} section of {docs / 'BENCHMARKS.md'}")
     if args.json:
-        from crashseat_env.io import atomic_write_text
+        from crashseat_env.common.io import atomic_write_text
         atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
     return 0
 

@@ -91,8 +91,8 @@ def render_markdown(results, command: str = COMMAND, readonly: str = "", root=No
         "partial file.",
         "",
         "Each Python call is a function of `tests/reliability_cases.py` (the table shows its body), importing the "
-        "package's names as any user would: `make_params`, `dyn` (`crashseat_env.dynamics`), the pulse makers, "
-        "the env classes, `make_sb3_vec_env`, `ev` (`crashseat_env.evaluate`), "
+        "package's names as any user would: `make_params`, `dyn` (`crashseat_env.physics.dynamics`), the pulse makers, "
+        "the env classes, `make_sb3_vec_env`, `ev` (`crashseat_env.evaluation.evaluate`), "
         "`crashseat_env.baselines.get_policy` and `crashseat_env.agents.load_sb3_policy`, so a rename in the "
         "package fails the catalogue loudly. Calls run in-process, one at a time; `TMP` / `$TMP` is a fresh "
         "temporary folder of fixtures (CSV pulses, a folder with mode 0o500, corrupt and mismatched PPO models "
@@ -123,7 +123,7 @@ def render_markdown(results, command: str = COMMAND, readonly: str = "", root=No
 def write(docs, text: str) -> Path:
     """Write ``text`` into the bad-input section of ``docs``/RELIABILITY.md, atomically, keeping the soak
     section; returns the file's path."""
-    from crashseat_env.io import check_output_folder, write_section
+    from crashseat_env.common.io import check_output_folder, write_section
 
     out = check_output_folder(docs, "--docs") / "RELIABILITY.md"
     write_section(out, SECTION, text, title="# Reliability")

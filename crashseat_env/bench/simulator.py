@@ -6,7 +6,7 @@ figure), ``docs/figures/batch_scaling.png`` and, with ``--json``, the raw
 numbers.  It only calls the public pieces of ``crashseat_env``
 (``make_params``, ``build_model``, ``initial_state``, ``step``, ``rollout``,
 ``solve_reference``); it changes nothing there.  Every episode takes the simulator's default step,
-:data:`crashseat_env.rollout.DEFAULT_BACKEND` (the compiled kernel), named in the document; the kernel
+:data:`crashseat_env.physics.rollout.DEFAULT_BACKEND` (the compiled kernel), named in the document; the kernel
 section (``crashseat_env.bench.kernel``) sets it against the NumPy reference.
 
 What it measures:
@@ -39,11 +39,11 @@ from pathlib import Path
 import numpy as np
 import scipy
 
-from crashseat_env import dynamics as dyn
-from crashseat_env.io import docs_folder
-from crashseat_env.params import PRESET_NAMES, make_params
-from crashseat_env.reference import solve_reference
-from crashseat_env.rollout import DEFAULT_BACKEND, rollout, step_function
+from crashseat_env.physics import dynamics as dyn
+from crashseat_env.common.io import docs_folder
+from crashseat_env.physics.params import PRESET_NAMES, make_params
+from crashseat_env.physics.reference import solve_reference
+from crashseat_env.physics.rollout import DEFAULT_BACKEND, rollout, step_function
 
 PULSES = ("paper", "sled", "severe", "far27")
 QUICK_PULSES = ("paper",)
@@ -329,8 +329,8 @@ def render_markdown(results: dict, out_md: str | os.PathLike, out_png: str | os.
         f"{m.get('load_average_at_end')} at end",
         f"* Code: commit {results['code']}",
         f"* Simulator step: backend `{results.get('backend', 'numpy')}`"
-        + (" (the compiled kernel, `crashseat_env/kernel.py`; the kernel section below sets it against the NumPy "
-           "reference)" if results.get("backend") == "numba" else " (the NumPy reference, `dynamics.step`)"),
+        + (" (the compiled kernel, `crashseat_env/physics/kernel.py`; the kernel section below sets it against the "
+           "NumPy reference)" if results.get("backend") == "numba" else " (the NumPy reference, `dynamics.step`)"),
         f"* Python {m['python']}, NumPy {m['numpy']}, SciPy {m['scipy']}",
         f"* Control step dt = {DT_S * 1e3:g} ms, episodes of {EPISODE_STEPS} steps ({EPISODE_STEPS * DT_S:g} s); "
         f"batches cycle over the presets {', '.join(PRESET_NAMES)} x the pulses {pulses}"
@@ -386,8 +386,8 @@ def render_markdown(results: dict, out_md: str | os.PathLike, out_png: str | os.
               "Cost per system-step (us, median episode) against batch size N, log-log.", ""]
 
     L += ["## Accuracy against Radau", "",
-          "Each passive scenario run by `crashseat_env.rollout.rollout` (default integrator, dt = "
-          f"{DT_S * 1e3:g} ms) and by `crashseat_env.reference.solve_reference` (SciPy Radau, rtol 1e-9, "
+          "Each passive scenario run by `crashseat_env.physics.rollout.rollout` (default integrator, dt = "
+          f"{DT_S * 1e3:g} ms) and by `crashseat_env.physics.reference.solve_reference` (SciPy Radau, rtol 1e-9, "
           "event-located stick/slip and end-stop switches).", "",
           "| occupant | pulse | peak lumbar (N) | Radau (N) | error | max stroke (mm) | Radau (mm) | error (mm) "
           "| end-stop | Radau wall (s) |",
@@ -503,7 +503,7 @@ def main(argv=None) -> int:
                             out_png=out_png, min_time_s=args.min_time,
                             command=shlex.join(["python", "-m", "crashseat_env.bench.simulator", *argv]))
     if args.json:
-        from crashseat_env.io import atomic_write_text
+        from crashseat_env.common.io import atomic_write_text
 
         atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
     v = results["verdict"]

@@ -18,8 +18,8 @@ import time
 
 import numpy as np
 
-from crashseat_env.dynamics import NonFiniteStateError
-from crashseat_env.env import CrashSeatVectorEnv
+from crashseat_env.physics.dynamics import NonFiniteStateError
+from crashseat_env.envs.env import CrashSeatVectorEnv
 
 #: The most episodes one soak plays (10^9: about a thousand times the default million).
 MAX_SOAK_EPISODES = 10 ** 9
@@ -41,7 +41,7 @@ def _rss_mb() -> float:
 
 
 def soak(episodes: int = 1_000_000, num_envs: int = 4096, seed: int = 0, progress: bool = True) -> dict:
-    from crashseat_env.progress import progress_bar
+    from crashseat_env.common.progress import progress_bar
 
     env = CrashSeatVectorEnv(num_envs, randomize=RANDOMIZE, sensor_noise_std=0.02)
     obs, _ = env.reset(seed=seed)
@@ -120,9 +120,9 @@ def main(argv=None) -> int:
                                    "docs/ for a full run from a source checkout; otherwise nothing is written)")
     ap.add_argument("--no-md", action="store_true", help="do not write the Markdown section")
     args = ap.parse_args(argv)
-    from crashseat_env.io import atomic_write_text, check_output_path, docs_folder
+    from crashseat_env.common.io import atomic_write_text, check_output_path, docs_folder
 
-    from crashseat_env.env import MAX_NUM_ENVS
+    from crashseat_env.envs.env import MAX_NUM_ENVS
 
     if args.episodes < 1 or args.num_envs < 1:
         raise ValueError(f"--episodes and --num-envs must be positive, got {args.episodes}, {args.num_envs}")
@@ -138,7 +138,7 @@ def main(argv=None) -> int:
     # a shorter soak than the full million is a smoke run: it writes the document only when given --docs
     docs = None if args.no_md else docs_folder(args.docs, quick=args.episodes < 1_000_000)
     if docs is not None:
-        from crashseat_env.io import write_section
+        from crashseat_env.common.io import write_section
 
         out_md = docs / "RELIABILITY.md"
         cmd = "crashseat soak" + ("" if args.episodes == 1_000_000 else f" --episodes {args.episodes}")

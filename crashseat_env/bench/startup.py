@@ -164,7 +164,7 @@ def main(argv=None) -> int:
                                    "docs/ for a full run from a source checkout; otherwise nothing is written)")
     ap.add_argument("--json", help="write the figures as JSON")
     args = ap.parse_args(argv)
-    from crashseat_env.io import atomic_write_text, check_output_path, docs_folder
+    from crashseat_env.common.io import atomic_write_text, check_output_path, docs_folder
 
     try:
         if args.quick and args.runs != DEFAULT_RUNS:
@@ -186,7 +186,7 @@ def main(argv=None) -> int:
 
         atomic_write_text(args.json, json.dumps(r, indent=2) + "\n")
     if docs is not None:
-        from crashseat_env.io import write_section
+        from crashseat_env.common.io import write_section
 
         write_section(docs / "BENCHMARKS.md", SECTION, text, title="# Benchmarks")
         print(f"wrote {docs / 'BENCHMARKS.md'}")
