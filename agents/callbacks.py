@@ -98,8 +98,7 @@ def ride_validation(policy, c: TrainConfig, seed: int = VALIDATION_SEED) -> dict
     does not follow the run's, so every evaluation and every run sees the same segments).  The score (lower is
     better) is minus the mean episode return, the training objective itself: crash terms plus the ride term.
     Played by :func:`crashseat_env.evaluation.runner.play`: the policy's calls are checked and it sees the clock, not
-    the
-    scenario's parameters (a learned policy declares no ``uses_scenario``)."""
+    the scenario's parameters (a learned policy declares no ``uses_scenario``)."""
     n = c.validation_scenarios
     env = CrashSeatRideVectorEnv(n, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **c.env_kwargs())
     obs, _ = env.reset(seed=seed)

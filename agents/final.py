@@ -139,8 +139,8 @@ def ride_baselines(config: TrainConfig) -> tuple:
 def final_ride_evaluation(model_path: Path, run: Path, flight_systems: int, baselines=RIDE_BASELINES,
                           crash_only=("soft-landing-feedback", "pretrained"), env_kwargs: dict | None = None) -> dict:
     """ride-crash: the trained controller beside the ride baselines (crashseat_env.reports.ride_results), on the 24
-    crashes
-    of the default grid (each at a random moment of a 3 s segment) and a REDUCED flight set of ``flight_systems``
+    crashes of the default grid (each at a random moment of a 3 s segment) and a REDUCED flight set of
+    ``flight_systems``
     10 s segments (docs/RESULTS.md: 1053), so that it takes a minute, not half an hour, flown with ``env_kwargs``
     (the run's vibration and device, :func:`ride_physics`; None: the task's defaults).  Written to
     evaluation_ride.json."""

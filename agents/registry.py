@@ -54,8 +54,7 @@ def is_user_spec(spec: str) -> bool:
 def load_user_policy(spec: str):
     """The controller ``name`` of a Python file or module, as a policy: a
     :class:`~crashseat_env.evaluation.policy.Policy` subclass (instantiated without arguments) or instance, or a
-    function
-    ``f(obs) -> force_N`` of the observation batch (N, d) returning MREA commands in newtons (N,)."""
+    function ``f(obs) -> force_N`` of the observation batch (N, d) returning MREA commands in newtons (N,)."""
     import importlib
     import importlib.util
     from pathlib import Path

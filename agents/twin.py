@@ -14,8 +14,8 @@ hands the policy):
   acceleration with its first-order hold, the constant seat force, the leg's held remainder and its ramp);
 * the absorber: the command clipped to ``0 .. mr_max_force_N`` (with ``mr_lag_s`` > 0, the yield force following
   it with that first-order lag, averaged exactly over the step, as ``dynamics._capacity``); the Coulomb force that would
-  stop the stroke at
-  the end of the step, clipped to that capacity and to the device limit (``dynamics.limit_law``, the MR viscous
+  stop the stroke at the end of the step, clipped to that capacity and to the device limit (``dynamics.limit_law``, the
+  MR viscous
   term's), added through its propagator column; sticking (the clipped force equal to the one that stops the
   stroke) sets the stroke rate to exactly 0 and keeps a stuck seat's stroke, as the simulator does;
 * the leg: a torch port of ``leg.held_force`` (the exact two-link chain, foot held, saturation), so the

@@ -38,8 +38,8 @@ system times every candidate one system of one batch, no loop over systems).  Th
 present command to one of ``levels`` targets equally spaced over 0-15 kN, each reached over one of the ``ramps_s``
 times (0: at once), and to nine targets refined around the system's previous best one (from an eighth to half
 of the levels' spacing either side), so ``(levels + 9) x len(ramps_s)`` profiles per system.  A candidate's cost is the
-predicted peak
-lumbar load (the larger of the one already estimated and the predicted future one), in units of the estimated
+predicted peak lumbar load (the larger of the one already estimated and the predicted future one), in units of the
+estimated
 static lumbar load, plus ``penalty`` per full stroke (381 mm) by which the predicted stroke (at the end of the
 horizon plus the stopping distance at the candidate's final force) exceeds the stroke less ``margin_m``, plus a
 tie-break of 0.001 per full stroke used.  The first step of the best profile is commanded and held until the

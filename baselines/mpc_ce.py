@@ -11,8 +11,7 @@ what a clone played by :meth:`MPCCE.played`).
 acceleration, damper force, the seat-pan weight measured before impact and the sink rate latched at impact), the
 commands it played and the clock.  It does not declare ``uses_scenario``, so the scenario's parameters are
 withheld from it (:mod:`crashseat_env.evaluation.policy`); the oracle knows the future, ``mpc-ce`` knows only the past,
-and
-the gap between them is what that information costs.
+and the gap between them is what that information costs.
 
 **Hold.**  For the first ``identify_s`` (5 ms, one knot spacing of the oracle's schedule) it commands ``hold_N``
 (15 kN, the MR limit: without lag the seat then rides the floor until the load passes what the occupant
@@ -45,8 +44,7 @@ force it reads tells the lag).
 its SLP trust-region rounds, stages, acceptance and objective, unchanged; a first plan from the constant-ideal
 start, or from each of the oracle's start shapes with the best kept when ``starts`` names them: the tuned knobs do,
 the constructor does not, see :data:`FIRST_PLAN_STARTS`), with the knots at or before the decision pinned to the
-commands already played
-(``fixed``).  With ``hedge`` =
+commands already played (``fixed``).  With ``hedge`` =
 ``"guard"`` (the constructor's default) it minimises the best match's peak lumbar load while keeping the best
 match *and* the guard within the stroke limit less ``stroke_margin_m`` (3 mm by default; tuned: 6 mm);
 ``"none"`` plans for the best match alone (certainty equivalence); ``"median-guard"`` and
@@ -57,8 +55,7 @@ and the lightest and heaviest plausible equipment, of that candidate's peak to i
 same with the heaviest held too; ``"light"`` plans for the lightest plausible equipment alone, held to the stroke
 limit: braking too hard early makes a peak no later decision can take back, braking too little early is corrected
 by the next decision while the stroke is still unused (the tuned choice: docs/MODEL.md).  Without noise only the best
-match is
-plausible, so every hedge plans the same.
+match is plausible, so every hedge plans the same.
 
 **Closed loop.**  The first plan (at ``identify_s``) runs the oracle's settings (its start: :data:`FIRST_PLAN_STARTS`);
 at each later decision of

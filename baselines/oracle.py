@@ -479,9 +479,11 @@ class _Problem:
 
     # -- functions of a simulated row --
     def _fvec_con(self, out, j):
-        """Objective samples (to be max-ed) and the scalar constraint (<= 0) of row j, normalised."""
+        """Objective samples (to be max-ed) and the scalar constraint (<= 0) of row j, normalised (of rows j, a
+        slice: one row of samples and one constraint per row)."""
         if self.mode == "impact":
-            return np.array([out["impact"][j] / self.v0]), None
+            v = out["impact"][j] / self.v0
+            return (np.array([v]) if np.ndim(v) == 0 else v[:, None]), None
         fvec = out["lumbar"][j] / self.p0
         if self.mode == "feasible":
             con = (out["stroke"][j] - (self.limit - self.s.stroke_margin_m)) / self.limit
@@ -555,12 +557,8 @@ class _Problem:
         if accept:
             self.x = self.cand.copy()
             self.base = (phi, fvec, con)
-            jf, jc = [], []
-            for i in range(k):
-                fi, ci = self._fvec_con(out, offset + 1 + i)
-                jf.append((fi - fvec) / self._fd[i])
-                jc.append(None if con is None else (ci - con) / self._fd[i])
-            self.jac = (np.array(jf).T, None if con is None else np.array(jc))
+            fi, ci = self._fvec_con(out, slice(offset + 1, offset + 1 + k))    # the k perturbations
+            self.jac = (((fi - fvec) / self._fd[:, None]).T, None if con is None else (ci - con) / self._fd)
         if self.radius < self.s.tr_min:
             return self._finish_stage(True, "trust region below tr_min")
         if self.rounds >= self.s.max_rounds:
@@ -581,14 +579,17 @@ class _Problem:
         gf, gc = self.jac
         top = float(fvec.max())
         sel = np.nonzero(fvec >= top - self.s.lp_window * max(abs(top), 1e-12))[0]
-        A, b = [], []
-        # variables: d (k), z, v
-        for j in sel:
-            A.append(np.concatenate([gf[j], [-1.0, 0.0]]))
-            b.append(-fvec[j])
+        # variables: d (k), z, v; a row per selected sample (g.d - z <= -f), and the constraint's (gc.d - v <= -con)
+        m = len(sel)
+        A = np.zeros((m + (con is not None), k + 2))
+        A[:m, :k] = gf[sel]
+        A[:m, k] = -1.0
+        b = np.empty(len(A))
+        b[:m] = -fvec[sel]
         if con is not None:
-            A.append(np.concatenate([gc, [0.0, -1.0]]))
-            b.append(-con)
+            A[m, :k] = gc
+            A[m, k + 1] = -1.0
+            b[m] = -con
         c = np.zeros(k + 2)
         c[k] = 1.0
         c[k + 1] = self.s.penalty if con is not None else 0.0
@@ -597,7 +598,7 @@ class _Problem:
         if self.fixed is not None:
             bounds = [(0.0, 0.0) if np.isfinite(f) else b for f, b in zip(self.fixed, bounds)]
         bounds += [(None, None), (0.0, None if con is not None else 0.0)]
-        res = linprog(c, A_ub=np.array(A), b_ub=np.array(b), bounds=bounds, method="highs")
+        res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
         if res.status != 0:
             return None, None
         return res.x[:k], float(res.fun)

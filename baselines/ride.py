@@ -1,7 +1,7 @@
 """Yardsticks of the ride-and-crash task: the seat suspension's passive, skyhook and switched controllers.
 
 Every controller here reads the ride observation (``observe = "ride"``, :data:`crashseat_env.tasks.ride_task.RIDE_OBS`)
-and nothing else: not the scenario, not the crash's onset.  The switched ones keep their own clock (control
+and nothing else: not the scenario, not the crash's onset (but the diagnostic ``ride-known-onset-co``).  The switched ones keep their own clock (control
 steps since the episode's start) and latch their crash mode.
 
 ``ride-passive``
@@ -50,6 +50,10 @@ steps since the episode's start) and latch their crash mode.
 ``ride-crash-switched-co``
     ``ride-crash-switched`` with ``ride-clipped-optimal`` as its ride part.
 
+``ride-known-onset-co``
+    Not a controller but a diagnostic: ``ride-crash-switched-co`` told each crash's onset instead of detecting it
+    (privileged, as the oracle is; ``uses_onset``), so that what detection costs in a crash can be measured.
+
 ``ride-crash-switched-sky``
     ``ride-crash-switched`` with the tuned continuous skyhook (:data:`TUNED_RIDE_GAINS`, 450 N s/m) as its ride part
     instead of 0 N: the switched controller for a vibration where damping helps (the ``helicopter`` preset).
@@ -75,10 +79,9 @@ from .base import Policy
 
 RIDE_POLICY_NAMES = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched", "ride-crash-switched",
                      "ride-skyhook-onoff", "ride-hybrid", "ride-balance", "ride-crash-switched-sky",
-                     "ride-clipped-optimal", "ride-crash-switched-co")
+                     "ride-clipped-optimal", "ride-crash-switched-co", "ride-known-onset-co")
 #: The classical ride yardsticks and their gains, tuned by :func:`crashseat_env.reports.ride_results.tune_yardsticks` on
-#: the
-#: ``helicopter`` vibration with the ``ideal`` device, on flights drawn apart from the scored ones (docs/MODEL.md,
+#: the ``helicopter`` vibration with the ``ideal`` device, on flights drawn apart from the scored ones (docs/MODEL.md,
 #: "Ride yardsticks"): the on-off skyhook's on-force (N), the hybrid's gain (N s/m) and skyhook share, the balance
 #: logic's share of the spring force; the clipped-optimal law's gains by
 #: :func:`crashseat_env.reports.ride_results.tune_clipped_optimal` (same flights and device).
@@ -403,13 +406,7 @@ class RideCrashSwitched(Policy):
         if self.detected_s.shape != (n,):
             self.reset(scenario)
         t = self._steps * self._dt
-        trigger = np.zeros(n, dtype=bool)
-        if self.detect_floor_g is not None:
-            self._above = np.where(o["floor_acceleration"] > self.detect_floor_g * G, self._above + 1, 0)
-            trigger |= self._above >= self.detect_samples
-        if self.detect_stroke_m is not None:
-            trigger |= o["stroke"] > self.detect_stroke_m
-        fresh = trigger & np.isnan(self.detected_s)
+        fresh = self._triggered(o, t) & np.isnan(self.detected_s)
         self.detected_s = np.where(fresh, t, self.detected_s)
         crash = ~np.isnan(self.detected_s)
         clock = np.where(crash, t - np.nan_to_num(self.detected_s), 0.0)
@@ -418,6 +415,41 @@ class RideCrashSwitched(Policy):
                                  dtype=np.float64).reshape(n)
         self._steps += 1
         return np.where(crash, crash_force, self.ride.act(obs, scenario))
+
+    def _triggered(self, o: dict, t: np.ndarray) -> np.ndarray:
+        """The detector: which systems see a crash at this decision (time ``t`` since the episode's start)."""
+        trigger = np.zeros(t.shape, dtype=bool)
+        if self.detect_floor_g is not None:
+            self._above = np.where(o["floor_acceleration"] > self.detect_floor_g * G, self._above + 1, 0)
+            trigger |= self._above >= self.detect_samples
+        if self.detect_stroke_m is not None:
+            trigger |= o["stroke"] > self.detect_stroke_m
+        return trigger
+
+
+class RideKnownOnset(RideCrashSwitched):
+    """A privileged diagnostic, not a controller: ``ride-crash-switched-co`` told each crash's onset.
+
+    It switches to its crash part at the first decision at or after the onset, with the crash part's clock
+    reading the time since the onset exactly, so its crash figures against ``ride-crash-switched-co``'s (the
+    same parts, with the detector) are what detection costs, and against the crash-only controller's what is
+    left: the crash met on the moving, vibrating suspension.  ``uses_onset``: the ride runner
+    (:func:`crashseat_env.reports.ride_results.run_ride`) gives it ``onset_s`` (s from the segment's start; inf
+    without a crash) after the env's reset; it refuses to act without them."""
+
+    uses_onset = True
+
+    def __init__(self, crash_policy: Policy, name: str = "ride-known-onset-co", ride_policy: Policy | None = None):
+        super().__init__(crash_policy, name=name,
+                         ride_policy=RideClippedOptimal() if ride_policy is None else ride_policy)
+        self.onset_s = None
+
+    def _triggered(self, o: dict, t: np.ndarray) -> np.ndarray:
+        onset = None if self.onset_s is None else np.asarray(self.onset_s, dtype=np.float64)
+        if onset is None or onset.shape != t.shape:
+            raise ValueError(f"{self.name} needs each system's crash onset (onset_s, shape {t.shape}): a privileged "
+                             "diagnostic, it runs only through crashseat_env.reports.ride_results.run_ride")
+        return t >= onset - 1e-9 * self._dt
 
 
 def get_ride_policy(name: str, crash_policy: Policy | None = None) -> Policy:
@@ -447,6 +479,8 @@ def get_ride_policy(name: str, crash_policy: Policy | None = None) -> Policy:
         return RideCrashSwitched(crash_policy or tuned("soft-landing-feedback"),
                                  gain_Ns_per_m=TUNED_RIDE_GAINS["ride-skyhook"]["gain_Ns_per_m"],
                                  name="ride-crash-switched-sky")
+    if name == "ride-known-onset-co":
+        return RideKnownOnset(crash_policy or tuned("soft-landing-feedback"))
     if name == "ride-crash-switched-co":
         return RideCrashSwitched(crash_policy or tuned("soft-landing-feedback"), ride_policy=RideClippedOptimal(),
                                  name="ride-crash-switched-co")

@@ -4,8 +4,7 @@ This module owns the package data in ``baselines/oracle_bounds/`` (installed as
 ``crashseat_env/baselines/oracle_bounds/``): the oracle's cache entries -- the very documents of the user's
 cache, :mod:`crashseat_env.baselines.oracle`, as compact JSON -- of every scenario of the named suites of
 :mod:`crashseat_env.evaluation.suites` (``default`` and ``held-out``) under both conditions (``nominal``; ``robust``,
-whose
-MR lag is part of the scenario the oracle solves, so its bounds are the lag-aware ones), solved with the default
+whose MR lag is part of the scenario the oracle solves, so its bounds are the lag-aware ones), solved with the default
 :class:`~crashseat_env.baselines.oracle.OracleSettings` on the systems
 :func:`crashseat_env.evaluation.evaluate.run_policy`
 builds, as ``crashseat score`` and ``crashseat evaluate`` play them; and :data:`INDEX`, which names the physics

@@ -435,6 +435,9 @@ def _bench(args) -> int:
     if args.only in (None, "kernel"):
         from .bench import kernel         # imports Numba: only when the kernel's benchmark runs
         rc = rc or kernel.main((["--quick"] if args.quick else []) + docs)
+    if args.only in (None, "oracle"):
+        from .bench import oracle         # imports the baselines: only when the oracle's benchmark runs
+        rc = rc or oracle.main((["--quick"] if args.quick else []) + docs)
     if args.only in (None, "startup"):
         rc = rc or startup.main((["--quick"] if args.quick else []) + docs)
     return rc
@@ -584,9 +587,9 @@ def build_parser() -> argparse.ArgumentParser:
     rp.set_defaults(func=_reproduce)
     bp = command("bench")
     bp.add_argument("--json", help="write the environment benchmark results as JSON")
-    bp.add_argument("--only", choices=("sim", "env", "kernel", "startup"),
+    bp.add_argument("--only", choices=("sim", "env", "kernel", "oracle", "startup"),
                     help="run only one of the benchmarks: the simulator, the environment, the compiled kernel "
-                         "against the NumPy step, or the start-up time of this command")
+                         "against the NumPy step, the oracle bound's solve, or the start-up time of this command")
     bp.add_argument("--quick", action="store_true", help="small sizes, short timing (a smoke run: writes no "
                                                           "document unless --docs is given)")
     bp.add_argument("--docs", help=DOCS_HELP.format(doc="BENCHMARKS.md and figures/batch_scaling.png"))

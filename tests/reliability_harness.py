@@ -11,8 +11,7 @@ parameter and the value, raised early -- never a NumPy traceback, silent NaN,
 a hang, or a half-written file.  A case is **OK** when it raises
 ``ValueError``, ``TypeError``, ``RuntimeError`` or ``NonFiniteStateError``
 (or the package's own subclass of one, such as ``PolicyError``) (the CLI: exits 2 with a one-line message and no
-traceback) whose message
-contains every fragment the case expects (the parameter and, where it is
+traceback) whose message contains every fragment the case expects (the parameter and, where it is
 printed verbatim, the value), raised from the package's own code (following
 the exception's cause chain), with no NumPy ``RuntimeWarning`` on the way, no
 output printed before the error (CLI) and no file or temporary file left

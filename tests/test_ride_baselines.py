@@ -49,7 +49,7 @@ def test_skyhook_pushes_against_the_seats_motion_only():
         RideSkyhook(-1.0)
 
 
-@pytest.mark.parametrize("name", RIDE_POLICY_NAMES)
+@pytest.mark.parametrize("name", [n for n in RIDE_POLICY_NAMES if n != "ride-known-onset-co"])   # the diagnostic
 def test_ride_baselines_are_causal(name):
     """The same observations give the same commands whatever the scenario behind them says."""
     rng = np.random.default_rng(1)
@@ -150,8 +150,8 @@ def test_measure_controller_and_table():
 def test_resolve_refuses_unknown_and_crash_only_specs():
     with pytest.raises(ValueError, match="unknown ride controller"):
         rr.resolve("bogus")
-    with pytest.raises(ValueError,
-                       match="only ride-switched, ride-crash-switched, ride-crash-switched-sky and ride-crash-switched-co"):
+    with pytest.raises(ValueError, match="only ride-switched, ride-crash-switched, ride-crash-switched-sky, "
+                                         "ride-crash-switched-co, ride-known-onset-co take a crash part"):
         rr.resolve("ride-passive+vlea")
     with pytest.raises(ValueError, match="ride observation"):
         rr.resolve(tuned("vlea"))
@@ -501,3 +501,45 @@ def test_clipped_optimal_commands_stay_in_the_devices_range():
         assert u.shape == (64,) and np.all(np.isfinite(u))
         assert np.all((u >= 0.0) & (u <= MR_MAX_FORCE_N))
         np.testing.assert_array_equal(u[:8], 0.0)
+
+
+def test_the_known_onset_diagnostic_switches_at_each_onset_and_only_through_the_ride_runner():
+    p = rr.resolve("ride-known-onset-co+vlea")
+    assert p.uses_onset and p.crash_policy.name == "vlea"
+    view = ScenarioView(make_params(occupant=["50M"] * 2, pulse="paper"), np.zeros(2), 1e-3)
+    p.reset(view)
+    with pytest.raises(ValueError, match="onset_s"):                  # a privileged diagnostic, not a controller
+        p.act(_obs(np.random.default_rng(0), 2), view)
+    crash = rr.run_ride(p, SCENARIOS, crash_probability=1.0, segment_s=1.2, seed=3,
+                        env_kwargs={"ride_settle_s": 0.2})
+    np.testing.assert_allclose(crash["detected_s"], crash["onset_s"], atol=1e-12)    # told, not detected
+    assert not crash["false_alarm"].any() and np.all(1e3 * crash["response_s"] < 2.0)
+    detector = rr.run_ride(rr.resolve("ride-crash-switched-co+vlea"), SCENARIOS, crash_probability=1.0,
+                           segment_s=1.2, seed=3, env_kwargs={"ride_settle_s": 0.2})
+    np.testing.assert_array_equal(detector["onset_s"], crash["onset_s"])           # the same crashes
+    assert np.all(detector["detected_s"] > crash["detected_s"])                       # the detector comes later
+
+
+def test_ride_model_params_put_the_crash_on_the_ride_seat():
+    from crashseat_env.physics.params import SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M
+    from crashseat_env.tasks.ride_task import RideConfig
+
+    p = rr.ride_model_params(SCENARIOS[:2], {"device": "mr-yield"})
+    assert np.all(p.suspension_stiffness_N_per_m == SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M)
+    assert np.all(p.seat_mass_kg == RideConfig().seat_mass_kg) and np.all(p.mr_offstate_yield_N > 0)
+    assert list(p.occupant_label) == ["5F", "5F"] and list(p.absorber_name) == ["mrea", "mrea"]
+
+
+def test_the_crash_gap_note_splits_the_switched_controllers_loss():
+    def row(name, crash):
+        return {"controller": name, "crash_lumbar_iarv_mean": crash}
+
+    data = {"controllers": [row(rr.DETECTION_PAIR[0], 1.14), row(rr.DETECTION_PAIR[1], 1.12)],
+            "crash_only": {"pretrained": {"crash_lumbar_iarv_mean": 1.07}, "oracle": {"crash_lumbar_iarv_mean": 1.05}},
+            "suspension_oracle": {"crash_lumbar_iarv_mean": 1.06}}
+    text = "".join(rr.crash_gap_note(data))
+    assert "(1.140) loses to" in text and "1.065x" in text            # 1.14 / 1.07
+    assert "detection costs 1.018x" in text and "the rest, 1.047x" in text and "(1.010x, higher)" in text
+    lower = "".join(rr.crash_gap_note({**data, "suspension_oracle": {"crash_lumbar_iarv_mean": 1.02}}))
+    assert "(0.971x, lower: the spring's force" in lower
+    assert rr.crash_gap_note({**data, "suspension_oracle": None}) == []

@@ -1,6 +1,5 @@
 """The one episode runner (crashseat_env/evaluation/runner.py): summaries from each system's last step, no second
-episode,
-the hooks see every step, and a policy that does not declare ``uses_scenario`` never sees the parameters."""
+episode, the hooks see every step, and a policy that does not declare ``uses_scenario`` never sees the parameters."""
 from __future__ import annotations
 
 import numpy as np

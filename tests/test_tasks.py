@@ -1,6 +1,5 @@
 """The tasks as values (crashseat_env/tasks/registry.py): one environment runs either task, the registry is the one list
-of
-tasks, and an env's default reward is the one a training run optimises."""
+of tasks, and an env's default reward is the one a training run optimises."""
 import inspect
 import pickle
 

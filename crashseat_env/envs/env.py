@@ -106,8 +106,7 @@ class CrashSeatVectorEnv(VectorEnv):
     Terminated when, after the pulse, the seat has been at rest relative to
     the floor (absorber sticking, stroke rate exactly 0) with the lumbar load
     setting no new episode peak for 10 consecutive steps, or, if ``terminate_on_end_stop_mps`` is set, when the seat
-    enters
-    the end-stop faster than that.  Truncated at ``max_episode_s`` (0.25 s,
+    enters the end-stop faster than that.  Truncated at ``max_episode_s`` (0.25 s,
     long enough for every shipped pulse); ``max_episode_steps`` (the
     registered 250, which ``gym.make_vec`` passes) sets it in steps when
     ``max_episode_s`` is not given.  ``gym.make`` wraps the single env in a

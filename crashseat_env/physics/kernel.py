@@ -887,8 +887,7 @@ ROW_COPY = RowCopy()
 
 def initial_outputs(model: dyn.SimModel, state: dyn.SimState, rows=None) -> dyn.StepOutputs:
     """:func:`crashseat_env.physics.dynamics.initial_outputs` through :func:`_outputs_kernel`, the same arrays bit for
-    bit:
-    with ``rows`` (the systems an autoreset restarts), their coefficients gathered from the model's row constants
+    bit: with ``rows`` (the systems an autoreset restarts), their coefficients gathered from the model's row constants
     in one operation instead of a view's attribute by attribute.  A model with a flight suspension, or the whole
     batch, takes the reference."""
     if rows is None or model.any_suspension:

@@ -22,8 +22,7 @@ DEFAULT_HORIZON_S = 0.25
 #: The simulator steps a caller may choose (``backend=``): the NumPy reference,
 #: :func:`crashseat_env.physics.dynamics.step`,
 #: and the compiled kernel, :func:`crashseat_env.physics.kernel.step` (Numba, imported on its first use), equal to it
-#: bit
-#: for bit (tests/test_kernel.py).  The kernel is the default; ``"numpy"`` is the readable reference.
+#: bit for bit (tests/test_kernel.py).  The kernel is the default; ``"numpy"`` is the readable reference.
 BACKENDS = ("numpy", "numba")
 DEFAULT_BACKEND = "numba"
 RECORDED = ("t_s", "lumbar_N", "stroke_m", "stroke_rate_mps", "ea_force_N", "seat_acc_mps2", "floor_acc_mps2",

@@ -3,8 +3,7 @@
 This module owns the verdict on each target of the training issues for a learned controller (default: the
 shipped ``pretrained`` policy) and the document that states them.  The measurement is the project's score
 (:func:`crashseat_env.reports.score.measure` on the suites of :mod:`crashseat_env.evaluation.suites`: the default grid
-and the
-held-out continuous occupants with pulses inside the training ranges), beside ``passive``, ``skyhook-paper``,
+and the held-out continuous occupants with pulses inside the training ranges), beside ``passive``, ``skyhook-paper``,
 the causal sensor-feedback laws, the MPC where present, the causal reference ``mpc-ce`` (identify-and-plan: its
 own section, with its cost per plan) and the ``oracle`` bound.  Every number in the document is computed from it.
 """
@@ -150,7 +149,7 @@ def write(docs_dir=None, policy_spec: str = "pretrained") -> dict:
     data["ride"] = ride_results.measure()
     L += ride_results.section(data["ride"])
     data["ride_helicopter"] = ride_results.measure(ride_results.HELICOPTER_CONTROLLERS, sweep=False,
-                                                   env_kwargs=ride_results.HELICOPTER_ENV)
+                                                   env_kwargs=ride_results.HELICOPTER_ENV, suspension_bound=True)
     L += ride_results.section(data["ride_helicopter"], title="Ride and crash on the helicopter spectrum")
     for gname in ("default", "held-out"):
         d = data[gname]

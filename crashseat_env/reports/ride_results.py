@@ -64,10 +64,11 @@ RIDE_CONTROLLERS = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched"
                     "ride-crash-switched+pretrained", "pretrained-ride", "pretrained-ride-v1")
 #: The second ride table of RESULTS: the controllers measured again on the ``helicopter`` vibration preset (the
 #: rotor with a 1/rev tone and manoeuvre content, where semi-active control can win; docs/MODEL.md), the
-#: clipped-optimal law (tuned there) and its switched controller among them, and the learned controller's
-#: current version (v1's settled segments) beside its second (v0's 3 s segments), both trained there.
-HELICOPTER_CONTROLLERS = ("ride-skyhook", "ride-clipped-optimal", "ride-crash-switched-co+pretrained", "pretrained-ride",
-                          "pretrained-ride-v2")
+#: clipped-optimal law (tuned there) and its switched controller among them, that controller's diagnostic twin
+#: told each crash's onset (what detection costs), and the learned controller's current version (v1's settled
+#: segments) beside its second (v0's 3 s segments), both trained there.
+HELICOPTER_CONTROLLERS = ("ride-skyhook", "ride-clipped-optimal", "ride-crash-switched-co+pretrained",
+                          "ride-known-onset-co+pretrained", "pretrained-ride", "pretrained-ride-v2")
 HELICOPTER_ENV = {"vibration": {"preset": "helicopter"}}
 #: The controllers whose targets a RESULTS ride table states (those it measured).
 TARGET_CONTROLLERS = ("pretrained-ride", "ride-crash-switched+pretrained", "ride-crash-switched",
@@ -107,11 +108,10 @@ def resolve(spec):
                          "with +CRASH (a crash-task policy for the switched ones' crash part), a shipped ride "
                          f"controller ({', '.join(RIDE_PRETRAINED_MODELS)}), or a model trained by train.py "
                          "--task ride-crash")
-    if crash and name not in ("ride-switched", "ride-crash-switched", "ride-crash-switched-sky",
-                              "ride-crash-switched-co"):
-        raise ValueError(f"only ride-switched, ride-crash-switched, ride-crash-switched-sky and "
-                         f"ride-crash-switched-co take a crash part "
-                         f"(+{crash}), got {spec!r}")
+    switched = ("ride-switched", "ride-crash-switched", "ride-crash-switched-sky", "ride-crash-switched-co",
+                "ride-known-onset-co")
+    if crash and name not in switched:
+        raise ValueError(f"only {', '.join(switched)} take a crash part (+{crash}), got {spec!r}")
     policy = get_ride_policy(name, resolve_policy(crash) if crash else None)
     policy.name = spec
     return policy
@@ -132,6 +132,8 @@ def run_ride(policy, scenarios: list[dict], *, crash_probability: float, segment
         autoreset_mode=AutoresetMode.NEXT_STEP, **kw)
     obs, _ = env.reset(seed=seed)
     onset = env.crash_onset_s
+    if getattr(policy, "uses_onset", False):     # a privileged diagnostic (baselines.ride.RideKnownOnset)
+        policy.onset_s = onset.copy()
     params = env.model.params
     response = np.full(n, np.nan)
     false_alarm = np.zeros(n, dtype=bool)
@@ -160,22 +162,44 @@ def _flight_scenarios(n: int) -> list[dict]:
 def flight_settle_s(scenarios: list[dict], env_kwargs: dict | None = None) -> float:
     """Seconds of flight before the ride records of a flight batch start: the longest settling time
     (:func:`crashseat_env.physics.ride.settle_time_s`, start-up transient down to 2 % by the suspension's mode and the
-    W_k
-    filter's) over the batch's occupants and equipment on the suspension of ``env_kwargs`` (the ride task's
+    W_k filter's) over the batch's occupants and equipment on the suspension of ``env_kwargs`` (the ride task's
     defaults), so that every record starts settled.  One value for the batch: the env takes one ``ride_settle_s``."""
     from crashseat_env.physics.params import make_params
     from crashseat_env.physics.ride import settle_time_s
     from crashseat_env.tasks.ride_task import RideConfig
 
-    kw = dict(env_kwargs or {})
-    cfg_kw = {k: kw[k] for k in ("suspension_stiffness_N_per_m", "suspension_travel_m", "suspension_preload_fraction",
-                                 "seat_mass_kg", "leg") if k in kw}
     combos = sorted({(s["occupant"], float(s.get("equipment_kg", 0.0))) for s in scenarios})
-    cfg = RideConfig(**cfg_kw)
-    p = make_params(occupant=[o for o, _ in combos], equipment_kg=[e for _, e in combos], pulse="paper",
-                    absorber="mrea", seat_mass_kg=cfg.seat_mass_kg, leg=cfg.leg,
-                    **cfg.model_params(), **_device_overrides(kw))
+    p = ride_model_params([{"occupant": o, "equipment_kg": e, "pulse": "paper"} for o, e in combos], env_kwargs)
     return float(np.max(settle_time_s(p)))
+
+
+def ride_model_params(scenarios: list[dict], env_kwargs: dict | None = None):
+    """MREA parameters of ``scenarios`` (occupant, pulse, equipment) on the ride env's seat: the flight suspension,
+    seat and leg of the ride task's config and the MR device of ``env_kwargs`` (the ride task's defaults), with
+    the scenarios' crash pulses at t = 0 (no vibration)."""
+    from crashseat_env.physics.params import make_params
+    from crashseat_env.tasks.ride_task import RideConfig
+
+    kw = dict(env_kwargs or {})
+    cfg = RideConfig(**{k: kw[k] for k in ("suspension_stiffness_N_per_m", "suspension_travel_m",
+                                           "suspension_preload_fraction", "seat_mass_kg", "leg") if k in kw})
+    return make_params(occupant=[s["occupant"] for s in scenarios], pulse=[s["pulse"] for s in scenarios],
+                       equipment_kg=[float(s.get("equipment_kg", 0.0)) for s in scenarios], absorber="mrea",
+                       seat_mass_kg=cfg.seat_mass_kg, leg=cfg.leg, **cfg.model_params(), **_device_overrides(kw))
+
+
+def suspension_oracle(env_kwargs: dict | None = None, progress: bool = False) -> dict:
+    """The oracle bound of the 24 crashes on the ride env's seat (:func:`ride_model_params`: its suspension and
+    device), each at t = 0 from the 1 g rest on the spring: the crash known from its start and no vibration, so
+    that its figures against the crash-only oracle's are what the suspension itself costs a crash.  Solved through
+    the oracle's cache (:func:`crashseat_env.baselines.oracle.solve_cached`; not among the shipped bounds)."""
+    from crashseat_env.baselines.oracle import solve_cached
+
+    results = solve_cached(ride_model_params(make_grid(), env_kwargs), progress=progress)
+    ratio = np.array([r["peak_lumbar_N"] / r["iarv_N"] for r in results])
+    return {"crash_lumbar_iarv_mean": float(ratio.mean()), "crash_lumbar_iarv_worst": float(ratio.max()),
+            "crash_lumbar_iarv": ratio.tolist(),
+            "crash_end_stop_hits": int(sum(bool(r["end_stop_hit"]) for r in results))}
 
 
 def _device_overrides(env_kwargs: dict) -> dict:
@@ -461,8 +485,9 @@ def format_device_sweep(rows) -> str:
 
 def measure(controllers=RIDE_CONTROLLERS, *, flight_systems: int = FLIGHT_SYSTEMS, sweep: bool = True,
             progress: bool = True, env_kwargs: dict | None = None, references: bool = True,
-            crash_only=CRASH_ONLY) -> dict:
-    """Every controller's figures, the crash-only reference and the skyhook sweep (JSON-ready).
+            crash_only=CRASH_ONLY, suspension_bound: bool = False) -> dict:
+    """Every controller's figures, the crash-only reference and the skyhook sweep (JSON-ready); with
+    ``suspension_bound`` also :func:`suspension_oracle` (``"suspension_oracle"``, else None).
 
     With ``references`` (default) the table also holds the two ride references every controller is scored
     against: ``ride-passive`` (the device's own off-state) and ``best-passive`` (:func:`passive_damper`: the
@@ -493,6 +518,7 @@ def measure(controllers=RIDE_CONTROLLERS, *, flight_systems: int = FLIGHT_SYSTEM
         row["controller"] = BEST_PASSIVE
         rows.append(row)
     return {"controllers": rows, "crash_only": crash_only_reference(crash_only),
+            "suspension_oracle": suspension_oracle(kw, progress=progress) if suspension_bound else None,
             "sweep": skyhook_sweep() if sweep else [],
             "flight_systems": flight_systems, "flight_segment_s": FLIGHT_SEGMENT_S,
             "response_force_N": RESPONSE_FORCE_N, "flight_settle_s": settle, "best_passive": passive,
@@ -560,7 +586,41 @@ def format_table(data: dict) -> str:
     for spec, r in data["crash_only"].items():
         L.append(f"| `{spec}` | {r['crash_lumbar_iarv_mean']:.3f} ({r['crash_lumbar_iarv_worst']:.3f}) | "
                  f"{r['crash_end_stop_hits']} |")
+    r = data.get("suspension_oracle")
+    if r:
+        L.append(f"| `oracle` on the flight suspension (from the 1 g rest, no vibration) | "
+                 f"{r['crash_lumbar_iarv_mean']:.3f} ({r['crash_lumbar_iarv_worst']:.3f}) | {r['crash_end_stop_hits']} |")
     return "\n".join(L)
+
+
+#: The switched controller and its diagnostic twin told the onset, whose crash figures split the crash target's gap.
+DETECTION_PAIR = ("ride-crash-switched-co+pretrained", "ride-known-onset-co+pretrained")
+
+
+def crash_gap_note(data: dict) -> list[str]:
+    """Where the switched controller's crash figure loses to the crash-only controller of the same crash part
+    (Markdown lines; empty unless :data:`DETECTION_PAIR`, ``pretrained`` and the suspension oracle were measured):
+    the detection (the twin told the onset), the suspension itself (the oracle on it from rest) and the rest."""
+    rows = {r["controller"]: r for r in data["controllers"]}
+    crash_only = data["crash_only"]
+    bound = data.get("suspension_oracle")
+    if not (all(k in rows for k in DETECTION_PAIR) and "pretrained" in crash_only and "oracle" in crash_only
+            and bound):
+        return []
+    switched, known = (rows[k]["crash_lumbar_iarv_mean"] for k in DETECTION_PAIR)
+    alone = crash_only["pretrained"]["crash_lumbar_iarv_mean"]
+    oracle, on_spring = crash_only["oracle"]["crash_lumbar_iarv_mean"], bound["crash_lumbar_iarv_mean"]
+    spring = on_spring / oracle
+    effect = ("lower: the spring's force, up to its preload plus k x travel, adds to the device's 15 kN"
+              if spring < 1 else "higher")
+    return [f"Where the crash figure of `{DETECTION_PAIR[0]}` ({switched:.3f}) loses to its own crash part alone "
+            f"(`pretrained`, crash-only, {alone:.3f}; {switched / alone:.3f}x): told each onset instead of detecting "
+            f"it (`{DETECTION_PAIR[1]}`, a privileged diagnostic) it scores {known:.3f}, so detection costs "
+            f"{switched / known:.3f}x; the rest, {known / alone:.3f}x, is the crash part meeting its crash on the "
+            "moving, vibrating suspension (its training's crashes start from the 1 g rest without a spring). "
+            f"{'The seat itself allows better' if spring < 1 else 'The seat itself costs a crash too'}: the oracle "
+            f"on the flight suspension from the 1 g rest scores {on_spring:.3f} "
+            f"against {oracle:.3f} crash-only ({spring:.3f}x, {effect}).", ""]
 
 
 #: What each column of the ride table measures, its unit and which way is better (the command's report).
@@ -651,6 +711,7 @@ def section(data: dict, title: str = "Ride and crash") -> list[str]:
         L += [f"| {r['gain_Ns_per_m']:g} | {r['ride_aw_mps2']:.4f} | {r['ride_seat_pct']:.1f} |" for r in data["sweep"]]
         L.append("")
     names = {r["controller"] for r in data["controllers"]}
+    L += crash_gap_note(data)
     L += _learned_note(data)
     L += [f"Targets (the issue's, for the controller trained by `train.py --task ride-crash`, `{LEARNED_RIDE_POLICY}`, "
           f"and for the yardsticks measured here, against `ride-passive` and `{best_name}`):", "",
@@ -749,11 +810,9 @@ def format_device_presets() -> str:
 
 def passive_damper_rows(flight_systems: int = MODEL_REFERENCE_FLIGHTS, presets=None, progress: bool = True) -> list:
     """For each vibration preset (default: all of :data:`crashseat_env.physics.ride.VIBRATION_PRESETS`), the best
-    passive
-    damper (:func:`passive_damper`) and the device's off-state: each one's expected linear a_w
+    passive damper (:func:`passive_damper`) and the device's off-state: each one's expected linear a_w
     (:func:`crashseat_env.physics.ride.best_passive_damper`, the off-state as a one-value scan at the default c0) and
-    each one
-    flown on ``flight_systems`` scored flight segments (:func:`measure`'s ``ride-passive`` and ``best-passive``
+    each one flown on ``flight_systems`` scored flight segments (:func:`measure`'s ``ride-passive`` and ``best-passive``
     rows)."""
     from crashseat_env.physics.params import MR_VISCOUS_NS_PER_M
     from crashseat_env.common.progress import progress_bar
@@ -908,8 +967,7 @@ def write_model_tables(path, texts: dict) -> None:
 
 def main(argv=None) -> int:
     """``python -m crashseat_env.reports.ride_results --model-tables [--quick] [--docs DIR]``: measure docs/MODEL.md's
-    ride
-    tables and rewrite their marked sections (a quick run prints them unless ``--docs`` is given)."""
+    ride tables and rewrite their marked sections (a quick run prints them unless ``--docs`` is given)."""
     import argparse
 
     from crashseat_env.common.io import docs_folder

@@ -2,8 +2,7 @@
 
 This module owns the measurement of a controller on the named, versioned suites of
 :mod:`crashseat_env.evaluation.suites`, beside the ``oracle`` bound (which knows the whole future pulse and the
-occupant,
-what no causal controller can), the causal sensor-feedback laws of the field (the best of them named), the
+occupant, what no causal controller can), the causal sensor-feedback laws of the field (the best of them named), the
 model-predictive yardstick where it is installed, and the report's ``passive`` and ``skyhook-paper``; its table
 and its JSON, which carry the identity of what was measured (:mod:`crashseat_env.reports.provenance`: the policy's
 digest, the code, physics, oracle and suite digests, the date and the machine).  A causal score more than the

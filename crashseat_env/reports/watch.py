@@ -1,8 +1,8 @@
 """Watch an episode: ``crashseat play`` draws one crash under a policy and writes it as an animation.
 
 This module owns the animation only: the episode is :func:`crashseat_env.evaluation.evaluate.run_policy`'s, on an env
-with
-``render_mode="rgb_array"``, whose frames (:mod:`crashseat_env.envs.render`: the seat and occupant, with the delivered
+with ``render_mode="rgb_array"``, whose frames (:mod:`crashseat_env.envs.render`: the seat and occupant, with the
+delivered
 force, the lumbar load and the stroke traced beneath their limits) are taken every ``frame_every_s`` and at the
 end.  A ``.gif`` is written with Pillow (a Matplotlib dependency); an ``.mp4`` needs ``ffmpeg`` on the PATH.
 """

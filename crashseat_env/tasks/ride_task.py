@@ -229,8 +229,7 @@ def _crash_on_grid(table: np.ndarray, table_dt: np.ndarray, onset_step: np.ndarr
                    dt: float) -> np.ndarray:
     """The crash pulses (rows of ``table`` at ``table_dt``) sampled at ``(k - onset_step) * dt`` for
     k = 0..n_samples-1 by :func:`crashseat_env.physics.pulses.pulse_accel` itself, one call for every sample (0 before
-    the
-    onset and without a crash, ``onset_step`` -1)."""
+    the onset and without a crash, ``onset_step`` -1)."""
     n, k_tab = table.shape
     out = np.zeros((n, n_samples))
     rows = np.nonzero(onset_step >= 0)[0]
@@ -450,8 +449,7 @@ def prepare_episode(st: RideTaskState, cfg: RideConfig, model: dyn.SimModel, sam
 def episode_settle_s(cfg: RideConfig, model: dyn.SimModel, idx: np.ndarray) -> np.ndarray:
     """When the records of systems ``idx`` start (s, (len(idx),)): ``ride_settle_s``, or with ``"auto"`` each
     system's :func:`crashseat_env.physics.ride.settle_time_s` (its suspension's mode and the W_k filter's start-up down
-    to
-    2 %; a system without a spring, the W_k filter's alone), from the model's rows of this episode."""
+    to 2 %; a system without a spring, the W_k filter's alone), from the model's rows of this episode."""
     if not cfg.auto_settle:
         return np.full(np.size(idx), float(cfg.ride_settle_s))
     from crashseat_env.physics import ride

@@ -153,8 +153,8 @@ def draw(specs: list, seeds: np.ndarray, episodes: np.ndarray, randomize: dict, 
 
 def params_for(specs: list, model_params: dict | None = None):
     """The :class:`~crashseat_env.physics.params.SimParams` of a list of scenario specs (one system each);
-    ``model_params``
-    are further :func:`~crashseat_env.physics.params.make_params` arguments shared by every system (the ride task's
+    ``model_params`` are further :func:`~crashseat_env.physics.params.make_params` arguments shared by every system (the
+    ride task's
     suspension)."""
     pulses = [make_pulse(s["pulse"]) for s in specs]
     for s in specs:
