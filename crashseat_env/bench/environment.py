@@ -24,6 +24,7 @@ import datetime as _dt
 import json
 import os
 import platform
+import sys
 import time
 
 import numpy as np
@@ -365,6 +366,19 @@ def write_section(path, name: str, text: str) -> None:
     from crashseat_env.common.io import write_section as _write
 
     _write(path, name, text, title="# Benchmarks")
+
+
+def emit_section(docs, name: str, text: str, results: dict, json_path=None) -> None:
+    """A benchmark's end: its section printed (``docs`` None) or written to ``docs``/BENCHMARKS.md, and its
+    measured numbers to ``json_path`` when given."""
+    if docs is None:
+        print(text)
+    else:
+        write_section(docs / "BENCHMARKS.md", name, text)
+        print(f"wrote the {name} section of {docs / 'BENCHMARKS.md'}", file=sys.stderr, flush=True)
+    if json_path:
+        from crashseat_env.common.io import atomic_write_text
+        atomic_write_text(json_path, json.dumps(results, indent=2) + "\n")
 
 
 def main(argv=None) -> int:

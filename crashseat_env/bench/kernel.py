@@ -206,16 +206,8 @@ def main(argv=None) -> int:
     sizes = QUICK_SIZES if args.quick else tuple(args.sizes or DEFAULT_SIZES)
     results = run_benchmark(sizes, args.min_time or (QUICK_MIN_TIME_S if args.quick else MIN_TIME_S),
                             shlex.join(["python", "-m", "crashseat_env.bench.kernel", *argv]))
-    text = render_section(results)
-    if docs is None:
-        print(text)
-    else:
-        from .environment import write_section
-        write_section(docs / "BENCHMARKS.md", SECTION, text)
-        _log(f"wrote the {SECTION} section of {docs / 'BENCHMARKS.md'}")
-    if args.json:
-        from crashseat_env.common.io import atomic_write_text
-        atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
+    from .environment import emit_section
+    emit_section(docs, SECTION, render_section(results), results, args.json)
     return 0
 
 

@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import functools
-import json
 import shlex
 import sys
 import time
@@ -188,16 +187,8 @@ def main(argv=None) -> int:
     results = run_benchmark(QUICK_CRASHES if args.quick else (args.crashes or DEFAULT_CRASHES),
                             QUICK_MAX_ROUNDS if args.quick else None,
                             shlex.join(["python", "-m", "crashseat_env.bench.oracle", *argv]))
-    text = render_section(results)
-    if docs is None:
-        print(text)
-    else:
-        from .environment import write_section
-        write_section(docs / "BENCHMARKS.md", SECTION, text)
-        _log(f"wrote the {SECTION} section of {docs / 'BENCHMARKS.md'}")
-    if args.json:
-        from crashseat_env.common.io import atomic_write_text
-        atomic_write_text(args.json, json.dumps(results, indent=2) + "\n")
+    from .environment import emit_section
+    emit_section(docs, SECTION, render_section(results), results, args.json)
     return 0
 
 
