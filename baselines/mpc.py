@@ -72,6 +72,7 @@ import numpy as np
 from scipy.linalg import solve_discrete_are
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import update_systems
 from crashseat_env.physics import leg as leg_mod
 from crashseat_env.physics.params import (DEFAULT_SEAT_MASS_KG, MR_MAX_FORCE_N, OCCUPANT_MASS_RANGE_KG,
                                               STROKE_LIMIT_M, make_params, segment_masses)
@@ -233,10 +234,10 @@ class MPC(Policy):
     def _restart(self, idx: np.ndarray, weight_N: np.ndarray) -> None:
         """Start the systems ``idx`` afresh (a new episode), rebuilding only their rows."""
         p_obs, p_plan = self._params_for(weight_N)
-        dyn.update_systems(self._obs_model, idx, p_obs)
+        update_systems(self._obs_model, idx, p_obs)
         src = dyn.build_model(p_plan, self.params["plan_dt_s"])
         rows = (idx[:, None] * self._k + np.arange(self._k)).ravel()
-        dyn.update_systems(self._plan_model, rows, source=src, source_rows=np.repeat(np.arange(idx.size), self._k))
+        update_systems(self._plan_model, rows, source=src, source_rows=np.repeat(np.arange(idx.size), self._k))
         self._gain[idx] = _kalman_gain(self._obs_model, idx)
         mask = np.zeros(self._n, dtype=bool)
         mask[idx] = True

@@ -35,6 +35,7 @@ import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
 
 from crashseat_env.physics import dynamics as dyn  # noqa: E402
+from crashseat_env.physics.rows import update_systems
 from crashseat_env.evaluation import evaluate as ev  # noqa: E402
 from crashseat_env import make_sb3_vec_env  # noqa: E402
 from crashseat_env import sweep  # noqa: E402
@@ -512,12 +513,12 @@ def _():
 @api("simulator", "2 indices for 1 parameter row", "indices")
 def _():
     m = dyn.build_model(make_params(occupant=["5F", "50M"]))
-    return dyn.update_systems(m, [0, 1], make_params(occupant="95M"))
+    return update_systems(m, [0, 1], make_params(occupant="95M"))
 
 @api("simulator", "system index 5 in a batch of 2", "5")
 def _():
     m = dyn.build_model(make_params(occupant=["5F", "50M"]))
-    return dyn.update_systems(m, [5], make_params(occupant="95M"))
+    return update_systems(m, [5], make_params(occupant="95M"))
 
 
 # ------------------------------------------------------------------- env

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import update_systems
 from crashseat_env.physics import injury
 from crashseat_env.physics import params as P
 from crashseat_env.physics import pulses as pu
@@ -313,7 +314,7 @@ def test_update_systems_with_systems_resting_on_the_stop_matches_a_fresh_model()
     assert resting.any() and not resting.all()
     rows = np.array([int(np.argmax(resting)), 2])
     new_occ = ["50M", "95M"]
-    dyn.update_systems(model, rows, P.make_params(occupant=new_occ, pulse=[pul[i] for i in rows], absorber="passive"))
+    update_systems(model, rows, P.make_params(occupant=new_occ, pulse=[pul[i] for i in rows], absorber="passive"))
     occ2 = list(occ)
     for i, o in zip(rows, new_occ):
         occ2[i] = o

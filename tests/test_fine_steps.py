@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import update_systems
 from crashseat_env.physics.dynamics import COL_A0, COL_DFLEG, COL_FLEG, COL_FSEAT, NCOL, NX, SEAT, VS
 from crashseat_env.physics.params import make_params
 
@@ -204,7 +205,7 @@ def test_fine_steps_equal_the_straightforward_path(monkeypatch, scalar_max):
     for k in range(N_STEPS):
         if k == 90:                         # a third of the systems start again as other scenarios
             idx = np.arange(0, n, 3)
-            dyn.update_systems(model, idx, source=others, source_rows=idx)
+            update_systems(model, idx, source=others, source_rows=idx)
             mask = np.zeros(n, dtype=bool)
             mask[idx] = True
             state = dyn.reset_systems(model, state, mask)

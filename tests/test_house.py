@@ -115,7 +115,7 @@ LAYERS = (
     ("physics.params",),
     ("physics.leg",),
     ("physics.dynamics",),
-    ("physics.injury", "physics.reference", "physics.kernel", "envs.render", "tasks.task"),
+    ("physics.injury", "physics.reference", "physics.kernel", "physics.rows", "envs.render", "tasks.task"),
     ("physics.rollout", "physics.ride", "evaluation.policy", "tasks.scenarios", "tasks.config", "tasks.ride_task"),
     ("tasks.registry",),
     ("envs.env", "envs.ride_env"),

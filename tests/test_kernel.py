@@ -20,6 +20,7 @@ from gymnasium.vector import AutoresetMode
 pytest.importorskip("numba")
 
 from crashseat_env.physics import dynamics as dyn  # noqa: E402
+from crashseat_env.physics.rows import update_systems
 from crashseat_env.physics import kernel  # noqa: E402
 from crashseat_env.envs.env import CrashSeatVectorEnv  # noqa: E402
 from crashseat_env.physics.params import make_params  # noqa: E402
@@ -275,7 +276,7 @@ def test_the_kernel_keeps_the_step_cache_of_the_reference():
     for k in range(240):
         if k == 120:                        # three systems get new rows mid-episode, the end-stop already hit
             for m in models:
-                dyn.update_systems(m, [1, 4, 7], other)
+                update_systems(m, [1, 4, 7], other)
         first = kernel.step if k < 180 else dyn.step
         states[0], o_ref = dyn.step(models[0], states[0], 2e3)
         states[1], o_k = first(models[1], states[1], 2e3)

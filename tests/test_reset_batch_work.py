@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import update_systems_from
 from crashseat_env.common import rng
 from crashseat_env.envs.env import CrashSeatVectorEnv
 from crashseat_env.physics.pulses import FT, make_pulse, stack_tables, triangle, triangle_tables
@@ -74,7 +75,7 @@ def test_compaction_keeps_the_shared_rows_right():
     for step, rows in enumerate(picks):
         source = sources[(step // 4) % 2]
         idx = np.random.default_rng(step).choice(8, 3, replace=False)
-        dyn.update_systems_from(model, [(idx, source, rows)])
+        update_systems_from(model, [(idx, source, rows)])
         last.update((i, (source, r)) for i, r in zip(idx.tolist(), rows.tolist()))
         if not layouts or layouts[-1] is not model._alloc["layout"]:
             layouts.append(model._alloc["layout"])

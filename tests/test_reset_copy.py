@@ -17,6 +17,8 @@ import pytest
 pytest.importorskip("numba")
 
 from crashseat_env.physics import dynamics as dyn  # noqa: E402
+from crashseat_env.physics import rows as sim_rows
+from crashseat_env.physics.rows import update_systems_from
 from crashseat_env.physics import kernel  # noqa: E402
 from crashseat_env.envs.env import CrashSeatVectorEnv  # noqa: E402
 from crashseat_env.physics.params import make_params  # noqa: E402
@@ -32,7 +34,7 @@ def _model_arrays(model) -> dict:
     for name in ("prop_contact_u", "prop_fine_u", "prop_fine_contact_u"):   # the rows in use (the others are free)
         out[name] = getattr(model, name)[model.unique_index]
     g = model.leg_geometry
-    out.update({f"leg.{name}": getattr(g, name) for name in dyn._LEG_FIELDS + dyn._LEG_CONSTANTS})
+    out.update({f"leg.{name}": getattr(g, name) for name in dyn._LEG_FIELDS + sim_rows._LEG_CONSTANTS})
     out["row_constants"] = dyn._row_constants(model)
     out["flags"] = (model.any_lag, model.any_suspension, model.any_offstate, g._all_exact_held)
     return out
@@ -67,7 +69,7 @@ def test_the_compiled_row_copy_writes_what_numpy_writes(monkeypatch):
                                          ([2], [0], [1]), ([1, 4], [2, 0], None)]):
         for m, c in zip(models, (None, copy)):
             episode = [] if ep is None else [(np.array(idx), fields, np.array(ep))]
-            dyn.update_systems_from(m, [(np.array(idx), src, np.array(rows))], episode, copy=c)
+            update_systems_from(m, [(np.array(idx), src, np.array(rows))], episode, copy=c)
         _assert_models_same(models[0], models[1], f"update {k}")
         for _ in range(30):
             states = [dyn.step(m, s, 4e3)[0] for m, s in zip(models, states)]

@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from crashseat_env.envs.env import CrashSeatVectorEnv
+from crashseat_env.physics.rows import EPISODE_FIELDS, update_systems_from
 from crashseat_env.tasks.scenarios import DEFAULT_RANDOMIZATION, check_randomize
 
 
@@ -153,11 +154,11 @@ def test_episode_rows_must_hold_every_field():
     model = dyn.build_model(make_params(occupant=["5F", "95M"], absorber="mrea"))
     fields = {"pulse_name": ("x",), "pulse_table": np.zeros((1, 3))}
     with pytest.raises(ValueError, match="episode fields lack"):
-        dyn.update_systems_from(model, [], [(np.array([0]), fields, np.array([0]))])
-    good = {name: getattr(model.params, name) for name in dyn.EPISODE_FIELDS}
+        update_systems_from(model, [], [(np.array([0]), fields, np.array([0]))])
+    good = {name: getattr(model.params, name) for name in EPISODE_FIELDS}
     good["mr_lag_s"] = np.array([-1.0, 0.0])
     with pytest.raises(ValueError, match="mr_lag_s must be finite and non-negative"):
-        dyn.update_systems_from(model, [], [(np.array([0]), good, np.array([0]))])
+        update_systems_from(model, [], [(np.array([0]), good, np.array([0]))])
 
 
 def test_a_reset_option_that_randomisation_would_replace_is_an_error():

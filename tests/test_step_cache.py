@@ -7,6 +7,7 @@ import dataclasses
 import numpy as np
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import _replace_fields
 from crashseat_env.bench import environment as bench_env
 from crashseat_env.envs.env import CrashSeatVectorEnv
 from crashseat_env.envs.ride_env import CrashSeatRideVectorEnv
@@ -76,7 +77,7 @@ def test_replace_fields_equals_dataclasses_replace():
     env.reset(seed=1)
     p = env.model.params
     changes = {"pulse_name": tuple(reversed(p.pulse_name)), "occupant_label": tuple("x" for _ in range(4))}
-    a, b = dataclasses.replace(p, **changes), dyn._replace_fields(p, changes)
+    a, b = dataclasses.replace(p, **changes), _replace_fields(p, changes)
     assert type(a) is type(b) and a.__dict__.keys() == b.__dict__.keys()
     assert all(a.__dict__[k] is b.__dict__[k] or a.__dict__[k] == b.__dict__[k] for k in a.__dict__)
     assert p.pulse_name != b.pulse_name                 # the original is left as it was

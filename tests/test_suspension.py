@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import update_systems
 from crashseat_env.physics import params as P
 from crashseat_env.physics import pulses, ride
 from crashseat_env.physics import reference as ref
@@ -52,7 +53,7 @@ def test_a_reset_copying_a_suspended_row_matches_a_fresh_model():
     off = P.make_params(occupant=["50M", "95M"], absorber="mrea")
     on = P.make_params(occupant="5F", absorber="mrea", pulse="sled", suspension_stiffness_N_per_m=K)
     model = dyn.build_model(off)
-    dyn.update_systems(model, [1], on)
+    update_systems(model, [1], on)
     assert model.any_suspension
     fresh = P.concat_params([off.select([0]), on])
     assert _run(None, 3000.0, 250, model=model).tobytes() == _run(fresh, 3000.0, 250).tobytes()

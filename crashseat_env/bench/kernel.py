@@ -47,13 +47,14 @@ _JIT_PROBE = r"""
 import json, time
 t0 = time.perf_counter()
 from crashseat_env.physics import dynamics as dyn, kernel
+from crashseat_env.physics.rows import update_systems
 t1 = time.perf_counter()
 from crashseat_env.physics.params import make_params
 m = dyn.build_model(make_params(occupant=["50M", "95M"], absorber=["mrea", "passive"]))
 new_row = make_params(occupant="5F", absorber="passive")
 def episode():
     # a reset (rows rewritten), 250 steps at 0 N: both systems reach the end-stop (its sub-steps, its rows)
-    dyn.update_systems(m, [1], new_row)
+    update_systems(m, [1], new_row)
     s = dyn.initial_state(m)
     for _ in range(250):
         s, _ = kernel.step(m, s, 0.0)

@@ -5,7 +5,7 @@ returns the same state and outputs, bit for bit (tests/test_kernel.py).  ``dynam
 reference; this module only reads the model's arrays (its batch-last propagators ``_hot``, row constants, pulse
 tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed; the
 reference's batch-last ``A`` of those rows it marks ``behind`` instead).  It also owns the compiled pieces of an
-env's reset: :data:`ROW_COPY`, the row copy that ``dynamics.update_systems_from`` takes as ``copy`` (a reset's
+env's reset: :data:`ROW_COPY`, the row copy that ``rows.update_systems_from`` takes as ``copy`` (a reset's
 rows written in one call per layout), and :func:`initial_outputs`, the first outputs of the restarted systems
 (tests/test_reset_copy.py).
 It also owns the oracle's schedule rollout on this backend (:func:`rollout_loads`, behind
@@ -817,7 +817,7 @@ def _copy_batch_last(dst, src, idx, rows):
 @numba.njit(cache=True)
 def _copy_system_major(dst, src, idx, rows):
     """``d[idx] = s[rows]`` for each pair of (N, K) arrays of the tuples ``dst`` and ``src``, the entries past a
-    narrower source's width set to 0 (a pulse table's, as ``dynamics._set_param_rows`` writes it)."""
+    narrower source's width set to 0 (a pulse table's, as ``rows._set_param_rows`` writes it)."""
     for a in range(len(dst)):
         d = dst[a]
         s = src[a]
@@ -846,7 +846,7 @@ def _batch_flags(is_mrea, lag, offstate_yield, suspension_k, exact, sliding, c0)
 
 
 class RowCopy:
-    """The compiled row copy that :func:`crashseat_env.physics.dynamics.update_systems_from` takes as ``copy``: the
+    """The compiled row copy that :func:`crashseat_env.physics.rows.update_systems_from` takes as ``copy``: the
     model's per-system numbers of a reset written in one call per layout (batch-last rows, system-major blocks)
     and per :attr:`SLOTS` arrays, instead of one NumPy operation per array; the same values, bit for bit (a
     copy).  ``pack`` turns a plan's arrays into the calls' tuples once (the plan is cached); ``flags``

@@ -54,7 +54,7 @@ def initial_outputs_function(backend: str = DEFAULT_BACKEND):
 
 
 def row_copy(backend: str = DEFAULT_BACKEND):
-    """The row copy of ``backend`` for :func:`crashseat_env.physics.dynamics.update_systems_from`'s ``copy``: None (its
+    """The row copy of ``backend`` for :func:`crashseat_env.physics.rows.update_systems_from`'s ``copy``: None (its
     NumPy operations) for ``"numpy"``, the compiled one (:data:`crashseat_env.physics.kernel.ROW_COPY`) for ``"numba"``;
     either writes the same values."""
     return _by_backend(backend, None, "ROW_COPY")

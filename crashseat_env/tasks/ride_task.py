@@ -42,6 +42,7 @@ from typing import Any, ClassVar
 import numpy as np
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import update_systems_from
 from crashseat_env.common import rng
 from . import task
 from crashseat_env.common.checks import finite_number
@@ -245,7 +246,7 @@ def _crash_on_grid(table: np.ndarray, table_dt: np.ndarray, onset_step: np.ndarr
 
 
 def flight_fields(crash_pulses: dict, seeds, episodes, cfg: RideConfig) -> tuple[dict, np.ndarray]:
-    """The simulator's per-episode fields (:data:`~crashseat_env.physics.dynamics.EPISODE_FIELDS`) of the flight
+    """The simulator's per-episode fields (:data:`~crashseat_env.physics.rows.EPISODE_FIELDS`) of the flight
     segments of n systems, and their crash onset times (s; inf without a crash).
 
     ``crash_pulses`` holds the systems' crash pulses in the simulator's fields (``pulse_name``,
@@ -440,7 +441,7 @@ def prepare_episode(st: RideTaskState, cfg: RideConfig, model: dyn.SimModel, sam
         keep_crash_pulses(st, fields, np.asarray(ix, dtype=np.intp), np.asarray(rows, dtype=np.intp))
     crash = {k: (tuple(v[i] for i in idx) if k == "pulse_name" else v[idx]) for k, v in st.crash_pulses.items()}
     fields, onset_s = flight_fields(crash, seeds, episodes, cfg)
-    dyn.update_systems_from(model, parts, [(idx, fields, np.arange(idx.size))], copy=getattr(sampler, "row_copy", None))
+    update_systems_from(model, parts, [(idx, fields, np.arange(idx.size))], copy=getattr(sampler, "row_copy", None))
     st.onset_s[idx] = onset_s
     st.settle_s[idx] = episode_settle_s(cfg, model, idx)
     return bool(parts or episode)

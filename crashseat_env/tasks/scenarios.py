@@ -8,7 +8,7 @@ turns the draws into :class:`~crashseat_env.physics.params.SimParams` rows and t
 Building a system's parameters and propagators costs a few hundred microseconds of Python and matrix
 exponentials, far more than a step.  With randomisation on, one or two systems reset at almost every step, so
 the sampler builds the *next* episode's scenario of many systems at once (``stage``) and an autoreset only
-copies its rows into the model (:func:`crashseat_env.physics.dynamics.update_systems` with ``source``).  The staged
+copies its rows into the model (:func:`crashseat_env.physics.rows.update_systems` with ``source``).  The staged
 rows are exactly the ones a build at reset time would give, so trajectories are unchanged.
 """
 from __future__ import annotations
@@ -18,6 +18,7 @@ import math
 import numpy as np
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import update_systems_from
 from crashseat_env.common import rng
 from crashseat_env.physics.params import ABSORBER_NAMES, LEG_NAMES, make_params
 from crashseat_env.physics.pulses import FT, Pulse, make_pulse, stack_tables, triangle_tables
@@ -200,12 +201,12 @@ def check_resolution(resolution) -> dict:
 
 def structure_key(spec: dict) -> tuple:
     """What of a scenario shapes its propagators: everything but the pulse and the MR lag
-    (:data:`~crashseat_env.physics.dynamics.EPISODE_FIELDS`)."""
+    (:data:`~crashseat_env.physics.rows.EPISODE_FIELDS`)."""
     return (spec["occupant"], spec["equipment_kg"], spec["seat_mass_kg"], spec["absorber"], spec["leg"])
 
 
 def episode_fields(specs: list, pulses: dict | None = None) -> dict:
-    """The per-episode parameters (:data:`~crashseat_env.physics.dynamics.EPISODE_FIELDS`) of scenario specs, stacked;
+    """The per-episode parameters (:data:`~crashseat_env.physics.rows.EPISODE_FIELDS`) of scenario specs, stacked;
     ``pulses``, the pulse fields :func:`draw` returned for these specs, saves making their pulses again."""
     lag = []
     for s in specs:
@@ -263,9 +264,9 @@ class RowLibrary:
             # placeholder rows (copies of one built row: a single matrix exponential), then the old rows
             grown = dyn.build_model(built.params.select(np.zeros(capacity, dtype=np.intp)), self.dt)
             if self.fill:
-                dyn.update_systems_from(grown, [(np.arange(self.fill), self.model, np.arange(self.fill))])
+                update_systems_from(grown, [(np.arange(self.fill), self.model, np.arange(self.fill))])
             self.model = grown
-        dyn.update_systems_from(self.model, [(np.arange(self.fill, self.fill + k), built, np.arange(k))])
+        update_systems_from(self.model, [(np.arange(self.fill, self.fill + k), built, np.arange(k))])
         self.fill += k
 
 
@@ -389,7 +390,7 @@ class ScenarioSampler:
 
     def prepare(self, idx: np.ndarray, seeds: np.ndarray, episodes: np.ndarray, options: dict):
         """Choose the scenarios of systems ``idx`` (seeds and episode numbers per system) for the episode they
-        start.  Returns ``(parts, episode)`` for :func:`~crashseat_env.physics.dynamics.update_systems_from`: the rows
+        start.  Returns ``(parts, episode)`` for :func:`~crashseat_env.physics.rows.update_systems_from`: the rows
         to copy from library models, ``(rows, source, source_rows)``, and the pulses and MR lags to set,
         ``(rows, fields, field_rows)``; both empty when nothing changes."""
         n = len(self.base)

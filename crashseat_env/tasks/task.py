@@ -46,6 +46,7 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from crashseat_env.physics import dynamics as dyn
+from crashseat_env.physics.rows import update_systems_from
 from crashseat_env.common import rng
 from crashseat_env.common.checks import finite_number
 from crashseat_env.physics.params import MR_MAX_FORCE_N, STROKE_LIMIT_M
@@ -215,7 +216,7 @@ def prepare_episode(ts, cfg, model: dyn.SimModel, sampler, idx: np.ndarray, seed
     ``options``) and rebuild what changed in ``model``; True if any system's rows changed.  The crash task
     keeps nothing of it in its state ``ts``."""
     parts, episode = sampler.prepare(idx, seeds, episodes, options)
-    dyn.update_systems_from(model, parts, episode, copy=getattr(sampler, "row_copy", None))
+    update_systems_from(model, parts, episode, copy=getattr(sampler, "row_copy", None))
     return bool(parts or episode)
 
 
