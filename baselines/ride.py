@@ -28,8 +28,10 @@ steps since the episode's start) and latch their crash mode.
     consecutive decisions, or the stroke passes ``d_L`` (a backup).  In crash mode it hands the decision to a
     crash-task controller (default ``soft-landing-feedback``, the best causal sensor-feedback law of the crash
     task), fed the crash task's basic observation rebuilt from the ride observation, its clock reading the time
-    since detection.  ``detected_s`` holds each system's detection time (NaN until it detects), for the false
-    alarm rate and the detection latency.
+    since detection, and commands its force less the flight suspension's spring force (:class:`SeatSpring`: the
+    crash task's seat has no spring, so its controller asks for the seat's whole support; the spring gives part
+    of it).  ``detected_s`` holds each system's detection time (NaN until it detects), for the false alarm rate
+    and the detection latency.
 
 ``ride-skyhook-onoff``, ``ride-hybrid``, ``ride-balance``
     The classical semi-active ride laws: on-off skyhook (a fixed on-force while the device can oppose the seat's
@@ -66,10 +68,11 @@ from the scored ones.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-from crashseat_env.physics.params import (MR_MAX_FORCE_N, MR_VISCOUS_NS_PER_M,
+from crashseat_env.physics.params import (DEFAULT_SEAT_MASS_KG, MR_MAX_FORCE_N, MR_VISCOUS_NS_PER_M,
                                               SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M, SUSPENSION_TRAVEL_M)
 from crashseat_env.physics.pulses import G
 from crashseat_env.tasks.ride_task import RIDE_OBS
@@ -353,9 +356,32 @@ class RideClippedOptimal(Policy):
         return clip_to_semiactive(desired, o["stroke_rate"], self.offstate_Ns_per_m)
 
 
+@dataclass(frozen=True)
+class SeatSpring:
+    """The flight suspension a switched controller's seat is built with (its settings, not sensed): the spring's
+    force on the seat at the sensed stroke, preload plus stiffness x stroke within the ride travel and held beyond
+    it (docs/MODEL.md, "Seat suspension for flight"), with the preload the weight the spring is set to carry: a
+    share ``preload_fraction`` of the stroking weight, the seat-pan weight sensed at 1 g plus the seat's own."""
+
+    stiffness_N_per_m: float = SUGGESTED_SUSPENSION_STIFFNESS_N_PER_M
+    travel_m: float = SUSPENSION_TRAVEL_M
+    preload_fraction: float = 1.0
+    seat_mass_kg: float = DEFAULT_SEAT_MASS_KG
+
+    def force_N(self, o: dict) -> np.ndarray:
+        """The spring's force (N, upward) from the decoded ride observation ``o``."""
+        preload = self.preload_fraction * (o["seat_pan_weight"] + G * self.seat_mass_kg)
+        return preload + self.stiffness_N_per_m * np.minimum(o["stroke"], self.travel_m)
+
+
+#: The ride task's default seat (its RideConfig's suspension and seat mass).
+DEFAULT_SEAT_SPRING = SeatSpring()
+
+
 class RideCrashSwitched(Policy):
     """Ride skyhook (or ``ride_policy``, a ride law) until a crash is detected, then a crash-task controller
-    (latched); see the module docstring.
+    (latched), its command less the seat spring's force (``spring``, the seat's settings; None: the crash part's
+    command as it is); see the module docstring.
 
     ``detect_floor_g`` None turns the acceleration detector off (``ride-switched`` detects by stroke only);
     ``detect_stroke_m`` None turns the stroke detector off."""
@@ -365,7 +391,7 @@ class RideCrashSwitched(Policy):
     def __init__(self, crash_policy: Policy, gain_Ns_per_m: float = SWITCHED_RIDE_GAIN_NS_PER_M,
                  detect_floor_g: float | None = DEFAULT_DETECT_FLOOR_G, detect_samples: int = DEFAULT_DETECT_SAMPLES,
                  detect_stroke_m: float | None = SUSPENSION_TRAVEL_M, name: str = "ride-crash-switched",
-                 ride_policy: Policy | None = None):
+                 ride_policy: Policy | None = None, spring: SeatSpring | None = DEFAULT_SEAT_SPRING):
         if getattr(crash_policy, "uses_scenario", False) or getattr(crash_policy, "observe", "basic") != "basic":
             raise ValueError(f"the crash controller must be causal and read the basic observation, got "
                              f"{getattr(crash_policy, 'name', crash_policy)!r}")
@@ -386,6 +412,9 @@ class RideCrashSwitched(Policy):
         self.detect_samples = int(detect_samples)
         self.detect_stroke_m = detect_stroke_m
         self.absorber = getattr(crash_policy, "absorber", "mrea")
+        if spring is not None and not isinstance(spring, SeatSpring):
+            raise ValueError(f"spring must be a SeatSpring or None, got {spring!r}")
+        self.spring = spring
         self.name = name
         self.detected_s = np.zeros(0)
         self._steps = np.zeros(0, dtype=np.int64)
@@ -413,6 +442,8 @@ class RideCrashSwitched(Policy):
         # the crash controller sees every decision (a controller with memory keeps its history)
         crash_force = np.asarray(self.crash_policy.act(crash_observation(obs, clock), scenario),
                                  dtype=np.float64).reshape(n)
+        if self.spring is not None:     # the crash part asks for the seat's whole support: the spring gives part
+            crash_force = np.clip(crash_force - self.spring.force_N(o), 0.0, MR_MAX_FORCE_N)
         self._steps += 1
         return np.where(crash, crash_force, self.ride.act(obs, scenario))
 
