@@ -32,15 +32,18 @@ PRETRAINED_MODELS = {"pretrained": PRETRAINED_DIR / "twin-edge" / "model.zip",
                      "pretrained-v1": PRETRAINED_DIR / "model.zip",
                      "pretrained-robust-v1": PRETRAINED_DIR / "robust" / "model.zip"}
 #: The version each plain name means now (its earlier versions are ``<name>-v<k>``), crash and ride controllers.
-PRETRAINED_VERSIONS = {"pretrained": 3, "pretrained-robust": 2, "pretrained-ride": 3}
+PRETRAINED_VERSIONS = {"pretrained": 3, "pretrained-robust": 2, "pretrained-ride": 4}
 PRETRAINED = PRETRAINED_MODELS["pretrained"]
-#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v1): ``pretrained-ride`` (v3, trained on v1's
-#: settled 6 s segments and the ``helicopter`` vibration preset: cloned from ``ride-crash-switched-co+pretrained``,
-#: then PPO; agents/configs/ride-crash-settled.toml), ``pretrained-ride-v2`` (the same preset on v0's 3 s
+#: Shipped controllers of the ride-and-crash task (CrashSeatRide-v1): ``pretrained-ride`` (v4, version 3's recipe
+#: with the spring-compensated teacher; agents/configs/ride-crash-compensated.toml), ``pretrained-ride-v3`` (trained
+#: on v1's settled 6 s segments and the ``helicopter`` vibration preset: cloned from
+#: ``ride-crash-switched-co+pretrained`` before the switched controllers subtracted the seat spring, then PPO;
+#: agents/configs/ride-crash-settled.toml), ``pretrained-ride-v2`` (the same preset on v0's 3 s
 #: segments; agents/configs/ride-crash-helicopter.toml) and ``pretrained-ride-v1`` (the ``tones`` preset, cloned
 #: from ``ride-crash-switched+pretrained``; agents/configs/ride-crash.toml).  They read the ride observation, so
 #: ``crashseat ride`` measures them, not ``crashseat evaluate`` (agents/pretrained/README.md).
-RIDE_PRETRAINED_MODELS = {"pretrained-ride": PRETRAINED_DIR / "ride-settled" / "model.zip",
+RIDE_PRETRAINED_MODELS = {"pretrained-ride": PRETRAINED_DIR / "ride-compensated" / "model.zip",
+                          "pretrained-ride-v3": PRETRAINED_DIR / "ride-settled" / "model.zip",
                           "pretrained-ride-v2": PRETRAINED_DIR / "ride-helicopter" / "model.zip",
                           "pretrained-ride-v1": PRETRAINED_DIR / "ride" / "model.zip"}
 

@@ -53,7 +53,7 @@ def parse_args(argv=None, prog: str | None = None):
     ap.add_argument("--no-final-eval", action="store_true", help="skip the final evaluation table")
     ap.add_argument("--export-pretrained", nargs="?", const="pretrained",
                     choices=("pretrained", "pretrained-robust", "pretrained-ride", "pretrained-v2", "pretrained-v1",
-                             "pretrained-robust-v1", "pretrained-ride-v2", "pretrained-ride-v1"),
+                             "pretrained-robust-v1", "pretrained-ride-v3", "pretrained-ride-v2", "pretrained-ride-v1"),
                     help="copy the best model into the folder of that shipped policy under agents/pretrained/ (a "
                          "plain name: its current version; pretrained-ride and its versions take a "
                          "ride-crash run): how the shipped policies are made")

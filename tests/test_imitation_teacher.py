@@ -29,9 +29,10 @@ SHORT_RIDE = {"segment_s": 0.6, "crash_probability": 1.0, "crash_time_range_s": 
 
 
 def _detector():
-    """A switched teacher whose crash part is a constant 6 kN (cheap; it reads the basic observation)."""
+    """A switched teacher whose crash mode commands a constant 6 kN (cheap; it reads the basic observation; the
+    command as it is, no spring subtracted)."""
     crash = CallablePolicy(lambda obs: np.full(len(obs), 6000.0), name="six-kN")
-    return RideCrashSwitched(crash)
+    return RideCrashSwitched(crash, spring=None)
 
 
 # ----------------------------------------------------------------------------- labels and weights

@@ -1,4 +1,5 @@
-"""The shipped ride-and-crash controller (agents/pretrained/ride-settled/; v2 in ride-helicopter/, v1 in ride/) loads as
+"""The shipped ride-and-crash controller (agents/pretrained/ride-compensated/; v3 in ride-settled/, v2 in ride-helicopter/,
+v1 in ride/) loads as
 a ride policy, is measured by the
 ride commands and is refused by the crash task's."""
 import json
@@ -36,10 +37,22 @@ def test_it_is_installed_with_its_recipe_and_is_not_a_crash_task_model():
     # trained on v1's settled segments: its config is the shipped recipe's, every key but the run folder
     assert meta["config"]["segment_s"] == 6.0 and "ride_settle_s" not in meta["config"]["ride_env"]
     assert RideConfig().ride_settle_s == "auto"
-    recipe_file = Path(agents_package.__file__).parent / "configs" / "ride-crash-settled.toml"
-    assert "agents/configs/ride-crash-settled.toml" in meta["command"]
+    recipe_file = Path(agents_package.__file__).parent / "configs" / "ride-crash-compensated.toml"
+    assert "agents/configs/ride-crash-compensated.toml" in meta["command"]
     recipe = TrainConfig.from_dict(tomllib.loads(recipe_file.read_text())).to_dict()
     assert {k: v for k, v in recipe.items() if k != "out"} == {k: v for k, v in meta["config"].items() if k != "out"}
+
+
+def test_its_third_version_stays_loadable_with_its_recipe():
+    old = RIDE_PRETRAINED_MODELS[NAME + "-v3"]
+    assert old.is_file() and old != RIDE_PRETRAINED_MODELS[NAME]
+    meta = json.loads(old.with_name("training_summary.json").read_text())
+    assert meta["env_id"] == RIDE_ENV_ID and meta["config"]["segment_s"] == 6.0
+    recipe_file = Path(agents_package.__file__).parent / "configs" / "ride-crash-settled.toml"
+    recipe = TrainConfig.from_dict(tomllib.loads(recipe_file.read_text())).to_dict()
+    assert {k: v for k, v in recipe.items() if k != "out"} == {k: v for k, v in meta["config"].items() if k != "out"}
+    policy = resolve(NAME + "-v3")
+    assert policy.observe == "ride" and policy.obs_rms.mean.shape == (60,)
 
 
 def test_its_second_version_stays_loadable_and_was_made_on_v0():

@@ -543,3 +543,37 @@ def test_the_crash_gap_note_splits_the_switched_controllers_loss():
     lower = "".join(rr.crash_gap_note({**data, "suspension_oracle": {"crash_lumbar_iarv_mean": 1.02}}))
     assert "(0.971x, lower: the spring's force" in lower
     assert rr.crash_gap_note({**data, "suspension_oracle": None}) == []
+
+
+def test_the_seat_spring_is_the_ride_tasks_and_the_models_own():
+    from crashseat_env.baselines.ride import DEFAULT_SEAT_SPRING
+    from crashseat_env.physics import dynamics as dyn
+    from crashseat_env.tasks.ride_task import RideConfig
+
+    cfg = RideConfig()
+    assert (DEFAULT_SEAT_SPRING.stiffness_N_per_m, DEFAULT_SEAT_SPRING.travel_m, DEFAULT_SEAT_SPRING.preload_fraction,
+            DEFAULT_SEAT_SPRING.seat_mass_kg) == (cfg.suspension_stiffness_N_per_m, cfg.suspension_travel_m,
+                                                   cfg.suspension_preload_fraction, cfg.seat_mass_kg)
+    model = dyn.build_model(rr.ride_model_params(SCENARIOS))
+    stroke = np.array([-0.01, 0.0, 0.02, 0.2])                    # above the ride position, in and beyond the travel
+    o = {"stroke": stroke, "seat_pan_weight": model.static_load_N[:, 3]}       # the sensed weight at 1 g
+    np.testing.assert_allclose(DEFAULT_SEAT_SPRING.force_N(o), dyn.suspension_force_N(model, stroke), rtol=1e-12)
+
+
+def test_a_switched_controller_commands_its_crash_part_less_the_spring():
+    from crashseat_env.baselines.ride import DEFAULT_SEAT_SPRING, RideCrashSwitched
+    from crashseat_env.evaluation.policy import CallablePolicy
+
+    params = make_params(occupant=["50M"] * 3, pulse="paper")
+    view = ScenarioView(params, np.zeros(3), 1e-3)
+    crash_part = CallablePolicy(lambda o: np.full(o.shape[0], 6000.0), name="6 kN")
+    compensated, plain = RideCrashSwitched(crash_part), RideCrashSwitched(crash_part, spring=None)
+    obs = _obs(np.random.default_rng(2), 3, floor_acceleration=80.0, stroke=[0.0, 0.03, 0.3], seat_pan_weight=700.0)
+    for p in (compensated, plain):
+        p.reset(view)
+        p.act(obs, view)                                          # the detector's first sample above 4 g
+    f_plain, f_comp = plain.act(obs, view), compensated.act(obs, view)
+    np.testing.assert_array_equal(f_plain, 6000.0)
+    np.testing.assert_allclose(f_comp, 6000.0 - DEFAULT_SEAT_SPRING.force_N(decode_ride(obs)), rtol=1e-12)
+    with pytest.raises(ValueError, match="spring must be a SeatSpring"):
+        RideCrashSwitched(crash_part, spring=16e3)

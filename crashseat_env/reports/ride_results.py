@@ -65,10 +65,10 @@ RIDE_CONTROLLERS = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched"
 #: The second ride table of RESULTS: the controllers measured again on the ``helicopter`` vibration preset (the
 #: rotor with a 1/rev tone and manoeuvre content, where semi-active control can win; docs/MODEL.md), the
 #: clipped-optimal law (tuned there) and its switched controller among them, that controller's diagnostic twin
-#: told each crash's onset (what detection costs), and the learned controller's current version (v1's settled
-#: segments) beside its second (v0's 3 s segments), both trained there.
+#: told each crash's onset (what detection costs), and the learned controller's current version (cloned from the
+#: spring-compensated teacher) beside its third (the uncompensated teacher), both trained there on v1's segments.
 HELICOPTER_CONTROLLERS = ("ride-skyhook", "ride-clipped-optimal", "ride-crash-switched-co+pretrained",
-                          "ride-known-onset-co+pretrained", "pretrained-ride", "pretrained-ride-v2")
+                          "ride-known-onset-co+pretrained", "pretrained-ride", "pretrained-ride-v3")
 HELICOPTER_ENV = {"vibration": {"preset": "helicopter"}}
 #: The controllers whose targets a RESULTS ride table states (those it measured).
 TARGET_CONTROLLERS = ("pretrained-ride", "ride-crash-switched+pretrained", "ride-crash-switched",
@@ -616,8 +616,9 @@ def crash_gap_note(data: dict) -> list[str]:
     return [f"Where the crash figure of `{DETECTION_PAIR[0]}` ({switched:.3f}) loses to its own crash part alone "
             f"(`pretrained`, crash-only, {alone:.3f}; {switched / alone:.3f}x): told each onset instead of detecting "
             f"it (`{DETECTION_PAIR[1]}`, a privileged diagnostic) it scores {known:.3f}, so detection costs "
-            f"{switched / known:.3f}x; the rest, {known / alone:.3f}x, is the crash part meeting its crash on the "
-            "moving, vibrating suspension (its training's crashes start from the 1 g rest without a spring). "
+            f"{switched / known:.3f}x; the rest, {known / alone:.3f}x, is what meeting its crash on the moving, "
+            "vibrating, sprung seat does to the crash part (its training's crashes start from the 1 g rest without a "
+            "spring; the switched controller subtracts the spring's force from its command). "
             f"{'The seat itself allows better' if spring < 1 else 'The seat itself costs a crash too'}: the oracle "
             f"on the flight suspension from the 1 g rest scores {on_spring:.3f} "
             f"against {oracle:.3f} crash-only ({spring:.3f}x, {effect}).", ""]
