@@ -20,7 +20,9 @@ steps since the episode's start) and latch their crash mode.
 ``ride-switched``
     The report's switched idea (ARL-TR-6892 eq. 3: soft damping for low transmissibility, hard once the
     stroke passes ``d_L``): soft while the stroke stays within ``d_L`` (the 40 mm ride travel), then, latched,
-    the crash task's ``vlea`` law (the tuned per-occupant fixed load) for the rest of the episode.  "Soft" is
+    the crash task's ``vlea`` law (the tuned per-occupant fixed load) for the rest of the episode, its command as
+    it is (the spring not subtracted: detected only once the stroke is past the ride travel, the fixed load with
+    the spring subtracted hit the end-stop in 18 of RESULTS' 24 tones crashes, against 8 with it kept).  "Soft" is
     the skyhook at :data:`SWITCHED_RIDE_GAIN_NS_PER_M`, 0 by its sweep: the off-state seat.
 ``ride-crash-switched``
     Soft (as ``ride-switched``) with a crash detector: crash mode, latched, once the floor's sensed upward acceleration
@@ -494,8 +496,8 @@ def get_ride_policy(name: str, crash_policy: Policy | None = None) -> Policy:
         return RideFlea()
     if name == "ride-skyhook":
         return RideSkyhook()
-    if name == "ride-switched":
-        return RideCrashSwitched(crash_policy or tuned("vlea"), detect_floor_g=None, name="ride-switched")
+    if name == "ride-switched":     # the command as it is: detected past the ride travel, a fixed load brakes late
+        return RideCrashSwitched(crash_policy or tuned("vlea"), detect_floor_g=None, name="ride-switched", spring=None)
     if name == "ride-crash-switched":
         return RideCrashSwitched(crash_policy or tuned("soft-landing-feedback"))
     if name == "ride-skyhook-onoff":

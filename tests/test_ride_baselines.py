@@ -577,3 +577,9 @@ def test_a_switched_controller_commands_its_crash_part_less_the_spring():
     np.testing.assert_allclose(f_comp, 6000.0 - DEFAULT_SEAT_SPRING.force_N(decode_ride(obs)), rtol=1e-12)
     with pytest.raises(ValueError, match="spring must be a SeatSpring"):
         RideCrashSwitched(crash_part, spring=16e3)
+
+
+def test_only_the_stroke_detected_switch_keeps_its_crash_parts_command():
+    assert get_ride_policy("ride-switched").spring is None
+    for name in ("ride-crash-switched", "ride-crash-switched-co", "ride-crash-switched-sky", "ride-known-onset-co"):
+        assert get_ride_policy(name).spring is not None, name
