@@ -583,3 +583,9 @@ def test_only_the_stroke_detected_switch_keeps_its_crash_parts_command():
     assert get_ride_policy("ride-switched").spring is None
     for name in ("ride-crash-switched", "ride-crash-switched-co", "ride-crash-switched-sky", "ride-known-onset-co"):
         assert get_ride_policy(name).spring is not None, name
+
+
+def test_a_section_on_another_device_says_which_and_that_nothing_was_retuned():
+    assert rr._device_note({"env_kwargs": {"vibration": {"preset": "helicopter"}}}) == ""
+    note = rr._device_note({"env_kwargs": rr.YIELD_ENV})
+    assert "`mr-yield`" in note and "not retuned" in note

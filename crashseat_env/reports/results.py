@@ -151,6 +151,10 @@ def write(docs_dir=None, policy_spec: str = "pretrained") -> dict:
     data["ride_helicopter"] = ride_results.measure(ride_results.HELICOPTER_CONTROLLERS, sweep=False,
                                                    env_kwargs=ride_results.HELICOPTER_ENV, suspension_bound=True)
     L += ride_results.section(data["ride_helicopter"], title="Ride and crash on the helicopter spectrum")
+    data["ride_yield"] = ride_results.measure(ride_results.YIELD_CONTROLLERS, sweep=False,
+                                              env_kwargs=ride_results.YIELD_ENV)
+    L += ride_results.section(data["ride_yield"],
+                              title="Ride and crash on the helicopter spectrum with the sourced off-state yield")
     for gname in ("default", "held-out"):
         d = data[gname]
         L += [f"## {gname} grid", "", "```", format_table(d["records"], d["summary"]), "```", ""]

@@ -70,6 +70,11 @@ RIDE_CONTROLLERS = ("ride-passive", "ride-flea", "ride-skyhook", "ride-switched"
 HELICOPTER_CONTROLLERS = ("ride-skyhook", "ride-clipped-optimal", "ride-crash-switched-co+pretrained",
                           "ride-known-onset-co+pretrained", "pretrained-ride", "pretrained-ride-v3")
 HELICOPTER_ENV = {"vibration": {"preset": "helicopter"}}
+#: The third ride table of RESULTS: the helicopter spectrum again on the sourced off-state yield (the ``mr-yield``
+#: device preset), for the best ride yardstick, its switched controller and the learned controller, whose gains
+#: and training are the default (``ideal``) device's.
+YIELD_CONTROLLERS = ("ride-clipped-optimal", "ride-crash-switched-co+pretrained", "pretrained-ride")
+YIELD_ENV = {**HELICOPTER_ENV, "device": "mr-yield"}
 #: The controllers whose targets a RESULTS ride table states (those it measured).
 TARGET_CONTROLLERS = ("pretrained-ride", "ride-crash-switched+pretrained", "ride-crash-switched",
                       "ride-clipped-optimal", "ride-crash-switched-co+pretrained")
@@ -164,9 +169,7 @@ def flight_settle_s(scenarios: list[dict], env_kwargs: dict | None = None) -> fl
     (:func:`crashseat_env.physics.ride.settle_time_s`, start-up transient down to 2 % by the suspension's mode and the
     W_k filter's) over the batch's occupants and equipment on the suspension of ``env_kwargs`` (the ride task's
     defaults), so that every record starts settled.  One value for the batch: the env takes one ``ride_settle_s``."""
-    from crashseat_env.physics.params import make_params
     from crashseat_env.physics.ride import settle_time_s
-    from crashseat_env.tasks.ride_task import RideConfig
 
     combos = sorted({(s["occupant"], float(s.get("equipment_kg", 0.0))) for s in scenarios})
     p = ride_model_params([{"occupant": o, "equipment_kg": e, "pulse": "paper"} for o, e in combos], env_kwargs)
@@ -690,6 +693,16 @@ def targets(data: dict, spec: str) -> list[tuple[str, str, bool]]:
     return out
 
 
+def _device_note(data: dict) -> str:
+    """The section's sentence on a non-default MR device (empty for the default one)."""
+    device = (data.get("env_kwargs") or {}).get("device")
+    if device is None:
+        return ""
+    return (f" The MR device is `{device}` (docs/MODEL.md's device presets: its off-state yield, which no command "
+            "removes); the yardsticks' gains were tuned, and the learned controller trained, on the default "
+            "(`ideal`) device, and are not retuned here.")
+
+
 def section(data: dict, title: str = "Ride and crash") -> list[str]:
     """The RESULTS.md section (Markdown lines) of one :func:`measure` (its vibration preset named)."""
     flight_s = data["controllers"][0]["flight_s"] if data["controllers"] else 0.0
@@ -702,7 +715,7 @@ def section(data: dict, title: str = "Ride and crash") -> list[str]:
          f"crashes), each arriving at a random moment of a 3 s segment. A controller responds at its first command "
          f"of at least {data['response_force_N'] / 1e3:g} kN; a false alarm is such a command in a flight without a "
          f"crash. `+pretrained`: the switched controller with the shipped learned crash policy as its crash part. "
-         f"Measured by `crashseat results` (`crashseat ride` for any controller).", "",
+         f"Measured by `crashseat results` (`crashseat ride` for any controller).{_device_note(data)}", "",
          format_table(data), ""]
     best_name, _ = best_crash_only(data)
     if data.get("sweep"):
