@@ -91,30 +91,22 @@ def make_sb3_vec_env(num_envs: int = 1, **kwargs):
     return CrashSeatSB3VecEnv(num_envs, **kwargs)
 
 
-#: Names of the package face imported on first use (so that ``import crashseat_env`` stays light).
-_LAZY_NAMES = ("EnvConfig", "CrashSeatVectorEnv", "CrashSeatEnv", "CrashSeatRideVectorEnv", "CrashSeatRideEnv",
-               "Policy", "make_params")
+#: Names of the package face imported on first use (so that ``import crashseat_env`` stays light): name -> the
+#: module (under this package) that defines it.
+_LAZY_NAMES = {"EnvConfig": "tasks.config", "CrashSeatVectorEnv": "envs.env", "CrashSeatEnv": "envs.env",
+               "CrashSeatRideVectorEnv": "envs.ride_env", "CrashSeatRideEnv": "envs.ride_env",
+               "Policy": "evaluation.policy", "make_params": "physics.params"}
 
 
 def __getattr__(name: str):
     """The face's names of :data:`_LAZY_NAMES`, imported on first use: the environments (``envs/``), their typed
     arguments (``tasks/config.py``), the policy interface (``evaluation/policy.py``) and the parameter builder
     (``physics/params.py``)."""
-    if name == "EnvConfig":
-        from crashseat_env.tasks.config import EnvConfig as value
-    elif name in ("CrashSeatVectorEnv", "CrashSeatEnv"):
-        from crashseat_env.envs import env as module
-        value = getattr(module, name)
-    elif name in ("CrashSeatRideVectorEnv", "CrashSeatRideEnv"):
-        from crashseat_env.envs import ride_env as module
-        value = getattr(module, name)
-    elif name == "Policy":
-        from crashseat_env.evaluation.policy import Policy as value
-    elif name == "make_params":
-        from crashseat_env.physics.params import make_params as value
-    else:
+    if name not in _LAZY_NAMES:
         raise AttributeError(f"module 'crashseat_env' has no attribute {name!r}")
-    return value
+    import importlib
+
+    return getattr(importlib.import_module(f"{__name__}.{_LAZY_NAMES[name]}"), name)
 
 
 def __dir__():
