@@ -29,8 +29,9 @@ Method (documented in docs/MODEL.md, section 11):
   epigraph form of the minimax problem (``min z`` subject to ``lumbar(t_j) <= z`` for every
   1 ms sample, stroke within the limit), i.e. the classic SL1QP/SLP scheme for minimax problems:
   each round linearises the per-sample lumbar loads and the peak stroke by forward finite
-  differences (step ``fd_step`` of the 15 kN range), solves the LP (``scipy.optimize.linprog``,
-  HiGHS) with the stroke constraint as an exact l1 penalty (weight ``penalty``), and accepts the
+  differences (step ``fd_step`` of the 15 kN range), solves the LP (HiGHS as
+  ``linprog`` calls it: :mod:`crashseat_env.baselines.lp`) with the stroke constraint as an exact
+  l1 penalty (weight ``penalty``), and accepts the
   step when the actual merit ``max_j lumbar_j + penalty * violation`` falls by at least
   ``accept_ratio`` of the predicted fall; the trust region halves on poor steps and doubles on
   good ones.  It stops when the radius drops below ``tr_min``, the predicted fall below
@@ -81,16 +82,18 @@ from crashseat_env.physics.params import SimParams
 from crashseat_env.physics.rollout import DEFAULT_HORIZON_S, full_stroke_constant_force, rollout_loads
 
 from .base import Policy, ScenarioView
+from .lp import solve_lp
 
 #: Bump when the method changes in a way the settings do not show (part of every cache key).
 METHOD_VERSION = 2
 
 #: Modules whose source text is the physics fingerprint of a cache key (the simulator, its compiled kernel -- the
 #: default backend, which the oracle runs --, the parameter tables, the pulses, the injury summary, the rollout loop,
-#: and this module).
+#: this module and its LP solve, :mod:`crashseat_env.baselines.lp`).
 PHYSICS_MODULES = ("crashseat_env.physics.dynamics", "crashseat_env.physics.kernel", "crashseat_env.physics.leg",
                    "crashseat_env.physics.params", "crashseat_env.physics.pulses", "crashseat_env.physics.injury",
-                   "crashseat_env.physics.rollout", "crashseat_env.baselines.oracle")
+                   "crashseat_env.physics.rollout", "crashseat_env.baselines.oracle",
+                   "crashseat_env.baselines.lp")
 
 #: How far below the bound a causal controller may score (a fraction of the oracle's peak) before the score is
 #: refused as broken: the bound is a local optimum, and refining its schedule class moved single scenarios by at
@@ -572,8 +575,6 @@ class _Problem:
         self.cand = np.clip(self.x + d, 0.0, 1.0)
 
     def _lp_step(self):
-        from scipy.optimize import linprog
-
         k = self.k
         phi, fvec, con = self.base
         gf, gc = self.jac
@@ -594,14 +595,15 @@ class _Problem:
         c[k] = 1.0
         c[k + 1] = self.s.penalty if con is not None else 0.0
         r = self.radius
-        bounds = [(max(-r, -xi), min(r, 1.0 - xi)) for xi in self.x]
+        lb = np.r_[np.maximum(-r, -self.x), -np.inf, 0.0]
+        ub = np.r_[np.minimum(r, 1.0 - self.x), np.inf, np.inf if con is not None else 0.0]
         if self.fixed is not None:
-            bounds = [(0.0, 0.0) if np.isfinite(f) else b for f, b in zip(self.fixed, bounds)]
-        bounds += [(None, None), (0.0, None if con is not None else 0.0)]
-        res = linprog(c, A_ub=A, b_ub=b, bounds=bounds, method="highs")
-        if res.status != 0:
+            pinned = np.nonzero(np.isfinite(self.fixed))[0]
+            lb[pinned] = ub[pinned] = 0.0
+        res = solve_lp(c, A, b, lb, ub)
+        if res is None:
             return None, None
-        return res.x[:k], float(res.fun)
+        return res[0][:k], res[1]
 
     def result(self) -> dict:
         best = self.best if self.best is not None else self.best_feasible

@@ -129,33 +129,40 @@ def test_a_model_with_mr_lag_steps_unfused_and_gives_the_same_numbers():
         assert np.ascontiguousarray(got[k]).tobytes() == np.ascontiguousarray(ref[k]).tobytes(), k
 
 
-def test_the_oracle_benchmark_times_both_backends_to_the_same_bounds():
+def test_the_oracle_benchmark_times_every_configuration_to_the_same_bounds():
     from crashseat_env.bench import oracle as bench
 
     params = bench.validation_params(1)
-    runs = [bench.measure(params, backend, max_rounds=2, starts="constant-ideal") for backend in bench.BACKENDS]
-    assert runs[0]["peaks_N"] == runs[1]["peaks_N"]                  # the substituted rollouts change no number
+    runs = [bench.measure(params, backend, lp_path, max_rounds=2, starts="constant-ideal")
+            for backend, lp_path in bench.RUNS]
+    assert all(r["peaks_N"] == runs[0]["peaks_N"] for r in runs)     # the substitutions change no number
     assert all(r["lp_calls"] > 0 and 0 < r["lp_seconds"] < r["seconds"] for r in runs)
     from crashseat_env.physics import rollout
-    from crashseat_env.baselines import oracle
+    from crashseat_env.baselines import lp, oracle
 
-    assert oracle.rollout_loads is rollout.rollout_loads              # the substitution ends with the measurement
+    assert oracle.rollout_loads is rollout.rollout_loads              # the substitutions end with the measurement
+    assert oracle.solve_lp is lp.solve_lp
 
 
 def test_the_oracle_benchmark_section_reports_its_verdicts():
     from crashseat_env.bench import oracle as bench
     from crashseat_env.baselines.oracle import OracleSettings
 
-    def results(numpy_s, same=True):
+    def results(before_s, same=True):
         run = {"crashes": 48, "rounds": 900, "lp_calls": 800, "peaks_N": [1.0]}
         return {"command": "", "date": "d", "code": "c", "crashes": 48, "same_bounds": same,
-                "settings": OracleSettings().as_dict(),
+                "settings": OracleSettings().as_dict(), "lp_backend": "highs-direct",
                 "machine": {"platform": "p", "cpu": "x", "cpu_count": 2, "load_average_at_start": [0, 0, 0],
                             "numpy": "n", "scipy": "s"},
-                "runs": [dict(run, backend="numba", seconds=10.0, seconds_per_crash=10 / 48, lp_seconds=6.0),
-                         dict(run, backend="numpy", seconds=numpy_s, seconds_per_crash=numpy_s / 48, lp_seconds=6.0)]}
+                "runs": [dict(run, backend="numba", lp_path="highs-direct", seconds=10.0, seconds_per_crash=10 / 48,
+                              lp_seconds=6.0),
+                         dict(run, backend="numba", lp_path="linprog", seconds=16.0, seconds_per_crash=16 / 48,
+                              lp_seconds=12.0),
+                         dict(run, backend="numpy", lp_path="linprog", seconds=before_s,
+                              seconds_per_crash=before_s / 48, lp_seconds=12.0)]}
 
     text = bench.render_section(results(30.0))
-    assert "3.00x: **MISSED**" in text and "identical, bit for bit" in text and "60% of the compiled run" in text
+    assert "3.00x: **MISSED**" in text and "identical, bit for bit" in text and "60% of the default run" in text
+    assert "an LP 2.00x faster" in text and "4.50x shorter" in text
     assert "**met**" in bench.render_section(results(150.0))
     assert "NOT identical" in bench.render_section(results(30.0, same=False))

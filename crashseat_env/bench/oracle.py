@@ -4,17 +4,19 @@ This module owns the oracle benchmark and the ``oracle`` section of ``docs/BENCH
 :func:`crashseat_env.common.io.write_section`; no hand-typed figure).  It measures, in one run, the seconds per
 crash of :func:`crashseat_env.baselines.oracle.solve_batch` (the default settings: four starts, 33 knots) on the
 48 validation crashes a training run selects by (``agents.selection.validation_grid`` of train.py's defaults),
-solved from nothing (a cold cache: ``solve_batch`` neither reads nor writes one), with the schedule rollouts on
-each simulator backend:
+solved from nothing (a cold cache: ``solve_batch`` neither reads nor writes one), in three configurations
+(:data:`RUNS`: the schedule rollouts' simulator backend and the LPs' path):
 
-* ``numba``, the default: the compiled kernel's lean loop (``kernel.rollout_loads``);
-* ``numpy``: the same optimiser with every rollout on the NumPy reference step (``rollout.rollout_loads(...,
-  backend="numpy")``, substituted for this measurement only), the oracle as it ran before the compiled step.
+* ``numba`` and ``highs-direct``, the default: the compiled kernel's lean loop (``kernel.rollout_loads``) and the
+  LPs handed to SciPy's HiGHS directly (:mod:`crashseat_env.baselines.lp`);
+* ``numba`` and ``linprog``: the LPs through ``scipy.optimize.linprog`` itself, as before the direct path;
+* ``numpy`` and ``linprog``: every rollout on the NumPy reference step too (``rollout.rollout_loads(...,
+  backend="numpy")``), the oracle as it ran before the compiled step.
 
-Both backends give the same bounds bit for bit (tests/test_oracle_fast.py); the run checks it again on its own
-crashes.  Each solve is timed whole, and the time inside ``scipy.optimize.linprog`` (the trust-region LPs, one per
-scenario per round) beside it, so the section says what the rest of the time is.  The JIT is warmed on two crashes
-first (its cost is the kernel section's).
+The substitutions hold for that measurement only.  All three give the same bounds bit for bit
+(tests/test_oracle_fast.py, tests/test_oracle_lp.py); the run checks it again on its own crashes.  Each solve is
+timed whole, and the time inside the LP solves (one per scenario per round) beside it, so the section says what
+the rest of the time is.  The JIT is warmed on two crashes first (its cost is the kernel section's).
 """
 from __future__ import annotations
 
@@ -35,7 +37,9 @@ from .simulator import code_version, machine_info
 SECTION = "oracle"
 DEFAULT_CRASHES = 48
 QUICK_CRASHES, QUICK_MAX_ROUNDS = 4, 5
-BACKENDS = ("numba", "numpy")
+#: The measured configurations: (rollouts' simulator backend, LP path); the first is the default, the last the
+#: oracle before the compiled step.
+RUNS = (("numba", "highs-direct"), ("numba", "linprog"), ("numpy", "linprog"))
 #: the compiled step issue's target: seconds per crash at least this many times fewer than before the kernel
 SPEEDUP_TARGET = 10.0
 
@@ -72,53 +76,53 @@ def _rollouts_on(backend: str):
 
 
 @contextlib.contextmanager
-def _lp_timer(totals: dict):
-    """Time every ``scipy.optimize.linprog`` call into ``totals`` (seconds and calls)."""
-    import scipy.optimize
+def _lps_on(path: str, totals: dict):
+    """The oracle's LPs through ``path`` (``highs-direct``: :func:`crashseat_env.baselines.lp.solve_lp`'s
+    default; ``linprog``: ``scipy.optimize.linprog`` itself), every solve timed into ``totals``."""
+    from crashseat_env.baselines import lp, oracle
 
-    real = scipy.optimize.linprog
-
-    def timed(*args, **kwargs):
+    def timed(c, A, b, lb, ub):
         t0 = time.perf_counter()
         try:
-            return real(*args, **kwargs)
+            return lp.solve_lp(c, A, b, lb, ub, direct=path == "highs-direct")
         finally:
             totals["lp_s"] += time.perf_counter() - t0
             totals["lp_calls"] += 1
 
-    with mock.patch.object(scipy.optimize, "linprog", timed):
+    with mock.patch.object(oracle, "solve_lp", timed):
         yield
 
 
-def measure(params, backend: str, **settings) -> dict:
-    """One cold solve of every crash of ``params`` with the rollouts on ``backend``: seconds, LP seconds, bounds."""
+def measure(params, backend: str, lp_path: str = "highs-direct", **settings) -> dict:
+    """One cold solve of every crash of ``params`` with the rollouts on ``backend`` and the LPs through
+    ``lp_path``: seconds, LP seconds, bounds."""
     from crashseat_env.baselines import oracle
 
     totals = {"lp_s": 0.0, "lp_calls": 0}
-    with _rollouts_on(backend), _lp_timer(totals):
+    with _rollouts_on(backend), _lps_on(lp_path, totals):
         t0 = time.perf_counter()
         results = oracle.solve_batch(params, **settings)
         seconds = time.perf_counter() - t0
-    return {"backend": backend, "crashes": params.n, "seconds": seconds, "seconds_per_crash": seconds / params.n,
-            "lp_seconds": totals["lp_s"], "lp_calls": totals["lp_calls"],
+    return {"backend": backend, "lp_path": lp_path, "crashes": params.n, "seconds": seconds,
+            "seconds_per_crash": seconds / params.n, "lp_seconds": totals["lp_s"], "lp_calls": totals["lp_calls"],
             "rounds": int(sum(r["iterations"] for r in results)),
             "peaks_N": [float(r["peak_lumbar_N"]) for r in results]}
 
 
 def run_benchmark(crashes: int = DEFAULT_CRASHES, max_rounds: int | None = None, command: str = "") -> dict:
-    from crashseat_env.baselines import oracle
+    from crashseat_env.baselines import lp, oracle
 
     settings = {} if max_rounds is None else {"max_rounds": max_rounds}
     params = validation_params(crashes)
     results = {"command": command, "date": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code": code_version(),
                "machine": machine_info(), "crashes": crashes, "settings": oracle.OracleSettings(**settings).as_dict(),
-               "runs": []}
+               "lp_backend": lp.backend(), "runs": []}
     _log("[oracle] warm-up: two crashes (the JIT) ...")
     oracle.solve_batch(params.select(np.arange(min(2, params.n))), max_rounds=2)
-    for backend in BACKENDS:
-        _log(f"[oracle] {crashes} crashes, rollouts on {backend} ...")
-        r = measure(params, backend, **settings)
-        _log(f"[oracle] {backend}: {r['seconds']:.1f} s, {r['seconds_per_crash']:.2f} s per crash, "
+    for backend, lp_path in RUNS:
+        _log(f"[oracle] {crashes} crashes, rollouts on {backend}, LPs through {lp_path} ...")
+        r = measure(params, backend, lp_path, **settings)
+        _log(f"[oracle] {backend} + {lp_path}: {r['seconds']:.1f} s, {r['seconds_per_crash']:.2f} s per crash, "
              f"LP {r['lp_seconds'] / r['seconds']:.0%}")
         results["runs"].append(r)
     peaks = [r["peaks_N"] for r in results["runs"]]
@@ -127,7 +131,7 @@ def run_benchmark(crashes: int = DEFAULT_CRASHES, max_rounds: int | None = None,
 
 
 def render_section(results: dict) -> str:
-    runs = {r["backend"]: r for r in results["runs"]}
+    runs = {(r["backend"], r["lp_path"]): r for r in results["runs"]}
     m = results["machine"]
     s = results["settings"]
     L = ["## Oracle bound", "",
@@ -136,32 +140,41 @@ def render_section(results: dict) -> str:
          f"* Date: {results['date']}",
          f"* Machine: {m['platform']}; CPU: {m['cpu']}; {m['cpu_count']} CPU(s) visible; load average (1, 5, 15 "
          f"min) {m['load_average_at_start']} at start",
-         f"* Code: commit {results['code']}; NumPy {m['numpy']}, SciPy {m['scipy']}",
+         f"* Code: commit {results['code']}; NumPy {m['numpy']}, SciPy {m['scipy']}; the LP solve's path in this "
+         f"process: `{results['lp_backend']}` (`crashseat_env.baselines.lp.backend()`)",
          f"* `oracle.solve_batch` from nothing (no cache read or written) on the first {results['crashes']} crashes of "
          "a training run's validation set (train.py's defaults: Latin hypercube over the training ranges), one "
          f"batch; settings: {s['knots']} knots, starts {s['starts']}, at most {s['max_rounds']} rounds per stage, "
-         f"{s['restarts']} restarts. The JIT was warmed first (its cost: the kernel section). One solve per backend, "
-         "one after the other, in this run.",
-         "", "| rollouts on | seconds | seconds per crash | optimiser rounds | LPs | time in the LPs |",
-         "|---|---:|---:|---:|---:|---:|"]
-    for b in BACKENDS:
-        r = runs[b]
-        L.append(f"| `{b}` | {r['seconds']:.1f} | {r['seconds_per_crash']:.2f} | {r['rounds']:,} | {r['lp_calls']:,} "
-                 f"| {r['lp_seconds']:.1f} s ({r['lp_seconds'] / r['seconds']:.0%}) |")
-    nb, npy = runs["numba"], runs["numpy"]
-    ratio = npy["seconds"] / nb["seconds"]
-    rest = {b: runs[b]["seconds"] - runs[b]["lp_seconds"] for b in BACKENDS}
-    L += ["", f"The bounds of the two runs are {'identical, bit for bit' if results['same_bounds'] else 'NOT identical'}."
-          f" The compiled rollouts make a solve {ratio:.2f}x faster; outside the LPs, {rest['numpy']:.1f} s against "
-          f"{rest['numba']:.1f} s ({rest['numpy'] / rest['numba']:.2f}x). The LPs (`scipy.optimize.linprog`, HiGHS, "
-          f"one per scenario and round: {nb['lp_seconds'] / nb['lp_calls'] * 1e3:.2f} ms each) take "
-          f"{nb['lp_seconds'] / nb['seconds']:.0%} of the compiled run and are the same work on both.", "",
+         f"{s['restarts']} restarts. The JIT was warmed first (its cost: the kernel section). One solve per "
+         "configuration, one after the other, in this run: the rollouts' simulator backend, and the LPs handed to "
+         "SciPy's HiGHS directly (`highs-direct`, the default) or through `scipy.optimize.linprog`.",
+         "", "| rollouts on | LPs through | seconds | seconds per crash | optimiser rounds | LPs | time in the LPs "
+         "| ms per LP |", "|---|---|---:|---:|---:|---:|---:|---:|"]
+    for key in RUNS:
+        r = runs[key]
+        L.append(f"| `{key[0]}` | `{key[1]}` | {r['seconds']:.1f} | {r['seconds_per_crash']:.2f} | {r['rounds']:,} "
+                 f"| {r['lp_calls']:,} | {r['lp_seconds']:.1f} s ({r['lp_seconds'] / r['seconds']:.0%}) "
+                 f"| {r['lp_seconds'] / max(r['lp_calls'], 1) * 1e3:.2f} |")
+    new, linprog, before = (runs[key] for key in RUNS)
+    ratio = before["seconds"] / new["seconds"]
+    rest = {key: runs[key]["seconds"] - runs[key]["lp_seconds"] for key in RUNS}
+    L += ["", f"The bounds of the three runs are "
+          f"{'identical, bit for bit' if results['same_bounds'] else 'NOT identical'}. Against the oracle before the "
+          f"compiled step (the last row) a solve is {ratio:.2f}x faster: the compiled rollouts make the time outside "
+          f"the LPs {rest[RUNS[2]] / rest[RUNS[1]]:.2f}x shorter ({rest[RUNS[1]]:.1f} s against "
+          f"{rest[RUNS[2]]:.1f} s), and the direct path makes an LP "
+          f"{(linprog['lp_seconds'] / linprog['lp_calls']) / (new['lp_seconds'] / new['lp_calls']):.2f}x faster "
+          f"(the same HiGHS, options and model; `linprog`'s input checks, sparse conversion and per-call option "
+          f"validation are what it skips). The LPs still take {new['lp_seconds'] / new['seconds']:.0%} of the "
+          "default run: HiGHS's own solve of each dense LP (about 110 rows of 35 columns), with presolve, as "
+          "`linprog` sets it; another solver or option would return another optimal vertex of these degenerate "
+          "LPs and move the bounds.", "",
           f"Target: at least {SPEEDUP_TARGET:g}x fewer seconds per crash than before the compiled step. The code of "
-          "that time is not in this run; its rollouts are the `numpy` row, so this run measures "
-          f"{ratio:.2f}x: **MISSED** ({nb['seconds_per_crash']:.2f} s per crash against "
-          f"{npy['seconds_per_crash']:.2f} s)." if ratio < SPEEDUP_TARGET else
+          "that time is not in this run; its rollouts and LPs are the last row, so this run measures "
+          f"{ratio:.2f}x: **MISSED** ({new['seconds_per_crash']:.2f} s per crash against "
+          f"{before['seconds_per_crash']:.2f} s)." if ratio < SPEEDUP_TARGET else
           f"Target: at least {SPEEDUP_TARGET:g}x fewer seconds per crash than before the compiled step: {ratio:.2f}x "
-          "against the `numpy` row: **met**."]
+          "against the last row: **met**."]
     return "\n".join(L) + "\n"
 
 
