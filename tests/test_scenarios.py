@@ -161,6 +161,26 @@ def test_episode_rows_must_hold_every_field():
         update_systems_from(model, [], [(np.array([0]), good, np.array([0]))])
 
 
+@pytest.mark.parametrize("n", [3, 40])         # a reset's few rows, and a batch's many (checked in NumPy)
+def test_bad_episode_rows_and_indices_are_refused_for_few_and_many_systems(n):
+    from crashseat_env.physics import dynamics as dyn
+    from crashseat_env.physics.params import make_params
+
+    model = dyn.build_model(make_params(occupant=["5F", "95M"] * (n // 2) + ["50M"] * (n % 2), absorber="mrea"))
+    idx = np.arange(n)
+    for name, bad, message in (("pulse_table_dt_s", 0.0, "pulse table step must be positive"),
+                               ("pulse_table_dt_s", np.nan, "pulse table step must be positive"),
+                               ("mr_lag_s", np.inf, "mr_lag_s must be finite and non-negative")):
+        fields = {key: np.array(getattr(model.params, key), copy=True) if isinstance(getattr(model.params, key),
+                                                                                      np.ndarray)
+                  else getattr(model.params, key) for key in EPISODE_FIELDS}
+        fields[name][n - 1] = bad
+        with pytest.raises(ValueError, match=message):
+            update_systems_from(model, [], [(idx, fields, idx)])
+    with pytest.raises(ValueError, match=rf"indices must be in \[0, {n}\)"):
+        update_systems_from(model, [(np.r_[idx[1:], n], model, idx)])
+
+
 def test_a_reset_option_that_randomisation_would_replace_is_an_error():
     env = CrashSeatVectorEnv(3, randomize=True)
     env.reset(seed=0)
