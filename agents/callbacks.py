@@ -99,7 +99,7 @@ def ride_validation(policy, c: TrainConfig, seed: int = VALIDATION_SEED) -> dict
     better) is minus the mean episode return, the training objective itself: crash terms plus the ride term.
     Played by :func:`crashseat_env.evaluation.runner.play`: the policy's calls are checked and it sees the clock, not
     the scenario's parameters (a learned policy declares no ``uses_scenario``)."""
-    n = c.validation_scenarios
+    n = c.selection.validation_scenarios
     env = CrashSeatRideVectorEnv(n, action_space="newtons", autoreset_mode=AutoresetMode.NEXT_STEP, **c.env_kwargs())
     obs, _ = env.reset(seed=seed)
     played = play(env, policy, obs, fields=("crash", "lumbar_iarv_ratio", "end_stop_hit", "ride_aw_mps2"),
@@ -116,7 +116,7 @@ def selection_grid(c: TrainConfig) -> list[dict] | None:
     """The crash scenarios that keep a run's best model (None for the ride-crash task, which has none)."""
     if not c.task_spec.starts_at_impact:
         return None
-    return validation_grid(c.to_dict()) if c.select_by == "validation" else ev.make_grid()
+    return validation_grid(c.to_dict()) if c.selection.select_by == "validation" else ev.make_grid()
 
 
 def best_score(run: Path) -> float:
@@ -157,37 +157,37 @@ class GridEvalAndCheckpoint(BaseCallback):
         self.c, self.run, self.started = c, run, started
         self.ride = not c.task_spec.starts_at_impact
         self.grid = selection_grid(c)
-        self.selector = Selector(c.select_by, best_score(run), needs_bound=self.grid is not None and
-                                 c.select_by != "iarv")
+        self.selector = Selector(c.selection.select_by, best_score(run), needs_bound=self.grid is not None and
+                                 c.selection.select_by != "iarv")
         self.env_kwargs = evaluation_condition(c.to_dict())
         self.prefetch = Prefetch(0) if prefetch is None else prefetch
 
     def _on_training_start(self):
         t, c = self.model.num_timesteps, self.c
-        self.next_eval = (t // c.eval_every + 1) * c.eval_every
-        self.next_ckpt = (t // c.checkpoint_every + 1) * c.checkpoint_every
+        self.next_eval = (t // c.selection.eval_every + 1) * c.selection.eval_every
+        self.next_ckpt = (t // c.run.checkpoint_every + 1) * c.run.checkpoint_every
         if self.selector.waiting:
             if not self.prefetch.submitted(BOUND_JOB):
                 self.prefetch.submit(BOUND_JOB, oracle_peaks, self.grid, self.env_kwargs)
             # its own line before training's progress bar (a fresh cache takes a minute or two to solve)
             where = " in a background process, while training" if self.prefetch.background else ""
-            write(f"oracle bound of the {c.select_by} scenarios ({len(self.grid)}): reading the cache or "
+            write(f"oracle bound of the {c.selection.select_by} scenarios ({len(self.grid)}): reading the cache or "
                   f"solving{where}")
             if not self.prefetch.background:
                 self.selector.bound_arrived(self.prefetch.result(BOUND_JOB))      # nothing is held yet
-        if t == 0 and c.imitation_scenarios:
+        if t == 0 and c.imitation.imitation_scenarios:
             self._evaluate(t)       # the warm-started clone itself is a candidate for the best model
 
     def _on_step(self):
         t, c = self.model.num_timesteps, self.c
         if t >= self.next_ckpt:
             save_checkpoint(self.model, self.run, c, time.time() - self.started)
-            self.next_ckpt += c.checkpoint_every
+            self.next_ckpt += c.run.checkpoint_every
         if self.selector.held and self.prefetch.ready(BOUND_JOB):
             self._bound_arrived()
         if t >= self.next_eval:
             self._evaluate(t)
-            self.next_eval += c.eval_every
+            self.next_eval += c.selection.eval_every
         return True
 
     def _on_training_end(self):
@@ -243,6 +243,6 @@ def make_callbacks(c: TrainConfig, run: Path, total: int, started: float | None 
     starts timing."""
     callbacks = [GridEvalAndCheckpoint(c, run, time.time() if started is None else started, prefetch),
                  Progress(total), InjuryLog()]
-    if c.log_std_schedule is not None:
-        callbacks.append(LogStdSchedule(c.log_std_schedule, total))
+    if c.model.log_std_schedule is not None:
+        callbacks.append(LogStdSchedule(c.model.log_std_schedule, total))
     return callbacks

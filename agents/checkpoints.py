@@ -107,7 +107,7 @@ def save_checkpoint(model, run: Path, config, wall_s: float = 0.0) -> None:
     progress = {"num_timesteps": int(model.num_timesteps), "wall_s": float(wall_s)}
     draws = draw_state(model.get_env())
     extra = {**progress, "draws": draws} if draws is not None else progress
-    save_checkpoint_unit(config.pipeline, model, run, extra, keep=config.keep_checkpoints)
+    save_checkpoint_unit(config.pipeline, model, run, extra, keep=config.run.keep_checkpoints)
     atomic_write_text(Path(run) / "checkpoint.json", json.dumps(progress) + "\n")
 
 

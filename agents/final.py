@@ -41,11 +41,11 @@ def submit_evaluations(prefetch: Prefetch, c: TrainConfig, final: bool) -> None:
     and, with ``final``, the final table's baseline and oracle rows (agents/prefetch.py)."""
     if not c.task_spec.starts_at_impact:
         return
-    if c.select_by != "iarv":
+    if c.selection.select_by != "iarv":
         prefetch.submit(BOUND_JOB, oracle_peaks, selection_grid(c), evaluation_condition(c.to_dict()))
     if final:
         for name in (*FINAL_BASELINES, "oracle"):
-            prefetch.submit(("final", name), policy_results, name, final_grid(c.final_eval_grid))
+            prefetch.submit(("final", name), policy_results, name, final_grid(c.selection.final_eval_grid))
 
 
 def final_evaluation(model_path: Path, run: Path, grid_name: str = "default", baselines=FINAL_BASELINES,
@@ -127,12 +127,12 @@ RIDE_BASELINES = ("ride-passive", "ride-crash-switched", "ride-crash-switched+pr
 
 def ride_physics(config: TrainConfig) -> dict:
     """The run's ride physics (:data:`RIDE_PHYSICS_KEYS` of its ``ride_env``), for the final table's envs."""
-    return {k: v for k, v in config.ride_env.items() if k in RIDE_PHYSICS_KEYS}
+    return {k: v for k, v in config.env.ride_env.items() if k in RIDE_PHYSICS_KEYS}
 
 
 def ride_baselines(config: TrainConfig) -> tuple:
     """The final ride table's baselines: :data:`RIDE_BASELINES` and the run's imitation teacher, if it has one."""
-    teacher = config.imitation_teacher
+    teacher = config.imitation.imitation_teacher
     return RIDE_BASELINES + ((teacher,) if teacher and teacher not in RIDE_BASELINES else ())
 
 

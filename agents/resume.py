@@ -76,7 +76,7 @@ def checkpoint_env(c: TrainConfig, run: Path, make_env):
                          f"{exc}") from None
     if draws is None:
         print(f"note: {str(ckpt)!r} records no scenario draws (saved before checkpoints kept them): the "
-              f"resumed run draws its scenarios again from episode 0 of seed {c.seed}", file=sys.stderr)
+              f"resumed run draws its scenarios again from episode 0 of seed {c.run.seed}", file=sys.stderr)
     return venv, (ckpt, manifest)
 
 
@@ -86,7 +86,8 @@ def load_model(c: TrainConfig, venv, checkpoint: tuple, tensorboard_log: str | N
     import stable_baselines3 as sb3
 
     ckpt, manifest = checkpoint
-    model = getattr(sb3, c.algo.upper()).load(str(ckpt), env=venv, device=c.device, tensorboard_log=tensorboard_log)
+    model = getattr(sb3, c.model.algo.upper()).load(str(ckpt), env=venv, device=c.model.device,
+                                                    tensorboard_log=tensorboard_log)
     if manifest.get("draws") is not None:
         # loading seeds the env with the run's seed (SB3's set_random_seed), which would restart the draws
         # at its first reset: drop that seed so the reset continues the restored draws

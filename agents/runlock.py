@@ -120,7 +120,7 @@ def prepare_run_dir(c, force: bool, lock: RunLock | None = None) -> Path:
     so that nothing of an earlier run (its best model, its score) survives into the new one; a non-empty
     folder that is not a run is refused.  ``lock`` is taken before anything in the folder changes: a folder
     another run holds is refused, naming its pid."""
-    run = Path(c.out) / c.run_name
+    run = Path(c.run.out) / c.run_name
     if lock is not None and (run / LOCK_NAME).is_file():
         lock.acquire()          # a folder in use is refused first, whatever else it holds
     if run.exists() and any(p.name != LOCK_NAME for p in run.iterdir()):

@@ -97,13 +97,13 @@ def open_run(args) -> tuple[TrainConfig, Path, RunLock]:
         return config, run, RunLock(run).acquire()
     config = load_config(args)
     want = "ride-crash" if (args.export_pretrained or "").startswith("pretrained-ride") else "crash"
-    if args.export_pretrained and config.task != want:
+    if args.export_pretrained and config.env.task != want:
         raise ValueError(f"--export-pretrained {args.export_pretrained} ships a policy of task {want!r}; "
-                         f"this run's task is {config.task!r}" + (" (use --export-pretrained pretrained-ride)"
+                         f"this run's task is {config.env.task!r}" + (" (use --export-pretrained pretrained-ride)"
                                                                   if not config.task_spec.starts_at_impact else ""))
-    if config.imitation_scenarios and config.imitation_teacher:
+    if config.imitation.imitation_scenarios and config.imitation.imitation_teacher:
         teacher(config)         # a teacher it cannot clone is refused before the run folder is made
-    lock = RunLock(Path(config.out) / config.run_name)
+    lock = RunLock(Path(config.run.out) / config.run_name)
     try:
         return config, prepare_run_dir(config, args.force, lock), lock
     except ValueError:
@@ -119,10 +119,10 @@ def make_env(c, stats: ObsStats | None = None, draws: dict | None = None):
     episode 0 (``ValueError`` for a draw state of another number of systems), unless a model built or loaded on
     the env seeds it again, as SB3 does (agents/resume.py drops that seed)."""
     c = _config(c)
-    venv = crashseat_env.make_sb3_vec_env(c.num_envs, step_info=False, task=c.task,      # PPO reads no step info
+    venv = crashseat_env.make_sb3_vec_env(c.env.num_envs, step_info=False, task=c.env.task,  # PPO reads no step info
                                           **c.env_kwargs())
     if draws is None:
-        venv.seed(c.seed)
+        venv.seed(c.run.seed)
     else:
         venv.env_method("restore_draw_state", draws)
     return c.pipeline.wrap(venv, stats)
@@ -131,19 +131,20 @@ def make_env(c, stats: ObsStats | None = None, draws: dict | None = None):
 # ----------------------------------------------------------------------------- 3. model
 def make_model(c, venv, run: Path):
     c = _config(c)
-    kwargs = algo_arguments(c.algo, c.num_envs, c.algo_kwargs)
-    policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **c.policy_kwargs}
-    policy_kwargs["net_arch"] = {"pi": list(c.net), "vf": list(c.net)} if c.algo == "ppo" else list(c.net)
+    m = c.model
+    kwargs = algo_arguments(m.algo, c.env.num_envs, m.algo_kwargs)
+    policy_kwargs = {**kwargs.pop("policy_kwargs", {}), **m.policy_kwargs}
+    policy_kwargs["net_arch"] = {"pi": list(m.net), "vf": list(m.net)} if m.algo == "ppo" else list(m.net)
     kwargs["policy_kwargs"] = policy_kwargs
-    if c.lr_schedule == "linear":       # falling linearly to 0 as SB3's progress_remaining goes from 1 to 0
+    if m.lr_schedule == "linear":       # falling linearly to 0 as SB3's progress_remaining goes from 1 to 0
         start = float(kwargs["learning_rate"])
         kwargs["learning_rate"] = lambda progress_remaining: start * progress_remaining
-    model = getattr(sb3, c.algo.upper())("MlpPolicy", venv, seed=c.seed, device=c.device, verbose=0,
+    model = getattr(sb3, m.algo.upper())("MlpPolicy", venv, seed=c.run.seed, device=m.device, verbose=0,
                                          tensorboard_log=tensorboard_dir(run), **kwargs)
-    if c.initial_action_mean is not None:
+    if m.initial_action_mean is not None:
         # SB3 initialises the action layer's weights ~0.01, so its bias is the fresh policy's mean action
         with torch.no_grad():
-            model.policy.action_net.bias.fill_(c.initial_action_mean)
+            model.policy.action_net.bias.fill_(m.initial_action_mean)
     return model
 
 
@@ -162,8 +163,8 @@ def setup(c: TrainConfig, run: Path, resume_run: bool):
     differently).  Returns them and the training time of earlier segments."""
     if resume_run:      # the checkpoint's unit and its draw state are checked before anything is written
         venv, checkpoint = resume.checkpoint_env(c, run, make_env)
-    torch.set_num_threads(c.torch_threads)
-    set_random_seed(c.seed)
+    torch.set_num_threads(c.model.torch_threads)
+    set_random_seed(c.run.seed)
     atomic_write_text(run / "config.json", json.dumps(c.to_dict(), indent=2) + "\n")
     if resume_run:
         return venv, *resume.load_model(c, venv, checkpoint, tensorboard_dir(run))
@@ -171,9 +172,9 @@ def setup(c: TrainConfig, run: Path, resume_run: bool):
     try:
         model = make_model(c, venv, run)
     except (TypeError, ValueError, AssertionError) as exc:
-        raise ValueError(f"{c.algo} rejected the configuration (algo_kwargs {c.algo_kwargs}, policy_kwargs "
-                         f"{c.policy_kwargs}): {exc}") from None
-    if c.imitation_scenarios:
+        raise ValueError(f"{c.model.algo} rejected the configuration (algo_kwargs {c.model.algo_kwargs}, "
+                         f"policy_kwargs {c.model.policy_kwargs}): {exc}") from None
+    if c.imitation.imitation_scenarios:
         warm_start(model, venv, c, run)
     return venv, model, 0.0
 
@@ -185,9 +186,10 @@ def learn(model, c: TrainConfig, run: Path, earlier_s: float, callbacks=(), pref
     ``callbacks``: SB3 callbacks run after train.py's own; ``prefetch``: where the selection bound is solved;
     ``command``: the command line's name, for the note on how to resume."""
     started = time.time() - earlier_s
-    remaining = max(0, c.total_timesteps - model.num_timesteps)
+    remaining = max(0, c.model.total_timesteps - model.num_timesteps)
     try:
-        model.learn(remaining, callback=make_callbacks(c, run, c.total_timesteps, started, prefetch) + list(callbacks),
+        model.learn(remaining, callback=make_callbacks(c, run, c.model.total_timesteps, started, prefetch)
+                    + list(callbacks),
                     reset_num_timesteps=False, tb_log_name="run")
     except KeyboardInterrupt:
         shutil.rmtree(run / "pending", ignore_errors=True)     # evaluations not scored yet are dropped
@@ -216,8 +218,8 @@ def main(argv=None, callbacks=(), prog: str = "train.py") -> int:
         print(f"{prog}: error: {exc}", file=sys.stderr)
         return 2
     # the policy-independent evaluations start first, in a worker process beside the training (agents/prefetch.py)
-    to_go = config.total_timesteps - (checkpoint_timesteps(run) if args.resume else 0)
-    workers = config.background_workers if to_go >= MIN_BACKGROUND_TIMESTEPS else 0
+    to_go = config.model.total_timesteps - (checkpoint_timesteps(run) if args.resume else 0)
+    workers = config.run.background_workers if to_go >= MIN_BACKGROUND_TIMESTEPS else 0
     with lock, Prefetch(workers, log=run / "background.log") as prefetch:
         final.submit_evaluations(prefetch, config, final=not args.no_final_eval)
         try:                                                # 2. environment, 3. model
@@ -233,10 +235,11 @@ def main(argv=None, callbacks=(), prog: str = "train.py") -> int:
         summary = None
         if not args.no_final_eval and not config.task_spec.starts_at_impact:
             summary = final.ride_summary(final.final_ride_evaluation(
-                chosen, run, config.final_eval_flight_systems, final.ride_baselines(config),
+                chosen, run, config.selection.final_eval_flight_systems, final.ride_baselines(config),
                 env_kwargs=final.ride_physics(config)))
         elif not args.no_final_eval:
-            summary = final.final_evaluation(chosen, run, config.final_eval_grid, prefetch=prefetch)["summary"]
+            summary = final.final_evaluation(chosen, run, config.selection.final_eval_grid,
+                                             prefetch=prefetch)["summary"]
     if args.export_pretrained:
         final.export_pretrained(chosen, run, config, model.num_timesteps, wall, summary, argv, args.export_pretrained,
                                 command)

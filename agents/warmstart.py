@@ -28,16 +28,17 @@ def warm_start(model, venv, c: TrainConfig, run: Path) -> dict:
     """Clone the oracle, or ``imitation_teacher`` in ``imitation_rounds`` DAgger rounds, into the fresh model
     (agents/imitation.py); sets the observation statistics from the first round's demonstrations so the model
     sees them normalised as in training.  Summary in imitation.json."""
-    if c.imitation_teacher:
+    if c.imitation.imitation_teacher:
         return clone_teacher(model, venv, c, run)
     t0 = time.time()
-    demos = imitation.oracle_demonstrations(c.env_kwargs(), c.imitation_scenarios, seed=c.seed + 1_000_003,
-                                            gamma=float(model.gamma), history_lags=c.history_lags,
-                                            action_mapping=c.action_mapping)
+    demos = imitation.oracle_demonstrations(c.env_kwargs(), c.imitation.imitation_scenarios,
+                                            seed=c.run.seed + 1_000_003, gamma=float(model.gamma),
+                                            history_lags=c.model.history_lags, action_mapping=c.model.action_mapping)
     x = demos["obs"]
     stats = set_obs_stats(venv, x.mean(axis=0), x.var(axis=0), len(x))
     x = x if stats is None else stats.normalize(x)
-    fit = imitation.pretrain(model, x, demos["actions"], demos["returns"], c.imitation_epochs, seed=c.seed)
+    fit = imitation.pretrain(model, x, demos["actions"], demos["returns"], c.imitation.imitation_epochs,
+                             seed=c.run.seed)
     summary = {**fit, "scenarios": demos["scenarios"],
                "oracle_mean_peak_over_iarv": demos["oracle_mean_peak_over_iarv"], "wall_s": time.time() - t0}
     atomic_write_text(run / "imitation.json", json.dumps(summary, indent=2) + "\n")
@@ -58,7 +59,7 @@ def set_obs_stats(venv, mean, var, count: float) -> ObsStats | None:
 
 def teacher(c: TrainConfig):
     """The run's imitation teacher as a policy: causal, reading the observation the run's policy reads."""
-    spec = c.imitation_teacher
+    spec = c.imitation.imitation_teacher
     if not c.task_spec.starts_at_impact:
         from crashseat_env.reports.ride_results import resolve
         found = resolve(spec)
@@ -67,9 +68,9 @@ def teacher(c: TrainConfig):
     if getattr(found, "uses_scenario", False):
         raise ValueError(f"config imitation_teacher {spec!r} reads the scenario (not causal); DAgger labels the "
                          "clone's own states, which only a causal controller can (the oracle: imitation_teacher \"\")")
-    if getattr(found, "observe", "basic") != c.observe:
+    if getattr(found, "observe", "basic") != c.model.observe:
         raise ValueError(f"config imitation_teacher {spec!r} reads the {getattr(found, 'observe', 'basic')!r} "
-                         f"observation; this run's policy reads {c.observe!r}")
+                         f"observation; this run's policy reads {c.model.observe!r}")
     if getattr(found, "absorber", "mrea") != "mrea":
         raise ValueError(f"config imitation_teacher {spec!r} drives a {found.absorber!r} absorber, not the MREA")
     return found
@@ -81,25 +82,25 @@ def clone_teacher(model, venv, c: TrainConfig, run: Path) -> dict:
     t0 = time.time()
     labeller = teacher(c)
     data, rounds, stats = [], [], None
-    for r in range(c.imitation_rounds):
+    for r in range(c.imitation.imitation_rounds):
         student = None if r == 0 else c.pipeline.policy(model, stats, name="clone")
         demos = imitation.teacher_demonstrations(
-            labeller, c.env_kwargs(), c.imitation_scenarios, seed=c.seed + 1_000_003 + r, gamma=float(model.gamma),
-            task=c.task, history_lags=c.history_lags, action_mapping=c.action_mapping, student=student,
-            flight_stride=imitation.FLIGHT_STRIDE)
+            labeller, c.env_kwargs(), c.imitation.imitation_scenarios, seed=c.run.seed + 1_000_003 + r,
+            gamma=float(model.gamma), task=c.env.task, history_lags=c.model.history_lags,
+            action_mapping=c.model.action_mapping, student=student, flight_stride=imitation.FLIGHT_STRIDE)
         if r == 0:      # the statistics of every step the teacher flew, not of the thinned samples
             stats = set_obs_stats(venv, demos["obs_mean"], demos["obs_var"], demos["obs_count"])
         data.append(demos)
         joined = {k: np.concatenate([d[k] for d in data]) for k in ("obs", "actions", "returns", "phase")}
         x = joined["obs"] if stats is None else stats.normalize(joined["obs"])
-        fit = imitation.pretrain(model, x, joined["actions"], joined["returns"], c.imitation_epochs,
-                                 seed=c.seed + r, weights=imitation.phase_weights(joined["phase"]))
+        fit = imitation.pretrain(model, x, joined["actions"], joined["returns"], c.imitation.imitation_epochs,
+                                 seed=c.run.seed + r, weights=imitation.phase_weights(joined["phase"]))
         rounds.append({**fit, "round": r, "flown_by": "teacher" if r == 0 else "clone",
                        "mean_return": demos["mean_return"], "teacher_phase_share": float(demos["phase"].mean()),
                        "wall_s": time.time() - t0})
         print(f"imitation round {r} ({rounds[-1]['flown_by']} flew, mean return {demos['mean_return']:.3f}): "
               f"{fit['samples']} samples, action MSE {fit['action_mse']:.4f}, {time.time() - t0:.0f} s")
-    summary = {"teacher": c.imitation_teacher, "scenarios_per_round": c.imitation_scenarios,
+    summary = {"teacher": c.imitation.imitation_teacher, "scenarios_per_round": c.imitation.imitation_scenarios,
                "rounds": rounds, "wall_s": time.time() - t0}
     atomic_write_text(run / "imitation.json", json.dumps(summary, indent=2) + "\n")
     return summary

@@ -1414,16 +1414,16 @@ cli("train.py", "train.py --force --out $TMP/existing_run_parent", "--force on a
 # TrainConfig.resumed (a run folder to resume is not among the fixtures)
 @api("train.py", "--resume with another --algo than the run's", "--algo", "sac", "conflicts", "ppo")
 def _():
-    return TrainConfig(algo="ppo").resumed({"algo": "sac"})
+    return TrainConfig.from_flat(algo="ppo").resumed({"algo": "sac"})
 
 @api("train.py", "--resume with another --seed than the run's", "--seed", "1", "conflicts", "seed 0")
 def _():
-    return TrainConfig(seed=0).resumed({"seed": 1})
+    return TrainConfig.from_flat(seed=0).resumed({"seed": 1})
 
 @api("train.py", "--resume with a smaller --total-timesteps than the run's (a larger one is taken)",
      "--total-timesteps", "1024", "conflicts", "4096")
 def _():
-    return TrainConfig(total_timesteps=4096).resumed({"total_timesteps": 1024})
+    return TrainConfig.from_flat(total_timesteps=4096).resumed({"total_timesteps": 1024})
 
 @api("train.py", "--resume on a run whose only checkpoint is torn (a kill landed the new checkpoint.zip, not its "
      "manifest, and no earlier unit is kept)", "no complete checkpoint", "checkpoint.zip", "SHA-256 differs")

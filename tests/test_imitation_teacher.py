@@ -130,16 +130,16 @@ def test_a_crash_task_teacher_without_phases_keeps_every_step():
 ])
 def test_bad_imitation_settings_are_clear_errors(kwargs, words):
     with pytest.raises(ValueError, match="config") as err:
-        TrainConfig(**kwargs)
+        TrainConfig.from_flat(**kwargs)
     assert words in str(err.value)
 
 
 def test_teacher_settings_are_kept_and_oracle_means_no_teacher():
-    c = TrainConfig(task="ride-crash", imitation_scenarios=4, imitation_teacher=" ride-crash-switched ",
-                    imitation_rounds=3, action_mapping="cubic")
-    assert c.imitation_teacher == "ride-crash-switched" and c.imitation_rounds == 3
+    c = TrainConfig.from_flat(task="ride-crash", imitation_scenarios=4, imitation_teacher=" ride-crash-switched ",
+                              imitation_rounds=3, action_mapping="cubic")
+    assert c.imitation.imitation_teacher == "ride-crash-switched" and c.imitation.imitation_rounds == 3
     assert TrainConfig.from_dict(json.loads(json.dumps(c.to_dict()))) == c
-    assert TrainConfig(imitation_teacher="oracle").imitation_teacher == ""
+    assert TrainConfig.from_flat(imitation_teacher="oracle").imitation.imitation_teacher == ""
 
 
 @pytest.mark.parametrize("task, teacher, words", [
@@ -149,13 +149,13 @@ def test_teacher_settings_are_kept_and_oracle_means_no_teacher():
 ])
 def test_a_teacher_the_run_cannot_clone_is_refused(task, teacher, words):
     extra = {"segment_s": 0.6, "ride_env": {"ride_settle_s": 0.2}} if task == "ride-crash" else {}
-    c = TrainConfig(task=task, imitation_scenarios=2, imitation_teacher=teacher, **extra)
+    c = TrainConfig.from_flat(task=task, imitation_scenarios=2, imitation_teacher=teacher, **extra)
     with pytest.raises(ValueError, match=words):
         warmstart.teacher(c)
 
 
 def test_a_teacher_reading_another_observation_is_refused():
-    c = TrainConfig(imitation_scenarios=2, imitation_teacher="vlea", observe="stopping")
+    c = TrainConfig.from_flat(imitation_scenarios=2, imitation_teacher="vlea", observe="stopping")
     with pytest.raises(ValueError, match="reads the 'basic' observation; this run's policy reads 'stopping'"):
         warmstart.teacher(c)
 

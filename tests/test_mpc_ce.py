@@ -367,7 +367,7 @@ def test_the_labeller_replans_late_from_the_crash_it_identified_by_then():
     assert [now for now, _, _ in lab.identifications] == pytest.approx([0.005, 0.01])    # none at 15 ms
     assert [now for _, _, now in lab.plan_seconds] == pytest.approx([0.005, 0.01, 0.015])  # but a plan there
     spec = "crashseat_env.baselines.mpc_ce:Labeller"
-    assert teacher(TrainConfig(imitation_teacher=spec, imitation_scenarios=2)).name == "mpc-ce-labeller"
+    assert teacher(TrainConfig.from_flat(imitation_teacher=spec, imitation_scenarios=2)).name == "mpc-ce-labeller"
 
 
 def test_results_state_the_learned_targets_against_the_reference():

@@ -45,7 +45,7 @@ def test_the_config_key_is_checked_and_may_change_on_resume():
 
     with pytest.raises(ValueError, match="background_workers"):
         TrainConfig.from_dict({"background_workers": 9})
-    assert TrainConfig.from_dict({}).resumed({"background_workers": 0}).background_workers == 0
+    assert TrainConfig.from_dict({}).resumed({"background_workers": 0}).run.background_workers == 0
 
 
 class _LateBound(Prefetch):

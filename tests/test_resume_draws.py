@@ -131,9 +131,9 @@ def test_a_draw_state_for_another_number_of_systems_is_refused_before_anything_i
 
 
 def test_resume_takes_a_larger_budget_and_refuses_a_smaller_one():
-    saved = train.TrainConfig(total_timesteps=4096)
-    assert saved.resumed({"total_timesteps": 8192, "seed": 0}).total_timesteps == 8192
-    assert saved.total_timesteps == 4096                      # the saved config is not changed
+    saved = train.TrainConfig.from_flat(total_timesteps=4096)
+    assert saved.resumed({"total_timesteps": 8192, "seed": 0}).model.total_timesteps == 8192
+    assert saved.model.total_timesteps == 4096                      # the saved config is not changed
     with pytest.raises(ValueError, match="--total-timesteps 1024 conflicts with the run's total_timesteps 4096"):
         saved.resumed({"total_timesteps": 1024})
     with pytest.raises(ValueError, match="--algo 'sac' conflicts with the run's algo 'ppo'"):

@@ -59,7 +59,7 @@ def tiny():
     """A PPO model on a 2-system env with the default pipeline (normalised observations: a 3-file unit)."""
     import stable_baselines3 as sb3
 
-    c = TrainConfig(num_envs=2)
+    c = TrainConfig.from_flat(num_envs=2)
     return c, sb3.PPO("MlpPolicy", train.make_env(c), n_steps=8, batch_size=16, seed=0)
 
 

@@ -158,8 +158,8 @@ def _ride_validation(policy):
     from crashseat_env.agents.callbacks import ride_validation
     from crashseat_env.agents.config import TrainConfig
 
-    return ride_validation(policy, TrainConfig(task="ride-crash", segment_s=0.6, validation_scenarios=2,
-                                                       ride_env={"ride_settle_s": 0.2}))
+    return ride_validation(policy, TrainConfig.from_flat(task="ride-crash", segment_s=0.6, validation_scenarios=2,
+                                                         ride_env={"ride_settle_s": 0.2}))
 
 
 def _teacher(policy, student=None):

@@ -101,13 +101,13 @@ def test_the_ride_envs_override_nothing_of_the_crash_envs():
 @pytest.mark.parametrize("name", list(tasks.TASKS))
 def test_the_env_default_reward_is_the_training_default(name):
     t = tasks.get(name)
-    train = TrainConfig(task=name)
+    train = TrainConfig.from_flat(task=name)
     assert CrashSeatVectorEnv(1, task=t).reward_weights == t.default_weights == train.env_config().weights
-    assert t.weights_type.from_dict(train.reward_weights) == t.default_weights
+    assert t.weights_type.from_dict(train.env.reward_weights) == t.default_weights
     expected_peak = {"crash": 3.0, "ride-crash": 1.0}[name]       # docs/TRAINING_STUDY.md; the ride task's own
     assert t.default_weights.peak == expected_peak
     # what the agent is paid: the default env's rewards are the training env's, step by step
     kw = {"randomize": True} if name == "crash" else {"segment_s": 0.6, "ride_settle_s": 0.2, "crash_probability": 1.0}
     default = _play(CrashSeatVectorEnv(2, task=t, **kw), 650)
-    trained = _play(CrashSeatVectorEnv(2, task=t, reward_weights=train.reward_weights, **kw), 650)
+    trained = _play(CrashSeatVectorEnv(2, task=t, reward_weights=train.env.reward_weights, **kw), 650)
     _same(default, trained)

@@ -71,13 +71,13 @@ def test_a_seed_numpy_cannot_take_is_refused(tmp_path, capsys):
 
 
 def test_the_schema_is_the_defaults_and_round_trips():
-    c = TrainConfig()
-    assert c.to_dict() == {**DEFAULT_CONFIG, "reward_weights": c.reward_weights}
-    assert c.reward_weights["peak"] == 3.0
+    c = TrainConfig.from_flat()
+    assert c.to_dict() == {**DEFAULT_CONFIG, "reward_weights": c.env.reward_weights}
+    assert c.env.reward_weights["peak"] == 3.0
     assert DEFAULT_CONFIG is train.DEFAULT_CONFIG and DEFAULT_CONFIG["reward_weights"] is None
     # the task decides the default reward weights, the ride task its own
-    assert TrainConfig.from_dict({"task": "ride-crash"}).reward_weights["peak"] == 1.0
-    assert TrainConfig.from_dict({"reward_weights": {"iarv": 2.0}}).reward_weights == {"iarv": 2.0}
+    assert TrainConfig.from_dict({"task": "ride-crash"}).env.reward_weights["peak"] == 1.0
+    assert TrainConfig.from_dict({"reward_weights": {"iarv": 2.0}}).env.reward_weights == {"iarv": 2.0}
     assert TrainConfig.from_dict(json.loads(json.dumps(DEFAULT_CONFIG))) == c
     assert train.validate_config({**DEFAULT_CONFIG, "history_lags": [5, 2], "dv_ftps": [30, 40]})["history_lags"] \
         == [2, 5]
@@ -91,10 +91,10 @@ def test_the_schema_is_the_defaults_and_round_trips():
 def test_the_shipped_recipes_are_valid_configs():
     for name in ("pretrained", "robust", "dagger-mpc-ce"):
         path = ROOT / "agents" / "configs" / f"{name}.toml"
-        assert TrainConfig.from_dict(train.read_config_file(path)).select_by == "validation"
+        assert TrainConfig.from_dict(train.read_config_file(path)).selection.select_by == "validation"
     # the DAgger recipe's teacher is mpc-ce's labeller, which the warm start accepts (causal, basic, MREA)
     dagger = TrainConfig.from_dict(train.read_config_file(ROOT / "agents" / "configs" / "dagger-mpc-ce.toml"))
-    assert train.teacher(dagger).name == "mpc-ce-labeller" and dagger.imitation_rounds > 1
+    assert train.teacher(dagger).name == "mpc-ce-labeller" and dagger.imitation.imitation_rounds > 1
 
 
 def test_sections_hold_every_key_once_and_a_sectioned_config_is_the_flat_one(tmp_path):
@@ -116,9 +116,67 @@ def test_sections_hold_every_key_once_and_a_sectioned_config_is_the_flat_one(tmp
     assert train.read_config_file(tmp_path / "nested.toml") == train.read_config_file(tmp_path / "flat.toml")
     args = train.parse_args(["--config", str(tmp_path / "nested.toml"), "--total-timesteps", "2048"])
     loaded = train.load_config(args)
-    assert (loaded.total_timesteps, loaded.num_envs, loaded.seed, loaded.reward_weights) == (2048, 8, 3, {"peak": 2.0})
+    assert (loaded.model.total_timesteps, loaded.env.num_envs, loaded.run.seed, loaded.env.reward_weights) == (
+        2048, 8, 3, {"peak": 2.0})
     with pytest.raises(ValueError, match="config section must be one of env, model"):
         config.section("algo")
+
+
+def test_a_config_stores_its_keys_in_its_sections_and_reads_them_there_only():
+    from dataclasses import fields
+
+    from crashseat_env.agents.config import FLAT_KEY_ORDER, SECTION_TYPES, SECTIONS
+
+    config = TrainConfig.from_flat(num_envs=8, algo="sac", seed=3, select_by="iarv", imitation_epochs=5)
+    for name, section_type in SECTION_TYPES.items():
+        section = getattr(config, name)
+        assert type(section) is section_type and tuple(f.name for f in fields(section)) == SECTIONS[name]
+        assert config.section(name) == {key: getattr(section, key) for key in SECTIONS[name]}
+    assert (config.env.num_envs, config.model.algo, config.run.seed, config.selection.select_by,
+            config.imitation.imitation_epochs) == (8, "sac", 3, "iarv", 5)
+    for key in DEFAULT_CONFIG:                      # one way to read a key: through its section
+        with pytest.raises(AttributeError):
+            getattr(config, key)
+    assert tuple(config.to_dict()) == tuple(DEFAULT_CONFIG) == FLAT_KEY_ORDER     # config.json's key order
+    with pytest.raises(ValueError, match=r"unknown config key\(s\) \['env', 'num_env'\] in config; valid: task, algo, "
+                                         r"num_envs, total_timesteps, seed,"):
+        TrainConfig.from_flat(num_env=8, env={"num_envs": 8})      # flat keys only
+    with pytest.raises(ValueError, match="config env must be of type EnvSection, got {'num_envs': 8}"):
+        TrainConfig(env={"num_envs": 8})
+
+
+def test_a_flat_table_and_its_sectioned_twin_give_one_config_and_one_config_json():
+    from crashseat_env.agents.config import SECTIONS
+
+    flat = {"task": "ride-crash", "num_envs": 4, "segment_s": 5, "ride_env": {"ride_settle_s": 1.0},
+            "algo": "ppo", "total_timesteps": 2048, "action_mapping": "cubic", "history_lags": [5, 2],
+            "algo_kwargs": {"gamma": 0.99}, "validation_scenarios": 4, "eval_every": 1024,
+            "imitation_scenarios": 2, "imitation_teacher": "ride-crash-switched", "seed": 7, "name": "twin"}
+    nested = {name: {k: v for k, v in flat.items() if k in keys} for name, keys in SECTIONS.items()}
+    assert all(nested.values())                         # the twin fills every section
+    config = TrainConfig.from_flat(**flat)
+    assert TrainConfig.from_dict(flat) == TrainConfig.from_dict(nested) == config
+    assert TrainConfig.from_dict(nested).to_dict() == config.to_dict()
+    assert json.dumps(TrainConfig.from_dict(nested).to_dict(), indent=2) == json.dumps(config.to_dict(), indent=2)
+    assert config.env.segment_s == 5.0 and config.model.history_lags == [2, 5]     # normalised in their sections
+    assert config.to_nested()["model"]["action_mapping"] == "cubic"
+
+
+def test_every_shipped_config_still_loads():
+    """The flat configs saved with the shipped models (training_summary.json) and the recipes of agents/configs/:
+    a saved config reads back to its own values."""
+    summaries = [p for p in (ROOT / "agents" / "pretrained").rglob("training_summary.json")
+                 if "config" in json.loads(p.read_text())]
+    assert len(summaries) >= 6
+    for path in summaries:
+        saved = json.loads(path.read_text())["config"]
+        config = TrainConfig.from_dict(saved, where=str(path))
+        assert {key: config.to_dict()[key] for key in saved} == saved, path
+        assert TrainConfig.from_dict({**DEFAULT_CONFIG, **saved}) == config
+    recipes = sorted((ROOT / "agents" / "configs").glob("*.toml"))
+    assert len(recipes) >= 7
+    for path in recipes:
+        assert TrainConfig.from_dict(train.read_config_file(path), where=str(path)).to_dict()["algo"] == "ppo"
 
 
 @pytest.mark.parametrize("data, fragment", [
@@ -164,7 +222,7 @@ def test_resume_refuses_a_config_file(saved_run, tmp_path, capsys):
 
 def test_resume_takes_a_larger_budget_and_options_that_agree(saved_run):
     args = train.parse_args(["--resume", str(saved_run), "--total-timesteps", "8192", "--seed", "0"])
-    assert resume_config(saved_run, train.cli_overrides(args)).total_timesteps == 8192
+    assert resume_config(saved_run, train.cli_overrides(args)).model.total_timesteps == 8192
 
 
 def test_resume_refuses_a_checkpoint_that_does_not_match_its_manifest(saved_run, capsys):
@@ -197,7 +255,7 @@ def test_training_by_default_pays_the_reward_the_env_pays_by_default(task):
     c = Config.from_dict({"task": task})
     env = gym.make({"crash": crashseat_env.ENV_ID, "ride-crash": crashseat_env.RIDE_ENV_ID}[task]).unwrapped
     paid = env.config.weights                      # what the env pays with no reward_weights given
-    assert type(paid).from_dict(c.reward_weights) == paid
+    assert type(paid).from_dict(c.env.reward_weights) == paid
     assert c.env_config().weights == paid
     env.close()
 

@@ -25,25 +25,25 @@ SHORT = {"task": "ride-crash", "segment_s": 0.6, "ride_env": {"crash_time_range_
 @pytest.mark.parametrize("bad", ["ride", "Crash", "", None, 1])
 def test_task_must_be_a_known_task(bad):
     with pytest.raises(ValueError, match="task"):
-        TrainConfig(task=bad)
+        TrainConfig.from_flat(task=bad)
 
 
 def test_the_crash_task_is_unchanged_by_default():
-    c = TrainConfig()
-    assert c.task == "crash" and c.observe == "basic"
+    c = TrainConfig.from_flat()
+    assert c.env.task == "crash" and c.model.observe == "basic"
     assert type(c.env_config()) is EnvConfig
     assert set(c.env_kwargs()) == {"randomize", "randomize_sampling", "sensor_noise_std", "reward_weights", "observe"}
 
 
 def test_ride_crash_env_config_is_a_ride_config_reading_ride():
-    c = TrainConfig(task="ride-crash", segment_s=1.5, crash_probability=0.8, reward_weights={"ride": 2.0, "peak": 3.0},
-                    ride_env={"ride_settle_s": 0.5})
+    c = TrainConfig.from_flat(task="ride-crash", segment_s=1.5, crash_probability=0.8,
+                              reward_weights={"ride": 2.0, "peak": 3.0}, ride_env={"ride_settle_s": 0.5})
     cfg = c.env_config()
-    assert isinstance(cfg, RideConfig) and cfg.observe == "ride" and c.observe == "ride"
+    assert isinstance(cfg, RideConfig) and cfg.observe == "ride" and c.model.observe == "ride"
     assert cfg.segment_s == 1.5 and cfg.crash_probability == 0.8
     assert cfg.weights.ride == 2.0 and cfg.weights.peak == 3.0
     assert c.pipeline.obs_shape == (12 * 5,)          # 12 ride values, now and 4 lags
-    assert TrainConfig(task="ride-crash").env_config().segment_s == 6.0     # RideConfig's default (v1)
+    assert TrainConfig.from_flat(task="ride-crash").env_config().segment_s == 6.0     # RideConfig's default (v1)
 
 
 @pytest.mark.parametrize("kwargs, words", [
@@ -62,20 +62,20 @@ def test_ride_crash_env_config_is_a_ride_config_reading_ride():
 ])
 def test_bad_ride_settings_are_clear_errors(kwargs, words):
     with pytest.raises(ValueError, match="config") as err:
-        TrainConfig(**kwargs)
+        TrainConfig.from_flat(**kwargs)
     assert words in str(err.value)
 
 
 def test_task_from_the_command_line_and_the_shipped_config(tmp_path):
     c = train.load_config(train.parse_args(["--task", "ride-crash"]))
-    assert c.task == "ride-crash" and c.observe == "ride"
+    assert c.env.task == "ride-crash" and c.model.observe == "ride"
     shipped = train.load_config(train.parse_args(["--config", str(ROOT / "agents" / "configs" / "ride-crash.toml")]))
-    assert shipped.task == "ride-crash" and isinstance(shipped.env_config(), RideConfig)
-    assert 0.995 <= shipped.algo_kwargs["gamma"] < 1.0 and shipped.normalize_obs
+    assert shipped.env.task == "ride-crash" and isinstance(shipped.env_config(), RideConfig)
+    assert 0.995 <= shipped.model.algo_kwargs["gamma"] < 1.0 and shipped.model.normalize_obs
     heli = train.load_config(train.parse_args(["--config", str(ROOT / "agents" / "configs" /
                                                             "ride-crash-helicopter.toml")]))
     assert heli.env_config().vibration == {"preset": "helicopter"}
-    assert heli.imitation_teacher == "ride-crash-switched-co+pretrained"
+    assert heli.imitation.imitation_teacher == "ride-crash-switched-co+pretrained"
     cfg = tmp_path / "c.toml"
     cfg.write_text('task = "ride-crash"\nsegment_s = 0.6\n[ride_env]\nride_settle_s = 0.2\n[reward_weights]\nride = 4.0\n')
     c = train.load_config(train.parse_args(["--config", str(cfg)]))
@@ -87,7 +87,7 @@ def test_task_from_the_command_line_and_the_shipped_config(tmp_path):
 
 # ----------------------------------------------------------------------------- pipeline and model unit
 def test_ride_pipeline_wraps_the_ride_env_and_refuses_the_crash_env():
-    c = TrainConfig(**SHORT, num_envs=2)
+    c = TrainConfig.from_flat(**SHORT, num_envs=2)
     venv = train.make_env(c)
     assert venv.observation_space.shape == (60,)
     assert venv.reset().shape == (2, 60)
@@ -102,7 +102,7 @@ def test_a_saved_ride_model_records_its_task_and_loads_as_a_ride_policy(tmp_path
 
     from crashseat_env.agents.registry import resolve_policy
 
-    c = TrainConfig(**SHORT, num_envs=2)
+    c = TrainConfig.from_flat(**SHORT, num_envs=2)
     venv = train.make_env(c)
     model = sb3.PPO("MlpPolicy", venv, n_steps=8, batch_size=16, seed=0)
     c.pipeline.save(model, tmp_path / "m.zip")
@@ -140,7 +140,7 @@ def test_a_saved_ride_model_records_its_task_and_loads_as_a_ride_policy(tmp_path
 def test_crash_models_still_record_the_crash_task(tmp_path):
     import stable_baselines3 as sb3
 
-    c = TrainConfig(num_envs=2)
+    c = TrainConfig.from_flat(num_envs=2)
     model = sb3.PPO("MlpPolicy", train.make_env(c), n_steps=8, batch_size=16, seed=0)
     c.pipeline.save(model, tmp_path / "m.zip")
     manifest = json.loads((tmp_path / "m.crashseat.json").read_text())
@@ -148,22 +148,22 @@ def test_crash_models_still_record_the_crash_task(tmp_path):
 
 
 def test_initial_action_mean_sets_the_fresh_ppo_policy_mean(tmp_path):
-    c = TrainConfig(**SHORT, num_envs=2, initial_action_mean=-1.0)
+    c = TrainConfig.from_flat(**SHORT, num_envs=2, initial_action_mean=-1.0)
     model = train.make_model(c, train.make_env(c), tmp_path)
     action, _ = model.predict(np.zeros((4, 60), dtype=np.float32), deterministic=True)
     assert np.allclose(action, -1.0, atol=0.05)             # 0 N: soft in flight
-    assert TrainConfig().initial_action_mean is None
+    assert TrainConfig.from_flat().model.initial_action_mean is None
     with pytest.raises(ValueError, match="initial_action_mean applies to PPO only"):
-        TrainConfig(algo="sac", initial_action_mean=-1.0)
+        TrainConfig.from_flat(algo="sac", initial_action_mean=-1.0)
     with pytest.raises(ValueError, match="initial_action_mean"):
-        TrainConfig(initial_action_mean=5.0)
+        TrainConfig.from_flat(initial_action_mean=5.0)
 
 
 # ----------------------------------------------------------------------------- the cubic action mapping
 def test_cubic_mapping_values_inverse_and_monotonicity():
     from crashseat_env.agents.pipeline import ACTION_MAPPINGS, cubic_force_N, force_to_cubic_action
 
-    assert "cubic" in ACTION_MAPPINGS and TrainConfig().action_mapping == "absolute"     # the default is unchanged
+    assert "cubic" in ACTION_MAPPINGS and TrainConfig.from_flat().model.action_mapping == "absolute"   # the default
     a = np.array([-1.0, -0.8, -0.5, 0.0, 1.0])
     assert np.allclose(cubic_force_N(a), [0.0, 15.0, 234.375, 1875.0, 15000.0])
     assert np.allclose(cubic_force_N([-3.0, 2.0]), [0.0, 15000.0])                      # clipped to [-1, 1]
@@ -179,7 +179,8 @@ def test_cubic_training_env_sends_the_cubic_force_for_either_task():
     from crashseat_env.agents.wrappers import CubicAction, cubic_force_N
     from crashseat_env.tasks.task import action_to_force_N
 
-    for c in (TrainConfig(**SHORT, num_envs=3, action_mapping="cubic"), TrainConfig(num_envs=3, action_mapping="cubic")):
+    for c in (TrainConfig.from_flat(**SHORT, num_envs=3, action_mapping="cubic"),
+              TrainConfig.from_flat(num_envs=3, action_mapping="cubic")):
         venv = train.make_env(c)
         inner = venv
         while not isinstance(inner, CubicAction):
@@ -200,7 +201,7 @@ def test_a_saved_cubic_model_applies_the_mapping_when_loaded(tmp_path):
     from crashseat_env.agents.registry import resolve_policy
     from crashseat_env.evaluation.policy import ScenarioView
 
-    c = TrainConfig(**SHORT, num_envs=2, action_mapping="cubic", initial_action_mean=-0.5)
+    c = TrainConfig.from_flat(**SHORT, num_envs=2, action_mapping="cubic", initial_action_mean=-0.5)
     model = train.make_model(c, train.make_env(c), tmp_path)
     with torch.no_grad():
         model.policy.action_net.weight.zero_()       # the deterministic action is the bias: -0.5
@@ -226,7 +227,7 @@ def test_a_bad_action_mapping_is_refused(bad, tmp_path):
     with pytest.raises(ValueError, match="action_mapping must be one of absolute, relative, cubic"):
         ControlPipeline(action_mapping=bad)
     with pytest.raises(ValueError, match="action_mapping"):
-        TrainConfig(task="ride-crash", action_mapping=bad)
+        TrainConfig.from_flat(task="ride-crash", action_mapping=bad)
     if isinstance(bad, str):
         with pytest.raises(SystemExit):
             train.parse_args(["--action-mapping", bad])
@@ -236,10 +237,10 @@ def test_a_bad_action_mapping_is_refused(bad, tmp_path):
 
 def test_cubic_is_a_cli_flag_and_its_limits():
     c = train.load_config(train.parse_args(["--task", "ride-crash", "--action-mapping", "cubic"]))
-    assert c.action_mapping == "cubic" and c.pipeline.action_mapping == "cubic"
-    assert TrainConfig(action_mapping="cubic").pipeline.action_mapping == "cubic"      # the crash task takes it
+    assert c.model.action_mapping == "cubic" and c.pipeline.action_mapping == "cubic"
+    assert TrainConfig.from_flat(action_mapping="cubic").pipeline.action_mapping == "cubic"  # the crash task takes it
     with pytest.raises(ValueError, match="action_mapping 'cubic' takes none"):
-        TrainConfig(action_mapping="cubic", imitation_scenarios=4)      # the clone's actions are absolute / relative
+        TrainConfig.from_flat(action_mapping="cubic", imitation_scenarios=4)  # the clone's actions: absolute / relative
     with pytest.raises(ValueError, match="'absolute' or 'cubic'"):
         ControlPipeline(observe="ride", action_mapping="relative")
 
@@ -276,7 +277,7 @@ def test_tiny_ride_crash_run_saves_a_ride_model_that_ride_results_measures(tmp_p
 def test_final_ride_table_says_it_is_the_reduced_set(tmp_path, capsys):
     import stable_baselines3 as sb3
 
-    c = TrainConfig(**SHORT, num_envs=2)
+    c = TrainConfig.from_flat(**SHORT, num_envs=2)
     model = sb3.PPO("MlpPolicy", train.make_env(c), n_steps=8, batch_size=16, seed=0)
     c.pipeline.save(model, tmp_path / "m.zip")
     from crashseat_env.reports import ride_results
@@ -299,14 +300,15 @@ def test_final_ride_table_says_it_is_the_reduced_set(tmp_path, capsys):
 def test_the_final_ride_table_flies_the_runs_physics_not_its_protocol():
     from crashseat_env.agents.final import ride_physics
 
-    c = TrainConfig(task="ride-crash", ride_env={"vibration": {"preset": "helicopter"}, "ride_settle_s": 1.0,
-                                                 "crash_time_range_s": [0.5, 1.0], "device": "mr-yield"})
+    c = TrainConfig.from_flat(task="ride-crash", ride_env={"vibration": {"preset": "helicopter"}, "ride_settle_s": 1.0,
+                                                           "crash_time_range_s": [0.5, 1.0], "device": "mr-yield"})
     assert ride_physics(c) == {"vibration": {"preset": "helicopter"}, "device": "mr-yield"}
-    assert ride_physics(TrainConfig(task="ride-crash")) == {}
+    assert ride_physics(TrainConfig.from_flat(task="ride-crash")) == {}
     from crashseat_env.agents.final import RIDE_BASELINES, ride_baselines
 
-    assert ride_baselines(TrainConfig(task="ride-crash")) == RIDE_BASELINES
-    co = TrainConfig(task="ride-crash", imitation_teacher="ride-crash-switched-co+pretrained", imitation_scenarios=8)
+    assert ride_baselines(TrainConfig.from_flat(task="ride-crash")) == RIDE_BASELINES
+    co = TrainConfig.from_flat(task="ride-crash", imitation_teacher="ride-crash-switched-co+pretrained",
+                               imitation_scenarios=8)
     assert ride_baselines(co) == RIDE_BASELINES + ("ride-crash-switched-co+pretrained",)
 
 

@@ -46,13 +46,11 @@ def _log(msg: str) -> None:
 
 def validation_params(n: int = DEFAULT_CRASHES):
     """The first ``n`` crashes of a training run's validation set (train.py's defaults) as MREA parameters."""
-    import dataclasses
-
     from crashseat_env.agents.config import TrainConfig
     from crashseat_env.agents.selection import validation_grid
     from crashseat_env.physics.params import make_params
 
-    grid = validation_grid(dataclasses.asdict(TrainConfig()), n=n)
+    grid = validation_grid(TrainConfig.from_flat().to_dict(), n=n)
     return make_params(occupant=[g["occupant"] for g in grid], equipment_kg=[g["equipment_kg"] for g in grid],
                        pulse=[g["pulse"] for g in grid], absorber="mrea")
 
