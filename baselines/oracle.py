@@ -770,12 +770,15 @@ def _solve_chunk(params: SimParams, settings: OracleSettings, dt: float, start, 
 
 
 def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSettings | None = None,
-                progress: bool = False, start=None, chunk: int = 64, fixed=None, **overrides) -> list[dict]:
+                progress: bool = False, start=None, chunk: int = 64, fixed=None, workers: int = 1,
+                **overrides) -> list[dict]:
     """Optimise every system of ``params`` (one scenario each), up to ``chunk`` scenarios in lockstep
     (results do not depend on the chunking); one result dict each, as :func:`solve`.  ``overrides``
     are :class:`OracleSettings` fields; ``start`` optional (N, knots) starting schedules in newtons
     (default: the constant-ideal command); ``fixed`` optional (N, knots) forces in newtons pinning knots (NaN:
-    free), for a causal planner whose elapsed commands are played (no fallback to constant-ideal then)."""
+    free), for a causal planner whose elapsed commands are played (no fallback to constant-ideal then).
+    ``workers`` > 1 solves the scenarios in that many spawned processes (:func:`_solve_in_processes`), each
+    on one thread: the same results, since no scenario's depends on the others in its batch."""
     settings = dataclasses.replace(settings or OracleSettings(), **overrides)
     params = _as_mrea(params)
     n = params.n
@@ -789,6 +792,10 @@ def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleS
             raise ValueError(f"fixed must have shape ({n}, {settings.knots}), got {fixed.shape}")
     if not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    if workers > 1 and n > 1:
+        return _solve_in_processes(params, dt, settings, progress, start, chunk, fixed, int(workers))
     bar = None
     if progress:        # a tqdm bar on a terminal, else a plain line every few seconds
         from crashseat_env.common.progress import progress_bar
@@ -804,6 +811,45 @@ def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleS
     finally:
         if bar is not None:
             bar.close()
+    elapsed = time.perf_counter() - t0
+    for r in results:
+        r["batch_seconds"] = elapsed
+    return results
+
+
+def _one_thread() -> None:
+    """A worker's initialiser: BLAS and OpenMP on one thread for the worker's life (the kernel is serial)."""
+    from threadpoolctl import threadpool_limits
+
+    global _WORKER_LIMITS
+    _WORKER_LIMITS = threadpool_limits(1)
+
+
+_WORKER_LIMITS = None
+
+
+def _solve_in_processes(params: SimParams, dt: float, settings: OracleSettings, progress: bool, start, chunk: int,
+                        fixed, workers: int) -> list[dict]:
+    """:func:`solve_batch` of ``params`` split over ``workers`` spawned processes: every ``workers``-th scenario
+    to one (neighbouring scenarios of a grid differ in effort), each part solved as :func:`solve_batch` solves
+    it, the results put back in order.  ``batch_seconds`` is the whole solve's."""
+    import concurrent.futures as cf
+    import multiprocessing
+
+    n = params.n
+    parts = [np.arange(k, n, workers) for k in range(min(workers, n))]
+    if progress:
+        print(f"oracle: {n} scenarios in {len(parts)} processes ...", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    results: list = [None] * n
+    with cf.ProcessPoolExecutor(len(parts), mp_context=multiprocessing.get_context("spawn"),
+                                initializer=_one_thread) as pool:
+        futures = {pool.submit(solve_batch, params.select(idx), dt, settings, False,
+                               None if start is None else start[idx], chunk,
+                               None if fixed is None else fixed[idx]): idx for idx in parts}
+        for future in cf.as_completed(futures):
+            for i, res in zip(futures[future], future.result()):
+                results[i] = res
     elapsed = time.perf_counter() - t0
     for r in results:
         r["batch_seconds"] = elapsed
@@ -869,11 +915,12 @@ def note_unshipped(shipped_dir, params: SimParams, settings: OracleSettings, dt:
 
 
 def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleSettings | None = None,
-                 cache_dir=None, progress: bool = False, chunk: int = 64, shipped_dir=SHIPPED_DIR) -> list[dict]:
+                 cache_dir=None, progress: bool = False, chunk: int = 64, shipped_dir=SHIPPED_DIR,
+                 workers: int = 1) -> list[dict]:
     """:func:`solve_batch` through the on-disk cache: every system of ``params`` is loaded from its file
     when the stored key matches (``from_cache = True``), from ``cache_dir`` or, on a plain miss there, from
     the read-only ``shipped_dir`` (``None``: none), and verified either way; the others are solved together
-    (identical scenarios once) and written to ``cache_dir``, one chunk at a time."""
+    (identical scenarios once, in ``workers`` processes) and written to ``cache_dir``, one chunk at a time."""
     settings = settings or OracleSettings()
     params = _as_mrea(params)
     cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
@@ -910,7 +957,8 @@ def solve_cached(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: Oracle
     first = [ids[0] for ids in todo.values()]
     for lo in range(0, len(first), chunk):
         part = first[lo:lo + chunk]
-        solved = solve_batch(params.select(part), dt=dt, settings=settings, progress=progress, chunk=chunk)
+        solved = solve_batch(params.select(part), dt=dt, settings=settings, progress=progress, chunk=chunk,
+                             workers=workers)
         for i, res in zip(part, solved):
             res["key"] = keys[i]
             res["physics_fingerprint"] = physics_fingerprint()
@@ -927,7 +975,7 @@ class Oracle(Policy):
     ``reset`` loads every system's schedule from ``cache_dir`` (default :func:`default_cache_dir`) or
     the package's shipped bounds (``shipped_dir``, default :data:`SHIPPED_DIR`; ``None``: none),
     or computes the missing ones together (progress with ``progress``:
-    :func:`crashseat_env.common.progress.progress_bar`); ``act`` returns
+    :func:`crashseat_env.common.progress.progress_bar`; in ``workers`` processes, the same bounds); ``act`` returns
     each system's schedule at ``scenario.t_s``.  ``knots``, ``max_rounds`` and any other
     :class:`OracleSettings` field may be given as keywords.  After ``reset``, ``results`` holds one
     :func:`solve` dict per system (with ``from_cache``) and ``feasible`` their flags.
@@ -939,7 +987,10 @@ class Oracle(Policy):
 
     def __init__(self, cache_dir=None, knots: int | None = None, max_rounds: int | None = None,
                  progress: bool = True, settings: OracleSettings | None = None, shipped_dir=SHIPPED_DIR,
-                 **setting_overrides):
+                 workers: int = 1, **setting_overrides):
+        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+            raise ValueError(f"workers must be a positive integer, got {workers!r}")
+        self.workers = int(workers)
         kw = dict(setting_overrides)
         if knots is not None:
             kw["knots"] = knots
@@ -955,7 +1006,8 @@ class Oracle(Policy):
 
     def reset(self, scenario: ScenarioView) -> None:
         self.results = solve_cached(scenario.params, dt=scenario.dt, settings=self.settings,
-                                    cache_dir=self.cache_dir, progress=self.progress, shipped_dir=self.shipped_dir)
+                                    cache_dir=self.cache_dir, progress=self.progress, shipped_dir=self.shipped_dir,
+                                    workers=self.workers)
         self.solve_calls += sum(not r["from_cache"] for r in self.results)
         self._forces = np.array([r["schedule"]["forces_N"] for r in self.results], dtype=np.float64)
 

@@ -83,9 +83,9 @@ def start_gains(results: list[dict], labels: list[str]) -> str:
     return line
 
 
-def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict:
-    """Solve every named suite under every condition and replace the entries in ``out_dir`` with them; returns
-    the index written."""
+def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print, workers: int = 1) -> dict:
+    """Solve every named suite under every condition (in ``workers`` processes: the same bounds) and replace the
+    entries in ``out_dir`` with them; returns the index written."""
     from crashseat_env.evaluation import suites as sv
     from crashseat_env.evaluation.evaluate import run_policy
 
@@ -97,7 +97,7 @@ def generate(out_dir=orc.SHIPPED_DIR, progress: bool = False, log=print) -> dict
         for cname in sv.CONDITIONS:
             for sname in sv.SUITE_NAMES:
                 t0 = time.perf_counter()
-                pol = _Solver(cache_dir=tmp, progress=progress, settings=settings, shipped_dir=None)
+                pol = _Solver(cache_dir=tmp, progress=progress, settings=settings, shipped_dir=None, workers=workers)
                 records = run_policy(pol, sv.suite(sname), env_kwargs=sv.condition(cname) or None)["records"]
                 for i, (rec, res) in enumerate(zip(records, pol.results)):
                     row = pol.rows.select([i])
@@ -199,7 +199,11 @@ def main(argv=None) -> int:
     ap.add_argument("--check", action="store_true", help="solve nothing: exit 1, with the reasons, when the "
                     "entries do not match this physics, the oracle settings and the suites")
     ap.add_argument("--progress", action="store_true", help="the oracle's progress bars")
+    ap.add_argument("--workers", type=int, default=1, metavar="N",
+                    help="processes that solve the bounds (default 1; the bounds do not depend on it)")
     args = ap.parse_args(argv)
+    if args.workers < 1:
+        ap.error(f"--workers must be a positive integer, got {args.workers}")
     if args.check:
         why = stale(args.out)
         for line in why:
@@ -209,7 +213,7 @@ def main(argv=None) -> int:
         else:
             print(f"the oracle bounds in {args.out} match this physics ({orc.physics_fingerprint()[:12]})")
         return 1 if why else 0
-    generate(args.out, progress=args.progress)
+    generate(args.out, progress=args.progress, workers=args.workers)
     return 0
 
 

@@ -162,7 +162,47 @@ def test_the_oracle_benchmark_section_reports_its_verdicts():
                               seconds_per_crash=before_s / 48, lp_seconds=12.0)]}
 
     text = bench.render_section(results(30.0))
-    assert "3.00x: **MISSED**" in text and "identical, bit for bit" in text and "60% of the default run" in text
-    assert "an LP 2.00x faster" in text and "4.50x shorter" in text
+    assert "3.00x in one process: **MISSED**" in text and "identical, bit for bit" in text
+    assert "60% of the default run" in text and "an LP 2.00x faster" in text and "4.50x shorter" in text
     assert "**met**" in bench.render_section(results(150.0))
     assert "NOT identical" in bench.render_section(results(30.0, same=False))
+    two = dict(results(60.0), processes={"workers": 2, "crashes": 48, "seconds": 5.0, "seconds_per_crash": 5 / 48,
+                                         "rounds": 900, "peaks_N": [1.0]})
+    text = bench.render_section(two)
+    assert "The bounds of the 4 runs" in text and "| `numba`, 2 processes (`workers=2`) |" in text
+    assert "2.00x the one-process solve" in text
+    assert "6.00x in one process, 12.00x in 2 against the `numpy` row: **met**" in text   # the best decides
+
+
+@pytest.mark.slow
+def test_the_oracle_in_two_processes_gives_the_same_bounds():
+    import json
+
+    params = make_params(occupant=["50M", "95M", "5F"], pulse=["paper", "severe", "far27"], absorber="mrea",
+                         equipment_kg=[0.0, 20.0, 0.0])
+    settings = {"max_rounds": 4, "starts": "constant-ideal,hold-25ms"}
+    one, two = orc.solve_batch(params, **settings), orc.solve_batch(params, workers=2, **settings)
+
+    def text(results):
+        return [json.dumps({k: v for k, v in r.items() if k != "batch_seconds"}, sort_keys=True,
+                           default=lambda o: o.tolist()) for r in results]
+
+    assert text(two) == text(one)
+    assert len({r["batch_seconds"] for r in two}) == 1
+
+
+@pytest.mark.parametrize("bad", [0, -2, 1.5, True, "2"])
+def test_the_oracles_workers_must_be_a_positive_integer(bad):
+    params = make_params(occupant=["50M", "95M"], absorber="mrea")
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        orc.solve_batch(params, workers=bad)
+    with pytest.raises(ValueError, match="workers must be a positive integer"):
+        orc.Oracle(workers=bad)
+
+
+def test_ship_bounds_refuses_a_worker_count_below_one(capsys):
+    from crashseat_env.baselines import ship_bounds
+
+    with pytest.raises(SystemExit):
+        ship_bounds.main(["--workers", "0"])
+    assert "--workers must be a positive integer, got 0" in capsys.readouterr().err

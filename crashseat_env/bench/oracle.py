@@ -13,7 +13,10 @@ solved from nothing (a cold cache: ``solve_batch`` neither reads nor writes one)
 * ``numpy`` and ``linprog``: every rollout on the NumPy reference step too (``rollout.rollout_loads(...,
   backend="numpy")``), the oracle as it ran before the compiled step.
 
-The substitutions hold for that measurement only.  All three give the same bounds bit for bit
+On a machine with more than one CPU it also solves the crashes in as many spawned processes
+(``solve_batch(..., workers=N)``, the default backend and LP path; the LPs are not timed there).
+
+The substitutions hold for that measurement only.  Every run gives the same bounds bit for bit
 (tests/test_oracle_fast.py, tests/test_oracle_lp.py); the run checks it again on its own crashes.  Each solve is
 timed whole, and the time inside the LP solves (one per scenario per round) beside it, so the section says what
 the rest of the time is.  The JIT is warmed on two crashes first (its cost is the kernel section's).
@@ -107,6 +110,26 @@ def measure(params, backend: str, lp_path: str = "highs-direct", **settings) -> 
             "peaks_N": [float(r["peak_lumbar_N"]) for r in results]}
 
 
+def measure_processes(params, workers: int, **settings) -> dict:
+    """One cold solve of every crash of ``params`` in ``workers`` processes (the default backend and LP path; the
+    LPs are not timed there): seconds, bounds."""
+    from crashseat_env.baselines import oracle
+
+    t0 = time.perf_counter()
+    results = oracle.solve_batch(params, workers=workers, **settings)
+    seconds = time.perf_counter() - t0
+    return {"workers": workers, "crashes": params.n, "seconds": seconds, "seconds_per_crash": seconds / params.n,
+            "rounds": int(sum(r["iterations"] for r in results)),
+            "peaks_N": [float(r["peak_lumbar_N"]) for r in results]}
+
+
+def default_workers() -> int:
+    """The processes of the multi-process row: every CPU this process may use."""
+    import os
+
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def run_benchmark(crashes: int = DEFAULT_CRASHES, max_rounds: int | None = None, command: str = "") -> dict:
     from crashseat_env.baselines import lp, oracle
 
@@ -123,7 +146,13 @@ def run_benchmark(crashes: int = DEFAULT_CRASHES, max_rounds: int | None = None,
         _log(f"[oracle] {backend} + {lp_path}: {r['seconds']:.1f} s, {r['seconds_per_crash']:.2f} s per crash, "
              f"LP {r['lp_seconds'] / r['seconds']:.0%}")
         results["runs"].append(r)
-    peaks = [r["peaks_N"] for r in results["runs"]]
+    workers = default_workers()
+    if workers > 1:
+        _log(f"[oracle] {crashes} crashes in {workers} processes ...")
+        r = measure_processes(params, workers, **settings)
+        _log(f"[oracle] {workers} processes: {r['seconds']:.1f} s, {r['seconds_per_crash']:.2f} s per crash")
+        results["processes"] = r
+    peaks = [r["peaks_N"] for r in results["runs"]] + ([results["processes"]["peaks_N"]] if workers > 1 else [])
     results["same_bounds"] = all(p == peaks[0] for p in peaks)
     return results
 
@@ -153,26 +182,41 @@ def render_section(results: dict) -> str:
         L.append(f"| `{key[0]}` | `{key[1]}` | {r['seconds']:.1f} | {r['seconds_per_crash']:.2f} | {r['rounds']:,} "
                  f"| {r['lp_calls']:,} | {r['lp_seconds']:.1f} s ({r['lp_seconds'] / r['seconds']:.0%}) "
                  f"| {r['lp_seconds'] / max(r['lp_calls'], 1) * 1e3:.2f} |")
+    procs = results.get("processes")
+    if procs:
+        L.append(f"| `numba`, {procs['workers']} processes (`workers={procs['workers']}`) | `highs-direct` "
+                 f"| {procs['seconds']:.1f} | {procs['seconds_per_crash']:.2f} | {procs['rounds']:,} | | | |")
     new, linprog, before = (runs[key] for key in RUNS)
     ratio = before["seconds"] / new["seconds"]
     rest = {key: runs[key]["seconds"] - runs[key]["lp_seconds"] for key in RUNS}
-    L += ["", f"The bounds of the three runs are "
+    L += ["", f"The bounds of the {len(RUNS) + bool(procs)} runs are "
           f"{'identical, bit for bit' if results['same_bounds'] else 'NOT identical'}. Against the oracle before the "
-          f"compiled step (the last row) a solve is {ratio:.2f}x faster: the compiled rollouts make the time outside "
-          f"the LPs {rest[RUNS[2]] / rest[RUNS[1]]:.2f}x shorter ({rest[RUNS[1]]:.1f} s against "
+          f"compiled step (the `numpy` row) a solve in one process is {ratio:.2f}x faster: the compiled rollouts make "
+          f"the time outside the LPs {rest[RUNS[2]] / rest[RUNS[1]]:.2f}x shorter ({rest[RUNS[1]]:.1f} s against "
           f"{rest[RUNS[2]]:.1f} s), and the direct path makes an LP "
           f"{(linprog['lp_seconds'] / linprog['lp_calls']) / (new['lp_seconds'] / new['lp_calls']):.2f}x faster "
           f"(the same HiGHS, options and model; `linprog`'s input checks, sparse conversion and per-call option "
           f"validation are what it skips). The LPs still take {new['lp_seconds'] / new['seconds']:.0%} of the "
           "default run: HiGHS's own solve of each dense LP (about 110 rows of 35 columns), with presolve, as "
           "`linprog` sets it; another solver or option would return another optimal vertex of these degenerate "
-          "LPs and move the bounds.", "",
-          f"Target: at least {SPEEDUP_TARGET:g}x fewer seconds per crash than before the compiled step. The code of "
-          "that time is not in this run; its rollouts and LPs are the last row, so this run measures "
-          f"{ratio:.2f}x: **MISSED** ({new['seconds_per_crash']:.2f} s per crash against "
-          f"{before['seconds_per_crash']:.2f} s)." if ratio < SPEEDUP_TARGET else
-          f"Target: at least {SPEEDUP_TARGET:g}x fewer seconds per crash than before the compiled step: {ratio:.2f}x "
-          "against the last row: **met**."]
+          "LPs and move the bounds."]
+    if procs:
+        L[-1] += (f" `oracle.solve_batch(..., workers={procs['workers']})` (also `Oracle(workers=...)` and "
+                  f"`ship_bounds --workers`) spreads the crashes over {procs['workers']} spawned processes, every "
+                  f"{procs['workers']}th to one, for the same bounds: {new['seconds'] / procs['seconds']:.2f}x the "
+                  "one-process solve, start-up included.")
+    L.append("")
+    best = min([new] + ([procs] if procs else []), key=lambda r: r["seconds"])
+    speedups = f"{ratio:.2f}x in one process" + (f", {before['seconds'] / procs['seconds']:.2f}x in "
+                                                  f"{procs['workers']}" if procs else "")
+    if before["seconds"] / best["seconds"] < SPEEDUP_TARGET:
+        L.append(f"Target: at least {SPEEDUP_TARGET:g}x fewer seconds per crash than before the compiled step. The "
+                 "code of that time is not in this run; its rollouts and LPs are the `numpy` row, so this run "
+                 f"measures {speedups}: **MISSED** ({best['seconds_per_crash']:.2f} s per crash at best against "
+                 f"{before['seconds_per_crash']:.2f} s).")
+    else:
+        L.append(f"Target: at least {SPEEDUP_TARGET:g}x fewer seconds per crash than before the compiled step: "
+                 f"{speedups} against the `numpy` row: **met**.")
     return "\n".join(L) + "\n"
 
 
