@@ -202,8 +202,8 @@ def render_section(results: dict) -> str:
           "LPs and move the bounds."]
     if procs:
         L[-1] += (f" `oracle.solve_batch(..., workers={procs['workers']})` (also `Oracle(workers=...)` and "
-                  f"`ship_bounds --workers`) spreads the crashes over {procs['workers']} spawned processes, every "
-                  f"{procs['workers']}th to one, for the same bounds: {new['seconds'] / procs['seconds']:.2f}x the "
+                  f"`ship_bounds --workers`) spreads the crashes over {procs['workers']} spawned processes (crash i to "
+                  f"process i mod {procs['workers']}) for the same bounds: {new['seconds'] / procs['seconds']:.2f}x the "
                   "one-process solve, start-up included.")
     L.append("")
     best = min([new] + ([procs] if procs else []), key=lambda r: r["seconds"])
