@@ -1,8 +1,8 @@
 """The policy-independent evaluations of a train.py run, solved in a worker process while the policy trains.
 
 This module owns :class:`Prefetch`.  Two parts of a run's evaluations do not depend on the policy being
-trained: the oracle bound of the scenarios that select its best model (a fresh oracle cache takes about a
-minute for the 48 validation crashes) and the final table's rows of the baselines and the oracle (about a
+trained: the oracle bound of the scenarios that select its best model (a fresh oracle cache takes about 50 s
+on one core for the 48 validation crashes: docs/BENCHMARKS.md) and the final table's rows of the baselines and the oracle (about a
 minute more, the MPC's included).  With ``background_workers`` 1, train.py submits both before its env is
 built and they run in one spawned worker process, BLAS and OpenMP limited to one thread there, on the core
 that the training (one thread) leaves free.  The results are those of the same calls in the main process:
