@@ -224,6 +224,16 @@ def _validate(args) -> int:
 DEFAULT_EVAL_POLICIES = ("passive", "skyhook-paper", "skyhook-tuned", "soft-landing-feedback", "constant-ideal")
 
 
+def _oracle_workers(policy, workers):
+    """``policy`` with the oracle's bounds solved in ``workers`` processes where it is the oracle (None: its own)."""
+    if workers is not None:
+        from .baselines.oracle import Oracle
+
+        if isinstance(policy, Oracle):
+            policy.workers = int(workers)
+    return policy
+
+
 def _evaluate(args) -> int:
     # the outputs first: a path that is a file, or a folder that cannot be created, is refused before any work
     outputs = [(option, path) for option, path in (("--json", args.json), ("--csv", args.csv)) if path]
@@ -260,7 +270,11 @@ def _evaluate(args) -> int:
         if not (np.isfinite(args.lag) and 0.0 <= args.lag <= 1.0):
             raise ValueError(f"--lag must be an MR time constant between 0 and 1 s, got {args.lag:g}")
         env_kwargs["mr_lag_s"] = args.lag
-    policies = unique_policy_names(specs, [resolve_policy(s, **load) for s in specs])
+    if args.oracle_workers is not None and (args.oracle_workers < 1 or args.no_oracle):
+        raise ValueError(f"--oracle-workers must be a positive integer (and the oracle not skipped with "
+                         f"--no-oracle), got {args.oracle_workers}")
+    policies = unique_policy_names(specs, [_oracle_workers(resolve_policy(s, **load), args.oracle_workers)
+                                           for s in specs])
     # every argument and policy is good: create the outputs' missing folders, before any simulation
     for option, path in outputs:
         make_output_file_folder(path, option)
@@ -275,7 +289,8 @@ def _evaluate(args) -> int:
         oracle = results.get("oracle")
         if oracle is None:
             try:
-                oracle = ev.run_policy(resolve_policy("oracle"), grid, env_kwargs=env_kwargs or None)
+                oracle = ev.run_policy(_oracle_workers(resolve_policy("oracle"), args.oracle_workers), grid,
+                                       env_kwargs=env_kwargs or None)
             except ImportError:
                 oracle = None
                 print("note: the oracle bound is not available in this version; ratios to it are left blank")
@@ -575,6 +590,9 @@ def build_parser() -> argparse.ArgumentParser:
                                                            "tables and JSON stay in N)")
     ep.add_argument("--dpi", type=float, help=f"resolution of PNG plots (default {DEFAULT_DPI})")
     ep.add_argument("--no-oracle", action="store_true", help="skip the oracle bound (no ratio to it)")
+    ep.add_argument("--oracle-workers", type=int, metavar="N",
+                    help="processes that solve the oracle bounds missing from the cache (default 1; the bounds do "
+                         "not depend on it)")
     ep.set_defaults(func=_evaluate)
     sp2 = command("soak")
     sp2.add_argument("--episodes", type=int, default=1_000_000, help="episodes to play (at most 10^9)")

@@ -117,6 +117,8 @@ def test_evaluate_cli_figure_flags(tmp_path, capsys, monkeypatch):
     (["evaluate", "--plots", "/tmp", "--plot-case", "paper,7"], "equipment 7 kg is not one of --equipment (0, 20)"),
     (["evaluate", "--plots", "/tmp", "--plot-case", "paper,x"], "--plot-case 'paper,x': the equipment must be a number"),
     (["evaluate", "--plots", "/tmp", "--dpi", "5"], "--dpi must be between 50 and 1200, got 5"),
+    (["evaluate", "--oracle-workers", "0"], "--oracle-workers must be a positive integer"),
+    (["evaluate", "--no-oracle", "--oracle-workers", "2"], "(and the oracle not skipped with --no-oracle), got 2"),
 ])
 def test_evaluate_bad_input_is_a_clear_error_before_running(argv, fragment, capsys):
     assert main(argv) == 2
@@ -253,3 +255,16 @@ def test_reproduce_writes_document(tmp_path):
     assert "1477" in text and "926" in text and "passive" in text
     assert "passive" in out["results"]
     assert (tmp_path / "figures" / "reproduction" / "peak_over_iarv.png").exists()
+
+
+@pytest.mark.slow
+def test_evaluate_solves_missing_bounds_in_oracle_workers_to_the_same_figures(tmp_path, monkeypatch):
+    argv = ["evaluate", "--policy", "passive", "--occupants", "62,88", "--pulses", "paper", "--equipment", "3"]
+    figures = {}
+    for workers in (None, 2):
+        monkeypatch.setenv("CRASHSEAT_CACHE_DIR", str(tmp_path / f"cache-{workers}"))   # cold: the bounds are solved
+        out = tmp_path / f"e-{workers}.json"
+        assert main(argv + ["--json", str(out)] + ([] if workers is None else ["--oracle-workers", str(workers)])) == 0
+        figures[workers] = [(r["occupant"], r["oracle_peak_lumbar_N"]) for r in json.loads(out.read_text())["results"]]
+        assert len(list((tmp_path / f"cache-{workers}").glob("oracle_*.json"))) == 2
+    assert figures[2] == figures[None] and all(bound > 0 for _, bound in figures[2])
