@@ -270,9 +270,10 @@ def _evaluate(args) -> int:
         if not (np.isfinite(args.lag) and 0.0 <= args.lag <= 1.0):
             raise ValueError(f"--lag must be an MR time constant between 0 and 1 s, got {args.lag:g}")
         env_kwargs["mr_lag_s"] = args.lag
-    if args.oracle_workers is not None and (args.oracle_workers < 1 or args.no_oracle):
-        raise ValueError(f"--oracle-workers must be a positive integer (and the oracle not skipped with "
-                         f"--no-oracle), got {args.oracle_workers}")
+    if args.oracle_workers is not None and args.oracle_workers < 1:
+        raise ValueError(f"--oracle-workers must be a positive integer, got {args.oracle_workers}")
+    if args.oracle_workers is not None and args.no_oracle:
+        raise ValueError("--oracle-workers solves the oracle bound, which --no-oracle skips; give one of them")
     policies = unique_policy_names(specs, [_oracle_workers(resolve_policy(s, **load), args.oracle_workers)
                                            for s in specs])
     # every argument and policy is good: create the outputs' missing folders, before any simulation

@@ -1013,6 +1013,11 @@ def _():
 
 # -------------------------------------------------------------- evaluate
 
+@api("evaluate", "oracle solved in 0 worker processes", "workers", "0")
+def _():
+    from crashseat_env.baselines.oracle import solve_batch
+    return solve_batch(make_params(occupant=["50M", "95M"], absorber="mrea"), workers=0)
+
 @api("evaluate", "unknown policy name", "skyhook-foo", "valid")
 def _():
     return get_policy("skyhook-foo")
@@ -1268,6 +1273,10 @@ cli("CLI", f"evaluate {_SMALL_EVAL.replace('passive', 'bogus')}", "unknown polic
 cli("CLI", f"evaluate {_SMALL_EVAL} --stats $TMP/stats.json", "--stats without a model .zip", "--stats")
 cli("CLI", f"evaluate {_SMALL_EVAL} --noise -0.5", "negative --noise", "--noise", "-0.5")
 cli("CLI", f"evaluate {_SMALL_EVAL} --lag 3", "--lag of 3 s", "--lag", "3")
+cli("CLI", f"evaluate {_SMALL_EVAL} --oracle-workers 2", "--oracle-workers with --no-oracle", "--oracle-workers",
+    "--no-oracle")
+cli("CLI", "evaluate --policy passive --occupants 50M --pulses paper --equipment 0 --oracle-workers 0",
+    "--oracle-workers of 0", "--oracle-workers", "0")
 cli("CLI", "score bogus --suite held-out --condition nominal", "score: unknown policy", "bogus")
 cli("CLI", "evaluate --policy $TMP/missing.zip --occupants 50M --pulses paper --equipment 0 --no-oracle",
     "missing model file", "missing.zip")

@@ -118,7 +118,8 @@ def test_evaluate_cli_figure_flags(tmp_path, capsys, monkeypatch):
     (["evaluate", "--plots", "/tmp", "--plot-case", "paper,x"], "--plot-case 'paper,x': the equipment must be a number"),
     (["evaluate", "--plots", "/tmp", "--dpi", "5"], "--dpi must be between 50 and 1200, got 5"),
     (["evaluate", "--oracle-workers", "0"], "--oracle-workers must be a positive integer"),
-    (["evaluate", "--no-oracle", "--oracle-workers", "2"], "(and the oracle not skipped with --no-oracle), got 2"),
+    (["evaluate", "--no-oracle", "--oracle-workers", "2"], "--oracle-workers solves the oracle bound, which "
+                                                           "--no-oracle skips; give one of them"),
 ])
 def test_evaluate_bad_input_is_a_clear_error_before_running(argv, fragment, capsys):
     assert main(argv) == 2
