@@ -792,10 +792,9 @@ def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleS
             raise ValueError(f"fixed must have shape ({n}, {settings.knots}), got {fixed.shape}")
     if not isinstance(chunk, (int, np.integer)) or chunk < 1:
         raise ValueError(f"chunk must be a positive integer, got {chunk!r}")
-    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    workers = check_workers(workers)
     if workers > 1 and n > 1:
-        return _solve_in_processes(params, dt, settings, progress, start, chunk, fixed, int(workers))
+        return _solve_in_processes(params, dt, settings, progress, start, chunk, fixed, workers)
     bar = None
     if progress:        # a tqdm bar on a terminal, else a plain line every few seconds
         from crashseat_env.common.progress import progress_bar
@@ -815,6 +814,13 @@ def solve_batch(params: SimParams, dt: float = dyn.DEFAULT_DT, settings: OracleS
     for r in results:
         r["batch_seconds"] = elapsed
     return results
+
+
+def check_workers(workers) -> int:
+    """``workers`` as an int, or a ``ValueError`` naming it (a positive integer: the processes of a solve)."""
+    if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
+        raise ValueError(f"workers must be a positive integer, got {workers!r}")
+    return int(workers)
 
 
 def _one_thread() -> None:
@@ -988,9 +994,7 @@ class Oracle(Policy):
     def __init__(self, cache_dir=None, knots: int | None = None, max_rounds: int | None = None,
                  progress: bool = True, settings: OracleSettings | None = None, shipped_dir=SHIPPED_DIR,
                  workers: int = 1, **setting_overrides):
-        if isinstance(workers, bool) or not isinstance(workers, (int, np.integer)) or workers < 1:
-            raise ValueError(f"workers must be a positive integer, got {workers!r}")
-        self.workers = int(workers)
+        self.workers = check_workers(workers)
         kw = dict(setting_overrides)
         if knots is not None:
             kw["knots"] = knots

@@ -10,7 +10,6 @@ and the next step refreshes them.
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import numpy as np
 
@@ -28,8 +27,7 @@ def update_systems(model: SimModel, idx, new_params: SimParams | None = None, *,
     systems' states afterwards (:func:`reset_systems`).
     """
     idx = np.atleast_1d(np.asarray(idx, dtype=np.intp))
-    if idx.size and (idx.min() < 0 or idx.max() >= model.n):
-        raise ValueError(f"update_systems: indices must be in [0, {model.n}), got {idx.tolist()}")
+    _check_indices(idx, model.n)
     if source is None:
         if new_params is None:
             raise ValueError("update_systems needs new_params or a prebuilt source model")
@@ -115,23 +113,9 @@ def update_systems_from(model: SimModel, parts, episode=(), copy=None) -> None:
         _hot_set_coefficients(model, model._hot, idx)
 
 
-#: Up to this many rows a reset's checks run over Python scalars (a NumPy reduction costs more than the loop).
-_SMALL = 16
-
-
 def _check_indices(idx: np.ndarray, n: int) -> None:
-    if idx.size and (min(idx.tolist()) < 0 or max(idx.tolist()) >= n if idx.size <= _SMALL
-                     else idx.min() < 0 or idx.max() >= n):
+    if idx.size and (idx.min() < 0 or idx.max() >= n):
         raise ValueError(f"update_systems: indices must be in [0, {n}), got {idx.tolist()}")
-
-
-def _distinct(values: np.ndarray) -> np.ndarray:
-    """``np.unique(values)`` (sorted distinct values), in Python for the few rows of one reset."""
-    if values.size == 1:
-        return values
-    if values.size <= _SMALL:
-        return np.array(sorted(set(values.tolist())), dtype=values.dtype)
-    return np.unique(values)
 
 
 def _replace_fields(p: SimParams, changes: dict) -> SimParams:
@@ -265,7 +249,7 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
         shared = model._alloc["shared"] = (token, np.full(n_source_u, -1, dtype=np.intp))
     here = shared[1]
     src_u = source.unique_index[rows]
-    distinct = _distinct(src_u)
+    distinct = src_u if src_u.size == 1 else np.unique(src_u)
     new_u = distinct[here[distinct] < 0]
     fill = model._alloc.get("fill", model.prop_contact_u.shape[0])
     if fill + new_u.size > model.prop_contact_u.shape[0]:
@@ -331,14 +315,10 @@ def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray
         raise ValueError(f"update_systems_from: episode fields lack {missing}")
     if rows.size != idx.size:
         raise ValueError(f"update_systems: {idx.size} indices but {rows.size} episode rows")
-    dt, lag = get("pulse_table_dt_s")[rows], np.asarray(get("mr_lag_s"), dtype=np.float64)[rows]
-    if rows.size <= _SMALL:                 # the same tests over Python floats
-        dt_ok, lag_ok = all(v > 0 for v in dt.tolist()), all(math.isfinite(v) and v >= 0 for v in lag.tolist())
-    else:
-        dt_ok, lag_ok = float(np.min(dt)) > 0, bool(np.all(np.isfinite(lag) & (lag >= 0)))
-    if not dt_ok:
+    if not np.all(get("pulse_table_dt_s")[rows] > 0):       # (a NaN step too)
         raise ValueError("pulse table step must be positive")
-    if not lag_ok:
+    lag = np.asarray(get("mr_lag_s"), dtype=np.float64)[rows]
+    if not np.all(np.isfinite(lag) & (lag >= 0)):
         raise ValueError(f"mr_lag_s must be finite and non-negative, got {lag.tolist()!r}")
     p = model.params
     table = get("pulse_table")
