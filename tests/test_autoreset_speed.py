@@ -85,10 +85,10 @@ def test_observe_rows_equal_the_full_observation(kw):
     idx = np.array([1, 7, 8])
     mask = np.zeros(env.num_envs, dtype=bool)
     mask[idx] = True
-    env._reset_systems(mask, {})
+    started = env._reset_systems(mask, {}, first=True)
     stage = env.observation_stage
     buf = None if stage.buffer is None else stage.buffer.copy()
-    rows = env._observe_rows(idx)
+    rows = env._observe_rows(idx, started)
     if buf is not None:
         stage.buffer = buf
     full = env._observe(env._initial_outputs(), mask, only_fresh=True)

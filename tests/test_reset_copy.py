@@ -106,6 +106,38 @@ def test_the_first_outputs_of_restarted_systems_equal_the_reference(observe):
         assert np.asarray(getattr(out, f.name)).tobytes() == np.asarray(getattr(ref, f.name)).tobytes(), f.name
 
 
+def _bytes_of(obj) -> dict:
+    return {f.name: np.asarray(getattr(obj, f.name)).tobytes() for f in dataclasses.fields(obj)}
+
+
+@pytest.mark.parametrize("kw", [{}, {"mr_lag_s": 0.003, "observe": "full"}, {"leg": "sliding"}])
+def test_the_compiled_restart_equals_the_reference(kw):
+    """kernel.restart_rows: the state rows put back in place, and the rows' state and first outputs, bit for bit
+    dynamics.restart_rows (systems stepped into different states first, some at the end-stop)."""
+    envs = []
+    for _ in range(2):
+        env = CrashSeatVectorEnv(12, randomize=True, max_episode_steps=40, **kw)
+        env.reset(seed=4)
+        action = np.linspace(-1, 1, 12, dtype=np.float32)[:, None]
+        for _ in range(57):
+            env.step(action)
+        envs.append(env)
+    idx = np.array([0, 3, 7, 11])
+    ref_state, ref_out = dyn.restart_rows(envs[0].model, envs[0]._state, idx)
+    state, out = kernel.restart_rows(envs[1].model, envs[1]._state, idx)
+    assert _bytes_of(state) == _bytes_of(ref_state)
+    assert _bytes_of(out) == _bytes_of(ref_out)
+    assert _bytes_of(envs[1]._state) == _bytes_of(envs[0]._state)      # the whole state, the rows reset in place
+    assert np.all(envs[1]._state.t[idx] == 0.0) and np.any(envs[1]._state.t != 0.0)
+
+
+def test_the_compiled_restart_refuses_rows_outside_the_batch():
+    env = CrashSeatVectorEnv(3)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="indices must be in"):
+        kernel.restart_rows(env.model, env._state, np.array([3]))
+
+
 def _rollout(backend, steps=360, n=20):
     """A randomised rollout over every randomisable key, continuous occupant and seat draws, arcsine sampling,
     MR lag: observations, rewards, flags and the info of each step."""

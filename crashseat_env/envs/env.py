@@ -25,7 +25,7 @@ from crashseat_env.tasks import task, registry as tasks
 from crashseat_env.tasks.config import ACTION_SPACES, DEFAULT_MAX_EPISODE_S, EnvConfig  # noqa: F401 - re-exported
 from crashseat_env.physics.injury import new_summary, reset_summary_rows, update_summary
 from crashseat_env.physics.params import MR_MAX_FORCE_N
-from crashseat_env.physics.rollout import initial_outputs_function, row_copy, step_function
+from crashseat_env.physics.rollout import restart_function, row_copy, step_function
 from crashseat_env.tasks.scenarios import (DEFAULT_RANDOMIZATION, RANDOMIZABLE, RANDOMIZE_LIMITS,  # noqa: F401
                                                RANDOMIZE_SAMPLINGS, SCENARIO_KEYS, ScenarioSampler, check_randomize,
                                                per_system)
@@ -261,7 +261,7 @@ class CrashSeatVectorEnv(VectorEnv):
         self.randomize_sampling = cfg.randomize_sampling
         self.backend = cfg.backend
         self._sim_step = step_function(cfg.backend)
-        self._first_outputs = initial_outputs_function(cfg.backend)    # of the systems an autoreset restarts
+        self._restart = restart_function(cfg.backend)    # an autoreset's state rows and their first outputs
         dt = float(cfg.dt)
         base_specs = [{k: per_system(v, n, k)[i] for k, v in cfg.scenario.items()} for i in range(n)]
         self._scenarios = ScenarioSampler(base_specs, cfg.randomize_ranges, cfg.randomize_sampling, dt,
@@ -316,34 +316,39 @@ class CrashSeatVectorEnv(VectorEnv):
     RESET_INFO_KEYS = RESET_INFO_KEYS
 
     # ------------------------------------------------------------- episodes --
-    def _reset_systems(self, mask: np.ndarray, options: dict) -> None:
+    def _reset_systems(self, mask: np.ndarray, options: dict, first: bool = False):
+        """Start the next episode of the ``mask`` systems; with ``first``, returns their state rows and first
+        outputs (:func:`~crashseat_env.physics.rollout.restart_function`), else None."""
         idx = np.nonzero(mask)[0]
         self._episode[idx] += 1
         self.task.prepare(self._task_state, self.config, self.model, self._scenarios, idx, self._seeds[idx],
                           self._episode[idx], options)
         self._scenarios.refill(self._seeds, self._episode)
-        dyn.reset_system_rows(self.model, self._state, idx)     # in place: the env owns the state's arrays
+        # in place: the env owns the state's arrays
+        started = self._restart(self.model, self._state, idx) if first else dyn.reset_system_rows(self.model,
+                                                                                                  self._state, idx)
         # in place, the reset rows only: the env owns these arrays (update_summary and the task's
         # reward/termination make new ones every step)
         reset_summary_rows(self._summary, idx)
         self.task.reset_rows(self._task_state, self.config, self.model, idx)
         self._steps[idx] = 0
         self._autoreset[idx] = False
+        return started
 
     def _initial_outputs(self) -> dyn.StepOutputs:
         return dyn.initial_outputs(self.model, self._state)
 
-    def _observe_rows(self, idx: np.ndarray) -> np.ndarray:
-        """The first observation (len(idx), d) of systems ``idx``, which have just been reset: bitwise their
-        rows of ``_observe(_initial_outputs(), mask, only_fresh=True)``, computed for those systems only."""
+    def _observe_rows(self, idx: np.ndarray, started: tuple) -> np.ndarray:
+        """The first observation (len(idx), d) of systems ``idx``, which have just been reset (``started``: their
+        state rows and first outputs): bitwise their rows of ``_observe(_initial_outputs(), mask, only_fresh=True)``,
+        computed for those systems only."""
         if not self.observation_stage.started:
             mask = np.zeros(self.num_envs, dtype=bool)
             mask[idx] = True
             return self._observe(self._initial_outputs(), mask, only_fresh=True)[idx]
-        model = dyn.model_rows(self.model, idx)
-        state = dyn.state_rows(self._state, idx)
-        return self.observation_stage.rows(model, state, self._first_outputs(self.model, self._state, idx), idx,
-                                           self._seeds[idx], self._episode[idx], self._steps[idx])
+        state, first = started
+        return self.observation_stage.rows(dyn.model_rows(self.model, idx), state, first, idx, self._seeds[idx],
+                                           self._episode[idx], self._steps[idx])
 
     def _observe(self, out: dyn.StepOutputs, fresh: np.ndarray, only_fresh: bool = False) -> np.ndarray:
         """Observation with noise and delay.  ``fresh`` systems (re)started their episode; with
@@ -415,8 +420,8 @@ class CrashSeatVectorEnv(VectorEnv):
         """Start the next episode of the ``mask`` systems inside a step: their rows of ``obs`` become the
         first observation and their reset info is merged into ``info`` (both in place)."""
         idx = np.nonzero(mask)[0]
-        self._reset_systems(mask, {})
-        obs[idx] = self._observe_rows(idx)       # the reset systems' first observations, computed for them only
+        started = self._reset_systems(mask, {}, first=True)
+        obs[idx] = self._observe_rows(idx, started)     # the reset systems' first observations, for them only
         p = self.model.params
         for key in self.RESET_INFO_KEYS:
             # as merging _reset_info(mask): the reset rows take their value, the others keep info's (or 0)

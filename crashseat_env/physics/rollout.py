@@ -53,6 +53,13 @@ def initial_outputs_function(backend: str = DEFAULT_BACKEND):
     return _by_backend(backend, dyn.initial_outputs, "initial_outputs")
 
 
+def restart_function(backend: str = DEFAULT_BACKEND):
+    """The restart of some systems of ``backend``, ``(model, state, rows) -> (state rows, first outputs)``, the state's
+    rows put back at the 1 g equilibrium in place: :func:`crashseat_env.physics.dynamics.restart_rows` (``"numpy"``) or
+    its compiled twin :func:`crashseat_env.physics.kernel.restart_rows` (``"numba"``), equal bit for bit."""
+    return _by_backend(backend, dyn.restart_rows, "restart_rows")
+
+
 def row_copy(backend: str = DEFAULT_BACKEND):
     """The row copy of ``backend`` for :func:`crashseat_env.physics.rows.update_systems_from`'s ``copy``: None (its
     NumPy operations) for ``"numpy"``, the compiled one (:data:`crashseat_env.physics.kernel.ROW_COPY`) for ``"numba"``;

@@ -249,6 +249,10 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
         shared = model._alloc["shared"] = (token, np.full(n_source_u, -1, dtype=np.intp))
     here = shared[1]
     src_u = source.unique_index[rows]
+    mapped = here[src_u]
+    if mapped.min() >= 0:                   # every row's buffers already here (a filled library): only indexed
+        model.unique_index[idx] = mapped
+        return fast
     distinct = src_u if src_u.size == 1 else np.unique(src_u)
     new_u = distinct[here[distinct] < 0]
     fill = model._alloc.get("fill", model.prop_contact_u.shape[0])
