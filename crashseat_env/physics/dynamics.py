@@ -199,6 +199,21 @@ class StepOutputs:
     leg_over_centre: np.ndarray      # bool: the hip is below the ankle (delta > h0), outside the leg's valid range
 
 
+_OUTPUT_FIELDS = frozenset(StepOutputs.__dataclass_fields__)
+
+
+def outputs_of(**arrays) -> StepOutputs:
+    """``StepOutputs(**arrays)`` without the frozen dataclass's ``__init__`` (an ``object.__setattr__`` a field: about
+    7 us, a sixth of that here), for the compiled step's per-step outputs: the same object, every field required and no
+    other taken.  StepOutputs has no ``__post_init__`` and keeps its fields in its ``__dict__``."""
+    if arrays.keys() != _OUTPUT_FIELDS:
+        missing, extra = sorted(_OUTPUT_FIELDS - arrays.keys()), sorted(arrays.keys() - _OUTPUT_FIELDS)
+        raise TypeError(f"outputs_of: missing fields {missing}, unknown fields {extra}")
+    out = object.__new__(StepOutputs)
+    out.__dict__.update(arrays)
+    return out
+
+
 def masses(p: SimParams) -> np.ndarray:
     """(N, 6) body masses (kg): equipment split between thorax and seat, the thigh between pelvis and calf."""
     eq_thorax = p.equipment_kg * p.equipment_thorax_fraction

@@ -627,7 +627,7 @@ def _outputs(model: dyn.SimModel, s: dyn.SimState, x, f_abs, cmd_report, impact,
         step_max = [v.copy() for v in step_max]
         for v, mx in zip(step_max, maxima):
             v[idx] = np.maximum(v[idx], mx)
-    return dyn.StepOutputs(
+    return dyn.outputs_of(
         t_s=s.t, lumbar_N=lumbar, lumbar_step_max_N=step_max[0], cervical_N=f3[0], thoracic_N=f3[1],
         buttocks_N=buttocks, boot_N=boot, leg_N=s.leg_force_N, ea_force_N=ea, ea_command_N=cmd_report,
         end_stop_N=f_es, end_stop_impact_mps=impact, stroke_m=stroke, stroke_rate_mps=stroke_rate,
@@ -911,7 +911,7 @@ def initial_outputs(model: dyn.SimModel, state: dyn.SimState, rows=None) -> dyn.
         seat_abs, head_abs = outs[:14]
     dri, dri_pelvis = outs[14:]
     z = np.zeros(k)
-    return dyn.StepOutputs(
+    return dyn.outputs_of(
         t_s=t, lumbar_N=lumbar, lumbar_step_max_N=lumbar, cervical_N=f3[0], thoracic_N=f3[1],
         buttocks_N=buttocks, boot_N=boot, leg_N=leg, ea_force_N=ea, ea_command_N=z,
         end_stop_N=f_es, end_stop_impact_mps=z, stroke_m=stroke, stroke_rate_mps=stroke_rate,
@@ -928,14 +928,17 @@ def _restart_kernel(rows, x, t, mr_force, leg_force, leg_res_prev, yield_energy,
                     foot_x, pulse_table, pulse_dt, pulse_dv, horiz, absorber_static, rc, k_boot, c_boot, height0,
                     r_c0, r_k3, r_c3, r_static, r_m, r_kb, r_cb, r_limit, r_k_es, r_c_es):
     """``dynamics.reset_system_rows`` of systems ``rows`` of the state arrays (in place), then the rows' state and
-    :func:`initial_outputs`' arrays, gathered and computed as there (the same kernel, the same inputs); returns
-    ``(x, floor_acc, floor_vel, foot_x, f3, outs, over)`` of the rows (the other state rows are zeros)."""
+    :func:`initial_outputs`' arrays, gathered and computed as there (the same kernel, the same inputs).  Returns
+    ``(ok, x, (floor_acc, floor_vel, foot_x, f_abs), f3, outs, over, zeros)`` of the rows (``zeros``: 12 rows of
+    them, for the state's and outputs' zero arrays); ``ok`` False, and nothing written, if a row is outside the
+    batch."""
     k = rows.size
-    nx = x.shape[1]
-    acc = np.empty(k)
-    vel = np.empty(k)
-    foot = np.empty(k)
-    f_abs = np.empty(k)
+    n, nx = x.shape
+    for j in range(k):
+        if rows[j] < 0 or rows[j] >= n:
+            return (False, np.zeros((0, nx)), np.zeros((4, 0)), np.zeros((3, 0)), np.zeros((16, 0)),
+                    np.zeros(0, dtype=np.bool_), np.zeros((12, 0)))
+    kept = np.empty((4, k))                 # floor_acc, floor_vel, foot_x, f_abs
     kb = np.empty(k)
     cb = np.empty(k)
     h0 = np.empty(k)
@@ -955,63 +958,58 @@ def _restart_kernel(rows, x, t, mr_force, leg_force, leg_res_prev, yield_energy,
         i0 = int(min(max(pos, 0.0), 0.0))
         frac = pos - i0
         a = pulse_table[s, i0] * (1.0 - frac) + pulse_table[s, i0 + 1] * frac
-        acc[j] = a if (pos >= 0) & (pos < 1) else 0.0
-        vel[j] = -pulse_dv[s]
-        foot[j] = horiz[s]
-        floor_acc[s] = acc[j]
-        floor_vel[s] = vel[j]
-        foot_x[s] = foot[j]
-        f_abs[j] = absorber_static[s]
+        floor_acc[s] = kept[0, j] = a if (pos >= 0) & (pos < 1) else 0.0
+        floor_vel[s] = kept[1, j] = -pulse_dv[s]
+        foot_x[s] = kept[2, j] = horiz[s]
+        kept[3, j] = absorber_static[s]
         kb[j] = k_boot[s]
         cb[j] = c_boot[s]
         h0[j] = height0[s]
         for r in range(rc.shape[0]):
             g[r, j] = rc[r, s]
     xr = np.zeros((k, nx))
-    z = np.zeros(k)
+    zeros = np.zeros((12, k))
+    f_abs = kept[3]
     f3 = np.empty((3, k + 1))[:, :k]        # the layouts of initial_outputs' call
     outs = np.empty((16, k))
     over = np.empty(k, dtype=np.bool_)
     _outputs_kernel(xr, f_abs, g[r_c0], f_abs, g[r_k3:r_k3 + 3], g[r_c3:r_c3 + 3], g[r_static:r_static + 4],
-                    g[r_m:r_m + 6], g[r_kb], g[r_cb], kb, cb, g[r_limit], g[r_k_es], g[r_c_es], vel, h0, z, z,
-                    f3, outs[0], outs[1], outs[2], outs[3], outs[4], outs[5], outs[6], outs[7], outs[8], outs[9],
-                    outs[10], outs[11], outs[12], outs[13], over, outs[14], outs[15])
-    return xr, acc, vel, foot, f3, outs, over
+                    g[r_m:r_m + 6], g[r_kb], g[r_cb], kb, cb, g[r_limit], g[r_k_es], g[r_c_es], kept[1], h0,
+                    zeros[0], zeros[0], f3, outs[0], outs[1], outs[2], outs[3], outs[4], outs[5], outs[6], outs[7],
+                    outs[8], outs[9], outs[10], outs[11], outs[12], outs[13], over, outs[14], outs[15])
+    return True, xr, kept, f3, outs, over, zeros
 
 
 def restart_rows(model: dyn.SimModel, state: dyn.SimState, rows) -> tuple:
     """:func:`crashseat_env.physics.dynamics.restart_rows` in one compiled call: systems ``rows`` of ``state`` back
-    at the 1 g equilibrium (in place), and their state and first outputs, bit for bit the reference's.  A model with a
-    flight suspension, or a pulse table of fewer than two samples, takes the reference."""
+    at the 1 g equilibrium (in place), and their state and first outputs, bit for bit the reference's (no array
+    shared between the two).  A model with a flight suspension, or a pulse table of fewer than two samples, takes
+    the reference."""
     rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
     p = model.params
     if model.any_suspension or p.pulse_table.shape[1] < 2 or rows.size == 0:
         return dyn.restart_rows(model, state, rows)
-    if rows.min() < 0 or rows.max() >= model.n:
-        raise ValueError(f"restart_rows: indices must be in [0, {model.n}), got {rows.tolist()}")
-    xr, acc, vel, foot, f3, outs, over = _restart_kernel(
+    ok, xr, kept, f3, outs, over, z = _restart_kernel(
         rows, state.x, state.t, state.mr_force_N, state.leg_force_N, state.leg_residual_prev_N,
         state.ea_yield_energy_J, state.ea_viscous_energy_J, state.floor_acc_mps2, state.floor_vel_mps,
         state.foot_x_m, p.pulse_table, p.pulse_table_dt_s, p.pulse_dv_mps, model.leg_geometry.horiz_m,
         model.absorber_static_N, dyn._row_constants(model), p.k_boot, p.c_boot, model.leg_geometry.height0_m,
         dyn._R_C0, dyn._R_K3.start, dyn._R_C3.start, dyn._R_STATIC.start, dyn._R_M.start, dyn._R_KB, dyn._R_CB,
         dyn._R_LIMIT, dyn._R_K_ES, dyn._R_C_ES)
-    k = rows.size
-    z = np.zeros(k)
-    started = dyn.SimState(xr, z, z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), acc, vel, foot, state.step_count)
+    if not ok:
+        raise ValueError(f"restart_rows: indices must be in [0, {model.n}), got {rows.tolist()}")
+    floor_acc, floor_vel, foot_x, f_abs = kept
+    started = dyn.SimState(xr, z[0], z[1], z[2], z[3], z[4], z[5], floor_acc, floor_vel, foot_x, state.step_count)
     f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
         seat_abs, head_abs, dri, dri_pelvis = outs
-    f_abs = model.absorber_static_N[rows]
-    z = np.zeros(k)                         # the outputs' zeros, none shared with the state's
-    leg, yield_e, visc_e = z.copy(), z.copy(), z.copy()
-    out = dyn.StepOutputs(
-        t_s=np.zeros(k), lumbar_N=lumbar, lumbar_step_max_N=lumbar, cervical_N=f3[0], thoracic_N=f3[1],
-        buttocks_N=buttocks, boot_N=boot, leg_N=leg, ea_force_N=ea, ea_command_N=z,
-        end_stop_N=f_es, end_stop_impact_mps=z, stroke_m=stroke, stroke_rate_mps=stroke_rate,
-        seat_acc_mps2=seat_acc, floor_acc_mps2=acc.copy(), head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
-        floor_vel_mps=vel.copy(), ea_energy_J=ea_energy, ea_yield_energy_J=yield_e,
-        ea_viscous_energy_J=visc_e, dri_deflection_m=dri,
-        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_abs, end_stop_engaged_s=np.zeros(k),
+    out = dyn.outputs_of(
+        t_s=z[6], lumbar_N=lumbar, lumbar_step_max_N=lumbar, cervical_N=f3[0], thoracic_N=f3[1],
+        buttocks_N=buttocks, boot_N=boot, leg_N=z[7], ea_force_N=ea, ea_command_N=z[8],
+        end_stop_N=f_es, end_stop_impact_mps=z[8], stroke_m=stroke, stroke_rate_mps=stroke_rate,
+        seat_acc_mps2=seat_acc, floor_acc_mps2=floor_acc.copy(), head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
+        floor_vel_mps=floor_vel.copy(), ea_energy_J=ea_energy, ea_yield_energy_J=z[9],
+        ea_viscous_energy_J=z[10], dri_deflection_m=dri,
+        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_abs, end_stop_engaged_s=z[11],
         seat_acc_abs_step_max_mps2=seat_abs, head_acc_abs_step_max_mps2=head_abs,
         dri_step_max_m=dri, dri_pelvis_step_max_m=dri_pelvis, leg_over_centre=over)
     return started, out
