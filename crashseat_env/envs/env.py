@@ -453,13 +453,17 @@ class CrashSeatVectorEnv(VectorEnv):
         self._record_history(out)
         info = {"t_s": out.t_s.copy(), "lumbar_N": out.lumbar_N.copy(), "stroke_m": out.stroke_m.copy(),
                 "ea_force_N": out.ea_force_N.copy()}
-        info.update({k: v for k, v in terms.items()})
-        for key in list(info):
-            info["_" + key] = np.ones(n, dtype=bool)
-        if done.any():
-            summ = self._episode_summary()
-            for key, arr in summ.items():
-                info[key] = np.where(done, arr, np.zeros_like(arr))
+        info.update(terms)
+        every = np.ones(n, dtype=bool)
+        step_keys = list(info)
+        for key in step_keys:
+            info["_" + key] = every.copy()
+        any_done = bool(done.any())
+        summary_keys = []
+        if any_done:
+            for key, arr in self._episode_summary().items():
+                summary_keys.append(key)
+                info[key] = np.where(done, arr, arr.dtype.type(0))      # (0 or False, of the array's dtype)
                 info["_" + key] = done.copy()
 
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
@@ -470,26 +474,31 @@ class CrashSeatVectorEnv(VectorEnv):
                 running = ~prev
                 terminated = terminated & running
                 truncated = truncated & running
-                for key in list(info):
-                    if not key.startswith("_") and ("_" + key) in info:
-                        info["_" + key] = info["_" + key] & running
+                for key in step_keys:           # (every system's flag was set)
+                    info["_" + key] = running.copy()
+                for key in summary_keys:
+                    info["_" + key] = info["_" + key] & running
                 self._autoreset_systems(prev, obs, info)
                 done = terminated | truncated
             self._autoreset = done.copy()
         elif self.autoreset_mode == AutoresetMode.SAME_STEP:
-            if done.any():
-                final_info = {k: v.copy() for k, v in info.items()}
-                for key in list(final_info):
-                    if key.startswith("_"):
-                        final_info[key] = final_info[key] & done
-                info["final_obs"] = np.where(done[:, None], obs, 0.0).astype(np.float32)
+            if any_done:
+                # the final info holds the finished systems' values (the arrays are new this step, and the top level
+                # replaces rather than writes into them, so the two share them); every flag is then ``done``: the
+                # step's keys flagged every system, the summary's the finished ones
+                final_info = dict(info)
+                running = ~done
+                for key in step_keys:
+                    final_info["_" + key] = done.copy()
+                    info["_" + key] = running.copy()
+                for key in summary_keys:
+                    final_info["_" + key] = done.copy()
+                    info["_" + key] = np.zeros(n, dtype=bool)
+                info["final_obs"] = np.where(done[:, None], obs, np.float32(0.0))   # float32, a new array
                 info["_final_obs"] = done.copy()
                 info["final_info"] = final_info
                 info["_final_info"] = done.copy()
                 # at the top level, finished systems carry only their reset info (as SyncVectorEnv does)
-                for key in list(info):
-                    if key.startswith("_") and key not in ("_final_obs", "_final_info"):
-                        info[key] = info[key] & ~done
                 self._autoreset_systems(done, obs, info)
         else:
             self._autoreset = done.copy()
