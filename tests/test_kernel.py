@@ -283,3 +283,25 @@ def test_the_kernel_keeps_the_step_cache_of_the_reference():
         _assert_same(o_ref, o_k, f"step {k} outputs")
         _assert_same(states[0], states[1], f"step {k} state")
     assert states[0].x.shape == (9, dyn.NX)
+
+
+def test_outputs_of_is_the_dataclass_and_needs_every_field():
+    """dynamics.outputs_of (the compiled step's outputs without the frozen __init__): equal to StepOutputs(**fields),
+    frozen, replaceable and picklable like it; a missing or unknown field is refused by name."""
+    import pickle
+
+    names = [f.name for f in dataclasses.fields(dyn.StepOutputs)]
+    fields = {name: np.full(3, float(i)) for i, name in enumerate(names)}
+    fast, ref = dyn.outputs_of(**fields), dyn.StepOutputs(**fields)
+    assert type(fast) is dyn.StepOutputs
+    assert all(getattr(fast, name) is getattr(ref, name) for name in names)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        fast.t_s = np.zeros(3)
+    assert dataclasses.replace(fast, t_s=np.ones(3)).t_s.tolist() == [1.0, 1.0, 1.0]
+    assert pickle.loads(pickle.dumps(fast)).lumbar_N.tolist() == fields["lumbar_N"].tolist()
+    missing = dict(fields)
+    del missing["lumbar_N"]
+    with pytest.raises(TypeError, match="missing fields \\['lumbar_N'\\]"):
+        dyn.outputs_of(**missing)
+    with pytest.raises(TypeError, match="unknown fields \\['lumbar_kN'\\]"):
+        dyn.outputs_of(**fields, lumbar_kN=np.zeros(3))
