@@ -109,7 +109,8 @@ SPLIT_PARTS = (("_sim_step", "simulator step"), ("_autoreset_systems", "autorese
 def split_step(env, action, steps: int) -> dict:
     """Where ``steps`` steps of ``env`` spend their time: seconds per step in total and in the parts of
     :data:`SPLIT_PARTS` (the autoreset includes the system resets, that is the task's episode preparation, the
-    scenario rows and the state, summary and task rows, and the first observations), each part timed by
+    scenario rows, the state rows with their first outputs (one compiled call), the summary and task rows; and the
+    first observations from those outputs), each part timed by
     a wrapper around the env's own attribute for these steps only (restored afterwards)."""
     spent = {label: 0.0 for _, label in SPLIT_PARTS}
     saved = {attr: env.__dict__.get(attr) for attr, _ in SPLIT_PARTS}
@@ -312,7 +313,8 @@ def render_section(rows: list[dict], command: str, training: dict | None = None,
         lines += ["", "Where a step's time goes, in the same run (the two envs above, the randomised one after its "
                   "library fill; ms per env step, each part timed by a wrapper around the env's own method for "
                   "these steps only; the autoreset includes the system resets (the task's episode preparation with the "
-                  "scenario rows, and the state, summary and task rows) and the first observations; *rest*: "
+                  "scenario rows, the state rows with their first outputs, and the summary and task rows) and the first "
+                  "observations from those outputs; *rest*: "
                   "the env's own work beside the simulator step and the autoreset):", "",
                   "| N | env | steps | step (ms) | simulator step | autoreset | system resets | first observations | "
                   "rest |", "|---|---|---|---|---|---|---|---|---|"]

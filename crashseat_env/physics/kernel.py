@@ -6,8 +6,8 @@ reference; this module only reads the model's arrays (its batch-last propagators
 tables) and writes nothing there but what ``dynamics`` itself would (the rows of systems whose region changed; the
 reference's batch-last ``A`` of those rows it marks ``behind`` instead).  It also owns the compiled pieces of an
 env's reset: :data:`ROW_COPY`, the row copy that ``rows.update_systems_from`` takes as ``copy`` (a reset's
-rows written in one call per layout), and :func:`initial_outputs`, the first outputs of the restarted systems
-(tests/test_reset_copy.py).
+rows written in one call per layout), and :func:`restart_rows`, the restarted systems' state rows put back at the
+1 g equilibrium and their first outputs in one call (tests/test_reset_copy.py).
 It also owns the oracle's schedule rollout on this backend (:func:`rollout_loads`, behind
 ``rollout.rollout_loads``): :func:`step_loads`, a step that computes only four outputs (the per-step lumbar maximum,
 stroke, end-stop force and impact speed), and, for models without MR lag, off-state yield or a flight suspension
@@ -885,50 +885,13 @@ class RowCopy:
 ROW_COPY = RowCopy()
 
 
-def initial_outputs(model: dyn.SimModel, state: dyn.SimState, rows=None) -> dyn.StepOutputs:
-    """:func:`crashseat_env.physics.dynamics.initial_outputs` through :func:`_outputs_kernel`, the same arrays bit for
-    bit: with ``rows`` (the systems an autoreset restarts), their coefficients gathered from the model's row constants
-    in one operation instead of a view's attribute by attribute.  A model with a flight suspension, or the whole
-    batch, takes the reference."""
-    if rows is None or model.any_suspension:
-        return dyn.initial_outputs(model, state, rows)
-    rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
-    k = rows.size
-    p = model.params
-    rc = np.ascontiguousarray(dyn._row_constants(model)[:, rows])     # C rows: the step's layout, its kernel
-    x = np.ascontiguousarray(state.x[rows])
-    f_abs = model.absorber_static_N[rows]
-    t, leg, floor_acc, floor_v, yield_e, visc_e = (getattr(state, name)[rows] for name in (
-        "t", "leg_force_N", "floor_acc_mps2", "floor_vel_mps", "ea_yield_energy_J", "ea_viscous_energy_J"))
-    f3 = np.empty((3, k + 1))[:, :k]        # the step's layout (rows of a wider block): its compiled kernel
-    outs = list(np.empty((16, k)))
-    over = np.empty(k, dtype=np.bool_)
-    _outputs_kernel(x, f_abs, rc[dyn._R_C0], f_abs, rc[dyn._R_K3], rc[dyn._R_C3], rc[dyn._R_STATIC], rc[dyn._R_M],
-                    rc[dyn._R_KB], rc[dyn._R_CB], p.k_boot[rows], p.c_boot[rows], rc[dyn._R_LIMIT], rc[dyn._R_K_ES],
-                    rc[dyn._R_C_ES], floor_v, model.leg_geometry.height0_m[rows], yield_e, visc_e,
-                    f3, *outs[:14], over, *outs[14:])
-    f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
-        seat_abs, head_abs = outs[:14]
-    dri, dri_pelvis = outs[14:]
-    z = np.zeros(k)
-    return dyn.outputs_of(
-        t_s=t, lumbar_N=lumbar, lumbar_step_max_N=lumbar, cervical_N=f3[0], thoracic_N=f3[1],
-        buttocks_N=buttocks, boot_N=boot, leg_N=leg, ea_force_N=ea, ea_command_N=z,
-        end_stop_N=f_es, end_stop_impact_mps=z, stroke_m=stroke, stroke_rate_mps=stroke_rate,
-        seat_acc_mps2=seat_acc, floor_acc_mps2=floor_acc, head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
-        floor_vel_mps=floor_v, ea_energy_J=ea_energy, ea_yield_energy_J=yield_e,
-        ea_viscous_energy_J=visc_e, dri_deflection_m=dri,
-        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_abs, end_stop_engaged_s=np.zeros(k),
-        seat_acc_abs_step_max_mps2=seat_abs, head_acc_abs_step_max_mps2=head_abs,
-        dri_step_max_m=dri, dri_pelvis_step_max_m=dri_pelvis, leg_over_centre=over)
-
-
 @numba.njit(cache=True)
 def _restart_kernel(rows, x, t, mr_force, leg_force, leg_res_prev, yield_energy, visc_energy, floor_acc, floor_vel,
                     foot_x, pulse_table, pulse_dt, pulse_dv, horiz, absorber_static, rc, k_boot, c_boot, height0,
                     r_c0, r_k3, r_c3, r_static, r_m, r_kb, r_cb, r_limit, r_k_es, r_c_es):
     """``dynamics.reset_system_rows`` of systems ``rows`` of the state arrays (in place), then the rows' state and
-    :func:`initial_outputs`' arrays, gathered and computed as there (the same kernel, the same inputs).  Returns
+    ``dynamics.initial_outputs``' arrays through :func:`_outputs_kernel` (the step's outputs kernel), the rows'
+    coefficients gathered from the row constants.  Returns
     ``(ok, x, (floor_acc, floor_vel, foot_x, f_abs), f3, outs, over, zeros)`` of the rows (``zeros``: 12 rows of
     them, for the state's and outputs' zero arrays); ``ok`` False, and nothing written, if a row is outside the
     batch."""
@@ -970,7 +933,7 @@ def _restart_kernel(rows, x, t, mr_force, leg_force, leg_res_prev, yield_energy,
     xr = np.zeros((k, nx))
     zeros = np.zeros((12, k))
     f_abs = kept[3]
-    f3 = np.empty((3, k + 1))[:, :k]        # the layouts of initial_outputs' call
+    f3 = np.empty((3, k + 1))[:, :k]        # the step's layout (rows of a wider block): its compiled kernel
     outs = np.empty((16, k))
     over = np.empty(k, dtype=np.bool_)
     _outputs_kernel(xr, f_abs, g[r_c0], f_abs, g[r_k3:r_k3 + 3], g[r_c3:r_c3 + 3], g[r_static:r_static + 4],

@@ -5,7 +5,7 @@ default, or the NumPy reference :func:`crashseat_env.physics.dynamics.step`) ove
 validation and the benchmarks, the oracle's lean loop over precomputed commands (:func:`rollout_loads`: four
 outputs recorded, compiled steps on the kernel's backend), and the choice of that step (:data:`BACKENDS`,
 :data:`DEFAULT_BACKEND`) and of the backend's pieces of a reset (:func:`row_copy`,
-:func:`initial_outputs_function`).  It is not the Gymnasium environment; it holds no RNG and no reward.
+:func:`restart_function`).  It is not the Gymnasium environment; it holds no RNG and no reward.
 """
 from __future__ import annotations
 
@@ -44,13 +44,6 @@ def step_function(backend: str = DEFAULT_BACKEND):
     """The simulator step of ``backend`` (one of :data:`BACKENDS`), a function ``(model, state, force) ->
     (state, outputs)``; ``"numba"`` imports Numba and the kernel here, on first use."""
     return _by_backend(backend, dyn.step, "step")
-
-
-def initial_outputs_function(backend: str = DEFAULT_BACKEND):
-    """The first outputs of restarted systems of ``backend``, ``(model, state, rows) -> StepOutputs``:
-    :func:`crashseat_env.physics.dynamics.initial_outputs` (``"numpy"``) or its compiled twin
-    :func:`crashseat_env.physics.kernel.initial_outputs` (``"numba"``), equal bit for bit."""
-    return _by_backend(backend, dyn.initial_outputs, "initial_outputs")
 
 
 def restart_function(backend: str = DEFAULT_BACKEND):
