@@ -11,8 +11,9 @@ This module owns the kernel benchmark and the ``kernel`` section of ``docs/BENCH
   the rounds of each round's own ratio;
 * the JIT's first-use cost: a fresh interpreter with an empty ``NUMBA_CACHE_DIR`` (cold: compile and write
   the cache) and a second one on the same folder (warm: load it), each timing ``import crashseat_env.physics.kernel``
-  (Numba's own import included) and the first episode of a two-system model beyond a second one (a reset and
-  250 steps that reach the end-stop: every compiled function of the step runs, so each is compiled or loaded).
+  (Numba's own import included) and the first episode of a two-system model beyond a second one (an env's
+  autoreset, its compiled row copy and restart, and 250 steps that reach the end-stop: every compiled function of
+  the step and the reset runs, so each is compiled or loaded).
 """
 from __future__ import annotations
 
@@ -47,15 +48,17 @@ _JIT_PROBE = r"""
 import json, time
 t0 = time.perf_counter()
 from crashseat_env.physics import dynamics as dyn, kernel
-from crashseat_env.physics.rows import update_systems
+from crashseat_env.physics.rows import update_systems_from
 t1 = time.perf_counter()
 from crashseat_env.physics.params import make_params
 m = dyn.build_model(make_params(occupant=["50M", "95M"], absorber=["mrea", "passive"]))
-new_row = make_params(occupant="5F", absorber="passive")
+source = dyn.build_model(make_params(occupant="5F", absorber="passive"))
 def episode():
-    # a reset (rows rewritten), 250 steps at 0 N: both systems reach the end-stop (its sub-steps, its rows)
-    update_systems(m, [1], new_row)
+    # an env's autoreset (a row copied from a built model, compiled; the state rows and first outputs of the
+    # restarted system), then 250 steps at 0 N: both systems reach the end-stop (its sub-steps, its rows)
+    update_systems_from(m, [([1], source, [0])], copy=kernel.ROW_COPY)
     s = dyn.initial_state(m)
+    kernel.restart_rows(m, s, [1])
     for _ in range(250):
         s, _ = kernel.step(m, s, 0.0)
 t2 = time.perf_counter()
@@ -143,8 +146,9 @@ def render_section(results: dict) -> str:
             L.append(f"| {label} | {r['n']} | {r['rounds']} | {_m(r['numpy_system_steps_per_s'])} "
                      f"({_m(r['numpy_best_system_steps_per_s'])}) | {_m(r['numba_system_steps_per_s'])} "
                      f"({_m(r['numba_best_system_steps_per_s'])}) | {r['ratio']:.2f} |")
-    L += ["", "JIT (a fresh interpreter, a two-system model: its first episode's cost beyond a second episode, a "
-          "reset and 250 steps reaching the end-stop, so that every compiled function runs):", "",
+    L += ["", "JIT (a fresh interpreter, a two-system model: its first episode's cost beyond a second episode, an "
+          "env's autoreset (the compiled row copy and restart) and 250 steps reaching the end-stop, so that every "
+          "compiled function of the step and the reset runs):", "",
           "| disk cache | import crashseat_env.physics.kernel (s) | first use (s) |", "|---|---:|---:|"]
     for key, label in (("cold", "cold (empty NUMBA_CACHE_DIR)"), ("warm", "warm (the same folder again)")):
         L.append(f"| {label} | {jit[key]['import_s']:.2f} | {jit[key]['first_call_s']:.2f} |")

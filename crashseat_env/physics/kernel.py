@@ -887,24 +887,19 @@ ROW_COPY = RowCopy()
 
 @numba.njit(cache=True)
 def _restart_kernel(rows, x, t, mr_force, leg_force, leg_res_prev, yield_energy, visc_energy, floor_acc, floor_vel,
-                    foot_x, pulse_table, pulse_dt, pulse_dv, horiz, absorber_static, rc, k_boot, c_boot, height0,
-                    r_c0, r_k3, r_c3, r_static, r_m, r_kb, r_cb, r_limit, r_k_es, r_c_es):
-    """``dynamics.reset_system_rows`` of systems ``rows`` of the state arrays (in place), then the rows' state and
-    ``dynamics.initial_outputs``' arrays through :func:`_outputs_kernel` (the step's outputs kernel), the rows'
-    coefficients gathered from the row constants.  Returns
-    ``(ok, x, (floor_acc, floor_vel, foot_x, f_abs), f3, outs, over, zeros)`` of the rows (``zeros``: 12 rows of
-    them, for the state's and outputs' zero arrays); ``ok`` False, and nothing written, if a row is outside the
-    batch."""
+                    foot_x, pulse_table, pulse_dt, pulse_dv, horiz, absorber_static, rc, k_boot, c_boot, height0):
+    """``dynamics.reset_system_rows`` of systems ``rows`` of the state arrays (in place), and what the rows' first
+    outputs are computed from: ``(ok, kept, coefficients, zeros)``, ``kept`` (7, k) their floor acceleration and
+    velocity, foot position, absorber force, boot stiffness and damping and leg height, ``coefficients`` their
+    columns of the row constants ``rc`` (R, k), ``zeros`` (13, k) for the state's and outputs' zero arrays (the
+    first 12) and the state's ``x`` (the last, as (k, NX) through a reshape in the caller: ``zeros`` has
+    12 + NX rows).  ``ok`` False, and nothing written, if a row is outside the batch."""
     k = rows.size
     n, nx = x.shape
     for j in range(k):
         if rows[j] < 0 or rows[j] >= n:
-            return (False, np.zeros((0, nx)), np.zeros((4, 0)), np.zeros((3, 0)), np.zeros((16, 0)),
-                    np.zeros(0, dtype=np.bool_), np.zeros((12, 0)))
-    kept = np.empty((4, k))                 # floor_acc, floor_vel, foot_x, f_abs
-    kb = np.empty(k)
-    cb = np.empty(k)
-    h0 = np.empty(k)
+            return False, np.zeros((7, 0)), np.zeros((rc.shape[0], 0)), np.zeros((12 + nx, 0))
+    kept = np.empty((7, k))
     g = np.empty((rc.shape[0], k))
     for j in range(k):
         s = rows[j]
@@ -925,44 +920,42 @@ def _restart_kernel(rows, x, t, mr_force, leg_force, leg_res_prev, yield_energy,
         floor_vel[s] = kept[1, j] = -pulse_dv[s]
         foot_x[s] = kept[2, j] = horiz[s]
         kept[3, j] = absorber_static[s]
-        kb[j] = k_boot[s]
-        cb[j] = c_boot[s]
-        h0[j] = height0[s]
+        kept[4, j] = k_boot[s]
+        kept[5, j] = c_boot[s]
+        kept[6, j] = height0[s]
         for r in range(rc.shape[0]):
             g[r, j] = rc[r, s]
-    xr = np.zeros((k, nx))
-    zeros = np.zeros((12, k))
-    f_abs = kept[3]
-    f3 = np.empty((3, k + 1))[:, :k]        # the step's layout (rows of a wider block): its compiled kernel
-    outs = np.empty((16, k))
-    over = np.empty(k, dtype=np.bool_)
-    _outputs_kernel(xr, f_abs, g[r_c0], f_abs, g[r_k3:r_k3 + 3], g[r_c3:r_c3 + 3], g[r_static:r_static + 4],
-                    g[r_m:r_m + 6], g[r_kb], g[r_cb], kb, cb, g[r_limit], g[r_k_es], g[r_c_es], kept[1], h0,
-                    zeros[0], zeros[0], f3, outs[0], outs[1], outs[2], outs[3], outs[4], outs[5], outs[6], outs[7],
-                    outs[8], outs[9], outs[10], outs[11], outs[12], outs[13], over, outs[14], outs[15])
-    return True, xr, kept, f3, outs, over, zeros
+    return True, kept, g, np.zeros((12 + nx, k))
 
 
 def restart_rows(model: dyn.SimModel, state: dyn.SimState, rows) -> tuple:
-    """:func:`crashseat_env.physics.dynamics.restart_rows` in one compiled call: systems ``rows`` of ``state`` back
-    at the 1 g equilibrium (in place), and their state and first outputs, bit for bit the reference's (no array
-    shared between the two).  A model with a flight suspension, or a pulse table of fewer than two samples, takes
-    the reference."""
+    """:func:`crashseat_env.physics.dynamics.restart_rows` in two compiled calls: systems ``rows`` of ``state`` back at
+    the 1 g equilibrium (in place) with what their first outputs need gathered, then those outputs through
+    :func:`_outputs_kernel` (the step's outputs kernel, its arguments in the step's layouts: no compilation of its
+    own); bit for bit the reference's state rows and outputs, no array shared between the two.  A model with a
+    flight suspension, or a pulse table of fewer than two samples, takes the reference."""
     rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
     p = model.params
     if model.any_suspension or p.pulse_table.shape[1] < 2 or rows.size == 0:
         return dyn.restart_rows(model, state, rows)
-    ok, xr, kept, f3, outs, over, z = _restart_kernel(
+    g = model.leg_geometry
+    ok, kept, rc, z = _restart_kernel(
         rows, state.x, state.t, state.mr_force_N, state.leg_force_N, state.leg_residual_prev_N,
         state.ea_yield_energy_J, state.ea_viscous_energy_J, state.floor_acc_mps2, state.floor_vel_mps,
-        state.foot_x_m, p.pulse_table, p.pulse_table_dt_s, p.pulse_dv_mps, model.leg_geometry.horiz_m,
-        model.absorber_static_N, dyn._row_constants(model), p.k_boot, p.c_boot, model.leg_geometry.height0_m,
-        dyn._R_C0, dyn._R_K3.start, dyn._R_C3.start, dyn._R_STATIC.start, dyn._R_M.start, dyn._R_KB, dyn._R_CB,
-        dyn._R_LIMIT, dyn._R_K_ES, dyn._R_C_ES)
+        state.foot_x_m, p.pulse_table, p.pulse_table_dt_s, p.pulse_dv_mps, g.horiz_m, model.absorber_static_N,
+        dyn._row_constants(model), p.k_boot, p.c_boot, g.height0_m)
     if not ok:
         raise ValueError(f"restart_rows: indices must be in [0, {model.n}), got {rows.tolist()}")
-    floor_acc, floor_vel, foot_x, f_abs = kept
-    started = dyn.SimState(xr, z[0], z[1], z[2], z[3], z[4], z[5], floor_acc, floor_vel, foot_x, state.step_count)
+    k = rows.size
+    floor_acc, floor_vel, foot_x, f_abs, k_boot, c_boot, height0 = kept
+    x = z[12:].T.copy()                     # (k, NX) C-contiguous zeros, as state_rows gives
+    started = dyn.SimState(x, z[0], z[1], z[2], z[3], z[4], z[5], floor_acc, floor_vel, foot_x, state.step_count)
+    f3 = np.empty((3, k + 1))[:, :k]        # the step's layout (rows of a wider block): its compiled kernel
+    outs = list(np.empty((16, k)))
+    over = np.empty(k, dtype=np.bool_)
+    _outputs_kernel(x, f_abs, rc[dyn._R_C0], f_abs, rc[dyn._R_K3], rc[dyn._R_C3], rc[dyn._R_STATIC], rc[dyn._R_M],
+                    rc[dyn._R_KB], rc[dyn._R_CB], k_boot, c_boot, rc[dyn._R_LIMIT], rc[dyn._R_K_ES],
+                    rc[dyn._R_C_ES], floor_vel, height0, z[4], z[5], f3, *outs[:14], over, *outs[14:])
     f_butt, stroke, stroke_rate, f_es, ea, seat_acc, head_acc, lumbar, buttocks, boot, seat_vel, ea_energy, \
         seat_abs, head_abs, dri, dri_pelvis = outs
     out = dyn.outputs_of(
@@ -972,7 +965,7 @@ def restart_rows(model: dyn.SimModel, state: dyn.SimState, rows) -> tuple:
         seat_acc_mps2=seat_acc, floor_acc_mps2=floor_acc.copy(), head_acc_mps2=head_acc, seat_vel_mps=seat_vel,
         floor_vel_mps=floor_vel.copy(), ea_energy_J=ea_energy, ea_yield_energy_J=z[9],
         ea_viscous_energy_J=z[10], dri_deflection_m=dri,
-        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_abs, end_stop_engaged_s=z[11],
+        dri_pelvis_deflection_m=dri_pelvis, ea_coulomb_mean_N=f_abs.copy(), end_stop_engaged_s=z[11],
         seat_acc_abs_step_max_mps2=seat_abs, head_acc_abs_step_max_mps2=head_abs,
         dri_step_max_m=dri, dri_pelvis_step_max_m=dri_pelvis, leg_over_centre=over)
     return started, out
