@@ -13,8 +13,8 @@ import dataclasses
 
 import numpy as np
 
-from .dynamics import (_LABEL_FIELDS, _LEG_FIELDS, _MODEL_ROW_FIELDS, _PARAM_FIELDS, _R_C0, SimModel,
-                       _hot_set_coefficients, _is_packed, _row_constants, build_model)
+from .dynamics import (_LABEL_FIELDS, _LEG_FIELDS, _MODEL_ROW_FIELDS, _NUMERIC_PARAM_FIELDS, _PARAM_FIELDS, _R_C0,
+                       SimModel, _hot_set_coefficients, _is_packed, _row_constants, build_model)
 from .params import SimParams
 
 def update_systems(model: SimModel, idx, new_params: SimParams | None = None, *, source: SimModel | None = None,
@@ -46,6 +46,7 @@ def update_systems(model: SimModel, idx, new_params: SimParams | None = None, *,
 #: (:func:`update_systems_from` with ``episode``).
 EPISODE_FIELDS = ("pulse_name", "pulse_table", "pulse_table_dt_s", "pulse_dv_mps", "pulse_peak_g", "pulse_duration_s",
                   "mr_lag_s")
+_EPISODE_SET = frozenset(EPISODE_FIELDS)
 
 
 def update_systems_from(model: SimModel, parts, episode=(), copy=None) -> None:
@@ -89,7 +90,7 @@ def update_systems_from(model: SimModel, parts, episode=(), copy=None) -> None:
         model.params = _replace_fields(model.params, relabelled)
     if not touched:
         return
-    idx = np.concatenate(touched) if len(touched) > 1 else touched[0]
+    idx = touched[0] if all(t is touched[0] for t in touched) else np.concatenate(touched)
     p, g = model.params, model.leg_geometry
     if fast:                                # the leg's constants were copied with the rows; the flags in one pass
         any_visc = None
@@ -207,14 +208,20 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
         raise ValueError(f"update_systems: the source model's dt {source.dt!r} is not the model's {model.dt!r}")
     g, g_src = model.leg_geometry, source.leg_geometry
     p, p_src = model.params, source.params
-    fast = (copy is not None and source is not model and _is_packed(model) and _is_packed(source)
-            and "_sum_sq" in g.__dict__ and "_sum_sq" in g_src.__dict__ and model.prop.flags.c_contiguous
-            and source.prop.flags.c_contiguous and p_src.pulse_table.shape[1] <= p.pulse_table.shape[1])
+    fast = copy is not None and source is not model
     if fast:
+        # what the fast path's conditions read: a plan cached for the same arrays was made under them
         key = (source, model.param_rows, source.param_rows, model.row_constants, source.row_constants, model.prop,
-               source.prop, g, g_src, p.pulse_table, p_src.pulse_table)
+               source.prop, g, g_src, p.pulse_table, p_src.pulse_table, getattr(p, _FIRST_NUMERIC),
+               getattr(p, _LAST_NUMERIC), getattr(p_src, _FIRST_NUMERIC), getattr(p_src, _LAST_NUMERIC))
+        held = model._alloc.get("rows_plan")
+        if held is None or len(held[0]) != len(key) or not all(a is b for a, b in zip(held[0], key)):
+            fast = (_is_packed(model) and _is_packed(source) and "_sum_sq" in g.__dict__
+                    and "_sum_sq" in g_src.__dict__ and model.prop.flags.c_contiguous
+                    and source.prop.flags.c_contiguous and p_src.pulse_table.shape[1] <= p.pulse_table.shape[1])
+    if fast:
         _copy_arrays(copy, _cached_plan(model, "rows_plan", key, lambda: _rows_plan(model, source, copy)), idx, rows)
-        _set_param_rows(model, idx, p_src, rows, _LABEL_FIELDS, labels)
+        _label_rows(p_src, _LABEL_FIELDS, idx, rows, labels)
         model.is_mrea[idx] = source.is_mrea[rows]
     else:
         if _is_packed(model) and _is_packed(source):
@@ -285,6 +292,19 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
     return fast
 
 
+_FIRST_NUMERIC, _LAST_NUMERIC = _NUMERIC_PARAM_FIELDS[0], _NUMERIC_PARAM_FIELDS[-1]     # what _is_packed reads
+
+
+def _label_rows(source, names, idx: np.ndarray, rows: np.ndarray, labels: dict) -> None:
+    """Add to ``labels`` the updates of label (tuple) fields ``names``: systems ``idx`` take rows ``rows`` of
+    ``source``'s (a SimParams or a mapping)."""
+    systems, rs = idx.tolist(), rows.tolist()
+    get = source.__getitem__ if isinstance(source, dict) else (lambda name: getattr(source, name))
+    for name in names:
+        new = get(name)
+        labels.setdefault(name, []).append((systems, [new[j] for j in rs]))
+
+
 def _set_param_rows(model: SimModel, idx: np.ndarray, source, rows: np.ndarray, names, labels: dict) -> None:
     """Set parameter fields ``names`` of systems ``idx`` to rows ``rows`` of ``source`` (a SimParams or a mapping);
     the pulse table is widened when the source's is wider, and label (tuple) fields are added to ``labels``."""
@@ -293,7 +313,7 @@ def _set_param_rows(model: SimModel, idx: np.ndarray, source, rows: np.ndarray, 
     for name in names:
         new = get(name)
         if isinstance(new, (tuple, list)):
-            labels.setdefault(name, []).append((idx.tolist(), [new[j] for j in rows.tolist()]))
+            _label_rows(source, (name,), idx, rows, labels)
         elif name == "pulse_table":
             k_model, k_src = p.pulse_table.shape[1], new.shape[1]
             if k_src > k_model:
@@ -313,9 +333,9 @@ def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray
     """Give systems ``idx`` the pulse and MR lag of rows ``rows`` of ``fields`` (checked like make_params'); with
     ``copy`` (see :func:`update_systems_from`) the numbers in one compiled call."""
     get = fields.__getitem__ if isinstance(fields, dict) else (lambda name: getattr(fields, name))
-    missing = [name for name in EPISODE_FIELDS if (name not in fields if isinstance(fields, dict)
-                                                   else not hasattr(fields, name))]
-    if missing:
+    if not (isinstance(fields, dict) and fields.keys() >= _EPISODE_SET) and (missing := [
+            name for name in EPISODE_FIELDS if (name not in fields if isinstance(fields, dict)
+                                                else not hasattr(fields, name))]):
         raise ValueError(f"update_systems_from: episode fields lack {missing}")
     if rows.size != idx.size:
         raise ValueError(f"update_systems: {idx.size} indices but {rows.size} episode rows")
@@ -335,4 +355,4 @@ def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray
     plan = _cached_plan(model, "episode_plan", key, lambda: _copy_plan(copy, [(p.pulse_table, table, "major")] + [
         (getattr(p, name), np.asarray(fields[name]), "row") for name in numbers]))
     _copy_arrays(copy, plan, idx, rows)
-    _set_param_rows(model, idx, fields, rows, ("pulse_name",), labels)
+    _label_rows(fields, ("pulse_name",), idx, rows, labels)
