@@ -153,3 +153,24 @@ def test_a_randomised_rollout_with_the_fast_resets_equals_the_numpy_backend():
         for key in a[4]:
             np.testing.assert_array_equal(a[4][key], b[4][key], err_msg=f"step {k}: info {key}")
     _assert_models_same(ref_env.model, env.model, "final model")
+
+
+def test_a_suspended_model_restarts_through_the_reference():
+    """A model with a flight suspension (whose first outputs carry the spring's preload) takes dynamics.restart_rows:
+    the same state rows and outputs as the reference, the rows reset in place."""
+    p = dataclasses.replace(make_params(occupant=["50M", "5F", "95M"], absorber="mrea"),
+                            suspension_stiffness_N_per_m=np.full(3, 40e3))
+    models = [dyn.build_model(p), dyn.build_model(p)]
+    states = []
+    for m in models:
+        s = dyn.initial_state(m)
+        for _ in range(30):
+            s, _ = dyn.step(m, s, 3e3)
+        states.append(s)
+    idx = np.array([2, 0])
+    ref_state, ref_out = dyn.restart_rows(models[0], states[0], idx)
+    state, out = kernel.restart_rows(models[1], states[1], idx)
+    assert _bytes_of(state) == _bytes_of(ref_state)
+    assert _bytes_of(out) == _bytes_of(ref_out)
+    assert _bytes_of(states[1]) == _bytes_of(states[0])
+    assert np.all(states[1].t[idx] == 0.0) and states[1].t[1] > 0.0
