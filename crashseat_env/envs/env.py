@@ -324,9 +324,11 @@ class CrashSeatVectorEnv(VectorEnv):
         self.task.prepare(self._task_state, self.config, self.model, self._scenarios, idx, self._seeds[idx],
                           self._episode[idx], options)
         self._scenarios.refill(self._seeds, self._episode)
-        # in place: the env owns the state's arrays
-        started = self._restart(self.model, self._state, idx) if first else dyn.reset_system_rows(self.model,
-                                                                                                  self._state, idx)
+        started = None                      # (the state's rows are reset in place: the env owns its arrays)
+        if first:
+            started = self._restart(self.model, self._state, idx)
+        else:
+            dyn.reset_system_rows(self.model, self._state, idx)
         # in place, the reset rows only: the env owns these arrays (update_summary and the task's
         # reward/termination make new ones every step)
         reset_summary_rows(self._summary, idx)

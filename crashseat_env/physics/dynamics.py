@@ -528,7 +528,7 @@ def reset_system_rows(model: SimModel, state: SimState, idx) -> None:
 def restart_rows(model: SimModel, state: SimState, rows) -> tuple[SimState, StepOutputs]:
     """Start systems ``rows`` (indices) of ``state`` again: :func:`reset_system_rows` (in place), then their state and
     first outputs, ``(state_rows(state, rows), initial_outputs(model, state, rows))``: what an autoreset observes.
-    The reference of ``crashseat_env.physics.kernel.restart_rows`` (one compiled call, the same arrays)."""
+    The reference of ``crashseat_env.physics.kernel.restart_rows`` (compiled, the same arrays)."""
     reset_system_rows(model, state, rows)
     rows = np.atleast_1d(np.asarray(rows, dtype=np.intp))
     return state_rows(state, rows), initial_outputs(model, state, rows)

@@ -891,9 +891,9 @@ def _restart_kernel(rows, x, t, mr_force, leg_force, leg_res_prev, yield_energy,
     """``dynamics.reset_system_rows`` of systems ``rows`` of the state arrays (in place), and what the rows' first
     outputs are computed from: ``(ok, kept, coefficients, zeros)``, ``kept`` (7, k) their floor acceleration and
     velocity, foot position, absorber force, boot stiffness and damping and leg height, ``coefficients`` their
-    columns of the row constants ``rc`` (R, k), ``zeros`` (13, k) for the state's and outputs' zero arrays (the
-    first 12) and the state's ``x`` (the last, as (k, NX) through a reshape in the caller: ``zeros`` has
-    12 + NX rows).  ``ok`` False, and nothing written, if a row is outside the batch."""
+    columns of the row constants ``rc`` (R, k), ``zeros`` (12 + NX, k): the state's and outputs' zero arrays (its
+    first 12 rows) and the state's ``x`` (the other NX, transposed by the caller).  ``ok`` False, and nothing
+    written, if a row is outside the batch."""
     k = rows.size
     n, nx = x.shape
     for j in range(k):

@@ -46,7 +46,6 @@ def update_systems(model: SimModel, idx, new_params: SimParams | None = None, *,
 #: (:func:`update_systems_from` with ``episode``).
 EPISODE_FIELDS = ("pulse_name", "pulse_table", "pulse_table_dt_s", "pulse_dv_mps", "pulse_peak_g", "pulse_duration_s",
                   "mr_lag_s")
-_EPISODE_SET = frozenset(EPISODE_FIELDS)
 
 
 def update_systems_from(model: SimModel, parts, episode=(), copy=None) -> None:
@@ -170,12 +169,20 @@ def _copy_arrays(copy, plan: tuple, idx: np.ndarray, rows: np.ndarray) -> None:
         copy.system_major(major, idx, rows)
 
 
-def _cached_plan(model: SimModel, slot: str, key: tuple, make) -> tuple:
-    """The copy plan ``make()`` of ``model._alloc[slot]``, made again when an array of ``key`` was replaced (the
-    plan holds the arrays themselves: a model's rows are rewritten in place, and replaced only when they grow)."""
+def _held_plan(model: SimModel, slot: str, key: tuple):
+    """The copy plan cached in ``model._alloc[slot]`` for the objects of ``key`` (compared by identity), or None."""
     held = model._alloc.get(slot)
     if held is not None and len(held[0]) == len(key) and all(a is b for a, b in zip(held[0], key)):
         return held[1]
+    return None
+
+
+def _cached_plan(model: SimModel, slot: str, key: tuple, make) -> tuple:
+    """The copy plan ``make()`` of ``model._alloc[slot]``, made again when an array of ``key`` was replaced (the
+    plan holds the arrays themselves: a model's rows are rewritten in place, and replaced only when they grow)."""
+    plan = _held_plan(model, slot, key)
+    if plan is not None:
+        return plan
     plan = make()
     model._alloc[slot] = (key, plan)
     return plan
@@ -214,8 +221,7 @@ def _copy_rows(model: SimModel, idx: np.ndarray, source: SimModel, rows: np.ndar
         key = (source, model.param_rows, source.param_rows, model.row_constants, source.row_constants, model.prop,
                source.prop, g, g_src, p.pulse_table, p_src.pulse_table, getattr(p, _FIRST_NUMERIC),
                getattr(p, _LAST_NUMERIC), getattr(p_src, _FIRST_NUMERIC), getattr(p_src, _LAST_NUMERIC))
-        held = model._alloc.get("rows_plan")
-        if held is None or len(held[0]) != len(key) or not all(a is b for a, b in zip(held[0], key)):
+        if _held_plan(model, "rows_plan", key) is None:
             fast = (_is_packed(model) and _is_packed(source) and "_sum_sq" in g.__dict__
                     and "_sum_sq" in g_src.__dict__ and model.prop.flags.c_contiguous
                     and source.prop.flags.c_contiguous and p_src.pulse_table.shape[1] <= p.pulse_table.shape[1])
@@ -333,9 +339,9 @@ def _set_episode_rows(model: SimModel, idx: np.ndarray, fields, rows: np.ndarray
     """Give systems ``idx`` the pulse and MR lag of rows ``rows`` of ``fields`` (checked like make_params'); with
     ``copy`` (see :func:`update_systems_from`) the numbers in one compiled call."""
     get = fields.__getitem__ if isinstance(fields, dict) else (lambda name: getattr(fields, name))
-    if not (isinstance(fields, dict) and fields.keys() >= _EPISODE_SET) and (missing := [
-            name for name in EPISODE_FIELDS if (name not in fields if isinstance(fields, dict)
-                                                else not hasattr(fields, name))]):
+    missing = [name for name in EPISODE_FIELDS if (name not in fields if isinstance(fields, dict)
+                                                   else not hasattr(fields, name))]
+    if missing:
         raise ValueError(f"update_systems_from: episode fields lack {missing}")
     if rows.size != idx.size:
         raise ValueError(f"update_systems: {idx.size} indices but {rows.size} episode rows")
